@@ -1,0 +1,432 @@
+//! One serde schema for a whole simulation, read from TOML.
+//!
+//! Configs are layered (like safe-control-gym, but strict): a preset, optionally `extends =
+//! "other-preset"` and `plant.preset = "scorbot-er4u"`, then user files, then `key.path=value`
+//! overrides, merged table by table. A table whose `kind` changes is replaced, not merged.
+//! Unknown keys are errors at every level (`deny_unknown_fields`). After merging, the config is
+//! *resolved* (derived defaults made explicit: the controller's funnel, M_n, RBF centres) and
+//! validated; [`Config::to_toml`] prints the resolved config, which reloads to the same config.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+use toml::{Table, Value};
+
+use crate::actuator::ActuatorConfig;
+use crate::controller::ControllerConfig;
+use crate::disturbance::DisturbanceConfig;
+use crate::error::Error;
+use crate::funnel::FunnelConfig;
+use crate::plant::{Plant, PlantConfig};
+use crate::presets;
+use crate::rbf::RbfLayout;
+use crate::reference::{Reference, ReferenceConfig};
+use crate::sensor::SensorConfig;
+
+/// Time semantics of a rollout.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Controller at period T_s with zero-order hold; plant by RK4 substeps; adaptive laws
+    /// advanced by Euler at the sample rate (what a real 1 kHz loop does).
+    #[default]
+    Sampled,
+    /// Controller inside the ODE; adaptive-step Dormand-Prince 5(4); breach located as an event.
+    Continuous,
+}
+
+/// `[sim]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub mode: Mode,
+    /// Length of the run (s).
+    pub duration: f64,
+    /// Controller period T_s (s), sampled mode.
+    pub sample_period: f64,
+    /// RK4 substeps per sample period, sampled mode.
+    pub substeps: usize,
+    /// Trajectory logging period (s); 0 logs nothing (metrics only). Sampled mode: a multiple
+    /// of `sample_period`.
+    pub log_period: f64,
+    /// Relative tolerance of the adaptive integrator, continuous mode.
+    pub rtol: f64,
+    /// Absolute tolerance of the adaptive integrator, continuous mode.
+    pub atol: f64,
+    /// Largest step of the adaptive integrator (s).
+    pub max_step: f64,
+    /// Smallest step before the run is declared stuck (s).
+    pub min_step: f64,
+    /// Stop SMC/FSMC at the first breach too (PCC always stops: it is undefined outside).
+    pub stop_on_breach: bool,
+    /// |q̇| above this (rad/s) counts as divergence.
+    pub max_velocity: f64,
+    /// Seed of every random element (sensor noise, disturbance noise).
+    pub seed: u64,
+    /// Margin m of the graded violation metric ∫ Σ max(0, |e|/F − (1 − m))² dt (0 ≤ m < 1).
+    pub violation_margin: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Sampled,
+            duration: 10.0,
+            sample_period: 1e-3,
+            substeps: 1,
+            log_period: 0.01,
+            rtol: 1e-8,
+            atol: 1e-10,
+            max_step: 1e-2,
+            min_step: 1e-12,
+            stop_on_breach: false,
+            max_velocity: 1e3,
+            seed: 0,
+            violation_margin: 0.0,
+        }
+    }
+}
+
+/// `[initial]` section: q(0) = q_d(0) + error, q̇(0) = velocity.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialConfig {
+    /// q(0) − q_d(0) (rad).
+    pub error: [f64; 2],
+    /// q̇(0) (rad/s).
+    pub velocity: [f64; 2],
+}
+
+/// A complete simulation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default)]
+    pub sim: SimConfig,
+    #[serde(default)]
+    pub plant: PlantConfig,
+    #[serde(default = "default_actuator")]
+    pub actuator: ActuatorConfig,
+    #[serde(default = "default_sensor")]
+    pub sensor: SensorConfig,
+    #[serde(default)]
+    pub disturbance: DisturbanceConfig,
+    pub reference: ReferenceConfig,
+    /// The specification funnel: the requirement the error must never leave.
+    pub funnel: FunnelConfig,
+    #[serde(default)]
+    pub initial: InitialConfig,
+    pub controller: ControllerConfig,
+}
+
+fn default_actuator() -> ActuatorConfig {
+    ActuatorConfig::Ideal { torque_limit: [f64::INFINITY; 2] }
+}
+
+fn default_sensor() -> SensorConfig {
+    SensorConfig::Exact
+}
+
+impl Config {
+    /// A built-in preset, resolved and validated.
+    pub fn preset(name: &str) -> Result<Self, Error> {
+        Layers::preset(name)?.build()
+    }
+
+    /// A config from TOML text (it may `extends` a preset), resolved and validated.
+    pub fn from_toml(text: &str) -> Result<Self, Error> {
+        let mut layers = Layers::default();
+        layers.push_toml(text)?;
+        layers.build()
+    }
+
+    /// Deserialize a merged table, resolve and validate.
+    pub fn from_table(table: Table) -> Result<Self, Error> {
+        let mut cfg: Config = Value::Table(table).try_into().map_err(|e: toml::de::Error| parse_error(e))?;
+        cfg.resolve()?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The resolved config as TOML (every value explicit); reloading it gives the same config.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise the config: {e}\n"))
+    }
+
+    /// Make the derived defaults explicit: the PCC's own funnel (= spec), M_n, RBF layouts.
+    /// Idempotent.
+    pub fn resolve(&mut self) -> Result<(), Error> {
+        self.plant.validate("plant")?;
+        Reference::validate(&self.reference, self.plant.length, "reference")?;
+        self.funnel.validate("funnel")?;
+        check::positive("sim.duration", self.sim.duration)?;
+        if let ControllerConfig::Pcc { funnel, .. } = &mut self.controller
+            && funnel.is_none()
+        {
+            *funnel = Some(self.funnel.clone());
+        }
+        let rbf_funnel = match &self.controller {
+            ControllerConfig::Pcc { funnel: Some(f), .. } => f.clone(),
+            _ => self.funnel.clone(),
+        };
+        let reference = Reference::new(&self.reference, self.plant.length);
+        let nominal = Plant::nominal(&self.plant);
+        let duration = self.sim.duration;
+        if let Some((rbf, nominal_inertia)) = self.controller.resolvable_mut() {
+            let r0 = reference.eval(0.0);
+            if nominal_inertia.is_none() {
+                let m = nominal.mass_matrix(Vector2::new(r0[0].q, r0[1].q));
+                *nominal_inertia = Some([m[(0, 0)], m[(1, 1)]]);
+            }
+            if rbf.joints.is_none() {
+                let n = ((duration / 1e-3).ceil() as usize).clamp(2000, 200_000);
+                let (mut lo, mut hi) = ([[f64::INFINITY; 2]; 2], [[f64::NEG_INFINITY; 2]; 2]);
+                for s in 0..=n {
+                    let r = reference.eval(duration * s as f64 / n as f64);
+                    for i in 0..2 {
+                        lo[i][0] = lo[i][0].min(r[i].q);
+                        hi[i][0] = hi[i][0].max(r[i].q);
+                        lo[i][1] = lo[i][1].min(r[i].dq);
+                        hi[i][1] = hi[i][1].max(r[i].dq);
+                    }
+                }
+                let funnels = rbf_funnel.joints();
+                rbf.joints = Some([0, 1].map(|i| {
+                    let (rho0, a) = (funnels[i].max_rho0(), funnels[i].max_decay());
+                    RbfLayout::grid(
+                        rbf.size,
+                        (lo[i][0] - rho0, hi[i][0] + rho0),
+                        (lo[i][1] - rho0 * a, hi[i][1] + rho0 * a),
+                    )
+                }));
+            }
+        }
+        Ok(())
+    }
+
+    /// Check every rule; errors name the field, the value and the allowed range.
+    pub fn validate(&self) -> Result<(), Error> {
+        let s = &self.sim;
+        check::positive("sim.duration", s.duration)?;
+        check::positive("sim.sample_period", s.sample_period)?;
+        if s.substeps == 0 || s.substeps > 10_000 {
+            return Err(Error::invalid("sim.substeps", s.substeps, "1..=10000"));
+        }
+        check::non_negative("sim.log_period", s.log_period)?;
+        check::positive("sim.rtol", s.rtol)?;
+        check::positive("sim.atol", s.atol)?;
+        check::positive("sim.max_step", s.max_step)?;
+        check::open_interval("sim.min_step", s.min_step, 0.0, s.max_step)?;
+        check::positive("sim.max_velocity", s.max_velocity)?;
+        if !(s.violation_margin >= 0.0 && s.violation_margin < 1.0) {
+            return Err(Error::invalid("sim.violation_margin", s.violation_margin, "in [0, 1)"));
+        }
+        if s.mode == Mode::Sampled {
+            if s.sample_period > s.duration {
+                return Err(Error::invalid("sim.sample_period", s.sample_period, format!("≤ sim.duration = {}", s.duration)));
+            }
+            if s.log_period > 0.0 {
+                let ratio = s.log_period / s.sample_period;
+                if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+                    return Err(Error::invalid(
+                        "sim.log_period",
+                        s.log_period,
+                        format!("0 or a whole multiple of sim.sample_period = {}", s.sample_period),
+                    ));
+                }
+            }
+        } else if !matches!(self.sensor, SensorConfig::Exact) {
+            return Err(Error::invalid(
+                "sensor.kind",
+                "encoder",
+                "`exact` in continuous mode (an encoder is a sampled device; use sim.mode = \"sampled\")",
+            ));
+        }
+        self.plant.validate("plant")?;
+        self.actuator.validate("actuator")?;
+        self.sensor.validate("sensor")?;
+        self.disturbance.validate("disturbance")?;
+        Reference::validate(&self.reference, self.plant.length, "reference")?;
+        self.funnel.validate("funnel")?;
+        check::all_finite("initial.error", &self.initial.error)?;
+        check::all_finite("initial.velocity", &self.initial.velocity)?;
+        self.controller.validate("controller")?;
+        let mut funnels = vec![("funnel", self.funnel.joints())];
+        if let ControllerConfig::Pcc { funnel: Some(f), .. } = &self.controller {
+            funnels.push(("controller.funnel", f.joints()));
+        }
+        for (name, joints) in funnels {
+            for i in 0..2 {
+                let e = self.initial.error[i];
+                let (bound, _) = joints[i].bound(0.0, e);
+                if !(e.abs() < bound) {
+                    return Err(Error::InitialErrorOutsideFunnel { joint: i + 1, error: e, bound, funnel: name.into() });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn parse_error(e: impl std::fmt::Display) -> Error {
+    Error::Parse { message: e.to_string().trim().to_string() }
+}
+
+/// A config under construction: TOML tables merged in order.
+#[derive(Clone, Debug, Default)]
+pub struct Layers {
+    table: Table,
+}
+
+impl Layers {
+    /// Start from a built-in preset.
+    pub fn preset(name: &str) -> Result<Self, Error> {
+        let mut l = Self::default();
+        l.push_table(expand(preset_table(name)?, 0)?);
+        Ok(l)
+    }
+
+    /// Merge TOML text over what is there (its `extends` is expanded first).
+    pub fn push_toml(&mut self, text: &str) -> Result<&mut Self, Error> {
+        let t: Table = text.parse().map_err(parse_error)?;
+        self.push_table(expand(t, 0)?);
+        Ok(self)
+    }
+
+    /// Merge a table over what is there.
+    pub fn push_table(&mut self, t: Table) -> &mut Self {
+        merge(&mut self.table, t);
+        self
+    }
+
+    /// Apply one `key.path=value` override; the value is read as TOML (`5`, `[1, 2]`, `true`,
+    /// `"text"`), and as a bare string when it is not valid TOML (`--set controller.kind=smc`).
+    pub fn set(&mut self, assignment: &str) -> Result<&mut Self, Error> {
+        let (path, raw) = assignment.split_once('=').ok_or_else(|| Error::Parse {
+            message: format!("override `{assignment}` is not of the form key.path=value"),
+        })?;
+        let (path, raw) = (path.trim(), raw.trim());
+        let value = match format!("v = {raw}").parse::<Table>() {
+            Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
+            Err(_) => Value::String(raw.into()),
+        };
+        let keys: Vec<&str> = path.split('.').collect();
+        if keys.iter().any(|k| k.is_empty()) {
+            return Err(Error::Parse { message: format!("override path `{path}` has an empty key") });
+        }
+        let mut nested = value;
+        for k in keys.iter().rev() {
+            let mut t = Table::new();
+            t.insert((*k).to_string(), nested);
+            nested = Value::Table(t);
+        }
+        if let Value::Table(t) = nested {
+            let t = if keys.first() == Some(&"plant") && keys.get(1) == Some(&"preset") { expand(t, 0)? } else { t };
+            merge(&mut self.table, t);
+        }
+        Ok(self)
+    }
+
+    /// The merged table (before resolution).
+    pub fn table(&self) -> &Table {
+        &self.table
+    }
+
+    /// Deserialize, resolve and validate.
+    pub fn build(&self) -> Result<Config, Error> {
+        Config::from_table(self.table.clone())
+    }
+}
+
+fn preset_table(name: &str) -> Result<Table, Error> {
+    let text = presets::text(name).ok_or_else(|| Error::UnknownPreset {
+        what: "preset",
+        name: name.into(),
+        known: presets::names().join(", "),
+    })?;
+    text.parse().map_err(|e| Error::Parse { message: format!("preset `{name}`: {e}") })
+}
+
+/// Expand `extends = "preset"` (recursively) and `plant.preset = "..."` into plain tables.
+fn expand(mut t: Table, depth: usize) -> Result<Table, Error> {
+    if depth > 8 {
+        return Err(Error::Parse { message: "`extends` chain deeper than 8 (a cycle?)".into() });
+    }
+    let mut out = match t.remove("extends") {
+        None => Table::new(),
+        Some(Value::String(base)) => expand(preset_table(&base)?, depth + 1)?,
+        Some(other) => {
+            return Err(Error::invalid("extends", other, "the name of a preset (a string)"));
+        }
+    };
+    if let Some(Value::Table(plant)) = t.get_mut("plant")
+        && let Some(p) = plant.remove("preset")
+    {
+        let base = match p.as_str() {
+            Some("scorbot-paper") => PlantConfig::scorbot_paper(),
+            Some("scorbot-er4u") => PlantConfig::scorbot_er4u(),
+            _ => {
+                return Err(Error::UnknownPreset {
+                    what: "plant preset",
+                    name: p.to_string(),
+                    known: "scorbot-paper, scorbot-er4u".into(),
+                });
+            }
+        };
+        let mut base = Table::try_from(base).map_err(parse_error)?;
+        merge(&mut base, std::mem::take(plant));
+        *plant = base;
+    }
+    merge(&mut out, t);
+    Ok(out)
+}
+
+/// Recursive merge; `over` wins. A table whose `kind` changes is replaced whole.
+pub fn merge(base: &mut Table, over: Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(Value::Table(b)), Value::Table(o)) => {
+                let kind_changed = matches!((b.get("kind"), o.get("kind")), (Some(x), Some(y)) if x != y);
+                if kind_changed {
+                    *b = o;
+                } else {
+                    merge(b, o);
+                }
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Validation helpers: each error names the field, the value and the allowed range.
+pub(crate) mod check {
+    use crate::error::Error;
+
+    pub fn finite(field: &str, v: f64) -> Result<(), Error> {
+        if v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "a finite number")) }
+    }
+
+    pub fn positive(field: &str, v: f64) -> Result<(), Error> {
+        if v > 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "> 0 and finite")) }
+    }
+
+    pub fn non_negative(field: &str, v: f64) -> Result<(), Error> {
+        if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "≥ 0 and finite")) }
+    }
+
+    pub fn open_interval(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
+        if v > lo && v < hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in ({lo}, {hi})"))) }
+    }
+
+    pub fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
+        if v >= lo && v <= hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in [{lo}, {hi}]"))) }
+    }
+
+    pub fn all_finite(field: &str, v: &[f64]) -> Result<(), Error> {
+        match v.iter().position(|x| !x.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(Error::invalid(format!("{field}[{}]", i + 1), v[i], "a finite number")),
+        }
+    }
+}

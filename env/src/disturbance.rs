@@ -1,0 +1,134 @@
+//! Disturbance torques F_d(t) (they enter eq. (1) on the left: M q̈ + … + F_d = τ).
+//!
+//! A sum of user sinusoids (the paper's F_d = [0.2 sin 2t, 0.1 cos 3t] N·m is two of them) plus
+//! optional seeded band-limited noise, realised as a random-phase multisine: K tones at
+//! frequencies drawn uniformly in (0, f_max], equal amplitudes scaled so that the standard
+//! deviation is `std`. It is exactly band-limited and a smooth function of t, so adaptive
+//! integrators and the sampled loop see the same signal.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::check;
+use crate::error::Error;
+
+/// One term A sin(ω t + φ) on one joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sinusoid {
+    /// Joint 1 or 2.
+    pub joint: usize,
+    /// Amplitude A (N·m).
+    pub amplitude: f64,
+    /// ω (rad/s).
+    pub omega: f64,
+    /// φ (rad).
+    #[serde(default)]
+    pub phase: f64,
+}
+
+/// Band-limited noise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// Standard deviation per joint (N·m).
+    pub std: [f64; 2],
+    /// Highest frequency f_max (Hz).
+    pub bandwidth_hz: f64,
+    /// Number of tones K per joint.
+    #[serde(default = "default_tones")]
+    pub tones: usize,
+}
+
+fn default_tones() -> usize {
+    32
+}
+
+/// `[disturbance]` section. Empty (the default) means no disturbance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DisturbanceConfig {
+    /// Scale applied to every term (the tuner's "disturbance amplitude" perturbation).
+    pub scale: f64,
+    /// Sinusoidal terms.
+    pub sines: Vec<Sinusoid>,
+    /// Optional seeded band-limited noise (seeded from `sim.seed`).
+    pub noise: Option<NoiseConfig>,
+}
+
+impl Default for DisturbanceConfig {
+    fn default() -> Self {
+        Self { scale: 1.0, sines: Vec::new(), noise: None }
+    }
+}
+
+impl DisturbanceConfig {
+    /// The paper's disturbance F_d = [0.2 sin 2t, 0.1 cos 3t] N·m.
+    pub fn paper() -> Self {
+        Self {
+            scale: 1.0,
+            sines: vec![
+                Sinusoid { joint: 1, amplitude: 0.2, omega: 2.0, phase: 0.0 },
+                Sinusoid { joint: 2, amplitude: 0.1, omega: 3.0, phase: std::f64::consts::FRAC_PI_2 },
+            ],
+            noise: None,
+        }
+    }
+
+    pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
+        check::finite(&format!("{path}.scale"), self.scale)?;
+        for (k, s) in self.sines.iter().enumerate() {
+            if s.joint != 1 && s.joint != 2 {
+                return Err(Error::invalid(format!("{path}.sines[{k}].joint"), s.joint, "1 or 2"));
+            }
+            check::all_finite(&format!("{path}.sines[{k}]"), &[s.amplitude, s.omega, s.phase])?;
+        }
+        if let Some(n) = &self.noise {
+            check::non_negative(&format!("{path}.noise.std[1]"), n.std[0])?;
+            check::non_negative(&format!("{path}.noise.std[2]"), n.std[1])?;
+            check::positive(&format!("{path}.noise.bandwidth_hz"), n.bandwidth_hz)?;
+            if n.tones == 0 || n.tones > 4096 {
+                return Err(Error::invalid(format!("{path}.noise.tones"), n.tones, "1..=4096"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runtime disturbance: every term flattened into (joint index, A, ω, φ).
+#[derive(Clone, Debug, Default)]
+pub struct Disturbance {
+    terms: Vec<(usize, f64, f64, f64)>,
+}
+
+impl Disturbance {
+    pub fn new(cfg: &DisturbanceConfig, seed: u64) -> Self {
+        let mut terms: Vec<_> =
+            cfg.sines.iter().map(|s| (s.joint - 1, cfg.scale * s.amplitude, s.omega, s.phase)).collect();
+        if let Some(n) = &cfg.noise {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_0000);
+            // A sum of K tones of amplitude A with independent phases has variance K A²/2.
+            for (i, std) in n.std.iter().enumerate() {
+                let a = cfg.scale * std * (2.0 / n.tones as f64).sqrt();
+                for _ in 0..n.tones {
+                    let f: f64 = n.bandwidth_hz * (1.0 - rng.random::<f64>());
+                    let phi = std::f64::consts::TAU * rng.random::<f64>();
+                    terms.push((i, a, std::f64::consts::TAU * f, phi));
+                }
+            }
+        }
+        terms.retain(|t| t.1 != 0.0);
+        Self { terms }
+    }
+
+    /// F_d(t) (N·m).
+    #[inline]
+    pub fn eval(&self, t: f64) -> [f64; 2] {
+        let mut d = [0.0; 2];
+        for &(i, a, w, p) in &self.terms {
+            d[i] += a * (w * t + p).sin();
+        }
+        d
+    }
+}

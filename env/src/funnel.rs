@@ -1,0 +1,185 @@
+//! Prescribed-performance funnels, paper eqs. (8)-(11).
+//!
+//! Symmetric: F(t) = (ρ0 − ρ∞) e^{−a t} + ρ∞ and the requirement |e(t)| < F(t).
+//! Asymmetric: an upper bound F_p for e ≥ 0 and a lower bound F_n for e < 0, each of the same
+//! form; the active bound is F_a = F_p if e ≥ 0 else F_n.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::check;
+use crate::error::Error;
+
+/// One exponential bound F(t) = (ρ0 − ρ∞) e^{−a t} + ρ∞.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Envelope {
+    /// Initial width ρ0 (rad).
+    pub rho0: f64,
+    /// Final width ρ∞ (rad), 0 < ρ∞ ≤ ρ0.
+    pub rho_inf: f64,
+    /// Decay rate a (1/s).
+    pub decay: f64,
+}
+
+impl Envelope {
+    /// F(t).
+    #[inline]
+    pub fn value(&self, t: f64) -> f64 {
+        (self.rho0 - self.rho_inf) * (-self.decay * t).exp() + self.rho_inf
+    }
+
+    /// F(t) and Ḟ(t) = −a (ρ0 − ρ∞) e^{−a t}, sharing the exponential.
+    #[inline]
+    pub fn value_rate(&self, t: f64) -> (f64, f64) {
+        let x = (self.rho0 - self.rho_inf) * (-self.decay * t).exp();
+        (x + self.rho_inf, -self.decay * x)
+    }
+
+    /// True when this envelope lies inside `outer` for all t ≥ 0 (used by the tuner: a
+    /// controller's funnel must not ask for less than the specification).
+    ///
+    /// The difference d(t) = F_outer(t) − F_self(t) = A e^{−αt} − B e^{−βt} + (ρ∞,o − ρ∞,s) is
+    /// checked at t = 0, t → ∞ and at its only interior stationary point (where it exists).
+    pub fn inside(&self, outer: &Envelope) -> bool {
+        let d = |t: f64| outer.value(t) - self.value(t);
+        if d(0.0) < 0.0 || outer.rho_inf < self.rho_inf {
+            return false;
+        }
+        let (a, al) = (outer.rho0 - outer.rho_inf, outer.decay);
+        let (b, be) = (self.rho0 - self.rho_inf, self.decay);
+        // d'(t) = −a α e^{−αt} + b β e^{−βt} = 0  ⇔  t* = ln(aα / (bβ)) / (α − β).
+        if a > 0.0 && b > 0.0 && (al - be).abs() > 0.0 {
+            let t_star = ((a * al) / (b * be)).ln() / (al - be);
+            if t_star > 0.0 && d(t_star) < 0.0 {
+                return false;
+            }
+        }
+        true
+    }
+}
+
+/// The funnel of one joint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Funnel {
+    /// |e| < F(t).
+    Symmetric { envelope: Envelope },
+    /// −F_n(t) < e < F_p(t).
+    Asymmetric { upper: Envelope, lower: Envelope },
+}
+
+impl Funnel {
+    /// The active bound and its rate on the side the error is on (F_a, Ḟ_a of eq. (13)).
+    #[inline]
+    pub fn bound(&self, t: f64, e: f64) -> (f64, f64) {
+        match self {
+            Funnel::Symmetric { envelope } => envelope.value_rate(t),
+            Funnel::Asymmetric { upper, lower } => {
+                if e >= 0.0 {
+                    upper.value_rate(t)
+                } else {
+                    lower.value_rate(t)
+                }
+            }
+        }
+    }
+
+    /// Largest initial width of either side (the RBF range rule uses it, paper.md §4).
+    pub fn max_rho0(&self) -> f64 {
+        match self {
+            Funnel::Symmetric { envelope } => envelope.rho0,
+            Funnel::Asymmetric { upper, lower } => upper.rho0.max(lower.rho0),
+        }
+    }
+
+    /// Decay rate used by the RBF velocity range rule (the faster side for an asymmetric funnel).
+    pub fn max_decay(&self) -> f64 {
+        match self {
+            Funnel::Symmetric { envelope } => envelope.decay,
+            Funnel::Asymmetric { upper, lower } => upper.decay.max(lower.decay),
+        }
+    }
+
+    /// This funnel lies inside `outer` for all t ≥ 0, side by side.
+    pub fn inside(&self, outer: &Funnel) -> bool {
+        let sides = |f: &Funnel| match *f {
+            Funnel::Symmetric { envelope } => (envelope, envelope),
+            Funnel::Asymmetric { upper, lower } => (upper, lower),
+        };
+        let (su, sl) = sides(self);
+        let (ou, ol) = sides(outer);
+        su.inside(&ou) && sl.inside(&ol)
+    }
+}
+
+/// Both joints' envelopes of one side, as written in a config: `rho0 = [ρ0,1, ρ0,2]`, ...
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeConfig {
+    /// Initial widths ρ0 per joint (rad).
+    pub rho0: [f64; 2],
+    /// Final widths ρ∞ per joint (rad), 0 < ρ∞ ≤ ρ0.
+    pub rho_inf: [f64; 2],
+    /// Decay rates a per joint (1/s).
+    pub decay: [f64; 2],
+}
+
+impl EnvelopeConfig {
+    fn joint(&self, i: usize) -> Envelope {
+        Envelope { rho0: self.rho0[i], rho_inf: self.rho_inf[i], decay: self.decay[i] }
+    }
+
+    fn validate(&self, path: &str) -> Result<(), Error> {
+        for i in 0..2 {
+            let j = i + 1;
+            check::positive(&format!("{path}.rho_inf[{j}]"), self.rho_inf[i])?;
+            if !(self.rho0[i] >= self.rho_inf[i] && self.rho0[i].is_finite()) {
+                return Err(Error::invalid(
+                    format!("{path}.rho0[{j}]"),
+                    self.rho0[i],
+                    format!("finite and ≥ rho_inf[{j}] = {}", self.rho_inf[i]),
+                ));
+            }
+            check::positive(&format!("{path}.decay[{j}]"), self.decay[i])?;
+        }
+        Ok(())
+    }
+}
+
+/// A funnel for both joints, as written in a config (`[funnel]`, `[controller.funnel]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FunnelConfig {
+    /// |e_i| < F_i(t).
+    Symmetric {
+        rho0: [f64; 2],
+        rho_inf: [f64; 2],
+        decay: [f64; 2],
+    },
+    /// −F_n,i(t) < e_i < F_p,i(t).
+    Asymmetric { upper: EnvelopeConfig, lower: EnvelopeConfig },
+}
+
+impl FunnelConfig {
+    /// The per-joint funnels.
+    pub fn joints(&self) -> [Funnel; 2] {
+        match self {
+            FunnelConfig::Symmetric { rho0, rho_inf, decay } => [0, 1].map(|i| Funnel::Symmetric {
+                envelope: Envelope { rho0: rho0[i], rho_inf: rho_inf[i], decay: decay[i] },
+            }),
+            FunnelConfig::Asymmetric { upper, lower } => {
+                [0, 1].map(|i| Funnel::Asymmetric { upper: upper.joint(i), lower: lower.joint(i) })
+            }
+        }
+    }
+
+    pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
+        match self {
+            FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
+                EnvelopeConfig { rho0: *rho0, rho_inf: *rho_inf, decay: *decay }.validate(path)
+            }
+            FunnelConfig::Asymmetric { upper, lower } => {
+                upper.validate(&format!("{path}.upper"))?;
+                lower.validate(&format!("{path}.lower"))
+            }
+        }
+    }
+}

@@ -1,0 +1,47 @@
+//! # funnelbot-env
+//!
+//! A fast, exact closed-loop simulation of the 2-link Scorbot arm under the controllers of
+//! Han & Lee (2015): the prescribed-performance controller (PCC) with symmetric and asymmetric
+//! funnels, and the SMC and FSMC baselines, all decentralized with RBF networks and adaptive
+//! robust terms. Pure library: no file or terminal I/O.
+//!
+//! ```
+//! use funnelbot_env::{simulate, Config};
+//!
+//! let mut cfg = Config::preset("paper-sim-pcc-k5")?;
+//! cfg.sim.duration = 1.0;
+//! let run = simulate(&cfg)?;
+//! assert!(run.metrics.breach.is_none());
+//! # Ok::<(), funnelbot_env::Error>(())
+//! ```
+//!
+//! Map of the crate (equation numbers are the paper's):
+//! - [`plant`]: M, C, G, friction, payload, perturbation (1).
+//! - [`actuator`]: ideal or DC motor with voltage saturation (50).
+//! - [`sensor`]: exact or encoder.
+//! - [`funnel`]: F(t), Ḟ(t), symmetric and asymmetric (8)-(13).
+//! - [`rbf`]: Φ(X) (14)-(15).
+//! - [`controller`]: PCC (18)-(31), SMC (43)-(44), FSMC (45)-(48), adaptive laws (23)-(24).
+//! - [`reference`]: sines, the task-space circle (53), point-to-point moves.
+//! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
+//! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
+
+pub mod actuator;
+pub mod config;
+pub mod controller;
+pub mod disturbance;
+mod error;
+pub mod funnel;
+pub mod metrics;
+pub mod ode;
+pub mod plant;
+pub mod presets;
+pub mod rbf;
+pub mod reference;
+pub mod sensor;
+pub mod sim;
+
+pub use config::{Config, Layers, Mode};
+pub use error::Error;
+pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};
+pub use sim::{simulate, Rollout, SampledSim, Status};

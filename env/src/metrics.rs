@@ -1,0 +1,284 @@
+//! What a rollout reports: the trajectory at the logging rate and summary metrics. Torque
+//! metrics are on the torque actually applied at the joint (after the actuator's limits and
+//! back-EMF); all values are finite by construction.
+
+use serde::{Deserialize, Serialize};
+
+/// Which funnel a breach left.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FunnelKind {
+    /// The specification `[funnel]`, on the true error.
+    Spec,
+    /// The PCC's own funnel `controller.funnel`, on the measured error (PCC is undefined there).
+    Controller,
+}
+
+/// The first time the error reached its bound.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Breach {
+    /// Time (s).
+    pub t: f64,
+    /// Joint, 1 or 2.
+    pub joint: usize,
+    /// Error e (rad).
+    pub error: f64,
+    /// The bound on the side of the error (rad).
+    pub bound: f64,
+    pub funnel: FunnelKind,
+}
+
+/// The run blew up or the integrator could not continue.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Divergence {
+    /// Time (s).
+    pub t: f64,
+    /// Joint, 1 or 2 (0 when not joint-specific).
+    pub joint: usize,
+    /// What went wrong, e.g. "velocity 1.2e3 rad/s exceeds sim.max_velocity".
+    pub reason: String,
+}
+
+/// Summary of one rollout. Per-joint arrays are [joint 1, joint 2].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Simulated time reached (s); less than `sim.duration` when the run stopped early.
+    pub duration: f64,
+    /// The run reached `sim.duration`.
+    pub completed: bool,
+    /// First breach of a funnel, if any.
+    pub breach: Option<Breach>,
+    /// Divergence record, if the run blew up.
+    pub divergence: Option<Divergence>,
+    /// RMS of the applied torque (N·m).
+    pub rms_torque: [f64; 2],
+    /// Peak |applied torque| (N·m).
+    pub peak_torque: [f64; 2],
+    /// ∫ ‖τ‖² dt of the applied torque (N²·m²·s).
+    pub torque_sq_integral: f64,
+    /// RMS of the controller's commanded torque (N·m).
+    pub rms_commanded_torque: [f64; 2],
+    /// Fraction of time at the voltage or torque limit.
+    pub saturated_fraction: [f64; 2],
+    /// max |e| / F over the run (spec funnel).
+    pub max_error_ratio: [f64; 2],
+    /// min (F − |e|) / F over the run (spec funnel); ≤ 0 after a breach.
+    pub min_margin: [f64; 2],
+    /// RMS tracking error (rad).
+    pub tracking_rmse: [f64; 2],
+    /// max |e| over the final 20 % of `sim.duration` (rad); 0 if the run ended before.
+    pub final_max_error: [f64; 2],
+    /// Total variation Σ |τ_k − τ_{k−1}| of the applied torque (N·m), a chattering measure.
+    pub torque_variation: [f64; 2],
+    /// ∫ Σ V_i I_i dt drawn from the supply (J); 0 for the ideal actuator.
+    pub electrical_energy: f64,
+    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s).
+    pub violation: f64,
+    /// Controller ticks (sampled) or accepted integrator steps (continuous).
+    pub steps: u64,
+}
+
+/// Running sums behind [`Metrics`]; fixed size, no allocation.
+#[derive(Clone, Debug)]
+pub(crate) struct Accumulator {
+    duration: f64,
+    threshold: f64,
+    final_from: f64,
+    t: f64,
+    tau_sq: [f64; 2],
+    cmd_sq: [f64; 2],
+    peak: [f64; 2],
+    sat_time: [f64; 2],
+    tv: [f64; 2],
+    last_tau: Option<[f64; 2]>,
+    err_sq: [f64; 2],
+    err_time: f64,
+    torque_time: f64,
+    max_ratio: [f64; 2],
+    min_margin: [f64; 2],
+    final_max: [f64; 2],
+    energy: f64,
+    violation: f64,
+    pub breach: Option<Breach>,
+    pub divergence: Option<Divergence>,
+    pub steps: u64,
+}
+
+impl Accumulator {
+    pub fn new(duration: f64, violation_margin: f64) -> Self {
+        Self {
+            duration,
+            threshold: 1.0 - violation_margin,
+            final_from: 0.8 * duration,
+            t: 0.0,
+            tau_sq: [0.0; 2],
+            cmd_sq: [0.0; 2],
+            peak: [0.0; 2],
+            sat_time: [0.0; 2],
+            tv: [0.0; 2],
+            last_tau: None,
+            err_sq: [0.0; 2],
+            err_time: 0.0,
+            torque_time: 0.0,
+            max_ratio: [0.0; 2],
+            min_margin: [1.0; 2],
+            final_max: [0.0; 2],
+            energy: 0.0,
+            violation: 0.0,
+            breach: None,
+            divergence: None,
+            steps: 0,
+        }
+    }
+
+    /// Torque over an interval of length `dt` (weight of this sample).
+    #[inline]
+    pub fn torque(&mut self, dt: f64, tau: [f64; 2], cmd: [f64; 2], saturated: [bool; 2], power: f64) {
+        for i in 0..2 {
+            self.tau_sq[i] += dt * tau[i] * tau[i];
+            self.cmd_sq[i] += dt * cmd[i] * cmd[i];
+            self.peak[i] = self.peak[i].max(tau[i].abs());
+            if saturated[i] {
+                self.sat_time[i] += dt;
+            }
+            if let Some(last) = self.last_tau {
+                self.tv[i] += (tau[i] - last[i]).abs();
+            }
+        }
+        self.last_tau = Some(tau);
+        self.energy += dt * power;
+        self.torque_time += dt;
+    }
+
+    /// Tracking error at time t with its active spec bound, weighted by `dt`.
+    #[inline]
+    pub fn error(&mut self, dt: f64, t: f64, e: [f64; 2], bound: [f64; 2]) {
+        self.t = self.t.max(t);
+        for i in 0..2 {
+            let ratio = e[i].abs() / bound[i];
+            self.err_sq[i] += dt * e[i] * e[i];
+            self.max_ratio[i] = self.max_ratio[i].max(ratio);
+            self.min_margin[i] = self.min_margin[i].min(1.0 - ratio);
+            if t >= self.final_from {
+                self.final_max[i] = self.final_max[i].max(e[i].abs());
+            }
+            let v = (ratio - self.threshold).max(0.0);
+            self.violation += dt * v * v;
+        }
+        self.err_time += dt;
+    }
+
+    pub fn finish(self) -> Metrics {
+        let rms = |sum: [f64; 2], time: f64| sum.map(|s| if time > 0.0 { (s / time).sqrt() } else { 0.0 });
+        let frac = self.sat_time.map(|s| if self.torque_time > 0.0 { s / self.torque_time } else { 0.0 });
+        let completed = self.divergence.is_none() && self.t >= self.duration * (1.0 - 1e-12);
+        let finite = |x: f64| if x.is_finite() { x } else { f64::MAX };
+        Metrics {
+            duration: self.t,
+            completed,
+            breach: self.breach,
+            divergence: self.divergence,
+            rms_torque: rms(self.tau_sq, self.torque_time).map(finite),
+            peak_torque: self.peak.map(finite),
+            torque_sq_integral: finite(self.tau_sq[0] + self.tau_sq[1]),
+            rms_commanded_torque: rms(self.cmd_sq, self.torque_time).map(finite),
+            saturated_fraction: frac,
+            max_error_ratio: self.max_ratio.map(finite),
+            min_margin: self.min_margin.map(|m| if m.is_finite() { m } else { f64::MIN }),
+            tracking_rmse: rms(self.err_sq, self.err_time).map(finite),
+            final_max_error: self.final_max.map(finite),
+            torque_variation: self.tv.map(finite),
+            electrical_energy: finite(self.energy),
+            violation: finite(self.violation),
+            steps: self.steps,
+        }
+    }
+}
+
+/// A logged trajectory, one entry per logging instant; per-joint columns are `[joint1, joint2]`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trajectory {
+    /// Time (s).
+    pub t: Vec<f64>,
+    /// True joint angle q (rad).
+    pub q: [Vec<f64>; 2],
+    /// True joint velocity q̇ (rad/s).
+    pub dq: [Vec<f64>; 2],
+    /// Reference q_d (rad).
+    pub qd: [Vec<f64>; 2],
+    /// Reference velocity q̇_d (rad/s).
+    pub dqd: [Vec<f64>; 2],
+    /// Tracking error e = q − q_d (rad).
+    pub e: [Vec<f64>; 2],
+    /// Spec bound on the side the error is on (rad).
+    pub bound: [Vec<f64>; 2],
+    /// Upper spec bound F_p (rad); equals `bound` for a symmetric funnel.
+    pub bound_upper: [Vec<f64>; 2],
+    /// Lower spec bound F_n (rad), as a positive width.
+    pub bound_lower: [Vec<f64>; 2],
+    /// Applied joint torque (N·m).
+    pub tau: [Vec<f64>; 2],
+    /// Commanded torque (N·m).
+    pub tau_cmd: [Vec<f64>; 2],
+    /// Motor voltage (V); empty without a DC motor.
+    pub voltage: [Vec<f64>; 2],
+    /// Driving signal r (PCC/SMC) or s (FSMC).
+    pub r: [Vec<f64>; 2],
+    /// ‖Ŵ‖ per joint.
+    pub w_norm: [Vec<f64>; 2],
+    /// σ̂ per joint.
+    pub sigma_hat: [Vec<f64>; 2],
+}
+
+/// One logged instant.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Row {
+    pub t: f64,
+    pub q: [f64; 2],
+    pub dq: [f64; 2],
+    pub qd: [f64; 2],
+    pub dqd: [f64; 2],
+    pub bound: [f64; 2],
+    pub upper: [f64; 2],
+    pub lower: [f64; 2],
+    pub tau: [f64; 2],
+    pub tau_cmd: [f64; 2],
+    pub voltage: Option<[f64; 2]>,
+    pub r: [f64; 2],
+    pub w_norm: [f64; 2],
+    pub sigma_hat: [f64; 2],
+}
+
+impl Trajectory {
+    pub(crate) fn push(&mut self, row: &Row) {
+        self.t.push(row.t);
+        for i in 0..2 {
+            self.q[i].push(row.q[i]);
+            self.dq[i].push(row.dq[i]);
+            self.qd[i].push(row.qd[i]);
+            self.dqd[i].push(row.dqd[i]);
+            self.e[i].push(row.q[i] - row.qd[i]);
+            self.bound[i].push(row.bound[i]);
+            self.bound_upper[i].push(row.upper[i]);
+            self.bound_lower[i].push(row.lower[i]);
+            self.tau[i].push(row.tau[i]);
+            self.tau_cmd[i].push(row.tau_cmd[i]);
+            if let Some(v) = row.voltage {
+                self.voltage[i].push(v[i]);
+            }
+            self.r[i].push(row.r[i]);
+            self.w_norm[i].push(row.w_norm[i]);
+            self.sigma_hat[i].push(row.sigma_hat[i]);
+        }
+    }
+
+    /// Number of logged instants.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True when nothing was logged.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+}

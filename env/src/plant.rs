@@ -1,0 +1,261 @@
+//! The 2-link Scorbot arm in the vertical plane, paper eq. (1):
+//!
+//! ```text
+//! M(q) q̈ + C(q, q̇) q̇ + G(q) + F_f(q̇) + F_d(t) = τ
+//! ```
+//!
+//! Angles are measured from the vertical (forward kinematics (53): x = L1 sin q1 + L2 sin(q1+q2),
+//! y = L1 cos q1 + L2 cos(q1+q2), gravity along −y). With the lumped constants
+//! a1 = m1 lc1² + I1 + m2 (L1² + lc2²) + I2, a2 = m2 L1 lc2, a3 = m2 lc2² + I2,
+//! g1 = (m1 lc1 + m2 L1) g, g2 = m2 lc2 g (see `shared/paper.md` §1):
+//!
+//! ```text
+//! M = [[a1 + 2 a2 cos q2, a3 + a2 cos q2], [a3 + a2 cos q2, a3]]  (+ N_i² J_m on the diagonal)
+//! C = a2 sin q2 · [[−q̇2, −(q̇1+q̇2)], [q̇1, 0]]
+//! G = −[g1 sin q1 + g2 sin(q1+q2), g2 sin(q1+q2)]
+//! F_f,i = F_v,i q̇_i + F_c,i tanh(q̇_i / ε)
+//! ```
+
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::config::check;
+use crate::error::Error;
+
+/// Physical parameters of the arm (SI units). Defaults are the `scorbot-paper` preset of
+/// `shared/scorbot.md`; every value can be overridden.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// Link lengths L1, L2 (m).
+    pub length: [f64; 2],
+    /// Link masses m1, m2 (kg).
+    pub mass: [f64; 2],
+    /// Distance from each joint to its link's centre of mass lc1, lc2 (m).
+    pub com: [f64; 2],
+    /// Link inertias about their centres of mass I1, I2 (kg·m²).
+    pub inertia: [f64; 2],
+    /// Gravitational acceleration (m/s²).
+    pub gravity: f64,
+    /// Viscous friction F_v per joint (N·m·s/rad).
+    pub viscous_friction: [f64; 2],
+    /// Coulomb friction F_c per joint (N·m), smoothed by tanh(q̇/ε).
+    pub coulomb_friction: [f64; 2],
+    /// Smoothing velocity ε of the Coulomb term (rad/s).
+    pub coulomb_smoothing: f64,
+    /// Tip payload (kg), a point mass at distance L2 on link 2. Unknown to the controller.
+    pub payload: f64,
+    /// Gear ratio N per joint (used by the DC motor and the reflected rotor inertia).
+    pub gear_ratio: [f64; 2],
+    /// Rotor inertia J_m of each motor (kg·m²).
+    pub rotor_inertia: f64,
+    /// Add the reflected rotor inertia N² J_m to the diagonal of M.
+    pub reflect_rotor_inertia: bool,
+    /// Multiplicative perturbation of the true plant (unknown to the controller).
+    pub perturbation: Perturbation,
+}
+
+/// Multiplicative factors applied to the true plant; the controller's nominal model ignores them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Perturbation {
+    /// Factors on m1, m2.
+    pub mass: [f64; 2],
+    /// Factors on I1, I2.
+    pub inertia: [f64; 2],
+    /// Factors on both friction terms of joints 1, 2.
+    pub friction: [f64; 2],
+}
+
+impl Default for Perturbation {
+    fn default() -> Self {
+        Self { mass: [1.0; 2], inertia: [1.0; 2], friction: [1.0; 2] }
+    }
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self::scorbot_paper()
+    }
+}
+
+impl PlantConfig {
+    /// `scorbot-paper`: the paper's gear ratio N = 65.5, rotor inertia not reflected.
+    pub fn scorbot_paper() -> Self {
+        Self {
+            length: [0.221, 0.221],
+            mass: [2.25, 2.27],
+            com: [0.111, 0.152],
+            inertia: [0.0172, 0.0276],
+            gravity: 9.81,
+            viscous_friction: [0.1, 0.1],
+            coulomb_friction: [0.5, 0.5],
+            coulomb_smoothing: 0.01,
+            payload: 0.0,
+            gear_ratio: [65.5, 65.5],
+            rotor_inertia: 3.0e-6,
+            reflect_rotor_inertia: false,
+            perturbation: Perturbation::default(),
+        }
+    }
+
+    /// `scorbot-er4u`: the real shoulder/elbow gearing N ≈ 510 with the reflected rotor inertia.
+    pub fn scorbot_er4u() -> Self {
+        Self { gear_ratio: [510.0, 510.0], reflect_rotor_inertia: true, ..Self::scorbot_paper() }
+    }
+
+    pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
+        for i in 0..2 {
+            let j = i + 1;
+            check::positive(&format!("{path}.length[{j}]"), self.length[i])?;
+            check::positive(&format!("{path}.mass[{j}]"), self.mass[i])?;
+            check::in_range(&format!("{path}.com[{j}]"), self.com[i], 0.0, self.length[i])?;
+            check::non_negative(&format!("{path}.inertia[{j}]"), self.inertia[i])?;
+            check::non_negative(&format!("{path}.viscous_friction[{j}]"), self.viscous_friction[i])?;
+            check::non_negative(&format!("{path}.coulomb_friction[{j}]"), self.coulomb_friction[i])?;
+            check::positive(&format!("{path}.gear_ratio[{j}]"), self.gear_ratio[i])?;
+            check::positive(&format!("{path}.perturbation.mass[{j}]"), self.perturbation.mass[i])?;
+            check::positive(&format!("{path}.perturbation.inertia[{j}]"), self.perturbation.inertia[i])?;
+            check::non_negative(&format!("{path}.perturbation.friction[{j}]"), self.perturbation.friction[i])?;
+        }
+        check::non_negative(&format!("{path}.gravity"), self.gravity)?;
+        check::positive(&format!("{path}.coulomb_smoothing"), self.coulomb_smoothing)?;
+        check::non_negative(&format!("{path}.payload"), self.payload)?;
+        check::non_negative(&format!("{path}.rotor_inertia"), self.rotor_inertia)?;
+        Ok(())
+    }
+}
+
+/// The arm's dynamics with its parameters folded into the lumped constants.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plant {
+    a1: f64,
+    a2: f64,
+    a3: f64,
+    g1: f64,
+    g2: f64,
+    /// Reflected rotor inertia added to M11, M22.
+    rotor: [f64; 2],
+    fv: [f64; 2],
+    fc: [f64; 2],
+    inv_eps: f64,
+    length: [f64; 2],
+}
+
+impl Plant {
+    /// The true plant: perturbation factors and payload applied.
+    pub fn actual(cfg: &PlantConfig) -> Self {
+        Self::build(cfg, true)
+    }
+
+    /// The controller's nominal model: no perturbation, no payload (both are unknown to it).
+    pub fn nominal(cfg: &PlantConfig) -> Self {
+        Self::build(cfg, false)
+    }
+
+    fn build(cfg: &PlantConfig, perturbed: bool) -> Self {
+        let (pm, pi, pf, mp) = if perturbed {
+            let p = &cfg.perturbation;
+            (p.mass, p.inertia, p.friction, cfg.payload)
+        } else {
+            ([1.0; 2], [1.0; 2], [1.0; 2], 0.0)
+        };
+        let [l1, l2] = cfg.length;
+        let [lc1, lc2] = cfg.com;
+        let (m1, m2) = (cfg.mass[0] * pm[0], cfg.mass[1] * pm[1]);
+        let (i1, i2) = (cfg.inertia[0] * pi[0], cfg.inertia[1] * pi[1]);
+        let g = cfg.gravity;
+        let rotor = if cfg.reflect_rotor_inertia {
+            cfg.gear_ratio.map(|n| n * n * cfg.rotor_inertia)
+        } else {
+            [0.0; 2]
+        };
+        Self {
+            a1: m1 * lc1 * lc1 + i1 + m2 * (l1 * l1 + lc2 * lc2) + i2 + mp * (l1 * l1 + l2 * l2),
+            a2: m2 * l1 * lc2 + mp * l1 * l2,
+            a3: m2 * lc2 * lc2 + i2 + mp * l2 * l2,
+            g1: (m1 * lc1 + m2 * l1 + mp * l1) * g,
+            g2: (m2 * lc2 + mp * l2) * g,
+            rotor,
+            fv: [cfg.viscous_friction[0] * pf[0], cfg.viscous_friction[1] * pf[1]],
+            fc: [cfg.coulomb_friction[0] * pf[0], cfg.coulomb_friction[1] * pf[1]],
+            inv_eps: 1.0 / cfg.coulomb_smoothing,
+            length: cfg.length,
+        }
+    }
+
+    /// Lumped constants (a1, a2, a3, g1, g2), for documentation and tests.
+    pub fn lumped(&self) -> [f64; 5] {
+        [self.a1, self.a2, self.a3, self.g1, self.g2]
+    }
+
+    /// Link lengths (m).
+    pub fn length(&self) -> [f64; 2] {
+        self.length
+    }
+
+    /// Inertia matrix M(q).
+    pub fn mass_matrix(&self, q: Vector2<f64>) -> Matrix2<f64> {
+        let c2 = q[1].cos();
+        let off = self.a3 + self.a2 * c2;
+        Matrix2::new(self.a1 + 2.0 * self.a2 * c2 + self.rotor[0], off, off, self.a3 + self.rotor[1])
+    }
+
+    /// Coriolis/centrifugal matrix C(q, q̇) (the factorisation with Ṁ − 2C skew-symmetric).
+    pub fn coriolis(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
+        let h = self.a2 * q[1].sin();
+        Matrix2::new(-h * dq[1], -h * (dq[0] + dq[1]), h * dq[0], 0.0)
+    }
+
+    /// Gravity torque G(q) = ∂V/∂q with V = g1 cos q1 + g2 cos(q1+q2).
+    pub fn gravity(&self, q: Vector2<f64>) -> Vector2<f64> {
+        let s12 = (q[0] + q[1]).sin();
+        Vector2::new(-(self.g1 * q[0].sin() + self.g2 * s12), -self.g2 * s12)
+    }
+
+    /// Friction torque F_f(q̇): viscous plus tanh-smoothed Coulomb.
+    pub fn friction(&self, dq: Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(
+            self.fv[0] * dq[0] + self.fc[0] * (dq[0] * self.inv_eps).tanh(),
+            self.fv[1] * dq[1] + self.fc[1] * (dq[1] * self.inv_eps).tanh(),
+        )
+    }
+
+    /// Everything but the inertial term: C q̇ + G + F_f.
+    pub fn bias(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Vector2<f64> {
+        self.coriolis(q, dq) * dq + self.gravity(q) + self.friction(dq)
+    }
+
+    /// Forward dynamics q̈ = M⁻¹ (τ − C q̇ − G − F_f − F_d), with `load` = τ − F_d.
+    #[inline]
+    pub fn acceleration(&self, q: Vector2<f64>, dq: Vector2<f64>, load: Vector2<f64>) -> Vector2<f64> {
+        let (s2, c2) = q[1].sin_cos();
+        let (s1, s12) = (q[0].sin(), (q[0] + q[1]).sin());
+        let h = self.a2 * s2;
+        let m11 = self.a1 + 2.0 * self.a2 * c2 + self.rotor[0];
+        let m12 = self.a3 + self.a2 * c2;
+        let m22 = self.a3 + self.rotor[1];
+        let f = self.friction(dq);
+        let b1 = -h * dq[1] * (2.0 * dq[0] + dq[1]) - (self.g1 * s1 + self.g2 * s12) + f[0];
+        let b2 = h * dq[0] * dq[0] - self.g2 * s12 + f[1];
+        let (r1, r2) = (load[0] - b1, load[1] - b2);
+        let det = m11 * m22 - m12 * m12;
+        Vector2::new((m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
+    }
+
+    /// Inverse dynamics τ = M q̈ + C q̇ + G + F_f (no disturbance).
+    pub fn inverse_dynamics(&self, q: Vector2<f64>, dq: Vector2<f64>, ddq: Vector2<f64>) -> Vector2<f64> {
+        self.mass_matrix(q) * ddq + self.bias(q, dq)
+    }
+
+    /// Kinetic plus potential energy (J); conserved without friction, torque and disturbance.
+    pub fn energy(&self, q: Vector2<f64>, dq: Vector2<f64>) -> f64 {
+        0.5 * dq.dot(&(self.mass_matrix(q) * dq)) + self.g1 * q[0].cos() + self.g2 * (q[0] + q[1]).cos()
+    }
+
+    /// Time derivative of M along a motion, for the skew-symmetry check.
+    pub fn mass_matrix_rate(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
+        let d = -self.a2 * q[1].sin() * dq[1];
+        Matrix2::new(2.0 * d, d, d, 0.0)
+    }
+}

@@ -1,0 +1,221 @@
+//! Joint references q_d(t) with analytic q̇_d, q̈_d.
+//!
+//! - `sine`: q_d,i = offset_i + A_i sin(ω_i t + φ_i).
+//! - `circle` (paper §4.3): the tip follows Y_d = (x_c + R cos(ωt + φ), y_c + R sin(ωt + φ));
+//!   joints from the closed-form inverse kinematics of (53), velocities q̇_d = J⁻¹ Ẏ_d and
+//!   accelerations q̈_d = J⁻¹ (Ÿ_d − J̇ q̇_d).
+//! - `point_to_point`: a quintic minimum-jerk move s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ between two poses.
+
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::config::check;
+use crate::error::Error;
+
+/// Reference of one joint at one instant.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JointRef {
+    /// q_d (rad).
+    pub q: f64,
+    /// q̇_d (rad/s).
+    pub dq: f64,
+    /// q̈_d (rad/s²).
+    pub ddq: f64,
+}
+
+/// Which of the two inverse-kinematics solutions to follow: the sign of q2.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Elbow {
+    /// q2 > 0.
+    Positive,
+    /// q2 < 0.
+    Negative,
+}
+
+fn zero2() -> [f64; 2] {
+    [0.0; 2]
+}
+
+/// `[reference]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceConfig {
+    Sine {
+        /// A_i (rad).
+        amplitude: [f64; 2],
+        /// ω_i (rad/s).
+        omega: [f64; 2],
+        /// φ_i (rad).
+        #[serde(default = "zero2")]
+        phase: [f64; 2],
+        /// Constant offset (rad).
+        #[serde(default = "zero2")]
+        offset: [f64; 2],
+    },
+    Circle {
+        /// Centre (x_c, y_c) of the tip circle (m).
+        centre: [f64; 2],
+        /// Radius R (m).
+        radius: f64,
+        /// Angular rate ω (rad/s).
+        omega: f64,
+        /// Phase φ (rad).
+        #[serde(default)]
+        phase: f64,
+        /// Inverse-kinematics branch.
+        elbow: Elbow,
+    },
+    PointToPoint {
+        /// Start pose (rad).
+        start: [f64; 2],
+        /// End pose (rad).
+        end: [f64; 2],
+        /// Time the move starts (s).
+        #[serde(default)]
+        t_start: f64,
+        /// Duration of the move (s).
+        move_time: f64,
+    },
+}
+
+/// An evaluable reference.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    cfg: ReferenceConfig,
+    length: [f64; 2],
+}
+
+impl Reference {
+    /// `length` are the link lengths, used by the task-space circle.
+    pub fn new(cfg: &ReferenceConfig, length: [f64; 2]) -> Self {
+        Self { cfg: cfg.clone(), length }
+    }
+
+    /// q_d, q̇_d, q̈_d of both joints at time t.
+    #[inline]
+    pub fn eval(&self, t: f64) -> [JointRef; 2] {
+        match &self.cfg {
+            ReferenceConfig::Sine { amplitude, omega, phase, offset } => [0, 1].map(|i| {
+                let (s, c) = (omega[i] * t + phase[i]).sin_cos();
+                let (a, w) = (amplitude[i], omega[i]);
+                JointRef { q: offset[i] + a * s, dq: a * w * c, ddq: -a * w * w * s }
+            }),
+            ReferenceConfig::Circle { centre, radius, omega, phase, elbow } => {
+                let (s, c) = (omega * t + phase).sin_cos();
+                let p = Vector2::new(centre[0] + radius * c, centre[1] + radius * s);
+                let v = Vector2::new(-radius * omega * s, radius * omega * c);
+                let a = Vector2::new(-radius * omega * omega * c, -radius * omega * omega * s);
+                // The IK is valid for every point inside the annulus; config validation checks
+                // the whole circle lies in it, so this cannot fail here.
+                let q = inverse_kinematics(self.length, p, *elbow).unwrap_or_else(Vector2::zeros);
+                let jinv = jacobian(self.length, q).try_inverse().unwrap_or_else(Matrix2::zeros);
+                let dq = jinv * v;
+                let ddq = jinv * (a - jacobian_rate(self.length, q, dq) * dq);
+                [0, 1].map(|i| JointRef { q: q[i], dq: dq[i], ddq: ddq[i] })
+            }
+            ReferenceConfig::PointToPoint { start, end, t_start, move_time } => {
+                let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
+                let inside = t > *t_start && t < t_start + move_time;
+                let (s, ds, dds) = if inside {
+                    let (t2, t3) = (tau * tau, tau * tau * tau);
+                    (
+                        10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
+                        (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
+                        (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
+                    )
+                } else {
+                    (tau, 0.0, 0.0)
+                };
+                [0, 1].map(|i| {
+                    let d = end[i] - start[i];
+                    JointRef { q: start[i] + d * s, dq: d * ds, ddq: d * dds }
+                })
+            }
+        }
+    }
+
+    pub(crate) fn validate(cfg: &ReferenceConfig, length: [f64; 2], path: &str) -> Result<(), Error> {
+        match cfg {
+            ReferenceConfig::Sine { amplitude, omega, phase, offset } => {
+                check::all_finite(&format!("{path}.amplitude"), amplitude)?;
+                check::all_finite(&format!("{path}.omega"), omega)?;
+                check::all_finite(&format!("{path}.phase"), phase)?;
+                check::all_finite(&format!("{path}.offset"), offset)?;
+            }
+            ReferenceConfig::Circle { centre, radius, omega, phase, .. } => {
+                check::all_finite(&format!("{path}.centre"), centre)?;
+                check::positive(&format!("{path}.radius"), *radius)?;
+                check::all_finite(&format!("{path}.omega"), &[*omega, *phase])?;
+                let d = (centre[0] * centre[0] + centre[1] * centre[1]).sqrt();
+                let (lo, hi) = ((length[0] - length[1]).abs(), length[0] + length[1]);
+                // Keep a margin from the workspace boundary, where J is singular.
+                let (lo, hi) = (lo + 1e-3 * hi, hi * (1.0 - 1e-3));
+                if d - radius <= lo || d + radius >= hi {
+                    return Err(Error::invalid(
+                        format!("{path}.radius"),
+                        radius,
+                        format!(
+                            "the circle must stay inside the reachable annulus {lo:.4} < |Y| < {hi:.4} m \
+                             (its distance from the shoulder spans {:.4}..{:.4} m)",
+                            d - radius,
+                            d + radius
+                        ),
+                    ));
+                }
+            }
+            ReferenceConfig::PointToPoint { start, end, t_start, move_time } => {
+                check::all_finite(&format!("{path}.start"), start)?;
+                check::all_finite(&format!("{path}.end"), end)?;
+                check::non_negative(&format!("{path}.t_start"), *t_start)?;
+                check::positive(&format!("{path}.move_time"), *move_time)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Tip position of the forward kinematics (53).
+pub fn forward_kinematics(length: [f64; 2], q: Vector2<f64>) -> Vector2<f64> {
+    let [l1, l2] = length;
+    Vector2::new(l1 * q[0].sin() + l2 * (q[0] + q[1]).sin(), l1 * q[0].cos() + l2 * (q[0] + q[1]).cos())
+}
+
+/// Closed-form inverse kinematics of (53); `None` outside the reachable annulus.
+pub fn inverse_kinematics(length: [f64; 2], p: Vector2<f64>, elbow: Elbow) -> Option<Vector2<f64>> {
+    let [l1, l2] = length;
+    let c2 = (p.norm_squared() - l1 * l1 - l2 * l2) / (2.0 * l1 * l2);
+    if !(-1.0..=1.0).contains(&c2) {
+        return None;
+    }
+    let mut q2 = c2.acos();
+    if elbow == Elbow::Negative {
+        q2 = -q2;
+    }
+    // Angles from the vertical: the roles of x and y are swapped with respect to the usual
+    // planar-arm formula.
+    let q1 = p[0].atan2(p[1]) - (l2 * q2.sin()).atan2(l1 + l2 * q2.cos());
+    Some(Vector2::new(q1, q2))
+}
+
+/// Jacobian J(q) = ∂Y/∂q of the forward kinematics.
+pub fn jacobian(length: [f64; 2], q: Vector2<f64>) -> Matrix2<f64> {
+    let [l1, l2] = length;
+    let (s1, c1) = q[0].sin_cos();
+    let (s12, c12) = (q[0] + q[1]).sin_cos();
+    Matrix2::new(l1 * c1 + l2 * c12, l2 * c12, -l1 * s1 - l2 * s12, -l2 * s12)
+}
+
+/// J̇(q, q̇), the time derivative of the Jacobian along a motion.
+pub fn jacobian_rate(length: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
+    let [l1, l2] = length;
+    let (s1, c1) = q[0].sin_cos();
+    let (s12, c12) = (q[0] + q[1]).sin_cos();
+    let w12 = dq[0] + dq[1];
+    Matrix2::new(
+        -l1 * s1 * dq[0] - l2 * s12 * w12,
+        -l2 * s12 * w12,
+        -l1 * c1 * dq[0] - l2 * c12 * w12,
+        -l2 * c12 * w12,
+    )
+}

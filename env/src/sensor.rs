@@ -1,0 +1,99 @@
+//! Sensors: what the controllers see. Exact, or an incremental encoder with quantisation
+//! q_m = round((q + n)/Δ)·Δ (n optional seeded Gaussian noise) and velocity from a first-order
+//! low-pass-filtered backward difference, v_k = v_{k−1} + α ((q_m,k − q_m,k−1)/T_s − v_{k−1}),
+//! α = 1 − exp(−2π f_c T_s).
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::config::check;
+use crate::error::Error;
+
+/// `[sensor]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SensorConfig {
+    Exact,
+    Encoder {
+        /// Quantisation step Δ (rad/count); Scorbot: (π/2)/10216.
+        resolution: f64,
+        /// Cut-off f_c of the velocity filter (Hz).
+        velocity_cutoff_hz: f64,
+        /// Standard deviation of Gaussian position noise before quantisation (rad); 0 for none.
+        #[serde(default)]
+        noise_std: f64,
+    },
+}
+
+impl SensorConfig {
+    pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
+        if let SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } = self {
+            check::positive(&format!("{path}.resolution"), *resolution)?;
+            check::positive(&format!("{path}.velocity_cutoff_hz"), *velocity_cutoff_hz)?;
+            check::non_negative(&format!("{path}.noise_std"), *noise_std)?;
+        }
+        Ok(())
+    }
+}
+
+/// Measured position and velocity of both joints.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Measurement {
+    pub q: [f64; 2],
+    pub dq: [f64; 2],
+}
+
+/// Runtime sensor with its filter state.
+#[derive(Clone, Debug)]
+pub enum Sensor {
+    Exact,
+    Encoder { res: f64, alpha: f64, dt: f64, noise: Option<Normal<f64>>, rng: ChaCha8Rng, last: Option<Measurement> },
+}
+
+impl Sensor {
+    /// `sample_period` is the controller period T_s; `seed` seeds the noise.
+    pub fn new(cfg: &SensorConfig, sample_period: f64, seed: u64) -> Self {
+        match *cfg {
+            SensorConfig::Exact => Sensor::Exact,
+            SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } => Sensor::Encoder {
+                res: resolution,
+                alpha: 1.0 - (-2.0 * std::f64::consts::PI * velocity_cutoff_hz * sample_period).exp(),
+                dt: sample_period,
+                noise: (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("validated std")),
+                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0e00),
+                last: None,
+            },
+        }
+    }
+
+    /// Sample the sensor at one controller tick.
+    #[inline]
+    pub fn measure(&mut self, q: [f64; 2], dq: [f64; 2]) -> Measurement {
+        match self {
+            Sensor::Exact => Measurement { q, dq },
+            Sensor::Encoder { res, alpha, dt, noise, rng, last } => {
+                let mut qm = [0.0; 2];
+                for i in 0..2 {
+                    let n = noise.as_ref().map_or(0.0, |d| d.sample(rng));
+                    qm[i] = ((q[i] + n) / *res).round() * *res;
+                }
+                let m = match last {
+                    // The first sample starts the filter at the true (initial) velocity.
+                    None => Measurement { q: qm, dq },
+                    Some(prev) => {
+                        let mut v = [0.0; 2];
+                        for i in 0..2 {
+                            let raw = (qm[i] - prev.q[i]) / *dt;
+                            v[i] = prev.dq[i] + *alpha * (raw - prev.dq[i]);
+                        }
+                        Measurement { q: qm, dq: v }
+                    }
+                };
+                *last = Some(m);
+                m
+            }
+        }
+    }
+}

@@ -1,0 +1,640 @@
+//! Closed-loop rollouts in two time semantics.
+//!
+//! **Sampled** (what a real loop does): at t_k = k T_s the sensor is read, each joint's
+//! controller computes u_i from its own signals, the adaptive laws advance by one Euler step,
+//! the actuator holds its input (torque, or voltage for the DC motor) and the plant is
+//! integrated over [t_k, t_k + T_s] by `substeps` RK4 steps. The spec funnel is checked on the
+//! true error at every tick.
+//!
+//! **Continuous** (the paper's analysis): the controller lives inside the ODE right-hand side,
+//! the adaptive weights are part of the state, and Dormand–Prince 5(4) integrates the whole loop
+//! with error control. A spec breach is located between steps on the dense output; PCC refusing
+//! a state (|e| ≥ F) shrinks the step until the crossing is bracketed to `sim.min_step`.
+
+use nalgebra::Vector2;
+
+use crate::actuator::{Actuator, Drive};
+use crate::config::{Config, Mode};
+use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
+use crate::disturbance::Disturbance;
+use crate::error::Error;
+use crate::funnel::Funnel;
+use crate::metrics::{Accumulator, Breach, Divergence, FunnelKind, Metrics, Row, Trajectory};
+use crate::ode::{Dopri5, StepFailure};
+use crate::plant::Plant;
+use crate::reference::{JointRef, Reference};
+use crate::sensor::Sensor;
+
+/// The result of one rollout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rollout {
+    pub metrics: Metrics,
+    /// `None` when `sim.log_period = 0`.
+    pub trajectory: Option<Trajectory>,
+}
+
+/// Run one rollout of `cfg` (resolved and validated first; the input is not modified).
+pub fn simulate(cfg: &Config) -> Result<Rollout, Error> {
+    match cfg.sim.mode {
+        Mode::Sampled => Ok(SampledSim::new(cfg)?.run()),
+        Mode::Continuous => run_continuous(cfg),
+    }
+}
+
+/// A zero-order-hold torque table (open-loop replay).
+#[derive(Clone, Debug)]
+struct TorqueTable {
+    rows: Vec<[f64; 3]>,
+    cursor: usize,
+}
+
+impl TorqueTable {
+    /// τ(t) = τ_k for t_k ≤ t < t_{k+1}; zero before the first row, the last row after the end.
+    fn at(&mut self, t: f64) -> [f64; 2] {
+        if t < self.rows[0][0] {
+            return [0.0; 2];
+        }
+        if self.rows[self.cursor][0] > t {
+            self.cursor = 0;
+        }
+        while self.cursor + 1 < self.rows.len() && self.rows[self.cursor + 1][0] <= t {
+            self.cursor += 1;
+        }
+        let r = self.rows[self.cursor];
+        [r[1], r[2]]
+    }
+}
+
+enum Control {
+    Feedback(Box<[JointController; 2]>),
+    OpenLoop(TorqueTable),
+}
+
+/// The runtime pieces shared by both semantics.
+struct Parts {
+    plant: Plant,
+    actuator: Actuator,
+    disturbance: Disturbance,
+    reference: Reference,
+    spec: [Funnel; 2],
+    control: Control,
+    /// PCC stops at every breach; its own funnel equals the spec funnel.
+    pcc: Option<bool>,
+    stop_on_breach: bool,
+    max_velocity: f64,
+}
+
+fn resolved(cfg: &Config) -> Result<Config, Error> {
+    let mut cfg = cfg.clone();
+    cfg.resolve()?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+impl Parts {
+    fn new(cfg: &Config) -> Result<Self, Error> {
+        let plant = Plant::actual(&cfg.plant);
+        let control = match &cfg.controller {
+            ControllerConfig::OpenLoop { samples, .. } => Control::OpenLoop(TorqueTable { rows: samples.clone(), cursor: 0 }),
+            other => {
+                let common = other.common().expect("feedback controller");
+                let mn = common.nominal_inertia.expect("resolved");
+                let layouts = common.rbf.joints.as_ref().expect("resolved");
+                let adaptation = Adaptation::from(common.adaptation);
+                let laws: [Law; 2] = match other {
+                    ControllerConfig::Pcc { c, k, sdot, funnel, .. } => {
+                        let f = funnel.as_ref().expect("resolved").joints();
+                        [0, 1].map(|i| Law::Pcc { c: c[i], k: k[i], sdot: *sdot, funnel: f[i] })
+                    }
+                    ControllerConfig::Smc { c, k, switching_gain, boundary_layer, .. } => [0, 1].map(|i| Law::Smc {
+                        c: c[i],
+                        k: k[i],
+                        switching_gain: switching_gain[i],
+                        boundary_layer: boundary_layer[i],
+                    }),
+                    ControllerConfig::Fsmc { beta, gamma, zeta, k1, k2, .. } => [0, 1].map(|i| Law::Fsmc {
+                        beta: beta[i],
+                        gamma: gamma[i],
+                        zeta: zeta[i],
+                        k1: k1[i],
+                        k2: k2[i],
+                    }),
+                    ControllerConfig::OpenLoop { .. } => unreachable!("handled above"),
+                };
+                let [l1, l2] = laws;
+                Control::Feedback(Box::new([
+                    JointController::new(l1, mn[0], adaptation, &layouts[0]),
+                    JointController::new(l2, mn[1], adaptation, &layouts[1]),
+                ]))
+            }
+        };
+        let pcc = match &cfg.controller {
+            ControllerConfig::Pcc { funnel, .. } => Some(funnel.as_ref() == Some(&cfg.funnel)),
+            _ => None,
+        };
+        Ok(Self {
+            plant,
+            actuator: Actuator::new(&cfg.actuator, cfg.plant.gear_ratio),
+            disturbance: Disturbance::new(&cfg.disturbance, cfg.sim.seed),
+            reference: Reference::new(&cfg.reference, cfg.plant.length),
+            spec: cfg.funnel.joints(),
+            control,
+            pcc,
+            stop_on_breach: cfg.sim.stop_on_breach,
+            max_velocity: cfg.sim.max_velocity,
+        })
+    }
+
+    fn stops_at_breach(&self) -> bool {
+        self.pcc.is_some() || self.stop_on_breach
+    }
+
+    fn units(&self) -> [usize; 2] {
+        match &self.control {
+            Control::Feedback(j) => [j[0].units(), j[1].units()],
+            Control::OpenLoop(_) => [0, 0],
+        }
+    }
+
+    /// Spec bounds at t for errors e: (active, upper, lower).
+    fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let mut out = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        for i in 0..2 {
+            out.0[i] = self.spec[i].bound(t, e[i]).0;
+            out.1[i] = self.spec[i].bound(t, 1.0).0;
+            out.2[i] = self.spec[i].bound(t, -1.0).0;
+        }
+        out
+    }
+
+    /// Every joint's controller output at one instant; Ŵ̇ goes to `dw`.
+    #[inline]
+    fn control(
+        &mut self,
+        t: f64,
+        q: [f64; 2],
+        dq: [f64; 2],
+        refs: &[JointRef; 2],
+        w: [&[f64]; 2],
+        sigma: [f64; 2],
+        dw: [&mut [f64]; 2],
+    ) -> Result<ControlOut, (usize, Singular)> {
+        match &mut self.control {
+            Control::OpenLoop(table) => Ok(ControlOut { u: table.at(t), ..ControlOut::default() }),
+            Control::Feedback(joints) => {
+                let mut out = ControlOut::default();
+                for (i, dw) in dw.into_iter().enumerate() {
+                    // Decentralized: joint i's controller gets joint i's signals and nothing else.
+                    let signals =
+                        JointSignals { t, q: q[i], dq: dq[i], qd: refs[i].q, dqd: refs[i].dq, ddqd: refs[i].ddq };
+                    let o = joints[i].evaluate(&signals, w[i], sigma[i], dw).map_err(|s| (i, s))?;
+                    out.u[i] = o.u;
+                    out.r[i] = o.r;
+                    out.dsigma[i] = o.dsigma;
+                }
+                Ok(out)
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct ControlOut {
+    u: [f64; 2],
+    r: [f64; 2],
+    dsigma: [f64; 2],
+}
+
+fn norm(w: &[f64]) -> f64 {
+    w.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
+    (0..2)
+        .find(|&i| !(e[i].abs() < bound[i]))
+        .map(|i| Breach { t, joint: i + 1, error: e[i], bound: bound[i], funnel: FunnelKind::Spec })
+}
+
+fn divergence_of(t: f64, q: Vector2<f64>, dq: Vector2<f64>, max_velocity: f64) -> Option<Divergence> {
+    for i in 0..2 {
+        if !q[i].is_finite() || !dq[i].is_finite() {
+            return Some(Divergence { t, joint: i + 1, reason: "state became non-finite".into() });
+        }
+        if dq[i].abs() > max_velocity {
+            return Some(Divergence {
+                t,
+                joint: i + 1,
+                reason: format!("velocity {:.4e} rad/s exceeds sim.max_velocity = {max_velocity}", dq[i]),
+            });
+        }
+    }
+    None
+}
+
+/// Outcome of one controller tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Running,
+    Finished,
+}
+
+/// A sampled-time rollout that can be stepped tick by tick (the Gymnasium env drives it) or
+/// run to the end.
+pub struct SampledSim {
+    parts: Parts,
+    sensor: Sensor,
+    dt: f64,
+    substeps: usize,
+    ticks: u64,
+    k: u64,
+    q: Vector2<f64>,
+    dq: Vector2<f64>,
+    w: [Vec<f64>; 2],
+    dw: [Vec<f64>; 2],
+    sigma: [f64; 2],
+    acc: Accumulator,
+    traj: Option<Trajectory>,
+    log_every: u64,
+    last: Row,
+    finished: bool,
+}
+
+impl SampledSim {
+    pub fn new(cfg: &Config) -> Result<Self, Error> {
+        let cfg = resolved(cfg)?;
+        let parts = Parts::new(&cfg)?;
+        let r0 = parts.reference.eval(0.0);
+        let q = Vector2::new(r0[0].q + cfg.initial.error[0], r0[1].q + cfg.initial.error[1]);
+        let dq = Vector2::new(cfg.initial.velocity[0], cfg.initial.velocity[1]);
+        let units = parts.units();
+        let sigma0 = cfg.controller.common().map_or(0.0, |c| c.adaptation.sigma_hat0);
+        let dt = cfg.sim.sample_period;
+        let ticks = (cfg.sim.duration / dt).round() as u64;
+        let log_every = if cfg.sim.log_period > 0.0 { (cfg.sim.log_period / dt).round().max(1.0) as u64 } else { 0 };
+        let traj = (log_every > 0).then(|| {
+            let mut t = Trajectory::default();
+            let n = (ticks / log_every + 2) as usize;
+            t.t.reserve(n);
+            t
+        });
+        Ok(Self {
+            sensor: Sensor::new(&cfg.sensor, dt, cfg.sim.seed),
+            dt,
+            substeps: cfg.sim.substeps,
+            ticks,
+            k: 0,
+            q,
+            dq,
+            w: units.map(|n| vec![0.0; n]),
+            dw: units.map(|n| vec![0.0; n]),
+            sigma: [sigma0; 2],
+            acc: Accumulator::new(ticks as f64 * dt, cfg.sim.violation_margin),
+            traj,
+            log_every,
+            last: Row::default(),
+            finished: false,
+            parts,
+        })
+    }
+
+    /// Current time (s).
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.dt
+    }
+
+    /// True joint state (q, q̇).
+    pub fn state(&self) -> ([f64; 2], [f64; 2]) {
+        ([self.q[0], self.q[1]], [self.dq[0], self.dq[1]])
+    }
+
+    /// Run to the end.
+    pub fn run(mut self) -> Rollout {
+        while self.tick([0.0; 2]) == Status::Running {}
+        self.finish()
+    }
+
+    /// Metrics and trajectory so far.
+    pub fn finish(self) -> Rollout {
+        Rollout { metrics: self.acc.finish(), trajectory: self.traj }
+    }
+
+    fn log(&mut self, row: Row) {
+        if let Some(traj) = &mut self.traj {
+            traj.push(&row);
+        }
+    }
+
+    /// One controller period; `extra` is added to the controller's torque command (N·m), for
+    /// residual policies. Allocation-free when nothing is logged.
+    pub fn tick(&mut self, extra: [f64; 2]) -> Status {
+        if self.finished {
+            return Status::Finished;
+        }
+        let t = self.time();
+        let p = &mut self.parts;
+        let refs = p.reference.eval(t);
+        let (q, dq) = ([self.q[0], self.q[1]], [self.dq[0], self.dq[1]]);
+        let e = [q[0] - refs[0].q, q[1] - refs[1].q];
+        let (bound, upper, lower) = p.bounds(t, e);
+        let at_end = self.k >= self.ticks;
+        self.acc.error(if at_end { 0.0 } else { self.dt }, t, e, bound);
+        let mut row = Row {
+            t,
+            q,
+            dq,
+            qd: [refs[0].q, refs[1].q],
+            dqd: [refs[0].dq, refs[1].dq],
+            bound,
+            upper,
+            lower,
+            w_norm: [norm(&self.w[0]), norm(&self.w[1])],
+            sigma_hat: self.sigma,
+            ..self.last
+        };
+        if self.acc.breach.is_none()
+            && let Some(b) = breach_of(t, e, bound)
+        {
+            self.acc.breach = Some(b);
+            if p.stops_at_breach() {
+                return self.stop(row);
+            }
+        }
+        if at_end {
+            return self.stop(row);
+        }
+        let m = self.sensor.measure(q, dq);
+        let [w0, w1] = &self.w;
+        let [d0, d1] = &mut self.dw;
+        let out = match p.control(t, m.q, m.dq, &refs, [w0, w1], self.sigma, [d0, d1]) {
+            Ok(o) => o,
+            Err((i, s)) => {
+                self.acc.breach.get_or_insert(Breach {
+                    t,
+                    joint: i + 1,
+                    error: s.error,
+                    bound: s.bound,
+                    funnel: FunnelKind::Controller,
+                });
+                return self.stop(row);
+            }
+        };
+        for i in 0..2 {
+            for (w, d) in self.w[i].iter_mut().zip(&self.dw[i]) {
+                *w += self.dt * d;
+            }
+            self.sigma[i] += self.dt * out.dsigma[i];
+        }
+        let cmd = [out.u[0] + extra[0], out.u[1] + extra[1]];
+        let drive = p.actuator.command(cmd, m.dq);
+        let tau0 = p.actuator.torque(drive.input, self.dq);
+        row.tau = [tau0[0], tau0[1]];
+        row.tau_cmd = cmd;
+        row.voltage = p.actuator.has_voltage().then_some(drive.input);
+        row.r = out.r;
+        self.last = row;
+        if self.log_every > 0 && self.k % self.log_every == 0 {
+            self.log(row);
+        }
+        self.integrate(t, &drive, cmd);
+        self.acc.steps += 1;
+        self.k += 1;
+        let t1 = self.time();
+        if let Some(d) = divergence_of(t1, self.q, self.dq, self.parts.max_velocity) {
+            self.acc.divergence = Some(d);
+            self.finished = true;
+            return Status::Finished;
+        }
+        Status::Running
+    }
+
+    fn stop(&mut self, row: Row) -> Status {
+        self.log(row);
+        self.finished = true;
+        Status::Finished
+    }
+
+    /// RK4 over one sample period with the actuator input held.
+    #[inline]
+    fn integrate(&mut self, t0: f64, drive: &Drive, cmd: [f64; 2]) {
+        let p = &self.parts;
+        let h = self.dt / self.substeps as f64;
+        let accel = |t: f64, q: Vector2<f64>, dq: Vector2<f64>| {
+            let tau = p.actuator.torque(drive.input, dq);
+            let d = p.disturbance.eval(t);
+            p.plant.acceleration(q, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
+        };
+        let (mut q, mut dq) = (self.q, self.dq);
+        for s in 0..self.substeps {
+            let t = t0 + s as f64 * h;
+            let tau = p.actuator.torque(drive.input, dq);
+            self.acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
+            let a1 = accel(t, q, dq);
+            let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
+            let a2 = accel(t + 0.5 * h, q2, v2);
+            let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
+            let a3 = accel(t + 0.5 * h, q3, v3);
+            let (q4, v4) = (q + h * v3, dq + h * a3);
+            let a4 = accel(t + h, q4, v4);
+            q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
+            dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+        }
+        self.q = q;
+        self.dq = dq;
+    }
+}
+
+/// What the continuous right-hand side computed besides the derivative.
+#[derive(Clone, Copy, Debug, Default)]
+struct Aux {
+    tau: [f64; 2],
+    cmd: [f64; 2],
+    drive: Drive,
+    r: [f64; 2],
+    power: f64,
+}
+
+/// State layout: [q1, q2, q̇1, q̇2, Ŵ1 (n1), Ŵ2 (n2), σ̂1, σ̂2].
+struct Continuous {
+    parts: Parts,
+    n: [usize; 2],
+}
+
+impl Continuous {
+    fn split(&self, y: &[f64]) -> ([f64; 2], [f64; 2], usize, usize) {
+        let (a, b) = (4, 4 + self.n[0]);
+        ([y[0], y[1]], [y[2], y[3]], a, b)
+    }
+
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) -> Result<Aux, (usize, Singular)> {
+        let (q, dq, a, b) = self.split(y);
+        let c = b + self.n[1];
+        let refs = self.parts.reference.eval(t);
+        let (head, tail) = dy.split_at_mut(b);
+        let (dw1, rest) = tail.split_at_mut(self.n[1]);
+        let out = self.parts.control(t, q, dq, &refs, [&y[a..b], &y[b..c]], [y[c], y[c + 1]], [&mut head[a..b], dw1])?;
+        let p = &self.parts;
+        let drive = p.actuator.command(out.u, dq);
+        let dqv = Vector2::new(dq[0], dq[1]);
+        let tau = p.actuator.torque(drive.input, dqv);
+        let d = p.disturbance.eval(t);
+        let ddq = p.plant.acceleration(Vector2::new(q[0], q[1]), dqv, Vector2::new(tau[0] - d[0], tau[1] - d[1]));
+        head[0] = dq[0];
+        head[1] = dq[1];
+        head[2] = ddq[0];
+        head[3] = ddq[1];
+        rest[0] = out.dsigma[0];
+        rest[1] = out.dsigma[1];
+        Ok(Aux { tau: [tau[0], tau[1]], cmd: out.u, drive, r: out.r, power: p.actuator.power(drive.input, dqv) })
+    }
+
+    fn row(&self, t: f64, y: &[f64], aux: &Aux) -> Row {
+        let (q, dq, a, b) = self.split(y);
+        let c = b + self.n[1];
+        let refs = self.parts.reference.eval(t);
+        let e = [q[0] - refs[0].q, q[1] - refs[1].q];
+        let (bound, upper, lower) = self.parts.bounds(t, e);
+        Row {
+            t,
+            q,
+            dq,
+            qd: [refs[0].q, refs[1].q],
+            dqd: [refs[0].dq, refs[1].dq],
+            bound,
+            upper,
+            lower,
+            tau: aux.tau,
+            tau_cmd: aux.cmd,
+            voltage: self.parts.actuator.has_voltage().then_some(aux.drive.input),
+            r: aux.r,
+            w_norm: [norm(&y[a..b]), norm(&y[b..c])],
+            sigma_hat: [y[c], y[c + 1]],
+        }
+    }
+
+    fn error(&self, t: f64, y: &[f64]) -> ([f64; 2], [f64; 2]) {
+        let refs = self.parts.reference.eval(t);
+        let e = [y[0] - refs[0].q, y[1] - refs[1].q];
+        (e, self.parts.bounds(t, e).0)
+    }
+}
+
+fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
+    let cfg = resolved(cfg)?;
+    let parts = Parts::new(&cfg)?;
+    let n = parts.units();
+    let len = 4 + n[0] + n[1] + 2;
+    let r0 = parts.reference.eval(0.0);
+    let mut y = vec![0.0; len];
+    y[0] = r0[0].q + cfg.initial.error[0];
+    y[1] = r0[1].q + cfg.initial.error[1];
+    y[2] = cfg.initial.velocity[0];
+    y[3] = cfg.initial.velocity[1];
+    let sigma0 = cfg.controller.common().map_or(0.0, |c| c.adaptation.sigma_hat0);
+    y[len - 2] = sigma0;
+    y[len - 1] = sigma0;
+    let s = &cfg.sim;
+    let duration = s.duration;
+    let mut sys = Continuous { parts, n };
+    let mut dp = Dopri5::new(len, s.rtol, s.atol, s.max_step, s.min_step);
+    let mut acc = Accumulator::new(duration, s.violation_margin);
+    let mut traj = (s.log_period > 0.0).then(Trajectory::default);
+    let mut scratch = vec![0.0; len];
+    let mut ylog = vec![0.0; len];
+    let spec_is_controller = sys.parts.pcc == Some(true);
+    let stops = sys.parts.stops_at_breach();
+
+    let mut aux0 = sys.rhs(0.0, &y, &mut scratch).map_err(|(i, s)| Error::InitialErrorOutsideFunnel {
+        joint: i + 1,
+        error: s.error,
+        bound: s.bound,
+        funnel: "controller.funnel".into(),
+    })?;
+    let (mut e0, b0) = sys.error(0.0, &y);
+    acc.error(0.0, 0.0, e0, b0);
+    let mut next_log = 0.0;
+    let mut log_index = 0u64;
+    let mut t = 0.0;
+    while t < duration {
+        let mut aux1 = Aux::default();
+        let step = dp.step(t, &mut y, duration, |tt, yy, dy| sys.rhs(tt, yy, dy).map(|a| aux1 = a));
+        let h = match step {
+            Ok(h) => h,
+            Err(failure) => {
+                match failure {
+                    StepFailure::AtStart((i, sg)) | StepFailure::TooSmall { last: Some((_, (i, sg))), .. } => {
+                        let tb = match failure {
+                            StepFailure::TooSmall { last: Some((tb, _)), .. } => tb,
+                            _ => t,
+                        };
+                        let funnel = if spec_is_controller { FunnelKind::Spec } else { FunnelKind::Controller };
+                        acc.breach.get_or_insert(Breach { t: tb, joint: i + 1, error: sg.error, bound: sg.bound, funnel });
+                    }
+                    StepFailure::TooSmall { h, last: None } => {
+                        acc.divergence = Some(Divergence {
+                            t,
+                            joint: 0,
+                            reason: format!("integrator step {h:.3e} s fell below sim.min_step (stiff or singular loop)"),
+                        });
+                    }
+                }
+                break;
+            }
+        };
+        let t1 = if duration - (t + h) < 1e-12 * duration { duration } else { t + h };
+        // Locate a spec breach inside the step on the dense output.
+        let (e1, b1) = sys.error(t1, &y);
+        let mut stop_at = None;
+        if acc.breach.is_none() && breach_of(t1, e1, b1).is_some() {
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                dp.dense(mid, h, &y, &mut ylog);
+                let (em, bm) = sys.error(t + mid * h, &ylog);
+                if breach_of(t, em, bm).is_some() {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            dp.dense(hi, h, &y, &mut ylog);
+            let tb = t + hi * h;
+            let (eb, bb) = sys.error(tb, &ylog);
+            acc.breach = breach_of(tb, eb, bb).or(breach_of(t1, e1, b1).map(|b| Breach { t: tb, ..b }));
+            if stops {
+                stop_at = Some(tb);
+            }
+        }
+        // Logging on the dense output, at the log instants inside the step.
+        if let Some(traj) = &mut traj {
+            let end = stop_at.unwrap_or(t1);
+            while next_log <= end + 1e-12 * duration {
+                let theta = ((next_log - t) / h).clamp(0.0, 1.0);
+                dp.dense(theta, h, &y, &mut ylog);
+                let aux = sys.rhs(next_log, &ylog, &mut scratch).unwrap_or(if theta < 0.5 { aux0 } else { aux1 });
+                traj.push(&sys.row(next_log, &ylog, &aux));
+                log_index += 1;
+                next_log = log_index as f64 * s.log_period;
+            }
+        }
+        // Trapezoidal metrics over the step.
+        let half = 0.5 * h;
+        acc.torque(half, aux0.tau, aux0.cmd, aux0.drive.saturated, aux0.power);
+        acc.torque(half, aux1.tau, aux1.cmd, aux1.drive.saturated, aux1.power);
+        let (_, bs) = sys.error(t, dp.previous());
+        acc.error(half, t, e0, bs);
+        acc.error(half, stop_at.unwrap_or(t1), e1, b1);
+        acc.steps = dp.accepted;
+        e0 = e1;
+        aux0 = aux1;
+        if stop_at.is_some() {
+            break;
+        }
+        t = t1;
+        let (qv, dqv) = (Vector2::new(y[0], y[1]), Vector2::new(y[2], y[3]));
+        if let Some(d) = divergence_of(t, qv, dqv, sys.parts.max_velocity) {
+            acc.divergence = Some(d);
+            break;
+        }
+    }
+    Ok(Rollout { metrics: acc.finish(), trajectory: traj })
+}
