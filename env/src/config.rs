@@ -171,6 +171,7 @@ impl Config {
         let reference = Reference::new(&self.reference, self.plant.length);
         let nominal = Plant::nominal(&self.plant);
         let duration = self.sim.duration;
+        self.controller.validate_rbf_size("controller")?;
         if let Some((rbf, nominal_inertia)) = self.controller.resolvable_mut() {
             let r0 = reference.eval(0.0);
             if nominal_inertia.is_none() {
@@ -222,7 +223,11 @@ impl Config {
         }
         if s.mode == Mode::Sampled {
             if s.sample_period > s.duration {
-                return Err(Error::invalid("sim.sample_period", s.sample_period, format!("≤ sim.duration = {}", s.duration)));
+                return Err(Error::invalid(
+                    "sim.sample_period",
+                    s.sample_period,
+                    format!("≤ sim.duration = {}", s.duration),
+                ));
             }
             if s.log_period > 0.0 {
                 let ratio = s.log_period / s.sample_period;
@@ -259,7 +264,12 @@ impl Config {
                 let e = self.initial.error[i];
                 let (bound, _) = joints[i].bound(0.0, e);
                 if !(e.abs() < bound) {
-                    return Err(Error::InitialErrorOutsideFunnel { joint: i + 1, error: e, bound, funnel: name.into() });
+                    return Err(Error::InitialErrorOutsideFunnel {
+                        joint: i + 1,
+                        error: e,
+                        bound,
+                        funnel: name.into(),
+                    });
                 }
             }
         }

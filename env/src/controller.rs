@@ -236,6 +236,16 @@ impl ControllerConfig {
         }
     }
 
+    /// The grid size is needed (and checked) before the default RBF rule runs.
+    pub(crate) fn validate_rbf_size(&self, path: &str) -> Result<(), Error> {
+        match self.common() {
+            Some(c) if c.rbf.size.iter().any(|&n| n == 0 || n > 64) => {
+                Err(Error::invalid(format!("{path}.rbf.size"), format!("{:?}", c.rbf.size), "1..=64 per input"))
+            }
+            _ => Ok(()),
+        }
+    }
+
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
         let per_joint = |name: &str, v: &[f64; 2], f: fn(&str, f64) -> Result<(), Error>| -> Result<(), Error> {
             f(&format!("{path}.{name}[1]"), v[0])?;
@@ -284,11 +294,9 @@ impl ControllerConfig {
                 }
             }
         }
+        self.validate_rbf_size(path)?;
         if let Some(common) = self.common() {
             common.adaptation.validate(&format!("{path}.adaptation"))?;
-            if common.rbf.size.iter().any(|&n| n == 0 || n > 64) {
-                return Err(Error::invalid(format!("{path}.rbf.size"), format!("{:?}", common.rbf.size), "1..=64 per input"));
-            }
             if let Some(layouts) = &common.rbf.joints {
                 for (i, l) in layouts.iter().enumerate() {
                     l.validate(&format!("{path}.rbf.joints[{}]", i + 1))?;
@@ -322,7 +330,13 @@ pub struct Adaptation {
 
 impl From<&AdaptationConfig> for Adaptation {
     fn from(a: &AdaptationConfig) -> Self {
-        Self { gamma: a.gamma, eta: a.eta, eta_sigma: a.eta_sigma, eta_sigma_prime: a.eta_sigma_prime, varsigma: a.varsigma }
+        Self {
+            gamma: a.gamma,
+            eta: a.eta,
+            eta_sigma: a.eta_sigma,
+            eta_sigma_prime: a.eta_sigma_prime,
+            varsigma: a.varsigma,
+        }
     }
 }
 

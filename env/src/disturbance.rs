@@ -80,9 +80,11 @@ impl DisturbanceConfig {
         check::finite(&format!("{path}.scale"), self.scale)?;
         for (k, s) in self.sines.iter().enumerate() {
             if s.joint != 1 && s.joint != 2 {
-                return Err(Error::invalid(format!("{path}.sines[{k}].joint"), s.joint, "1 or 2"));
+                return Err(Error::invalid(format!("{path}.sines[{}].joint", k + 1), s.joint, "1 or 2"));
             }
-            check::all_finite(&format!("{path}.sines[{k}]"), &[s.amplitude, s.omega, s.phase])?;
+            check::finite(&format!("{path}.sines[{}].amplitude", k + 1), s.amplitude)?;
+            check::finite(&format!("{path}.sines[{}].omega", k + 1), s.omega)?;
+            check::finite(&format!("{path}.sines[{}].phase", k + 1), s.phase)?;
         }
         if let Some(n) = &self.noise {
             check::non_negative(&format!("{path}.noise.std[1]"), n.std[0])?;

@@ -82,6 +82,18 @@ impl Funnel {
         }
     }
 
+    /// Both sides (F_p, F_n) at time t; one exponential for a symmetric funnel.
+    #[inline]
+    pub fn sides(&self, t: f64) -> (f64, f64) {
+        match self {
+            Funnel::Symmetric { envelope } => {
+                let f = envelope.value(t);
+                (f, f)
+            }
+            Funnel::Asymmetric { upper, lower } => (upper.value(t), lower.value(t)),
+        }
+    }
+
     /// Largest initial width of either side (the RBF range rule uses it, paper.md §4).
     pub fn max_rho0(&self) -> f64 {
         match self {
@@ -149,11 +161,7 @@ impl EnvelopeConfig {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FunnelConfig {
     /// |e_i| < F_i(t).
-    Symmetric {
-        rho0: [f64; 2],
-        rho_inf: [f64; 2],
-        decay: [f64; 2],
-    },
+    Symmetric { rho0: [f64; 2], rho_inf: [f64; 2], decay: [f64; 2] },
     /// −F_n,i(t) < e_i < F_p,i(t).
     Asymmetric { upper: EnvelopeConfig, lower: EnvelopeConfig },
 }

@@ -22,7 +22,7 @@
 //! - [`funnel`]: F(t), Ḟ(t), symmetric and asymmetric (8)-(13).
 //! - [`rbf`]: Φ(X) (14)-(15).
 //! - [`controller`]: PCC (18)-(31), SMC (43)-(44), FSMC (45)-(48), adaptive laws (23)-(24).
-//! - [`reference`]: sines, the task-space circle (53), point-to-point moves.
+//! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
 //! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
 
@@ -44,4 +44,4 @@ pub mod sim;
 pub use config::{Config, Layers, Mode};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};
-pub use sim::{simulate, Rollout, SampledSim, Status};
+pub use sim::{Rollout, SampledSim, Status, simulate};

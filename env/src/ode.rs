@@ -4,11 +4,11 @@
 //! Rust ODE crates do not combine: a right-hand side that can *refuse* a state (PCC is undefined
 //! outside its funnel, so a stage that leaves it rejects the step and the step shrinks until the
 //! crossing is bracketed to `min_step`), allocation-free stepping over a runtime-sized state
-//! (the adaptive weights), and access to the stage derivatives for dense output.
+//! (the adaptive weights), and access to the stage derivatives for the dense output used to log and locate events.
 //!
 //! Coefficients: Dormand & Prince (1980), as tabulated in Hairer, Nørsett & Wanner, *Solving
 //! ODEs I*, Table 5.2. Error norm: RMS of e_i / (atol + rtol·max(|y_i|, |y_new,i|)); step factor
-//! 0.9·err^{−1/5} clamped to [0.2, 5].
+//! 0.9·err^{−1/5} clamped to [0.2, 5]. Dense output: the method's fourth-order continuous extension.
 
 const C: [f64; 7] = [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0];
 const A: [[f64; 6]; 7] = [
@@ -19,6 +19,16 @@ const A: [[f64; 6]; 7] = [
     [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
     [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
     [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+];
+/// Dense-output coefficients of Dormand–Prince (Hairer's `dopri5`, continuous output of order 4).
+const D: [f64; 7] = [
+    -12715105075.0 / 11282082432.0,
+    0.0,
+    87487479700.0 / 32700410799.0,
+    -10690763975.0 / 1880347072.0,
+    701980252875.0 / 199316789632.0,
+    -1453857185.0 / 822651844.0,
+    69997945.0 / 29380423.0,
 ];
 /// b − b̂ (fifth minus fourth order weights).
 const E: [f64; 7] =
@@ -155,18 +165,27 @@ impl Dopri5 {
         Ok(if err.is_finite() { err } else { f64::INFINITY })
     }
 
-    /// Cubic Hermite interpolation inside the last accepted step [t0, t0 + h] at θ ∈ [0, 1],
-    /// from the states and derivatives at both ends (third-order accurate; enough for logging
-    /// and locating events to the integration tolerance).
+    /// Dormand–Prince's own fourth-order continuous extension inside the last accepted step
+    /// [t0, t0 + h] at θ ∈ [0, 1] (Hairer, Nørsett & Wanner II.6, the `contd5` of `dopri5`).
     pub fn dense(&self, theta: f64, h: f64, y1: &[f64], out: &mut [f64]) {
-        let (t2, t3) = (theta * theta, theta * theta * theta);
-        let h00 = 2.0 * t3 - 3.0 * t2 + 1.0;
-        let h10 = t3 - 2.0 * t2 + theta;
-        let h01 = -2.0 * t3 + 3.0 * t2;
-        let h11 = t3 - t2;
-        // After the swap in `step`, k[6] holds f at the start and k[0] f at the end.
+        let t1 = 1.0 - theta;
+        // After the FSAL swap in `step`, k[6] holds stage 1 and k[0] stage 7; k[1..6] are intact.
+        let stage = |j: usize| {
+            if j == 0 {
+                &self.k[6]
+            } else if j == 6 {
+                &self.k[0]
+            } else {
+                &self.k[j]
+            }
+        };
         for i in 0..out.len() {
-            out[i] = h00 * self.y0[i] + h * h10 * self.k[6][i] + h01 * y1[i] + h * h11 * self.k[0][i];
+            let (y0, k1, k7) = (self.y0[i], stage(0)[i], stage(6)[i]);
+            let r2 = y1[i] - y0;
+            let r3 = h * k1 - r2;
+            let r4 = r2 - h * k7 - r3;
+            let r5 = h * (0..7).map(|j| D[j] * stage(j)[i]).sum::<f64>();
+            out[i] = y0 + theta * (r2 + t1 * (r3 + theta * (r4 + t1 * r5)));
         }
     }
 

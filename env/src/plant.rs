@@ -165,11 +165,8 @@ impl Plant {
         let (m1, m2) = (cfg.mass[0] * pm[0], cfg.mass[1] * pm[1]);
         let (i1, i2) = (cfg.inertia[0] * pi[0], cfg.inertia[1] * pi[1]);
         let g = cfg.gravity;
-        let rotor = if cfg.reflect_rotor_inertia {
-            cfg.gear_ratio.map(|n| n * n * cfg.rotor_inertia)
-        } else {
-            [0.0; 2]
-        };
+        let rotor =
+            if cfg.reflect_rotor_inertia { cfg.gear_ratio.map(|n| n * n * cfg.rotor_inertia) } else { [0.0; 2] };
         Self {
             a1: m1 * lc1 * lc1 + i1 + m2 * (l1 * l1 + lc2 * lc2) + i2 + mp * (l1 * l1 + l2 * l2),
             a2: m2 * l1 * lc2 + mp * l1 * l2,

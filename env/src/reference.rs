@@ -108,7 +108,12 @@ impl Reference {
                 let a = Vector2::new(-radius * omega * omega * c, -radius * omega * omega * s);
                 // The IK is valid for every point inside the annulus; config validation checks
                 // the whole circle lies in it, so this cannot fail here.
-                let q = inverse_kinematics(self.length, p, *elbow).unwrap_or_else(Vector2::zeros);
+                let mut q = inverse_kinematics(self.length, p, *elbow).unwrap_or_else(Vector2::zeros);
+                // atan2 jumps by 2π where the circle crosses the negative y axis; the circle
+                // never contains the shoulder (validated), so keeping the tip's direction
+                // within π of the centre's makes q1 continuous.
+                let (phi, phi_c) = (p[0].atan2(p[1]), centre[0].atan2(centre[1]));
+                q[0] += std::f64::consts::TAU * ((phi_c - phi) / std::f64::consts::TAU).round();
                 let jinv = jacobian(self.length, q).try_inverse().unwrap_or_else(Matrix2::zeros);
                 let dq = jinv * v;
                 let ddq = jinv * (a - jacobian_rate(self.length, q, dq) * dq);
@@ -146,7 +151,8 @@ impl Reference {
             ReferenceConfig::Circle { centre, radius, omega, phase, .. } => {
                 check::all_finite(&format!("{path}.centre"), centre)?;
                 check::positive(&format!("{path}.radius"), *radius)?;
-                check::all_finite(&format!("{path}.omega"), &[*omega, *phase])?;
+                check::finite(&format!("{path}.omega"), *omega)?;
+                check::finite(&format!("{path}.phase"), *phase)?;
                 let d = (centre[0] * centre[0] + centre[1] * centre[1]).sqrt();
                 let (lo, hi) = ((length[0] - length[1]).abs(), length[0] + length[1]);
                 // Keep a margin from the workspace boundary, where J is singular.
@@ -212,10 +218,5 @@ pub fn jacobian_rate(length: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>) -> Mat
     let (s1, c1) = q[0].sin_cos();
     let (s12, c12) = (q[0] + q[1]).sin_cos();
     let w12 = dq[0] + dq[1];
-    Matrix2::new(
-        -l1 * s1 * dq[0] - l2 * s12 * w12,
-        -l2 * s12 * w12,
-        -l1 * c1 * dq[0] - l2 * c12 * w12,
-        -l2 * c12 * w12,
-    )
+    Matrix2::new(-l1 * s1 * dq[0] - l2 * s12 * w12, -l2 * s12 * w12, -l1 * c1 * dq[0] - l2 * c12 * w12, -l2 * c12 * w12)
 }

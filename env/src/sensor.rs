@@ -47,6 +47,7 @@ pub struct Measurement {
 
 /// Runtime sensor with its filter state.
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)] // one per rollout; boxing would add an indirection per tick
 pub enum Sensor {
     Exact,
     Encoder { res: f64, alpha: f64, dt: f64, noise: Option<Normal<f64>>, rng: ChaCha8Rng, last: Option<Measurement> },

@@ -95,7 +95,9 @@ impl Parts {
     fn new(cfg: &Config) -> Result<Self, Error> {
         let plant = Plant::actual(&cfg.plant);
         let control = match &cfg.controller {
-            ControllerConfig::OpenLoop { samples, .. } => Control::OpenLoop(TorqueTable { rows: samples.clone(), cursor: 0 }),
+            ControllerConfig::OpenLoop { samples, .. } => {
+                Control::OpenLoop(TorqueTable { rows: samples.clone(), cursor: 0 })
+            }
             other => {
                 let common = other.common().expect("feedback controller");
                 let mn = common.nominal_inertia.expect("resolved");
@@ -157,18 +159,21 @@ impl Parts {
     }
 
     /// Spec bounds at t for errors e: (active, upper, lower).
+    #[inline]
     fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
         let mut out = ([0.0; 2], [0.0; 2], [0.0; 2]);
         for i in 0..2 {
-            out.0[i] = self.spec[i].bound(t, e[i]).0;
-            out.1[i] = self.spec[i].bound(t, 1.0).0;
-            out.2[i] = self.spec[i].bound(t, -1.0).0;
+            let (upper, lower) = self.spec[i].sides(t);
+            out.0[i] = if e[i] >= 0.0 { upper } else { lower };
+            out.1[i] = upper;
+            out.2[i] = lower;
         }
         out
     }
 
     /// Every joint's controller output at one instant; Ŵ̇ goes to `dw`.
     #[inline]
+    #[allow(clippy::too_many_arguments)] // the per-joint signals, split so each joint sees only its own
     fn control(
         &mut self,
         t: f64,
@@ -210,9 +215,13 @@ fn norm(w: &[f64]) -> f64 {
 }
 
 fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
-    (0..2)
-        .find(|&i| !(e[i].abs() < bound[i]))
-        .map(|i| Breach { t, joint: i + 1, error: e[i], bound: bound[i], funnel: FunnelKind::Spec })
+    (0..2).find(|&i| !(e[i].abs() < bound[i])).map(|i| Breach {
+        t,
+        joint: i + 1,
+        error: e[i],
+        bound: bound[i],
+        funnel: FunnelKind::Spec,
+    })
 }
 
 fn divergence_of(t: f64, q: Vector2<f64>, dq: Vector2<f64>, max_velocity: f64) -> Option<Divergence> {
@@ -338,6 +347,7 @@ impl SampledSim {
         let (bound, upper, lower) = p.bounds(t, e);
         let at_end = self.k >= self.ticks;
         self.acc.error(if at_end { 0.0 } else { self.dt }, t, e, bound);
+        let logging = self.traj.is_some();
         let mut row = Row {
             t,
             q,
@@ -347,7 +357,7 @@ impl SampledSim {
             bound,
             upper,
             lower,
-            w_norm: [norm(&self.w[0]), norm(&self.w[1])],
+            w_norm: if logging { [norm(&self.w[0]), norm(&self.w[1])] } else { [0.0; 2] },
             sigma_hat: self.sigma,
             ..self.last
         };
@@ -392,7 +402,7 @@ impl SampledSim {
         row.voltage = p.actuator.has_voltage().then_some(drive.input);
         row.r = out.r;
         self.last = row;
-        if self.log_every > 0 && self.k % self.log_every == 0 {
+        if self.log_every > 0 && self.k.is_multiple_of(self.log_every) {
             self.log(row);
         }
         self.integrate(t, &drive, cmd);
@@ -418,23 +428,26 @@ impl SampledSim {
     fn integrate(&mut self, t0: f64, drive: &Drive, cmd: [f64; 2]) {
         let p = &self.parts;
         let h = self.dt / self.substeps as f64;
-        let accel = |t: f64, q: Vector2<f64>, dq: Vector2<f64>| {
+        // The disturbance is evaluated once per distinct stage time (start, middle, end).
+        let accel = |d: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>| {
             let tau = p.actuator.torque(drive.input, dq);
-            let d = p.disturbance.eval(t);
             p.plant.acceleration(q, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
         };
         let (mut q, mut dq) = (self.q, self.dq);
+        let mut d_start = p.disturbance.eval(t0);
         for s in 0..self.substeps {
             let t = t0 + s as f64 * h;
+            let (d_mid, d_end) = (p.disturbance.eval(t + 0.5 * h), p.disturbance.eval(t + h));
             let tau = p.actuator.torque(drive.input, dq);
             self.acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
-            let a1 = accel(t, q, dq);
+            let a1 = accel(d_start, q, dq);
             let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-            let a2 = accel(t + 0.5 * h, q2, v2);
+            let a2 = accel(d_mid, q2, v2);
             let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-            let a3 = accel(t + 0.5 * h, q3, v3);
+            let a3 = accel(d_mid, q3, v3);
             let (q4, v4) = (q + h * v3, dq + h * a3);
-            let a4 = accel(t + h, q4, v4);
+            let a4 = accel(d_end, q4, v4);
+            d_start = d_end;
             q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
             dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
         }
@@ -471,7 +484,8 @@ impl Continuous {
         let refs = self.parts.reference.eval(t);
         let (head, tail) = dy.split_at_mut(b);
         let (dw1, rest) = tail.split_at_mut(self.n[1]);
-        let out = self.parts.control(t, q, dq, &refs, [&y[a..b], &y[b..c]], [y[c], y[c + 1]], [&mut head[a..b], dw1])?;
+        let out =
+            self.parts.control(t, q, dq, &refs, [&y[a..b], &y[b..c]], [y[c], y[c + 1]], [&mut head[a..b], dw1])?;
         let p = &self.parts;
         let drive = p.actuator.command(out.u, dq);
         let dqv = Vector2::new(dq[0], dq[1]);
@@ -567,13 +581,21 @@ fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
                             _ => t,
                         };
                         let funnel = if spec_is_controller { FunnelKind::Spec } else { FunnelKind::Controller };
-                        acc.breach.get_or_insert(Breach { t: tb, joint: i + 1, error: sg.error, bound: sg.bound, funnel });
+                        acc.breach.get_or_insert(Breach {
+                            t: tb,
+                            joint: i + 1,
+                            error: sg.error,
+                            bound: sg.bound,
+                            funnel,
+                        });
                     }
                     StepFailure::TooSmall { h, last: None } => {
                         acc.divergence = Some(Divergence {
                             t,
                             joint: 0,
-                            reason: format!("integrator step {h:.3e} s fell below sim.min_step (stiff or singular loop)"),
+                            reason: format!(
+                                "integrator step {h:.3e} s fell below sim.min_step (stiff or singular loop)"
+                            ),
                         });
                     }
                 }

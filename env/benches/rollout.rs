@@ -1,0 +1,46 @@
+//! Closed-loop speed: control ticks per second per core for the `bench-pcc-1khz` preset
+//! (sampled 1 kHz PCC, 25 RBF units per joint, RK4 plant, DC motor, metrics only), and the
+//! time of whole rollouts. Results with machine and commit go into BENCHMARKS.md.
+//!
+//! Run: `cargo bench -p funnelbot-env --bench rollout`
+
+use std::hint::black_box;
+
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use funnelbot_env::{Config, SampledSim, Status, simulate};
+
+const TICKS: u64 = 10_000;
+
+fn ticks(c: &mut Criterion) {
+    let mut cfg = Config::preset("bench-pcc-1khz").unwrap();
+    cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
+    let mut g = c.benchmark_group("pcc_1khz_25_units");
+    g.throughput(Throughput::Elements(TICKS));
+    // Set-up (config resolution, RBF layout, buffers) is excluded: this is the per-tick cost.
+    g.bench_function("ticks", |b| {
+        b.iter_batched(
+            || SampledSim::new(&cfg).unwrap(),
+            |mut sim| {
+                while sim.tick([0.0; 2]) == Status::Running {}
+                black_box(sim.finish())
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    g.finish();
+}
+
+fn rollouts(c: &mut Criterion) {
+    let mut g = c.benchmark_group("rollout_10s");
+    g.sample_size(20);
+    for preset in ["bench-pcc-1khz", "paper-exp-sine-pcc", "paper-sim-pcc-k5"] {
+        let mut cfg = Config::preset(preset).unwrap();
+        cfg.sim.duration = 10.0;
+        cfg.sim.log_period = 0.0;
+        g.bench_function(preset, |b| b.iter(|| black_box(simulate(&cfg).unwrap())));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, ticks, rollouts);
+criterion_main!(benches);

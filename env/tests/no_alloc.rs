@@ -1,0 +1,49 @@
+//! A metrics-only rollout allocates nothing per tick or step: a run ten times longer makes
+//! exactly as many allocations (all of them set-up). Counted with a wrapping global allocator,
+//! the one place this workspace allows `unsafe`.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use funnelbot_env::{Config, simulate};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call unchanged to the system allocator.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations(preset: &str, duration: f64) -> usize {
+    let mut cfg = Config::preset(preset).unwrap();
+    cfg.sim.duration = duration;
+    cfg.sim.log_period = 0.0;
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let m = simulate(&cfg).unwrap().metrics;
+    assert!(m.completed && m.breach.is_none(), "{preset}: {m:?}");
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+/// One test (not several) so no other thread allocates while counting.
+#[test]
+fn metrics_only_rollouts_do_not_allocate_per_tick() {
+    for preset in ["bench-pcc-1khz", "paper-exp-sine-pcc", "paper-sim-pcc-k5"] {
+        let (short, long) = (allocations(preset, 0.5), allocations(preset, 5.0));
+        assert_eq!(short, long, "{preset}: {short} allocations for 0.5 s, {long} for 5 s");
+    }
+}

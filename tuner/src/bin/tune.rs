@@ -1,0 +1,202 @@
+//! `tune`: find the gains and funnel that use the least torque while never leaving the spec
+//! funnel, on every scenario. With no arguments: PCC on the paper's §4.2 sine experiment.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::Parser;
+use funnelbot_tuner::TunerError;
+use funnelbot_tuner::problem::{Family, Problem, TuneConfig};
+use funnelbot_tuner::report::{Assessment, assemble, best_point, fair_comparison, write_all};
+use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// Tuning config (TOML; every key optional, see experiments/tune/default.toml).
+    #[arg(long, value_name = "tune.toml")]
+    config: Option<PathBuf>,
+    /// Controller family (overrides the config).
+    #[arg(long, value_enum)]
+    controller: Option<Family>,
+    /// Evaluation budget (overrides search.budget).
+    #[arg(long)]
+    budget: Option<u64>,
+    /// CMA-ES seed (overrides search.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads for the rollouts (default: all cores). The result does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output directory (default out/tune, or out/compare with --compare).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Continue an interrupted run from DIR/checkpoint.json (its config is used as saved).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "budget", "seed", "compare"])]
+    resume: Option<PathBuf>,
+    /// Tune all three families on the same problem and table the least feasible torque of each.
+    #[arg(long)]
+    compare: bool,
+}
+
+fn load(args: &Args) -> Result<TuneConfig, TunerError> {
+    let mut cfg = match &args.config {
+        None => TuneConfig::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
+            toml::from_str(&text).map_err(|e| TunerError::Usage(format!("{}: {}", path.display(), e.to_string().trim())))?
+        }
+    };
+    if let Some(c) = args.controller {
+        if c != cfg.controller {
+            cfg.base = None;
+            cfg.search.params.clear();
+        }
+        cfg.controller = c;
+    }
+    if let Some(b) = args.budget {
+        cfg.search.budget = b;
+    }
+    if let Some(s) = args.seed {
+        cfg.search.seed = s;
+    }
+    Ok(cfg)
+}
+
+struct Summary {
+    family: &'static str,
+    feasible: bool,
+    objective: f64,
+    unit: &'static str,
+    held_out_breaches: usize,
+    held_out: usize,
+    paper_breaches: usize,
+}
+
+fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: usize) -> Result<Summary, TunerError> {
+    let start = Instant::now();
+    let problem = Problem::new(config)?;
+    let solver = if resume { load_checkpoint(dir)?.solver } else { new_solver(&problem)? };
+    std::fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
+    let budget = problem.config.search.budget;
+    let bar = ProgressBar::new(budget).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} evals  {msg}  ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("tune {}", problem.config.controller.name()));
+    bar.set_position(solver.evaluations().min(budget));
+    let solver = optimise(&problem, solver, dir, &mut |s| {
+        if let Some(g) = s.history().last() {
+            bar.set_position(g.evaluations.min(budget));
+            let best = g.best_feasible_objective.map_or("none yet".into(), |b| format!("{b:.4} {}", problem.config.objective.unit()));
+            bar.set_message(format!(
+                "gen {} | best feasible {best} | feasible {:.0}% | σ {:.3}",
+                g.generation + 1,
+                100.0 * g.feasible_fraction,
+                g.sigma
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    let (x, _, feasible) = best_point(&solver);
+    let tuned = Assessment { training: evaluate(&problem, &x, false)?, held_out: evaluate(&problem, &x, true)? };
+    let paper = Assessment { training: evaluate_paper(&problem, false), held_out: evaluate_paper(&problem, true) };
+    let result = assemble(&problem, &solver, tuned, paper);
+    write_all(dir, &problem, &result, &x, start.elapsed().as_secs_f64(), threads)?;
+    let (n, t_rms, p_rms) = fair_comparison(&result);
+    eprintln!(
+        "{}: {} {} = {:.4} {} after {} evaluations; held-out breaches: tuned {}/{}, paper {}/{}{}; wrote {}",
+        result.controller,
+        if feasible { "best feasible" } else { "NO FEASIBLE POINT; least violating" },
+        result.objective,
+        result.fitness.objective,
+        result.objective_unit,
+        result.evaluations,
+        result.tuned.held_out.breaches(),
+        result.tuned.held_out.scenarios.len(),
+        result.paper.held_out.breaches(),
+        result.paper.held_out.scenarios.len(),
+        if n > 0 { format!("; RMS ‖τ‖ where the paper does not breach: tuned {t_rms:.3} vs paper {p_rms:.3} N·m") } else { String::new() },
+        dir.join("report.md").display()
+    );
+    Ok(Summary {
+        family: result.controller,
+        feasible,
+        objective: result.fitness.objective,
+        unit: result.objective_unit,
+        held_out_breaches: result.tuned.held_out.breaches(),
+        held_out: result.tuned.held_out.scenarios.len(),
+        paper_breaches: result.paper.held_out.breaches(),
+    })
+}
+
+fn run(args: Args) -> Result<bool, TunerError> {
+    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if threads == 0 {
+        return Err(TunerError::Usage("--threads 0: expected at least 1".into()));
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    if let Some(dir) = &args.resume {
+        let config = load_checkpoint(dir)?.config;
+        let out = args.out.clone().unwrap_or_else(|| dir.clone());
+        if out != *dir {
+            return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
+        }
+        return pool.install(|| tune_one(config, dir, true, threads)).map(|s| s.feasible);
+    }
+    let config = load(&args)?;
+    if !args.compare {
+        let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/tune"));
+        return pool.install(|| tune_one(config, &dir, false, threads)).map(|s| s.feasible);
+    }
+    let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
+    let mut rows = Vec::new();
+    for family in [Family::Pcc, Family::Smc, Family::Fsmc] {
+        let mut c = config.clone();
+        if c.controller != family {
+            c.base = None;
+            c.search.params.clear();
+        }
+        c.controller = family;
+        rows.push(pool.install(|| tune_one(c, &dir.join(family.name()), false, threads))?);
+    }
+    let mut md = String::from(
+        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios and budget (`tune --compare`).\n\n| controller | feasible | least feasible objective | held-out breaches (tuned) | held-out breaches (paper gains) |\n|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        md.push_str(&format!(
+            "| {} | {} | {} | {}/{} | {}/{} |\n",
+            r.family,
+            if r.feasible { "yes" } else { "no" },
+            if r.feasible { format!("{:.4} {}", r.objective, r.unit) } else { "—".into() },
+            r.held_out_breaches,
+            r.held_out,
+            r.paper_breaches,
+            r.held_out
+        ));
+    }
+    funnelbot_tuner::io::write_atomic(&dir.join("compare.md"), md.as_bytes())?;
+    print!("{md}");
+    Ok(rows.iter().any(|r| r.feasible))
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => {
+            eprintln!("error: no feasible point found (see the report for the least-violating point)");
+            ExitCode::from(1)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code() as u8)
+        }
+    }
+}

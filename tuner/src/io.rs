@@ -1,0 +1,145 @@
+//! Files in and out, kept out of the pure env library: layered configs from presets, files
+//! and `--set` overrides; torque tables for the open-loop controller; trajectory CSVs; atomic
+//! writes (a killed run never leaves a half-written file).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use funnelbot_env::controller::ControllerConfig;
+use funnelbot_env::{Config, Layers, Trajectory};
+
+use crate::error::TunerError;
+
+/// Build a config from an optional preset, config files merged in order, and `key=value`
+/// overrides; loads the open-loop torque table (relative paths are relative to the config file
+/// that names it, else to the working directory).
+pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> Result<Config, TunerError> {
+    if preset.is_none() && files.is_empty() {
+        return Err(TunerError::Usage("give a --preset NAME or a --config FILE (see --list-presets)".into()));
+    }
+    let mut layers = match preset {
+        Some(name) => Layers::preset(name)?,
+        None => Layers::default(),
+    };
+    let mut table_dir = PathBuf::from(".");
+    for f in files {
+        let text = fs::read_to_string(f).map_err(|source| TunerError::Io { path: f.clone(), source })?;
+        layers.push_toml(&text).map_err(|e| TunerError::InFile { path: f.clone(), source: e })?;
+        table_dir = f.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    }
+    for s in sets {
+        layers.set(s)?;
+    }
+    let mut table = layers.table().clone();
+    let needs_table =
+        table.get("controller").and_then(|c| c.get("kind")).and_then(|k| k.as_str()).is_some_and(|k| k == "open_loop");
+    if !needs_table {
+        return Ok(Config::from_table(table)?);
+    }
+    // The open-loop table is data, not config: read it here and hand it to the library.
+    let path = table
+        .get("controller")
+        .and_then(|c| c.get("torque_table"))
+        .and_then(|p| p.as_str())
+        .unwrap_or_default()
+        .to_string();
+    if path.is_empty() {
+        return Err(TunerError::Usage(
+            "controller.kind = \"open_loop\" needs controller.torque_table = \"file.csv\"".into(),
+        ));
+    }
+    let full = if Path::new(&path).is_absolute() { PathBuf::from(&path) } else { table_dir.join(&path) };
+    let samples = read_torque_table(&full)?;
+    if let Some(toml::Value::Table(c)) = table.get_mut("controller") {
+        c.insert("torque_table".into(), toml::Value::String(path));
+    }
+    let mut cfg: Config = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| funnelbot_env::Error::Parse { message: e.to_string() })?;
+    if let ControllerConfig::OpenLoop { samples: s, .. } = &mut cfg.controller {
+        *s = samples;
+    }
+    cfg.resolve()?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Read a CSV with a header row and columns t,tau1,tau2 (s, N·m, N·m).
+pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
+    let bad = |line: usize, message: String| TunerError::Table { path: path.to_path_buf(), line, message };
+    let mut reader =
+        csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| bad(0, e.to_string()))?;
+    let header: Vec<String> = reader.headers().map_err(|e| bad(1, e.to_string()))?.iter().map(str::to_string).collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| bad(1, format!("missing column `{name}` (need t,tau1,tau2)")))
+    };
+    let idx = [col("t")?, col("tau1")?, col("tau2")?];
+    let mut rows = Vec::new();
+    for (n, rec) in reader.records().enumerate() {
+        let line = n + 2;
+        let rec = rec.map_err(|e| bad(line, e.to_string()))?;
+        let mut row = [0.0; 3];
+        for (k, &i) in idx.iter().enumerate() {
+            let field = rec.get(i).unwrap_or("");
+            row[k] =
+                field.parse().map_err(|_| bad(line, format!("`{field}` in column `{}` is not a number", header[i])))?;
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// Write bytes to `path` atomically: a temporary file in the same directory, then a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TunerError> {
+    let io = |source| TunerError::Io { path: path.to_path_buf(), source };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io)?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    fs::write(&tmp, bytes).map_err(io)?;
+    fs::rename(&tmp, path).map_err(io)
+}
+
+/// The trajectory as CSV (SI units): t, q, q̇, q_d, q̇_d, e, the active spec bound F and both
+/// sides, applied and commanded torque, voltage (with a DC motor), r, ‖Ŵ‖, σ̂.
+pub fn trajectory_csv(tr: &Trajectory) -> String {
+    let has_v = !tr.voltage[0].is_empty();
+    let mut cols: Vec<(&str, &[f64])> = vec![("t", &tr.t)];
+    let pairs: [(&str, &[Vec<f64>; 2]); 14] = [
+        ("q", &tr.q),
+        ("dq", &tr.dq),
+        ("qd", &tr.qd),
+        ("dqd", &tr.dqd),
+        ("e", &tr.e),
+        ("F", &tr.bound),
+        ("Fp", &tr.bound_upper),
+        ("Fn", &tr.bound_lower),
+        ("tau", &tr.tau),
+        ("tau_cmd", &tr.tau_cmd),
+        ("V", &tr.voltage),
+        ("r", &tr.r),
+        ("w_norm", &tr.w_norm),
+        ("sigma_hat", &tr.sigma_hat),
+    ];
+    let mut names = vec!["t".to_string()];
+    for (name, v) in pairs {
+        if name == "V" && !has_v {
+            continue;
+        }
+        for (j, col) in v.iter().enumerate() {
+            names.push(format!("{name}{}", j + 1));
+            cols.push((name, col));
+        }
+    }
+    let mut out = names.join(",");
+    out.push('\n');
+    for k in 0..tr.len() {
+        let row: Vec<String> = cols.iter().map(|(_, c)| format!("{}", c[k])).collect();
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    out
+}

@@ -1,0 +1,11 @@
+//! funnelbot-tuner: CMA-ES on argmin, tuning problems, reports and the thin binaries.
+
+pub mod cmaes;
+mod error;
+pub mod io;
+pub mod plot;
+
+pub use error::TunerError;
+pub mod problem;
+pub mod run;
+pub mod report;

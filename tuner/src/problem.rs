@@ -1,0 +1,710 @@
+//! A tuning problem: a controller family, the parameters searched (with bounds), the spec
+//! funnel the error must never leave, a scenario set, the objective and the constraint.
+//!
+//! Parameters are config paths (`controller.c[1]`, `controller.funnel.rho_inf[2]`, ...) so any
+//! numeric field of the simulation config can be searched. CMA-ES works in a box [0, 10]^n:
+//! coordinate x maps to lo·(hi/lo)^{x/10} for a log-scaled parameter, lo + (hi − lo)·x/10 otherwise.
+//!
+//! For PCC the controller's own funnel F_c is searched inside the spec funnel F_s (fixed: the
+//! requirement). With ρ0,c ≤ ρ0,s, ρ∞,c ≤ ρ∞,s and a_c ≥ a_s, F_c(t) ≤ F_s(t) for all t ≥ 0
+//! (F is a convex combination of ρ0 and ρ∞ with weight e^{−at}), so the default bounds cannot
+//! leave the spec; user bounds are checked analytically ([`funnelbot_env::funnel::Envelope::inside`])
+//! and a candidate outside the spec is infeasible.
+
+use argmin::core::{CostFunction, Error as ArgminError};
+use funnelbot_env::controller::ControllerConfig;
+use funnelbot_env::funnel::FunnelConfig;
+use funnelbot_env::sensor::SensorConfig;
+use funnelbot_env::{Config, Layers, Metrics, simulate};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use toml::{Table, Value};
+
+use crate::cmaes::Fitness;
+use crate::error::TunerError;
+
+/// Controller family to tune.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Family {
+    Pcc,
+    Smc,
+    Fsmc,
+}
+
+impl Family {
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Pcc => "pcc",
+            Family::Smc => "smc",
+            Family::Fsmc => "fsmc",
+        }
+    }
+
+    /// The §4.2 sine-experiment preset with this family's paper gains.
+    pub fn default_base(self) -> &'static str {
+        match self {
+            Family::Pcc => "paper-exp-sine-pcc",
+            Family::Smc => "paper-exp-sine-smc",
+            Family::Fsmc => "paper-exp-sine-fsmc",
+        }
+    }
+}
+
+/// What is minimised over the scenario set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// √(mean over scenarios of ∫‖τ‖²dt / T) (N·m): the RMS of the applied torque vector.
+    #[default]
+    RmsTorque,
+    /// Largest |τ_i| over all scenarios and joints (N·m).
+    PeakTorque,
+    /// Mean over scenarios of ∫‖τ‖² dt (N²·m²·s).
+    TorqueSqIntegral,
+    /// Mean over scenarios of the electrical energy drawn, ∫ΣV·I dt (J).
+    ElectricalEnergy,
+}
+
+impl Objective {
+    /// Unit for reports.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Objective::RmsTorque | Objective::PeakTorque => "N·m",
+            Objective::TorqueSqIntegral => "N²·m²·s",
+            Objective::ElectricalEnergy => "J",
+        }
+    }
+
+    /// The objective over a set of completed rollouts.
+    pub fn of(self, runs: &[Metrics]) -> f64 {
+        let n = runs.len().max(1) as f64;
+        match self {
+            Objective::RmsTorque => {
+                (runs.iter().map(|m| m.torque_sq_integral / m.duration.max(f64::MIN_POSITIVE)).sum::<f64>() / n).sqrt()
+            }
+            Objective::PeakTorque => runs.iter().map(|m| m.peak_torque[0].max(m.peak_torque[1])).fold(0.0, f64::max),
+            Objective::TorqueSqIntegral => runs.iter().map(|m| m.torque_sq_integral).sum::<f64>() / n,
+            Objective::ElectricalEnergy => runs.iter().map(|m| m.electrical_energy).sum::<f64>() / n,
+        }
+    }
+}
+
+/// One searched parameter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Param {
+    /// Config path, with 1-based indices for per-joint arrays: `controller.k[2]`.
+    pub path: String,
+    /// Lower bound (physical units).
+    pub lo: f64,
+    /// Upper bound (physical units).
+    pub hi: f64,
+    /// Search in log space (for positive scale parameters).
+    #[serde(default = "yes")]
+    pub log: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Param {
+    /// Physical value of box coordinate x ∈ [0, 10].
+    pub fn decode(&self, x: f64) -> f64 {
+        let u = (x / 10.0).clamp(0.0, 1.0);
+        if self.log { self.lo * (self.hi / self.lo).powf(u) } else { self.lo + (self.hi - self.lo) * u }
+    }
+
+    /// Box coordinate of a physical value (clamped into the box).
+    pub fn encode(&self, v: f64) -> f64 {
+        let u =
+            if self.log { (v / self.lo).ln() / (self.hi / self.lo).ln() } else { (v - self.lo) / (self.hi - self.lo) };
+        10.0 * if u.is_finite() { u.clamp(0.0, 1.0) } else { 0.5 }
+    }
+}
+
+/// Perturbation ranges of the scenario set (each scenario draws uniformly in each range; scale
+/// factors are drawn log-uniformly).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioConfig {
+    /// Perturbed scenarios besides the nominal one.
+    pub count: usize,
+    /// Seed of the draws.
+    pub seed: u64,
+    /// Tip payload (kg).
+    pub payload: [f64; 2],
+    /// Factor on both friction terms, per joint.
+    pub friction_scale: [f64; 2],
+    /// Factor on the link masses.
+    pub mass_scale: [f64; 2],
+    /// Factor on the link inertias.
+    pub inertia_scale: [f64; 2],
+    /// Factor on the disturbance amplitude.
+    pub disturbance_scale: [f64; 2],
+    /// Largest |initial error| per joint (rad); drawn uniformly in ±this.
+    pub initial_error: f64,
+    /// Encoder on every perturbed scenario: quantisation step (rad/count); 0 keeps exact sensors.
+    pub encoder_resolution: f64,
+    /// Cut-off of the encoder's velocity filter (Hz).
+    pub velocity_cutoff_hz: f64,
+    /// Range of the encoder's Gaussian position noise std (rad).
+    pub encoder_noise: [f64; 2],
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self {
+            count: 7,
+            seed: 7,
+            payload: [0.0, 1.0],
+            friction_scale: [0.5, 2.0],
+            mass_scale: [0.8, 1.2],
+            inertia_scale: [0.8, 1.2],
+            disturbance_scale: [0.5, 2.0],
+            initial_error: 0.05,
+            encoder_resolution: 1.54e-4,
+            velocity_cutoff_hz: 200.0,
+            encoder_noise: [0.0, 1e-4],
+        }
+    }
+}
+
+/// Held-out validation: other seeds, a finer integration step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationConfig {
+    /// Held-out perturbed scenarios (plus the nominal one).
+    pub count: usize,
+    /// Seed of the held-out draws (must differ from `scenarios.seed`).
+    pub seed: u64,
+    /// RK4 substeps per sample period in validation (training uses the base config's).
+    pub substeps: usize,
+}
+
+impl Default for ValidationConfig {
+    fn default() -> Self {
+        Self { count: 16, seed: 1001, substeps: 4 }
+    }
+}
+
+/// Search settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchConfig {
+    /// Evaluation budget (candidates; each runs every scenario).
+    pub budget: u64,
+    /// Seed of CMA-ES.
+    pub seed: u64,
+    /// λ; default 4 + ⌊3 ln n⌋ rounded up to a multiple of 4, independent of --threads so the
+    /// result is too.
+    pub population: Option<usize>,
+    /// σ0 in the [0, 10] box.
+    pub sigma0: f64,
+    /// IPOP restarts (λ doubles each).
+    pub restarts: usize,
+    /// `deb` (feasibility rules) or `augmented_lagrangian`.
+    pub ranking: crate::cmaes::Ranking,
+    /// Parameters; empty = the family's default set.
+    pub params: Vec<Param>,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self {
+            budget: 2400,
+            seed: 1,
+            population: None,
+            sigma0: 2.5,
+            restarts: 2,
+            ranking: crate::cmaes::Ranking::Deb,
+            params: Vec::new(),
+        }
+    }
+}
+
+/// `tune.toml`: everything about one tuning run. Every field has a default; the defaults are
+/// the built-in problem (PCC on the §4.2 sine experiment).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TuneConfig {
+    /// Controller family.
+    pub controller: Family,
+    /// Preset giving plant, actuator, reference, spec funnel, timing and the paper's gains;
+    /// default: the family's §4.2 preset.
+    pub base: Option<String>,
+    /// `key.path=value` overrides of the base config (same syntax as `simulate --set`).
+    pub set: Vec<String>,
+    pub objective: Objective,
+    /// Safety margin m: a candidate is feasible only if |e|/F < 1 − m everywhere, on every scenario.
+    pub margin: f64,
+    pub search: SearchConfig,
+    pub scenarios: ScenarioConfig,
+    pub validation: ValidationConfig,
+}
+
+impl Default for TuneConfig {
+    fn default() -> Self {
+        Self {
+            controller: Family::Pcc,
+            base: None,
+            set: Vec::new(),
+            objective: Objective::RmsTorque,
+            margin: 0.02,
+            search: SearchConfig::default(),
+            scenarios: ScenarioConfig::default(),
+            validation: ValidationConfig::default(),
+        }
+    }
+}
+
+/// One scenario: a perturbation of the base config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    pub name: String,
+    pub payload: f64,
+    pub friction_scale: [f64; 2],
+    pub mass_scale: [f64; 2],
+    pub inertia_scale: [f64; 2],
+    pub disturbance_scale: f64,
+    pub initial_error: [f64; 2],
+    /// Encoder noise std (rad); `None` = exact sensors.
+    pub encoder_noise: Option<f64>,
+    pub seed: u64,
+    /// RK4 substeps override.
+    pub substeps: Option<usize>,
+}
+
+impl Scenario {
+    /// The unperturbed base config.
+    pub fn nominal(initial_error: [f64; 2]) -> Self {
+        Self {
+            name: "nominal".into(),
+            payload: 0.0,
+            friction_scale: [1.0; 2],
+            mass_scale: [1.0; 2],
+            inertia_scale: [1.0; 2],
+            disturbance_scale: 1.0,
+            initial_error,
+            encoder_noise: None,
+            seed: 0,
+            substeps: None,
+        }
+    }
+
+    /// Apply to a config (metrics only: no trajectory unless `log`).
+    pub fn apply(&self, cfg: &mut Config, sc: &ScenarioConfig) {
+        cfg.plant.payload = self.payload;
+        cfg.plant.perturbation.friction = self.friction_scale;
+        cfg.plant.perturbation.mass = self.mass_scale;
+        cfg.plant.perturbation.inertia = self.inertia_scale;
+        cfg.disturbance.scale *= self.disturbance_scale;
+        cfg.initial.error = self.initial_error;
+        cfg.sim.seed = self.seed;
+        if let Some(std) = self.encoder_noise {
+            cfg.sensor = SensorConfig::Encoder {
+                resolution: sc.encoder_resolution,
+                velocity_cutoff_hz: sc.velocity_cutoff_hz,
+                noise_std: std,
+            };
+        }
+        if let Some(n) = self.substeps {
+            cfg.sim.substeps = n;
+        }
+    }
+}
+
+/// Draw a scenario set: the nominal scenario and `count` seeded perturbations.
+pub fn draw_scenarios(
+    sc: &ScenarioConfig,
+    count: usize,
+    seed: u64,
+    nominal_error: [f64; 2],
+    prefix: &str,
+) -> Vec<Scenario> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut uni = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
+    let mut out = vec![Scenario::nominal(nominal_error)];
+    for k in 0..count {
+        let log_uni = |u: &mut dyn FnMut([f64; 2]) -> f64, r: [f64; 2]| u([r[0].ln(), r[1].ln()]).exp();
+        let payload = uni(sc.payload);
+        let friction_scale = [log_uni(&mut uni, sc.friction_scale), log_uni(&mut uni, sc.friction_scale)];
+        let mass_scale = [log_uni(&mut uni, sc.mass_scale), log_uni(&mut uni, sc.mass_scale)];
+        let inertia_scale = [log_uni(&mut uni, sc.inertia_scale), log_uni(&mut uni, sc.inertia_scale)];
+        let disturbance_scale = log_uni(&mut uni, sc.disturbance_scale);
+        let e = sc.initial_error;
+        let initial_error = [uni([-e, e]), uni([-e, e])];
+        let encoder_noise = (sc.encoder_resolution > 0.0).then(|| uni(sc.encoder_noise));
+        let seed = (uni([0.0, 1.0]) * 1e9) as u64;
+        out.push(Scenario {
+            name: format!("{prefix}{}", k + 1),
+            payload,
+            friction_scale,
+            mass_scale,
+            inertia_scale,
+            disturbance_scale,
+            initial_error,
+            encoder_noise,
+            seed,
+            substeps: None,
+        });
+    }
+    out
+}
+
+/// What one candidate did on one scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioResult {
+    pub scenario: String,
+    pub metrics: Metrics,
+    /// No breach, no divergence and |e|/F < 1 − m throughout.
+    pub feasible: bool,
+}
+
+/// The assembled problem: what CMA-ES minimises.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub config: TuneConfig,
+    pub params: Vec<Param>,
+    /// Unresolved base table (with the PCC's own funnel made explicit), params applied on top.
+    base: Table,
+    /// The base config's controller: the paper's gains.
+    pub paper: Config,
+    pub scenarios: Vec<Scenario>,
+    pub held_out: Vec<Scenario>,
+    spec: FunnelConfig,
+}
+
+impl Problem {
+    pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
+        let c = &config;
+        if !(c.margin >= 0.0 && c.margin < 0.5) {
+            return Err(TunerError::Usage(format!("margin = {}: expected 0 ≤ margin < 0.5", c.margin)));
+        }
+        if c.search.budget == 0 {
+            return Err(TunerError::Usage("search.budget = 0: expected at least 1 evaluation".into()));
+        }
+        if c.validation.seed == c.scenarios.seed {
+            return Err(TunerError::Usage(format!(
+                "validation.seed = {} equals scenarios.seed: held-out scenarios must use another seed",
+                c.validation.seed
+            )));
+        }
+        let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
+        let mut layers = Layers::preset(&base_name)?;
+        for s in &c.set {
+            layers.set(s)?;
+        }
+        let paper = layers.build()?;
+        if paper.controller.name() != c.controller.name() {
+            return Err(TunerError::Usage(format!(
+                "base `{base_name}` has controller.kind = \"{}\" but controller = \"{}\" is being tuned",
+                paper.controller.name(),
+                c.controller.name()
+            )));
+        }
+        let mut base = layers.table().clone();
+        let spec = paper.funnel.clone();
+        if c.controller == Family::Pcc
+            && let Some(Value::Table(ctrl)) = base.get_mut("controller")
+            && !ctrl.contains_key("funnel")
+        {
+            let f = Table::try_from(&spec).map_err(|e| TunerError::Usage(e.to_string()))?;
+            ctrl.insert("funnel".into(), Value::Table(f));
+        }
+        // Metrics only, with the constraint margin in the graded violation.
+        set_path(&mut base, "sim.log_period", Value::Float(0.0))?;
+        set_path(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
+        set_path(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
+        let sc = &c.scenarios;
+        for (name, r) in [
+            ("payload", sc.payload),
+            ("friction_scale", sc.friction_scale),
+            ("mass_scale", sc.mass_scale),
+            ("inertia_scale", sc.inertia_scale),
+            ("disturbance_scale", sc.disturbance_scale),
+            ("encoder_noise", sc.encoder_noise),
+        ] {
+            let positive = !matches!(name, "payload" | "encoder_noise");
+            if !(r[0] <= r[1] && r[0] >= 0.0 && (!positive || r[0] > 0.0) && r[1].is_finite()) {
+                return Err(TunerError::Usage(format!(
+                    "scenarios.{name} = {r:?}: expected [lo, hi] with lo ≤ hi{}",
+                    if positive { ", lo > 0" } else { ", lo ≥ 0" }
+                )));
+            }
+        }
+        let e0 = paper.initial.error;
+        let params = if c.search.params.is_empty() {
+            default_params(c.controller, &paper, sc)?
+        } else {
+            c.search.params.clone()
+        };
+        for p in &params {
+            if !(p.lo < p.hi) || !p.lo.is_finite() || !p.hi.is_finite() || (p.log && !(p.lo > 0.0)) {
+                return Err(TunerError::Usage(format!(
+                    "search.params `{}`: bounds [{}, {}] inverted or invalid (need lo < hi, finite{})",
+                    p.path,
+                    p.lo,
+                    p.hi,
+                    if p.log { ", lo > 0 for log = true" } else { "" }
+                )));
+            }
+            let mut probe = base.clone();
+            set_path(&mut probe, &p.path, Value::Float(p.lo))
+                .map_err(|e| TunerError::Usage(format!("search.params `{}`: {e}", p.path)))?;
+        }
+        let scenarios = draw_scenarios(sc, sc.count, sc.seed, e0, "train-");
+        let mut held_out = draw_scenarios(sc, c.validation.count, c.validation.seed, e0, "held-out-");
+        for s in &mut held_out {
+            s.substeps = Some(c.validation.substeps.max(1));
+        }
+        let problem = Self { config, params, base, paper, scenarios, held_out, spec };
+        // The infeasible-spec check: the paper's own controller at the nominal point must be valid.
+        problem.candidate_config(&problem.paper_point())?;
+        Ok(problem)
+    }
+
+    /// The paper's gains in box coordinates (clamped into the box).
+    pub fn paper_point(&self) -> Vec<f64> {
+        let table = Table::try_from(&self.paper).unwrap_or_default();
+        self.params.iter().map(|p| get_path(&table, &p.path).map_or(5.0, |v| p.encode(v))).collect()
+    }
+
+    /// Physical parameter values of a box point.
+    pub fn decode(&self, x: &[f64]) -> Vec<f64> {
+        self.params.iter().zip(x).map(|(p, &x)| p.decode(x)).collect()
+    }
+
+    /// The simulation config of a candidate (no scenario applied).
+    pub fn candidate_config(&self, x: &[f64]) -> Result<Config, TunerError> {
+        let mut t = self.base.clone();
+        for (p, v) in self.params.iter().zip(self.decode(x)) {
+            set_path(&mut t, &p.path, Value::Float(v))?;
+        }
+        let cfg = Config::from_table(t)?;
+        if let ControllerConfig::Pcc { funnel: Some(f), .. } = &cfg.controller {
+            let (fc, fs) = (f.joints(), self.spec.joints());
+            if let Some(j) = (0..2).find(|&j| !fc[j].inside(&fs[j])) {
+                return Err(TunerError::Usage(format!(
+                    "the controller funnel of joint {} is not inside the spec funnel for all t ≥ 0",
+                    j + 1
+                )));
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// Run a config on a scenario set.
+    pub fn run_scenarios(
+        &self,
+        cfg: &Config,
+        scenarios: &[Scenario],
+        log: bool,
+    ) -> Vec<(ScenarioResult, Option<funnelbot_env::Trajectory>)> {
+        scenarios
+            .iter()
+            .map(|s| {
+                let mut c = cfg.clone();
+                s.apply(&mut c, &self.config.scenarios);
+                if log {
+                    c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
+                    c.sim.stop_on_breach = false;
+                }
+                match simulate(&c) {
+                    Ok(r) => {
+                        let feasible = self.feasible(&r.metrics);
+                        (ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }, r.trajectory)
+                    }
+                    Err(e) => {
+                        // A scenario the config rejects (e.g. initial error outside a searched
+                        // funnel) counts as an immediate breach.
+                        let mut m = empty_metrics();
+                        m.divergence = Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() });
+                        (ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }, None)
+                    }
+                }
+            })
+            .collect()
+    }
+
+    fn feasible(&self, m: &Metrics) -> bool {
+        m.completed
+            && m.breach.is_none()
+            && m.divergence.is_none()
+            && m.max_error_ratio.iter().all(|r| *r < 1.0 - self.config.margin)
+    }
+
+    /// Fitness of a candidate over the training scenarios.
+    pub fn fitness(&self, x: &[f64]) -> Fitness {
+        let cfg = match self.candidate_config(x) {
+            Ok(c) => c,
+            // Outside the spec funnel or an invalid combination: infeasible, ranked last.
+            Err(_) => return Fitness::new(f64::INFINITY, 1e6, 1e6),
+        };
+        let runs = self.run_scenarios(&cfg, &self.scenarios, false);
+        fitness_of(&runs, self.config.objective, self.config.margin)
+    }
+}
+
+/// Deb-compatible fitness: objective over completed rollouts, violation = Σ (graded funnel
+/// violation + the fraction of the run lost to a stop), +∞ for divergence; g = max ratio − (1 − m).
+pub fn fitness_of(
+    runs: &[(ScenarioResult, Option<funnelbot_env::Trajectory>)],
+    objective: Objective,
+    margin: f64,
+) -> Fitness {
+    let mut violation = 0.0;
+    let mut g = f64::NEG_INFINITY;
+    let metrics: Vec<Metrics> = runs.iter().map(|(r, _)| r.metrics.clone()).collect();
+    for (r, _) in runs {
+        let m = &r.metrics;
+        if m.divergence.is_some() {
+            return Fitness::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        }
+        let lost = if m.completed { 0.0 } else { 1.0 };
+        violation += m.violation + lost;
+        g = g.max(m.max_error_ratio[0].max(m.max_error_ratio[1]) - (1.0 - margin));
+        if !r.feasible && m.violation + lost <= 0.0 {
+            // Breach recorded exactly at the threshold: keep it infeasible.
+            violation += f64::MIN_POSITIVE;
+        }
+    }
+    Fitness::new(objective.of(&metrics), violation, g)
+}
+
+fn empty_metrics() -> Metrics {
+    Metrics {
+        duration: 0.0,
+        completed: false,
+        breach: None,
+        divergence: None,
+        rms_torque: [0.0; 2],
+        peak_torque: [0.0; 2],
+        torque_sq_integral: 0.0,
+        rms_commanded_torque: [0.0; 2],
+        saturated_fraction: [0.0; 2],
+        max_error_ratio: [0.0; 2],
+        min_margin: [0.0; 2],
+        tracking_rmse: [0.0; 2],
+        final_max_error: [0.0; 2],
+        torque_variation: [0.0; 2],
+        electrical_energy: 0.0,
+        violation: 0.0,
+        steps: 0,
+    }
+}
+
+impl CostFunction for Problem {
+    type Param = Vec<f64>;
+    type Output = Fitness;
+
+    fn cost(&self, x: &Self::Param) -> Result<Self::Output, ArgminError> {
+        Ok(self.fitness(x))
+    }
+}
+
+/// The family's default search space (see the module docs for the funnel bounds).
+fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result<Vec<Param>, TunerError> {
+    let p = |path: String, lo: f64, hi: f64| Param { path, lo, hi, log: true };
+    let mut out = Vec::new();
+    match family {
+        Family::Pcc => {
+            for j in 1..=2 {
+                out.push(p(format!("controller.c[{j}]"), 0.01, 50.0));
+                out.push(p(format!("controller.k[{j}]"), 0.1, 100.0));
+            }
+            match &paper.funnel {
+                FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
+                    let e0 = paper.initial.error.iter().fold(sc.initial_error, |a, e| a.max(e.abs()));
+                    for j in 1..=2 {
+                        let i = j - 1;
+                        if 1.1 * e0 < rho0[i] {
+                            out.push(p(format!("controller.funnel.rho0[{j}]"), 1.1 * e0, rho0[i]));
+                        }
+                        out.push(p(format!("controller.funnel.rho_inf[{j}]"), rho_inf[i] / 20.0, rho_inf[i]));
+                        out.push(p(format!("controller.funnel.decay[{j}]"), decay[i], 10.0 * decay[i]));
+                    }
+                }
+                // Asymmetric specs: only the gains are searched by default (give params to search
+                // the controller's own upper/lower envelopes).
+                FunnelConfig::Asymmetric { .. } => {}
+            }
+        }
+        Family::Smc => {
+            for j in 1..=2 {
+                out.push(p(format!("controller.c[{j}]"), 0.5, 500.0));
+                out.push(p(format!("controller.k[{j}]"), 0.5, 500.0));
+            }
+        }
+        Family::Fsmc => {
+            for j in 1..=2 {
+                out.push(p(format!("controller.k1[{j}]"), 0.5, 500.0));
+                out.push(p(format!("controller.k2[{j}]"), 0.01, 50.0));
+                out.push(p(format!("controller.beta[{j}]"), 0.05, 20.0));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Split `a.b.c[2]` into keys and an optional 1-based index.
+fn parse_path(path: &str) -> Result<(Vec<&str>, Option<usize>), TunerError> {
+    let bad = || TunerError::Usage(format!("`{path}` is not a config path like controller.k[1]"));
+    let (keys, index) = match path.split_once('[') {
+        None => (path, None),
+        Some((k, rest)) => {
+            let i: usize = rest.strip_suffix(']').ok_or_else(bad)?.parse().map_err(|_| bad())?;
+            if i == 0 {
+                return Err(bad());
+            }
+            (k, Some(i))
+        }
+    };
+    let keys: Vec<&str> = keys.split('.').collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err(bad());
+    }
+    Ok((keys, index))
+}
+
+/// Set a value at a config path, creating tables on the way; array elements must exist.
+pub fn set_path(table: &mut Table, path: &str, value: Value) -> Result<(), TunerError> {
+    let (keys, index) = parse_path(path)?;
+    let (last, parents) = keys.split_last().expect("non-empty");
+    let mut t = table;
+    for k in parents {
+        let entry = t.entry(k.to_string()).or_insert_with(|| Value::Table(Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| TunerError::Usage(format!("`{path}`: `{k}` is not a table")))?;
+    }
+    match index {
+        None => {
+            t.insert(last.to_string(), value);
+        }
+        Some(i) => {
+            let arr = t
+                .get_mut(*last)
+                .and_then(Value::as_array_mut)
+                .ok_or_else(|| TunerError::Usage(format!("`{path}`: `{last}` is not an array in the base config")))?;
+            let n = arr.len();
+            let slot =
+                arr.get_mut(i - 1).ok_or_else(|| TunerError::Usage(format!("`{path}`: index {i} outside 1..={n}")))?;
+            *slot = value;
+        }
+    }
+    Ok(())
+}
+
+/// Read a number at a config path.
+pub fn get_path(table: &Table, path: &str) -> Option<f64> {
+    let (keys, index) = parse_path(path).ok()?;
+    let mut v = table.get(keys[0])?;
+    for k in &keys[1..] {
+        v = v.get(k)?;
+    }
+    if let Some(i) = index {
+        v = v.as_array()?.get(i - 1)?;
+    }
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}

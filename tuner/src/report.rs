@@ -1,0 +1,312 @@
+//! The outputs of a tuning run in its directory: `result.json` (deterministic: same seed, same
+//! file), `report.md`, PNG plots, and `tuned.toml`, a complete `simulate` config of the tuned
+//! controller on the nominal scenario.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use funnelbot_env::{Config, Trajectory};
+use serde::Serialize;
+
+use crate::cmaes::{CmaEs, Fitness, Generation};
+use crate::error::TunerError;
+use crate::io::write_atomic;
+use crate::plot::{Figure, LineStyle, Panel, Series, write_png};
+use crate::problem::{Problem, TuneConfig};
+use crate::run::Evaluation;
+
+/// One searched parameter in the result.
+#[derive(Clone, Debug, Serialize)]
+pub struct ParamResult {
+    pub path: String,
+    /// Tuned value (physical units).
+    pub value: f64,
+    /// The paper's value (the base preset's).
+    pub paper: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub log: bool,
+}
+
+/// Training and held-out results of one controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct Assessment {
+    pub training: Evaluation,
+    pub held_out: Evaluation,
+}
+
+/// `result.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct TuneResult {
+    pub funnelbot_version: &'static str,
+    pub controller: &'static str,
+    pub seed: u64,
+    pub config: TuneConfig,
+    /// A feasible point was found (if not, `params` are the least-violating point's).
+    pub feasible: bool,
+    pub objective: String,
+    pub objective_unit: &'static str,
+    pub params: Vec<ParamResult>,
+    pub fitness: Fitness,
+    pub stop_reason: String,
+    pub evaluations: u64,
+    pub generations: u64,
+    pub restarts: usize,
+    pub tuned: Assessment,
+    pub paper: Assessment,
+    pub history: Vec<Generation>,
+}
+
+/// Assemble the result from a finished solver.
+pub fn assemble(problem: &Problem, solver: &CmaEs, tuned: Assessment, paper: Assessment) -> TuneResult {
+    let (x, fitness, feasible) = best_point(solver);
+    let values = problem.decode(&x);
+    let paper_x = problem.paper_point();
+    let paper_values = problem.decode(&paper_x);
+    let table = toml::Table::try_from(&problem.paper).unwrap_or_default();
+    let params = problem
+        .params
+        .iter()
+        .zip(values)
+        .zip(paper_values)
+        .map(|((p, value), decoded)| ParamResult {
+            path: p.path.clone(),
+            value,
+            paper: crate::problem::get_path(&table, &p.path).unwrap_or(decoded),
+            lo: p.lo,
+            hi: p.hi,
+            log: p.log,
+        })
+        .collect();
+    TuneResult {
+        funnelbot_version: env!("CARGO_PKG_VERSION"),
+        controller: problem.config.controller.name(),
+        seed: problem.config.search.seed,
+        config: problem.config.clone(),
+        feasible,
+        objective: format!("{:?}", problem.config.objective),
+        objective_unit: problem.config.objective.unit(),
+        params,
+        fitness,
+        stop_reason: solver.stop_reason().map_or("none".into(), |s| format!("{s:?}")),
+        evaluations: solver.evaluations(),
+        generations: solver.generations(),
+        restarts: solver.restarts(),
+        tuned,
+        paper,
+        history: solver.history().to_vec(),
+    }
+}
+
+/// The best feasible point, else the least violating one.
+pub fn best_point(solver: &CmaEs) -> (Vec<f64>, Fitness, bool) {
+    if let Some((x, f)) = solver.best_feasible() {
+        return (x.to_vec(), Fitness::feasible(f), true);
+    }
+    match solver.least_violating() {
+        Some((x, f)) => (x.to_vec(), f, false),
+        None => (solver.mean(), Fitness::diverged(), false),
+    }
+}
+
+/// `tuned.toml`: the tuned controller on the nominal scenario, with a trajectory logged.
+pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> {
+    let mut cfg = problem.candidate_config(x)?;
+    problem.scenarios[0].apply(&mut cfg, &problem.config.scenarios);
+    cfg.sim.log_period = problem.paper.sim.log_period;
+    cfg.sim.stop_on_breach = problem.paper.sim.stop_on_breach;
+    Ok(cfg)
+}
+
+fn rms_norm(m: &funnelbot_env::Metrics) -> f64 {
+    m.rms_torque[0].hypot(m.rms_torque[1])
+}
+
+fn breach_text(r: &crate::problem::ScenarioResult) -> String {
+    match (&r.metrics.breach, &r.metrics.divergence) {
+        (Some(b), _) => format!("joint {} at {:.3} s", b.joint, b.t),
+        (None, Some(d)) => format!("diverged at {:.3} s", d.t),
+        (None, None) if !r.feasible => "inside margin".into(),
+        _ => "—".into(),
+    }
+}
+
+/// Held-out comparison where the paper's gains do not breach: (count, tuned mean RMS, paper mean RMS).
+pub fn fair_comparison(r: &TuneResult) -> (usize, f64, f64) {
+    let pairs: Vec<_> = r
+        .tuned
+        .held_out
+        .scenarios
+        .iter()
+        .zip(&r.paper.held_out.scenarios)
+        .filter(|(_, p)| p.feasible)
+        .map(|(t, p)| (rms_norm(&t.metrics), rms_norm(&p.metrics)))
+        .collect();
+    let n = pairs.len();
+    let mean = |f: fn(&(f64, f64)) -> f64| if n > 0 { pairs.iter().map(f).sum::<f64>() / n as f64 } else { f64::NAN };
+    (n, mean(|p| p.0), mean(|p| p.1))
+}
+
+/// Write result.json, tuned.toml, the plots and report.md into `dir`.
+pub fn write_all(dir: &Path, problem: &Problem, result: &TuneResult, x: &[f64], wall_seconds: f64, threads: usize) -> Result<(), TunerError> {
+    let json = serde_json::to_vec_pretty(result).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    write_atomic(&dir.join("result.json"), &json)?;
+    let tuned = tuned_config(problem, x)?;
+    let header = format!(
+        "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate --config tuned.toml` reproduces its nominal rollout.\n\n",
+        problem.config.controller.name(),
+        problem.config.base.clone().unwrap_or_else(|| problem.config.controller.default_base().into()),
+        problem.config.search.seed
+    );
+    write_atomic(&dir.join("tuned.toml"), format!("{header}{}", tuned.to_toml()).as_bytes())?;
+
+    // Nominal rollouts with trajectories, for the figures.
+    let mut paper = problem.paper.clone();
+    problem.scenarios[0].apply(&mut paper, &problem.config.scenarios);
+    let log = |c: &Config| {
+        let mut c = c.clone();
+        c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
+        funnelbot_env::simulate(&c).ok().and_then(|r| r.trajectory)
+    };
+    let (tt, tp) = (log(&tuned), log(&paper));
+    plots(dir, result, tt.as_ref(), tp.as_ref())?;
+    let md = markdown(problem, result, wall_seconds, threads);
+    write_atomic(&dir.join("report.md"), md.as_bytes())
+}
+
+fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&Trajectory>) -> Result<(), TunerError> {
+    let perr = |e: crate::plot::PlotError| TunerError::Optimiser(e.to_string());
+    let evals: Vec<f64> = r.history.iter().map(|g| g.evaluations as f64).collect();
+    let best: Vec<f64> = r.history.iter().map(|g| g.best_feasible_objective.unwrap_or(f64::NAN)).collect();
+    let gen_best: Vec<f64> = r.history.iter().map(|g| g.generation_best_objective.unwrap_or(f64::NAN)).collect();
+    let feas: Vec<f64> = r.history.iter().map(|g| g.feasible_fraction).collect();
+    let sigma: Vec<f64> = r.history.iter().map(|g| g.sigma).collect();
+    let unit = r.objective_unit;
+    let fig = Figure::new(vec![
+        Panel::new("Best feasible objective", "evaluations", format!("{} ({unit})", r.objective))
+            .with_series(Series::line("best so far", evals.clone(), best))
+            .with_series(Series::points("generation best (feasible)", evals.clone(), gen_best))
+            .with_log_y(),
+        Panel::new("Feasible fraction and step size", "evaluations", "fraction / σ")
+            .with_series(Series::line("feasible fraction", evals.clone(), feas))
+            .with_series(Series::dashed("σ (box units)", evals, sigma)),
+    ])
+    .with_columns(2)
+    .with_title("CMA-ES convergence");
+    write_png(&dir.join("convergence.png"), &fig).map_err(perr)?;
+
+    let (Some(t), Some(p)) = (tuned, paper) else { return Ok(()) };
+    let joint_panels = |title: &str, unit: &str, pick: &dyn Fn(&Trajectory, usize) -> Vec<f64>, funnel: bool| {
+        (0..2)
+            .map(|j| {
+                let mut panel = Panel::new(format!("{title}, joint {}", j + 1), "t (s)", unit.to_string());
+                if funnel {
+                    panel.push(Series::dashed("±F (spec)", t.t.clone(), t.bound_upper[j].clone()).with_color(6));
+                    panel.push(Series::dashed("", t.t.clone(), t.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>()).with_color(6));
+                }
+                panel.push(Series::new("paper gains", p.t.clone(), pick(p, j), LineStyle::Solid).with_color(1));
+                panel.push(Series::line("tuned", t.t.clone(), pick(t, j)).with_color(0));
+                panel
+            })
+            .collect::<Vec<_>>()
+    };
+    let write = |name: &str, title: &str, panels: Vec<Panel>| {
+        write_png(&dir.join(name), &Figure::new(panels).with_columns(2).with_title(title)).map_err(perr)
+    };
+    write("errors.png", "Tracking error inside the spec funnel (nominal scenario)", joint_panels("Error e", "rad", &|tr, j| tr.e[j].clone(), true))?;
+    write("torques.png", "Applied joint torque (nominal scenario)", joint_panels("Torque τ", "N·m", &|tr, j| tr.tau[j].clone(), false))?;
+    if !t.voltage[0].is_empty() {
+        write("voltages.png", "Motor voltage (nominal scenario)", joint_panels("Voltage V", "V", &|tr, j| tr.voltage[j].clone(), false))?;
+    }
+    Ok(())
+}
+
+fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> String {
+    let mut s = String::new();
+    let c = &problem.config;
+    let base = c.base.clone().unwrap_or_else(|| c.controller.default_base().into());
+    let _ = writeln!(s, "# Tuning report: {} on `{base}`\n", c.controller.name());
+    let _ = writeln!(
+        s,
+        "Minimise {} ({}) subject to |e_i(t)|/F_i(t) < 1 − {} on every scenario, F the spec funnel of `{base}`. \
+         {} training scenarios (nominal + {} seeded perturbations), {} held-out scenarios (seed {}, {} RK4 substeps). \
+         CMA-ES seed {}, budget {} evaluations, λ {:?}; {} evaluations in {} generations ({} restarts), stop: {}. \
+         Wall time {:.1} s on {} thread(s).\n",
+        r.objective,
+        r.objective_unit,
+        c.margin,
+        problem.scenarios.len(),
+        problem.scenarios.len() - 1,
+        problem.held_out.len(),
+        c.validation.seed,
+        c.validation.substeps,
+        c.search.seed,
+        c.search.budget,
+        r.history.first().map(|g| g.population_size),
+        r.evaluations,
+        r.generations,
+        r.restarts,
+        r.stop_reason,
+        wall,
+        threads
+    );
+    if r.feasible {
+        let _ = writeln!(s, "**Result:** feasible; {} = {:.4} {} on the training scenarios.\n", r.objective, r.fitness.objective, r.objective_unit);
+    } else {
+        let _ = writeln!(
+            s,
+            "**Result: no feasible point found.** The least-violating point (violation {:.4e}) is reported below; it is not a valid tuning.\n",
+            r.fitness.violation
+        );
+    }
+    let _ = writeln!(s, "| parameter | tuned | paper | bounds |\n|---|---|---|---|");
+    for p in &r.params {
+        let _ = writeln!(s, "| `{}` | {:.5} | {:.5} | [{}, {}]{} |", p.path, p.value, p.paper, p.lo, p.hi, if p.log { " log" } else { "" });
+    }
+    let (n, t_rms, p_rms) = fair_comparison(r);
+    let _ = writeln!(s, "\n## Held-out scenarios\n");
+    let _ = writeln!(
+        s,
+        "Tuned: {} of {} held-out scenarios breach (or leave the margin); paper gains: {} of {}.",
+        r.tuned.held_out.breaches(),
+        r.tuned.held_out.scenarios.len(),
+        r.paper.held_out.breaches(),
+        r.paper.held_out.scenarios.len()
+    );
+    if n > 0 {
+        let _ = writeln!(
+            s,
+            "On the {n} held-out scenarios where the paper's gains do not breach, mean RMS ‖τ‖: tuned {t_rms:.3} N·m, paper {p_rms:.3} N·m ({:.1} % less).\n",
+            100.0 * (1.0 - t_rms / p_rms)
+        );
+    } else {
+        let _ = writeln!(s, "The paper's gains breach on every held-out scenario, so there is no like-for-like torque comparison.\n");
+    }
+    let _ = writeln!(
+        s,
+        "| scenario | tuned RMS ‖τ‖ (N·m) | tuned peak (N·m) | tuned min margin | tuned breach | paper RMS ‖τ‖ (N·m) | paper peak (N·m) | paper min margin | paper breach |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    for (t, p) in r.tuned.held_out.scenarios.iter().zip(&r.paper.held_out.scenarios) {
+        let (mt, mp) = (&t.metrics, &p.metrics);
+        let _ = writeln!(
+            s,
+            "| {} | {:.3} | {:.2} | {:.3} | {} | {:.3} | {:.2} | {:.3} | {} |",
+            t.scenario,
+            rms_norm(mt),
+            mt.peak_torque[0].max(mt.peak_torque[1]),
+            mt.min_margin[0].min(mt.min_margin[1]),
+            breach_text(t),
+            rms_norm(mp),
+            mp.peak_torque[0].max(mp.peak_torque[1]),
+            mp.min_margin[0].min(mp.min_margin[1]),
+            breach_text(p)
+        );
+    }
+    let _ = writeln!(s, "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n");
+    let _ = writeln!(s, "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n");
+    if matches!(problem.paper.actuator, funnelbot_env::actuator::ActuatorConfig::DcMotor { .. }) {
+        let _ = writeln!(s, "![voltages](voltages.png)\n");
+    }
+    let _ = writeln!(s, "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- --config tuned.toml`.");
+    s
+}
