@@ -265,6 +265,7 @@ fn deb_cmp(a: &Fitness, b: &Fitness) -> Ordering {
 
 /// How candidates are ranked.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Ranking {
     /// Deb's rules: feasible beats infeasible; feasible by objective; infeasible by violation
     /// (then objective); ties by sample index.

@@ -7,5 +7,5 @@ pub mod plot;
 
 pub use error::TunerError;
 pub mod problem;
-pub mod run;
 pub mod report;
+pub mod run;

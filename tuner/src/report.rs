@@ -148,7 +148,14 @@ pub fn fair_comparison(r: &TuneResult) -> (usize, f64, f64) {
 }
 
 /// Write result.json, tuned.toml, the plots and report.md into `dir`.
-pub fn write_all(dir: &Path, problem: &Problem, result: &TuneResult, x: &[f64], wall_seconds: f64, threads: usize) -> Result<(), TunerError> {
+pub fn write_all(
+    dir: &Path,
+    problem: &Problem,
+    result: &TuneResult,
+    x: &[f64],
+    wall_seconds: f64,
+    threads: usize,
+) -> Result<(), TunerError> {
     let json = serde_json::to_vec_pretty(result).map_err(|e| TunerError::Optimiser(e.to_string()))?;
     write_atomic(&dir.join("result.json"), &json)?;
     let tuned = tuned_config(problem, x)?;
@@ -202,7 +209,10 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
                 let mut panel = Panel::new(format!("{title}, joint {}", j + 1), "t (s)", unit.to_string());
                 if funnel {
                     panel.push(Series::dashed("±F (spec)", t.t.clone(), t.bound_upper[j].clone()).with_color(6));
-                    panel.push(Series::dashed("", t.t.clone(), t.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>()).with_color(6));
+                    panel.push(
+                        Series::dashed("", t.t.clone(), t.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>())
+                            .with_color(6),
+                    );
                 }
                 panel.push(Series::new("paper gains", p.t.clone(), pick(p, j), LineStyle::Solid).with_color(1));
                 panel.push(Series::line("tuned", t.t.clone(), pick(t, j)).with_color(0));
@@ -213,10 +223,22 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
     let write = |name: &str, title: &str, panels: Vec<Panel>| {
         write_png(&dir.join(name), &Figure::new(panels).with_columns(2).with_title(title)).map_err(perr)
     };
-    write("errors.png", "Tracking error inside the spec funnel (nominal scenario)", joint_panels("Error e", "rad", &|tr, j| tr.e[j].clone(), true))?;
-    write("torques.png", "Applied joint torque (nominal scenario)", joint_panels("Torque τ", "N·m", &|tr, j| tr.tau[j].clone(), false))?;
+    write(
+        "errors.png",
+        "Tracking error inside the spec funnel (nominal scenario)",
+        joint_panels("Error e", "rad", &|tr, j| tr.e[j].clone(), true),
+    )?;
+    write(
+        "torques.png",
+        "Applied joint torque (nominal scenario)",
+        joint_panels("Torque τ", "N·m", &|tr, j| tr.tau[j].clone(), false),
+    )?;
     if !t.voltage[0].is_empty() {
-        write("voltages.png", "Motor voltage (nominal scenario)", joint_panels("Voltage V", "V", &|tr, j| tr.voltage[j].clone(), false))?;
+        write(
+            "voltages.png",
+            "Motor voltage (nominal scenario)",
+            joint_panels("Voltage V", "V", &|tr, j| tr.voltage[j].clone(), false),
+        )?;
     }
     Ok(())
 }
@@ -251,7 +273,11 @@ fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> Str
         threads
     );
     if r.feasible {
-        let _ = writeln!(s, "**Result:** feasible; {} = {:.4} {} on the training scenarios.\n", r.objective, r.fitness.objective, r.objective_unit);
+        let _ = writeln!(
+            s,
+            "**Result:** feasible; {} = {:.4} {} on the training scenarios.\n",
+            r.objective, r.fitness.objective, r.objective_unit
+        );
     } else {
         let _ = writeln!(
             s,
@@ -261,7 +287,16 @@ fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> Str
     }
     let _ = writeln!(s, "| parameter | tuned | paper | bounds |\n|---|---|---|---|");
     for p in &r.params {
-        let _ = writeln!(s, "| `{}` | {:.5} | {:.5} | [{}, {}]{} |", p.path, p.value, p.paper, p.lo, p.hi, if p.log { " log" } else { "" });
+        let _ = writeln!(
+            s,
+            "| `{}` | {:.5} | {:.5} | [{}, {}]{} |",
+            p.path,
+            p.value,
+            p.paper,
+            p.lo,
+            p.hi,
+            if p.log { " log" } else { "" }
+        );
     }
     let (n, t_rms, p_rms) = fair_comparison(r);
     let _ = writeln!(s, "\n## Held-out scenarios\n");
@@ -280,7 +315,10 @@ fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> Str
             100.0 * (1.0 - t_rms / p_rms)
         );
     } else {
-        let _ = writeln!(s, "The paper's gains breach on every held-out scenario, so there is no like-for-like torque comparison.\n");
+        let _ = writeln!(
+            s,
+            "The paper's gains breach on every held-out scenario, so there is no like-for-like torque comparison.\n"
+        );
     }
     let _ = writeln!(
         s,
@@ -302,11 +340,20 @@ fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> Str
             breach_text(p)
         );
     }
-    let _ = writeln!(s, "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n");
-    let _ = writeln!(s, "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n");
+    let _ = writeln!(
+        s,
+        "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
+    );
+    let _ = writeln!(
+        s,
+        "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n"
+    );
     if matches!(problem.paper.actuator, funnelbot_env::actuator::ActuatorConfig::DcMotor { .. }) {
         let _ = writeln!(s, "![voltages](voltages.png)\n");
     }
-    let _ = writeln!(s, "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- --config tuned.toml`.");
+    let _ = writeln!(
+        s,
+        "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- --config tuned.toml`."
+    );
     s
 }

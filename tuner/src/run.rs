@@ -55,15 +55,17 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
     CmaEs::new(x0).map_err(opt)?.with_config(cfg).map_err(opt)?.with_bounds(vec![0.0; n], vec![10.0; n]).map_err(opt)
 }
 
-/// Run generations until CMA-ES stops, checkpointing into `dir` after each one; `progress` is
-/// called after every generation.
+/// Run generations until CMA-ES stops (or `stop_after` generations have been done in total, an
+/// interruption), checkpointing into `dir` after each one; `progress` is called after every
+/// generation.
 pub fn optimise(
     problem: &Problem,
     mut solver: CmaEs,
     dir: &Path,
+    stop_after: Option<u64>,
     progress: &mut dyn FnMut(&CmaEs),
 ) -> Result<CmaEs, TunerError> {
-    while solver.stop_reason().is_none() {
+    while solver.stop_reason().is_none() && stop_after.is_none_or(|n| solver.generations() < n) {
         let state = solver.resume_state();
         let next = solver.generations() + 1;
         let res = Executor::new(Shared(problem), solver)
@@ -88,7 +90,8 @@ pub fn optimise(
 pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
     let path = dir.join("checkpoint.json");
     let text = std::fs::read_to_string(&path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
-    serde_json::from_str(&text).map_err(|e| TunerError::Usage(format!("{}: not a tune checkpoint: {e}", path.display())))
+    serde_json::from_str(&text)
+        .map_err(|e| TunerError::Usage(format!("{}: not a tune checkpoint: {e}", path.display())))
 }
 
 /// One controller's results on a scenario set.

@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
-    /// Tuning config (TOML; every key optional, see experiments/tune/default.toml).
+    /// Tuning config (TOML; every key optional; `tune --dump-config` prints the defaults).
     #[arg(long, value_name = "tune.toml")]
     config: Option<PathBuf>,
     /// Controller family (overrides the config).
@@ -40,6 +40,12 @@ struct Args {
     /// Tune all three families on the same problem and table the least feasible torque of each.
     #[arg(long)]
     compare: bool,
+    /// Print the tuning config with every default explicit (parameters included) and exit.
+    #[arg(long)]
+    dump_config: bool,
+    /// Stop after this many generations, as if killed after that checkpoint (for testing resume).
+    #[arg(long, hide = true)]
+    stop_after_generations: Option<u64>,
 }
 
 fn load(args: &Args) -> Result<TuneConfig, TunerError> {
@@ -47,7 +53,8 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
         None => TuneConfig::default(),
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
-            toml::from_str(&text).map_err(|e| TunerError::Usage(format!("{}: {}", path.display(), e.to_string().trim())))?
+            toml::from_str(&text)
+                .map_err(|e| TunerError::Usage(format!("{}: {}", path.display(), e.to_string().trim())))?
         }
     };
     if let Some(c) = args.controller {
@@ -76,7 +83,13 @@ struct Summary {
     paper_breaches: usize,
 }
 
-fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: usize) -> Result<Summary, TunerError> {
+fn tune_one(
+    config: TuneConfig,
+    dir: &std::path::Path,
+    resume: bool,
+    threads: usize,
+    stop_after: Option<u64>,
+) -> Result<Option<Summary>, TunerError> {
     let start = Instant::now();
     let problem = Problem::new(config)?;
     let solver = if resume { load_checkpoint(dir)?.solver } else { new_solver(&problem)? };
@@ -89,10 +102,12 @@ fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: us
     );
     bar.set_prefix(format!("tune {}", problem.config.controller.name()));
     bar.set_position(solver.evaluations().min(budget));
-    let solver = optimise(&problem, solver, dir, &mut |s| {
+    let solver = optimise(&problem, solver, dir, stop_after, &mut |s| {
         if let Some(g) = s.history().last() {
             bar.set_position(g.evaluations.min(budget));
-            let best = g.best_feasible_objective.map_or("none yet".into(), |b| format!("{b:.4} {}", problem.config.objective.unit()));
+            let best = g
+                .best_feasible_objective
+                .map_or("none yet".into(), |b| format!("{b:.4} {}", problem.config.objective.unit()));
             bar.set_message(format!(
                 "gen {} | best feasible {best} | feasible {:.0}% | σ {:.3}",
                 g.generation + 1,
@@ -102,6 +117,10 @@ fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: us
         }
     })?;
     bar.finish_and_clear();
+    if solver.stop_reason().is_none() {
+        eprintln!("stopped after {} generations; continue with --resume {}", solver.generations(), dir.display());
+        return Ok(None);
+    }
     let (x, _, feasible) = best_point(&solver);
     let tuned = Assessment { training: evaluate(&problem, &x, false)?, held_out: evaluate(&problem, &x, true)? };
     let paper = Assessment { training: evaluate_paper(&problem, false), held_out: evaluate_paper(&problem, true) };
@@ -120,10 +139,14 @@ fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: us
         result.tuned.held_out.scenarios.len(),
         result.paper.held_out.breaches(),
         result.paper.held_out.scenarios.len(),
-        if n > 0 { format!("; RMS ‖τ‖ where the paper does not breach: tuned {t_rms:.3} vs paper {p_rms:.3} N·m") } else { String::new() },
+        if n > 0 {
+            format!("; RMS ‖τ‖ where the paper does not breach: tuned {t_rms:.3} vs paper {p_rms:.3} N·m")
+        } else {
+            String::new()
+        },
         dir.join("report.md").display()
     );
-    Ok(Summary {
+    Ok(Some(Summary {
         family: result.controller,
         feasible,
         objective: result.fitness.objective,
@@ -131,7 +154,7 @@ fn tune_one(config: TuneConfig, dir: &std::path::Path, resume: bool, threads: us
         held_out_breaches: result.tuned.held_out.breaches(),
         held_out: result.tuned.held_out.scenarios.len(),
         paper_breaches: result.paper.held_out.breaches(),
-    })
+    }))
 }
 
 fn run(args: Args) -> Result<bool, TunerError> {
@@ -149,12 +172,23 @@ fn run(args: Args) -> Result<bool, TunerError> {
         if out != *dir {
             return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
         }
-        return pool.install(|| tune_one(config, dir, true, threads)).map(|s| s.feasible);
+        return pool
+            .install(|| tune_one(config, dir, true, threads, args.stop_after_generations))
+            .map(|s| s.is_none_or(|s| s.feasible));
     }
     let config = load(&args)?;
+    if args.dump_config {
+        let problem = Problem::new(config)?;
+        let mut c = problem.config.clone();
+        c.search.params = problem.params.clone();
+        print!("{}", toml::to_string(&c).map_err(|e| TunerError::Optimiser(e.to_string()))?);
+        return Ok(true);
+    }
     if !args.compare {
         let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/tune"));
-        return pool.install(|| tune_one(config, &dir, false, threads)).map(|s| s.feasible);
+        return pool
+            .install(|| tune_one(config, &dir, false, threads, args.stop_after_generations))
+            .map(|s| s.is_none_or(|s| s.feasible));
     }
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
     let mut rows = Vec::new();
@@ -165,7 +199,9 @@ fn run(args: Args) -> Result<bool, TunerError> {
             c.search.params.clear();
         }
         c.controller = family;
-        rows.push(pool.install(|| tune_one(c, &dir.join(family.name()), false, threads))?);
+        if let Some(row) = pool.install(|| tune_one(c, &dir.join(family.name()), false, threads, None))? {
+            rows.push(row);
+        }
     }
     let mut md = String::from(
         "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios and budget (`tune --compare`).\n\n| controller | feasible | least feasible objective | held-out breaches (tuned) | held-out breaches (paper gains) |\n|---|---|---|---|---|\n",

@@ -1,0 +1,112 @@
+//! The `simulate` binary: one JSON line, the CSV columns, `--dump-config` round trip, the
+//! open-loop torque table, and exit codes.
+
+use std::process::{Command, Output};
+
+fn simulate(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_simulate")).args(args).output().expect("run simulate")
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("funnelbot-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn metrics(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout.clone()).unwrap();
+    assert_eq!(text.lines().count(), 1, "exactly one line: {text}");
+    serde_json::from_str(&text).unwrap()
+}
+
+/// One JSON line with the documented keys; the CSV has the documented columns in SI units.
+#[test]
+fn prints_one_json_line_and_writes_the_csv() {
+    let csv = tmp("traj.csv");
+    let m = metrics(&simulate(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=0.5",
+        "--out",
+        csv.to_str().unwrap(),
+    ]));
+    for key in ["breach", "rms_torque", "peak_torque", "max_error_ratio", "min_margin", "tracking_rmse", "duration"] {
+        assert!(m.get(key).is_some(), "missing {key}: {m}");
+    }
+    assert!(m["breach"].is_null());
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    for col in ["t", "q1", "q2", "dq1", "dq2", "qd1", "qd2", "e1", "e2", "F1", "F2", "tau1", "tau2", "V1", "V2"] {
+        assert!(header.contains(&col), "missing column {col}: {header:?}");
+    }
+    // 0.5 s at the preset's 1 ms logging period, both ends included.
+    assert_eq!(text.lines().count(), 1 + 501);
+}
+
+/// A breach is reported as {t, joint, error, bound} and SMC keeps running after it.
+#[test]
+fn breach_record_has_time_and_joint() {
+    let m = metrics(&simulate(&["--preset", "paper-sim-smc-k5", "--set", "sim.duration=3"]));
+    let b = &m["breach"];
+    assert!(b["t"].as_f64().unwrap() > 0.0);
+    assert!(matches!(b["joint"].as_u64(), Some(1 | 2)));
+    assert!(b["error"].as_f64().unwrap().abs() >= b["bound"].as_f64().unwrap());
+    assert_eq!(m["duration"].as_f64(), Some(3.0));
+}
+
+/// `--dump-config` prints a complete config that reproduces the same rollout.
+#[test]
+fn dumped_config_reproduces_the_rollout() {
+    let args = ["--preset", "paper-exp-asym-pcc", "--set", "sim.duration=1"];
+    let direct = metrics(&simulate(&args));
+    let dump = simulate(&[&args[..], &["--dump-config"]].concat());
+    assert!(dump.status.success());
+    let text = String::from_utf8(dump.stdout).unwrap();
+    assert!(text.contains("centres_q"), "RBF centres are explicit");
+    let path = tmp("dumped.toml");
+    std::fs::write(&path, text).unwrap();
+    assert_eq!(metrics(&simulate(&["--config", path.to_str().unwrap()])), direct);
+}
+
+/// The open-loop controller replays a torque table (zero-order hold) from a CSV beside the config.
+#[test]
+fn open_loop_replays_a_torque_table() {
+    let table = tmp("torque.csv");
+    std::fs::write(&table, "t,tau1,tau2\n0.0,1.0,-0.5\n0.25,0.0,0.0\n").unwrap();
+    let cfg = tmp("open.toml");
+    std::fs::write(
+        &cfg,
+        "extends = \"paper-sim-pcc-k5\"\n[sim]\nmode = \"sampled\"\nduration = 0.5\n[funnel]\nkind = \"symmetric\"\n\
+         rho0 = [10.0, 10.0]\nrho_inf = [10.0, 10.0]\ndecay = [1.0, 1.0]\n[controller]\nkind = \"open_loop\"\n\
+         torque_table = \"torque.csv\"\n",
+    )
+    .unwrap();
+    let m = metrics(&simulate(&["--config", cfg.to_str().unwrap()]));
+    // τ1 = 1 N·m for half the run, then 0: RMS = √(1² · 0.25 / 0.5).
+    let rms1 = m["rms_torque"][0].as_f64().unwrap();
+    assert!((rms1 - 0.5f64.sqrt()).abs() < 1e-9, "{rms1}");
+    assert_eq!(m["peak_torque"][1].as_f64(), Some(0.5));
+}
+
+/// Bad input: exit code 2 and a message naming the field, the value and the range.
+#[test]
+fn bad_input_is_exit_code_2() {
+    for (args, needle) in [
+        (
+            vec!["--preset", "paper-sim-pcc-k5", "--set", "funnel.decay=[0.0, 1.0]"],
+            "`funnel.decay[1]` = 0: expected > 0",
+        ),
+        (vec!["--preset", "no-such-preset"], "unknown preset `no-such-preset`"),
+        (vec!["--preset", "paper-sim-pcc-k5", "--set", "sim.durration=1"], "unknown field `durration`"),
+        (vec![], "give a --preset NAME or a --config FILE"),
+        (vec!["--config", "/nonexistent/x.toml"], "/nonexistent/x.toml"),
+    ] {
+        let out = simulate(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        let code = if needle.starts_with("/nonexistent") { 1 } else { 2 };
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+    }
+}
