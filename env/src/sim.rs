@@ -574,12 +574,14 @@ fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
         let h = match step {
             Ok(h) => h,
             Err(failure) => {
-                match failure {
-                    StepFailure::AtStart((i, sg)) | StepFailure::TooSmall { last: Some((_, (i, sg))), .. } => {
-                        let tb = match failure {
-                            StepFailure::TooSmall { last: Some((tb, _)), .. } => tb,
-                            _ => t,
-                        };
+                let refusal = match failure {
+                    StepFailure::AtStart(r) => Ok((t, r)),
+                    StepFailure::TooSmall { last: Some((tb, r)), .. } => Ok((tb, r)),
+                    StepFailure::TooSmall { h, last: None } => Err(h),
+                };
+                match refusal {
+                    // PCC refused a state: the error reached its funnel within `min_step` of tb.
+                    Ok((tb, (i, sg))) => {
                         let funnel = if spec_is_controller { FunnelKind::Spec } else { FunnelKind::Controller };
                         acc.breach.get_or_insert(Breach {
                             t: tb,
@@ -589,7 +591,7 @@ fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
                             funnel,
                         });
                     }
-                    StepFailure::TooSmall { h, last: None } => {
+                    Err(h) => {
                         acc.divergence = Some(Divergence {
                             t,
                             joint: 0,
