@@ -20,7 +20,10 @@ tune: ## The main job on its built-in default problem
 bench: ## Criterion benchmarks (results go into BENCHMARKS.md by hand, with machine and commit)
 	$(CARGO) bench --workspace
 
+repro: ## Regenerate every figure and table into experiments/results/
+	$(CARGO) run --release -p funnelbot-experiments --bin repro
+
 fmt: ## Format the code
 	$(CARGO) fmt --all
 
-.PHONY: help test lint tune bench fmt
+.PHONY: help test lint tune bench repro fmt

@@ -102,6 +102,14 @@ impl Actuator {
         }
     }
 
+    /// Velocity damping the actuator adds at the joint (B_e for the motor, 0 for ideal).
+    pub fn damping(&self) -> [f64; 2] {
+        match self {
+            Actuator::Ideal { .. } => [0.0; 2],
+            Actuator::Motor { b_e, .. } => *b_e,
+        }
+    }
+
     /// True for the DC motor (the trajectory then carries voltages).
     pub fn has_voltage(&self) -> bool {
         matches!(self, Actuator::Motor { .. })

@@ -43,8 +43,13 @@ pub struct SimConfig {
     pub duration: f64,
     /// Controller period T_s (s), sampled mode.
     pub sample_period: f64,
-    /// RK4 substeps per sample period, sampled mode.
+    /// RK4 substeps per sample period, sampled mode; with `stable_substeps` a minimum.
     pub substeps: usize,
+    /// Raise `substeps` until RK4 is stable on the stiffest mode of the plant (smooth Coulomb
+    /// friction near rest plus back-EMF over the smallest inertia): h·λ_max ≤ 2.5, inside RK4's
+    /// real-axis limit 2.785. Without it a 1 ms step on the Scorbot near a stretched elbow has
+    /// h·λ ≈ 2.9 and the velocity jitters in the stick zone.
+    pub stable_substeps: bool,
     /// Trajectory logging period (s); 0 logs nothing (metrics only). Sampled mode: a multiple
     /// of `sample_period`.
     pub log_period: f64,
@@ -73,6 +78,7 @@ impl Default for SimConfig {
             duration: 10.0,
             sample_period: 1e-3,
             substeps: 1,
+            stable_substeps: true,
             log_period: 0.01,
             rtol: 1e-8,
             atol: 1e-10,
@@ -152,8 +158,8 @@ impl Config {
         toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise the config: {e}\n"))
     }
 
-    /// Make the derived defaults explicit: the PCC's own funnel (= spec), M_n, RBF layouts.
-    /// Idempotent.
+    /// Make the derived defaults explicit: the PCC's own funnel (= spec), M_n, RBF layouts, and
+    /// the RK4 substeps needed for stability. Idempotent.
     pub fn resolve(&mut self) -> Result<(), Error> {
         self.plant.validate("plant")?;
         Reference::validate(&self.reference, self.plant.length, "reference")?;
@@ -172,6 +178,17 @@ impl Config {
         let nominal = Plant::nominal(&self.plant);
         let duration = self.sim.duration;
         self.controller.validate_rbf_size("controller")?;
+        self.actuator.validate("actuator")?;
+        check::positive("sim.sample_period", self.sim.sample_period)?;
+        if self.sim.substeps == 0 || self.sim.substeps > 10_000 {
+            return Err(Error::invalid("sim.substeps", self.sim.substeps, "1..=10000"));
+        }
+        if self.sim.mode == Mode::Sampled && self.sim.stable_substeps {
+            let actuator = crate::actuator::Actuator::new(&self.actuator, self.plant.gear_ratio);
+            let rate = Plant::actual(&self.plant).stiffest_rate(actuator.damping());
+            let need = (self.sim.sample_period * rate / 2.5).ceil().clamp(1.0, 10_000.0) as usize;
+            self.sim.substeps = self.sim.substeps.max(need);
+        }
         if let Some((rbf, nominal_inertia)) = self.controller.resolvable_mut() {
             let r0 = reference.eval(0.0);
             if nominal_inertia.is_none() {

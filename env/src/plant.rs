@@ -227,7 +227,8 @@ impl Plant {
     #[inline]
     pub fn acceleration(&self, q: Vector2<f64>, dq: Vector2<f64>, load: Vector2<f64>) -> Vector2<f64> {
         let (s2, c2) = q[1].sin_cos();
-        let (s1, s12) = (q[0].sin(), (q[0] + q[1]).sin());
+        let (s1, c1) = q[0].sin_cos();
+        let s12 = s1 * c2 + c1 * s2;
         let h = self.a2 * s2;
         let m11 = self.a1 + 2.0 * self.a2 * c2 + self.rotor[0];
         let m12 = self.a3 + self.a2 * c2;
@@ -248,6 +249,25 @@ impl Plant {
     /// Kinetic plus potential energy (J); conserved without friction, torque and disturbance.
     pub fn energy(&self, q: Vector2<f64>, dq: Vector2<f64>) -> f64 {
         0.5 * dq.dot(&(self.mass_matrix(q) * dq)) + self.g1 * q[0].cos() + self.g2 * (q[0] + q[1]).cos()
+    }
+
+    /// Fastest decay rate (1/s) of the velocity dynamics near rest, over all configurations:
+    /// the largest λ with det(D − λ M(q)) = 0, D = diag(F_v + F_c/ε + `extra_damping`), the
+    /// Jacobian −M⁻¹ ∂F/∂q̇ at q̇ = 0 (the smooth Coulomb term is steepest there). `extra_damping`
+    /// is the motor's back-EMF damping B_e. M depends on q2 only; a 1° grid plus the
+    /// stretched and folded poses bounds it.
+    pub fn stiffest_rate(&self, extra_damping: [f64; 2]) -> f64 {
+        let d = [0, 1].map(|i| self.fv[i] + self.fc[i] * self.inv_eps + extra_damping[i]);
+        (0..=360)
+            .map(|k| {
+                let m = self.mass_matrix(Vector2::new(0.0, (k as f64).to_radians()));
+                // det(D − λM) = 0: a λ² − b λ + c = 0.
+                let a = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(0, 1)];
+                let b = d[0] * m[(1, 1)] + d[1] * m[(0, 0)];
+                let c = d[0] * d[1];
+                (b + (b * b - 4.0 * a * c).max(0.0).sqrt()) / (2.0 * a)
+            })
+            .fold(0.0, f64::max)
     }
 
     /// Time derivative of M along a motion, for the skew-symmetry check.

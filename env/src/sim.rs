@@ -410,6 +410,12 @@ impl SampledSim {
         self.k += 1;
         let t1 = self.time();
         if let Some(d) = divergence_of(t1, self.q, self.dq, self.parts.max_velocity) {
+            // A blow-up usually carries the error out of the funnel too: record that first.
+            let r = self.parts.reference.eval(t1);
+            let e = [self.q[0] - r[0].q, self.q[1] - r[1].q];
+            if self.acc.breach.is_none() && e.iter().all(|x| x.is_finite()) {
+                self.acc.breach = breach_of(t1, e, self.parts.bounds(t1, e).0);
+            }
             self.acc.divergence = Some(d);
             self.finished = true;
             return Status::Finished;

@@ -18,9 +18,8 @@ fn generation(c: &mut Criterion) {
     let x0 = problem.paper_point();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let lambda = 12;
-    let population: Vec<Vec<f64>> = (0..lambda)
-        .map(|_| x0.iter().map(|x| (x + rng.random_range(-1.0..1.0)).clamp(0.0, 10.0)).collect())
-        .collect();
+    let population: Vec<Vec<f64>> =
+        (0..lambda).map(|_| x0.iter().map(|x| (x + rng.random_range(-1.0..1.0)).clamp(0.0, 10.0)).collect()).collect();
     let rollouts = (lambda * problem.scenarios.len()) as u64;
     let mut g = c.benchmark_group("default_problem_generation");
     g.sample_size(10);

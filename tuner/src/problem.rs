@@ -68,6 +68,16 @@ pub enum Objective {
 }
 
 impl Objective {
+    /// Name for reports and plots.
+    pub fn label(self) -> &'static str {
+        match self {
+            Objective::RmsTorque => "RMS torque ‖τ‖",
+            Objective::PeakTorque => "peak torque",
+            Objective::TorqueSqIntegral => "∫‖τ‖² dt",
+            Objective::ElectricalEnergy => "electrical energy",
+        }
+    }
+
     /// Unit for reports.
     pub fn unit(self) -> &'static str {
         match self {

@@ -84,7 +84,7 @@ pub fn assemble(problem: &Problem, solver: &CmaEs, tuned: Assessment, paper: Ass
         seed: problem.config.search.seed,
         config: problem.config.clone(),
         feasible,
-        objective: format!("{:?}", problem.config.objective),
+        objective: problem.config.objective.label().into(),
         objective_unit: problem.config.objective.unit(),
         params,
         fitness,

@@ -1,0 +1,37 @@
+//! The minimum-torque benchmark on the default tuning problem's nominal scenario (PCC §4.2 sine
+//! experiment: 10 s, DC motor, 1 kHz replay), 10 ms grid (1000 intervals), warm start from the
+//! reference. One sample = one whole SCP solve. Results go into BENCHMARKS.md.
+//!
+//! Run: `cargo bench -p funnelbot-tuner --bench bound`
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use funnelbot_tuner::bound::{BoundSettings, minimum_torque};
+use funnelbot_tuner::problem::{Problem, TuneConfig};
+
+fn bound(c: &mut Criterion) {
+    let problem = Problem::new(TuneConfig::default()).unwrap();
+    let mut cfg = problem.paper.clone();
+    problem.scenarios[0].apply(&mut cfg, &problem.config.scenarios);
+    let settings = BoundSettings { dt: 0.01, margin: problem.config.margin, ..BoundSettings::default() };
+    let b = minimum_torque(&cfg, None, &settings).unwrap();
+    eprintln!(
+        "bound: status {:?}, cost {:.6} N²·m²·s, rms {:.4} N·m, {} iterations ({} accepted), {:.2} s (clarabel {:.2} s), defect {:.2e}",
+        b.status,
+        b.cost,
+        b.rms_torque,
+        b.iterations.len(),
+        b.accepted(),
+        b.solve_seconds,
+        b.qp_seconds,
+        b.max_defect
+    );
+    let mut g = c.benchmark_group("bound_default_nominal");
+    g.sample_size(10);
+    g.bench_function("T10s_dt10ms", |bench| bench.iter(|| black_box(minimum_torque(&cfg, None, &settings).unwrap())));
+    g.finish();
+}
+
+criterion_group!(benches, bound);
+criterion_main!(benches);
