@@ -23,7 +23,7 @@ use crate::metrics::{Accumulator, Breach, Divergence, FunnelKind, Metrics, Row, 
 use crate::ode::{Dopri5, StepFailure};
 use crate::plant::Plant;
 use crate::reference::{JointRef, Reference};
-use crate::sensor::Sensor;
+use crate::sensor::{Measurement, Sensor};
 
 /// The result of one rollout.
 #[derive(Clone, Debug, PartialEq)]
@@ -265,6 +265,7 @@ pub struct SampledSim {
     traj: Option<Trajectory>,
     log_every: u64,
     last: Row,
+    measured: Option<Measurement>,
     finished: bool,
 }
 
@@ -301,6 +302,7 @@ impl SampledSim {
             traj,
             log_every,
             last: Row::default(),
+            measured: None,
             finished: false,
             parts,
         })
@@ -314,6 +316,32 @@ impl SampledSim {
     /// True joint state (q, q̇).
     pub fn state(&self) -> ([f64; 2], [f64; 2]) {
         ([self.q[0], self.q[1]], [self.dq[0], self.dq[1]])
+    }
+
+    /// What the controllers saw at the last tick (`None` before the first).
+    pub fn last_measurement(&self) -> Option<Measurement> {
+        self.measured
+    }
+
+    /// Applied and commanded torque (N·m) held over the last tick.
+    pub fn last_torque(&self) -> ([f64; 2], [f64; 2]) {
+        (self.last.tau, self.last.tau_cmd)
+    }
+
+    /// Replace the PCC gains c, k of both joints from the next tick on (gain scheduling). The
+    /// adaptive states are kept. Errors for another controller or gains that are not > 0.
+    pub fn set_pcc_gains(&mut self, c: [f64; 2], k: [f64; 2]) -> Result<(), Error> {
+        for i in 0..2 {
+            crate::config::check::positive(&format!("controller.c[{}]", i + 1), c[i])?;
+            crate::config::check::positive(&format!("controller.k[{}]", i + 1), k[i])?;
+        }
+        let not_pcc = || Error::invalid("controller.kind", "not pcc", "pcc (gain scheduling needs a PCC)");
+        let Control::Feedback(joints) = &mut self.parts.control else { return Err(not_pcc()) };
+        for (i, j) in joints.iter_mut().enumerate() {
+            let Law::Pcc { c: ci, k: ki, .. } = &mut j.law else { return Err(not_pcc()) };
+            (*ci, *ki) = (c[i], k[i]);
+        }
+        Ok(())
     }
 
     /// Run to the end.
@@ -373,6 +401,7 @@ impl SampledSim {
             return self.stop(row);
         }
         let m = self.sensor.measure(q, dq);
+        self.measured = Some(m);
         let [w0, w1] = &self.w;
         let [d0, d1] = &mut self.dw;
         let out = match p.control(t, m.q, m.dq, &refs, [w0, w1], self.sigma, [d0, d1]) {
