@@ -124,6 +124,22 @@ impl Disturbance {
         Self { terms }
     }
 
+    /// F_d at t0, t0 + δ, …, t0 + (n − 1)δ into `out` (n = `out.len()`), rotating each term's
+    /// phasor by ωδ instead of evaluating a sine per instant: one `sin_cos` pair per term for
+    /// the whole grid. Equal to [`Disturbance::eval`] up to a few ulps.
+    #[inline]
+    pub fn eval_grid(&self, t0: f64, delta: f64, out: &mut [[f64; 2]]) {
+        out.iter_mut().for_each(|o| *o = [0.0; 2]);
+        for &(i, a, w, p) in &self.terms {
+            let (mut s, mut c) = (w * t0 + p).sin_cos();
+            let (sr, cr) = (w * delta).sin_cos();
+            for o in out.iter_mut() {
+                o[i] += a * s;
+                (s, c) = (s * cr + c * sr, c * cr - s * sr);
+            }
+        }
+    }
+
     /// F_d(t) (N·m).
     #[inline]
     pub fn eval(&self, t: f64) -> [f64; 2] {
@@ -132,5 +148,27 @@ impl Disturbance {
             d[i] += a * (w * t + p).sin();
         }
         d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rotated phasors give the same F_d as one sine per instant. At t ≈ 100 s the sine
+    /// arguments ω t ~ 10⁴ rad carry rounding of ~1e-12 rad either way, hence 1e-11 N·m.
+    #[test]
+    fn grid_matches_pointwise_evaluation() {
+        let mut cfg = DisturbanceConfig::paper();
+        cfg.noise = Some(NoiseConfig { std: [0.1, 0.05], bandwidth_hz: 20.0, tones: 16 });
+        let d = Disturbance::new(&cfg, 3);
+        let mut grid = [[0.0; 2]; 9];
+        for t0 in [0.0, 1.2345, 99.9995] {
+            d.eval_grid(t0, 2.5e-4, &mut grid);
+            for (j, g) in grid.iter().enumerate() {
+                let p = d.eval(t0 + 2.5e-4 * j as f64);
+                assert!((g[0] - p[0]).abs() < 1e-11 && (g[1] - p[1]).abs() < 1e-11, "t0 = {t0}, j = {j}");
+            }
+        }
     }
 }

@@ -4,7 +4,10 @@
 //! Widths are per input (σ_q, σ_q̇), which reduces to the paper's scalar σ_j when the inputs are
 //! scaled alike. On a grid of centres (the default rule of `shared/paper.md` §4) the Gaussian
 //! factorises, Φ_{jk} = exp(−(q − c_j)²/2σ_q²) · exp(−(q̇ − d_k)²/2σ_q̇²), so a 5×5 grid costs 10
-//! exponentials instead of 25. That identity is exact; the general layout evaluates each unit.
+//! exponentials instead of 25. On an evenly spaced axis the factors follow a recurrence,
+//! exp(−k(d − jΔ)²) = exp(−k d²) · exp(2kΔd)^j · exp(−kΔ²j²), so each axis costs 2 exponentials
+//! (the last factor is precomputed); far outside the grid, where the product would under- or
+//! overflow, it falls back to one exponential per centre. The general layout evaluates each unit.
 
 use serde::{Deserialize, Serialize};
 
@@ -97,19 +100,63 @@ pub struct Rbf {
 
 #[derive(Clone, Debug)]
 enum Kind {
-    Grid { cq: Vec<f64>, cdq: Vec<f64>, kq: f64, kdq: f64, scratch: Vec<f64> },
+    Grid { q: Axis, dq: Axis, eq: Vec<f64>, edq: Vec<f64> },
     Points { centres: Vec<[f64; 2]>, k: Vec<[f64; 2]> },
+}
+
+/// One input of a grid: its centres and the factor k = 1/(2σ²).
+#[derive(Clone, Debug)]
+struct Axis {
+    centres: Vec<f64>,
+    k: f64,
+    /// Spacing Δ and exp(−kΔ²j²) when the centres are evenly spaced.
+    even: Option<(f64, Vec<f64>)>,
+}
+
+impl Axis {
+    fn new(centres: &[f64], width: f64) -> Self {
+        let k = 0.5 / (width * width);
+        let n = centres.len();
+        let step = if n > 1 { (centres[n - 1] - centres[0]) / (n - 1) as f64 } else { 0.0 };
+        let tol = 1e-12 * (centres[0].abs() + step.abs() * n as f64).max(1e-300);
+        let even = (n > 1
+            && step > 0.0
+            && centres.iter().enumerate().all(|(j, c)| (c - centres[0] - step * j as f64).abs() <= tol))
+        .then(|| (step, (0..n).map(|j| (-k * step * step * (j * j) as f64).exp()).collect()));
+        Self { centres: centres.to_vec(), k, even }
+    }
+
+    /// exp(−k (x − c_j)²) for every centre into `out`.
+    #[inline]
+    fn eval(&self, x: f64, out: &mut [f64]) {
+        let d = x - self.centres[0];
+        if let Some((step, tail)) = &self.even {
+            let growth = 2.0 * self.k * step * d;
+            // Keep every factor of the product well inside the f64 range.
+            if self.k * d * d < 600.0 && growth.abs() * (out.len() as f64) < 600.0 {
+                let (mut head, ratio) = ((-self.k * d * d).exp(), growth.exp());
+                for (o, t) in out.iter_mut().zip(tail) {
+                    *o = head * t;
+                    head *= ratio;
+                }
+                return;
+            }
+        }
+        for (o, c) in out.iter_mut().zip(&self.centres) {
+            let d = x - c;
+            *o = (-self.k * d * d).exp();
+        }
+    }
 }
 
 impl Rbf {
     pub fn new(layout: &RbfLayout) -> Self {
         let kind = match layout {
             RbfLayout::Grid { centres_q, centres_dq, width_q, width_dq } => Kind::Grid {
-                cq: centres_q.clone(),
-                cdq: centres_dq.clone(),
-                kq: 0.5 / (width_q * width_q),
-                kdq: 0.5 / (width_dq * width_dq),
-                scratch: vec![0.0; centres_dq.len()],
+                q: Axis::new(centres_q, *width_q),
+                dq: Axis::new(centres_dq, *width_dq),
+                eq: vec![0.0; centres_q.len()],
+                edq: vec![0.0; centres_dq.len()],
             },
             RbfLayout::Points { centres, widths } => Kind::Points {
                 centres: centres.clone(),
@@ -122,7 +169,7 @@ impl Rbf {
     /// Number of units.
     pub fn len(&self) -> usize {
         match &self.kind {
-            Kind::Grid { cq, cdq, .. } => cq.len() * cdq.len(),
+            Kind::Grid { eq, edq, .. } => eq.len() * edq.len(),
             Kind::Points { centres, .. } => centres.len(),
         }
     }
@@ -136,17 +183,13 @@ impl Rbf {
     #[inline]
     pub fn eval(&mut self, q: f64, dq: f64, phi: &mut [f64]) {
         match &mut self.kind {
-            Kind::Grid { cq, cdq, kq, kdq, scratch } => {
-                for (s, c) in scratch.iter_mut().zip(cdq.iter()) {
-                    let d = dq - c;
-                    *s = (-*kdq * d * d).exp();
-                }
-                let n = cdq.len();
-                for (j, c) in cq.iter().enumerate() {
-                    let d = q - c;
-                    let eq = (-*kq * d * d).exp();
-                    for (p, s) in phi[j * n..(j + 1) * n].iter_mut().zip(scratch.iter()) {
-                        *p = eq * s;
+            Kind::Grid { q: axis_q, dq: axis_dq, eq, edq } => {
+                axis_q.eval(q, eq);
+                axis_dq.eval(dq, edq);
+                let n = edq.len();
+                for (j, a) in eq.iter().enumerate() {
+                    for (p, b) in phi[j * n..(j + 1) * n].iter_mut().zip(edq.iter()) {
+                        *p = a * b;
                     }
                 }
             }
@@ -157,5 +200,30 @@ impl Rbf {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The evenly-spaced recurrence equals one exponential per centre, near the grid and far
+    /// outside it (where it falls back), to a few ulps.
+    #[test]
+    fn recurrence_matches_direct_exponentials() {
+        let centres: Vec<f64> = (0..7).map(|j| -0.3 + 0.1 * j as f64).collect();
+        let axis = Axis::new(&centres, 0.1);
+        assert!(axis.even.is_some());
+        let mut out = [0.0; 7];
+        for x in [-0.31, -0.3, 0.0, 0.17, 0.3, 1.2, -4.0, 55.0, -1e6, 1e300] {
+            axis.eval(x, &mut out);
+            for (o, c) in out.iter().zip(&centres) {
+                let direct = (-axis.k * (x - c) * (x - c)).exp();
+                // The argument k d² itself is rounded (≈ 1e-16 · k d²): relative 1e-12 covers it.
+                assert!((o - direct).abs() <= 1e-12 * direct.max(1e-300), "x = {x}: {o} vs {direct}");
+            }
+        }
+        let uneven = Axis::new(&[0.0, 0.1, 0.3], 0.1);
+        assert!(uneven.even.is_none());
     }
 }

@@ -266,6 +266,8 @@ pub struct SampledSim {
     log_every: u64,
     last: Row,
     measured: Option<Measurement>,
+    /// F_d at the RK4 stage times of one period (2·substeps + 1 instants).
+    stage_disturbance: Vec<[f64; 2]>,
     finished: bool,
 }
 
@@ -303,6 +305,7 @@ impl SampledSim {
             log_every,
             last: Row::default(),
             measured: None,
+            stage_disturbance: vec![[0.0; 2]; 2 * cfg.sim.substeps + 1],
             finished: false,
             parts,
         })
@@ -463,16 +466,16 @@ impl SampledSim {
     fn integrate(&mut self, t0: f64, drive: &Drive, cmd: [f64; 2]) {
         let p = &self.parts;
         let h = self.dt / self.substeps as f64;
-        // The disturbance is evaluated once per distinct stage time (start, middle, end).
+        // The disturbance at every distinct RK4 stage time of the period: t0 + j h/2.
+        p.disturbance.eval_grid(t0, 0.5 * h, &mut self.stage_disturbance);
         let accel = |d: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>| {
             let tau = p.actuator.torque(drive.input, dq);
             p.plant.acceleration(q, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
         };
         let (mut q, mut dq) = (self.q, self.dq);
-        let mut d_start = p.disturbance.eval(t0);
         for s in 0..self.substeps {
-            let t = t0 + s as f64 * h;
-            let (d_mid, d_end) = (p.disturbance.eval(t + 0.5 * h), p.disturbance.eval(t + h));
+            let (d_start, d_mid, d_end) =
+                (self.stage_disturbance[2 * s], self.stage_disturbance[2 * s + 1], self.stage_disturbance[2 * s + 2]);
             let tau = p.actuator.torque(drive.input, dq);
             self.acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
             let a1 = accel(d_start, q, dq);
@@ -482,7 +485,6 @@ impl SampledSim {
             let a3 = accel(d_mid, q3, v3);
             let (q4, v4) = (q + h * v3, dq + h * a3);
             let a4 = accel(d_end, q4, v4);
-            d_start = d_end;
             q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
             dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
         }
