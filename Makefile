@@ -5,7 +5,9 @@ CARGO ?= cargo
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
 
-test: lint ## Everything CI runs: fmt, clippy -D warnings, rustdoc -D warnings, all tests
+test: lint test-rust test-py ## Everything CI runs: fmt, clippy, rustdoc (-D warnings), Rust and Python tests
+
+test-rust: ## Rust tests: unit, integration, doc tests, benches compiled and run once
 	$(CARGO) test --workspace --all-targets
 	$(CARGO) test --workspace --doc
 
@@ -26,4 +28,20 @@ repro: ## Regenerate every figure and table into experiments/results/
 fmt: ## Format the code
 	$(CARGO) fmt --all
 
-.PHONY: help test lint tune bench repro fmt
+.PHONY: help test test-rust lint tune bench repro fmt
+
+VENV ?= .venv
+PY_TARGET_DIR ?= $(CURDIR)/target
+PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib
+
+py-dev: ## Python venv (.venv) with funnelbot built in release mode (maturin develop)
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install -q $(PIP_PACKAGES)
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) $(VENV)/bin/maturin develop --release -m py/Cargo.toml
+
+test-py: py-dev ## Python tests (tests/python) and the stub check, in the venv of py-dev
+	$(CARGO) build --bin simulate
+	FUNNELBOT_SIMULATE=$(CURDIR)/target/debug/simulate $(VENV)/bin/python -m pytest tests/python -q
+	$(VENV)/bin/python -m mypy.stubtest funnelbot._core
+
+.PHONY: py-dev test-py

@@ -24,6 +24,7 @@
 //! - [`controller`]: PCC (18)-(31), SMC (43)-(44), FSMC (45)-(48), adaptive laws (23)-(24).
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
+//! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
 //! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
 
 pub mod actuator;
@@ -40,6 +41,7 @@ pub mod rbf;
 pub mod reference;
 pub mod sensor;
 pub mod sim;
+pub mod step;
 
 pub use config::{Config, Layers, Mode};
 pub use error::Error;

@@ -1,0 +1,707 @@
+//! A stepping API around [`SampledSim`] for reinforcement learning: an agent acts every
+//! `agent_period` (a whole number of controller ticks), episodes restart with new randomised
+//! parameters, and each step reports a normalised observation, reward terms and the funnel
+//! constraint. The physics is [`SampledSim`]'s; this module only chooses what the agent sees and
+//! what it may change.
+//!
+//! Three action modes, each with actions a ∈ [−1, 1]^n (clipped; see [`Stepper::action_dim`]):
+//! - **Residual** (n = 2): τ_cmd = u_base + a ⊙ `torque_scale` (N·m) added to the base
+//!   controller's command.
+//! - **Gains** (n = 4, a = (a_c,1, a_c,2, a_k,1, a_k,2)): the PCC's c_i and k_i are scheduled on a
+//!   log scale within their bounds, g = lo · (hi / lo)^{(a + 1)/2}, through
+//!   [`SampledSim::set_pcc_gains`] before the step's first tick. Constant gains are bit-identical
+//!   to a config with those gains.
+//! - **Torque** (n = 2): the controller is an open loop of zero torque; τ_cmd = a ⊙ `torque_scale`.
+//!
+//! Observation (measured signals, as a real agent would see; see [`OBS_NAMES`]): the measurement
+//! the controller read at the last tick ([`SampledSim::last_measurement`], taken at t − T_s)
+//! with the reference and funnel at that same instant; at reset, before any tick, the true
+//! initial state. Every entry is clipped to ±[`OBS_LIMIT`]. Reward and constraint use the true
+//! error at the end of the step, and the joint torque τ actually applied
+//! ([`SampledSim::last_torque`], after the actuator and its saturation), averaged over the step:
+//! ```text
+//! reward_track  = −w_track  Σ_i min((e_i / F_i)², 25)
+//! reward_torque = −w_torque Σ_i mean_ticks(τ_i²) / torque_scale_i²
+//! reward_rate   = −w_rate   Σ_j (a_j − a_prev,j)²
+//! reward_breach = −w_breach  on the step that ends in a funnel breach or divergence
+//! reward = ((reward_track + reward_torque) + reward_rate) + reward_breach
+//! ```
+
+use crate::config::{Config, Layers, Mode};
+use crate::controller::ControllerConfig;
+use crate::error::Error;
+use crate::funnel::Funnel;
+use crate::metrics::{Breach, Divergence, FunnelKind};
+use crate::plant::PlantConfig;
+use crate::reference::{Reference, ReferenceConfig};
+use crate::sensor::{Measurement, SensorConfig};
+use crate::sim::{SampledSim, Status};
+
+/// What the agent's action does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionMode {
+    Residual,
+    Gains,
+    Torque,
+}
+
+impl ActionMode {
+    /// `"residual"`, `"gains"` or `"torque"`.
+    pub fn parse(name: &str) -> Result<Self, Error> {
+        match name {
+            "residual" => Ok(Self::Residual),
+            "gains" => Ok(Self::Gains),
+            "torque" => Ok(Self::Torque),
+            other => Err(Error::invalid("mode", other, "one of residual, gains, torque")),
+        }
+    }
+}
+
+/// Reward weights (all ≥ 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardWeights {
+    pub track: f64,
+    pub torque: f64,
+    pub rate: f64,
+    pub breach: f64,
+}
+
+/// How the agent is attached to the simulation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepSpec {
+    pub mode: ActionMode,
+    /// Agent period (s), a whole multiple of `sim.sample_period`.
+    pub agent_period: f64,
+    /// Simulated length of an episode (s); the episode is truncated there.
+    pub episode_duration: f64,
+    /// N·m per unit action (residual and torque modes; the torque penalty's scale in all modes).
+    pub torque_scale: [f64; 2],
+    /// Gains mode: `[lo, hi]` of c per joint (0 < lo ≤ hi); `None`: the config's c ÷/× [`DEFAULT_GAIN_RANGE`].
+    pub c_bounds: Option<[[f64; 2]; 2]>,
+    /// Gains mode: `[lo, hi]` of k per joint (0 < lo ≤ hi); `None`: the config's k ÷/× [`DEFAULT_GAIN_RANGE`].
+    pub k_bounds: Option<[[f64; 2]; 2]>,
+    pub weights: RewardWeights,
+}
+
+/// Parameters of one episode (domain randomisation); [`Episode::default`] is the base config.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Episode {
+    /// Seed of the sensor and disturbance noise (`sim.seed`).
+    pub seed: u64,
+    /// q(0) − q_d(0) (rad); `None` keeps the config's `initial.error`.
+    pub initial_error: Option<[f64; 2]>,
+    /// Tip payload (kg), replaces `plant.payload` when set.
+    pub payload: Option<f64>,
+    /// Factors on the true friction, mass and inertia (multiplied into `plant.perturbation`).
+    pub friction_scale: [f64; 2],
+    pub mass_scale: [f64; 2],
+    pub inertia_scale: [f64; 2],
+    /// Multiplies `disturbance.scale`.
+    pub disturbance_scale: f64,
+    /// Multiplies the reference's amplitude (sine amplitude, circle radius, point-to-point travel).
+    pub reference_amplitude_scale: f64,
+    /// Multiplies the reference's frequency (sine and circle ω; point-to-point 1 / move time).
+    pub reference_frequency_scale: f64,
+    /// Gaussian position noise (rad) of the encoder; an exact sensor becomes the Scorbot encoder
+    /// (resolution (π/2)/10216 rad, 50 Hz velocity filter) when this is > 0. `None`: keep the sensor.
+    pub sensor_noise_std: Option<f64>,
+}
+
+impl Default for Episode {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            initial_error: None,
+            payload: None,
+            friction_scale: [1.0; 2],
+            mass_scale: [1.0; 2],
+            inertia_scale: [1.0; 2],
+            disturbance_scale: 1.0,
+            reference_amplitude_scale: 1.0,
+            reference_frequency_scale: 1.0,
+            sensor_noise_std: None,
+        }
+    }
+}
+
+/// Gains mode: default bounds are [g_0 / this, g_0 · this] around the config's gain g_0.
+pub const DEFAULT_GAIN_RANGE: f64 = 4.0;
+/// The largest action dimension (gains mode).
+pub const ACTION_MAX: usize = 4;
+/// Number of observation entries.
+pub const OBS_DIM: usize = 24;
+/// Every observation entry is clipped to ±this.
+pub const OBS_LIMIT: f32 = 5.0;
+/// Observation entries, in order (`_1`, `_2`: joints).
+pub const OBS_NAMES: [&str; OBS_DIM] = [
+    "e_over_f_1",
+    "e_over_f_2",
+    "de_scaled_1",
+    "de_scaled_2",
+    "sin_q_1",
+    "sin_q_2",
+    "cos_q_1",
+    "cos_q_2",
+    "dq_scaled_1",
+    "dq_scaled_2",
+    "qd_scaled_1",
+    "qd_scaled_2",
+    "dqd_scaled_1",
+    "dqd_scaled_2",
+    "ddqd_scaled_1",
+    "ddqd_scaled_2",
+    "f_scaled_1",
+    "f_scaled_2",
+    "df_scaled_1",
+    "df_scaled_2",
+    "prev_action_1",
+    "prev_action_2",
+    "prev_action_3",
+    "prev_action_4",
+];
+
+/// Time constant (s) that scales ė / F into the observation.
+pub const DE_TIME: f64 = 0.1;
+/// Velocity scale (rad/s) of q̇ and q̇_d.
+pub const VEL_SCALE: f64 = 10.0;
+/// Acceleration scale (rad/s²) of q̈_d.
+pub const ACC_SCALE: f64 = 100.0;
+
+/// Number of entries of the flat per-step record written by [`Stepper::step`].
+pub const INFO_DIM: usize = 37;
+/// Entries of the per-step record, in order.
+pub const INFO_NAMES: [&str; INFO_DIM] = [
+    "reward",
+    "reward_track",
+    "reward_torque",
+    "reward_rate",
+    "reward_breach",
+    "cost",
+    "constraint_violation",
+    "constraint_values_1",
+    "constraint_values_2",
+    "t",
+    "q_1",
+    "q_2",
+    "dq_1",
+    "dq_2",
+    "e_1",
+    "e_2",
+    "bound_1",
+    "bound_2",
+    "agent_torque_1",
+    "agent_torque_2",
+    "gain_k_1",
+    "gain_k_2",
+    "gain_c_1",
+    "gain_c_2",
+    "torque_rms_1",
+    "torque_rms_2",
+    "terminated",
+    "truncated",
+    "breach",
+    "breach_t",
+    "breach_joint",
+    "breach_error",
+    "breach_bound",
+    "breach_funnel",
+    "diverged",
+    "divergence_t",
+    "divergence_joint",
+];
+
+/// Build a config from layers, with an optional open-loop torque table (rows t, τ1, τ2), then
+/// resolve and validate it. The table is not part of the TOML schema (`samples` is set by
+/// callers), so it is attached between deserialisation and validation.
+pub fn build_config(layers: &Layers, torque_table: Option<Vec<[f64; 3]>>) -> Result<Config, Error> {
+    let mut cfg: Config = toml::Value::Table(layers.table().clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| Error::Parse { message: e.to_string().trim().to_string() })?;
+    if let Some(rows) = torque_table {
+        match &mut cfg.controller {
+            ControllerConfig::OpenLoop { samples, .. } => *samples = rows,
+            other => {
+                return Err(Error::invalid(
+                    "controller.kind",
+                    other.name(),
+                    "`open_loop` when a torque table is given",
+                ));
+            }
+        }
+    }
+    cfg.resolve()?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Sign-aware spec bounds, exactly as the rollout checks them.
+fn active_bound(f: &Funnel, t: f64, e: f64) -> f64 {
+    let (upper, lower) = f.sides(t);
+    if e >= 0.0 { upper } else { lower }
+}
+
+fn clip(x: f64) -> f32 {
+    let x = x as f32;
+    if x.is_nan() { 0.0 } else { x.clamp(-OBS_LIMIT, OBS_LIMIT) }
+}
+
+/// One flat per-step record (see [`INFO_NAMES`]).
+#[derive(Clone, Copy, Debug)]
+pub struct StepRecord(pub [f64; INFO_DIM]);
+
+impl Default for StepRecord {
+    fn default() -> Self {
+        Self([0.0; INFO_DIM])
+    }
+}
+
+/// `[lo, hi]` of one gain per joint.
+pub type Bounds2 = [[f64; 2]; 2];
+
+/// Gain-scheduling bounds of the PCC, `[lo, hi]` per joint.
+#[derive(Clone, Copy, Debug)]
+struct GainBounds {
+    c: [[f64; 2]; 2],
+    k: [[f64; 2]; 2],
+}
+
+/// g = lo · (hi / lo)^{(a + 1)/2}: exactly lo at a = −1, and exactly lo when lo = hi.
+fn log_scale(b: [f64; 2], a: f64) -> f64 {
+    b[0] * (b[1] / b[0]).powf(0.5 * (a + 1.0))
+}
+
+fn bounds_of(field: &str, given: Option<[[f64; 2]; 2]>, g0: [f64; 2]) -> Result<[[f64; 2]; 2], Error> {
+    let b = given.unwrap_or(g0.map(|g| [g / DEFAULT_GAIN_RANGE, g * DEFAULT_GAIN_RANGE]));
+    for (i, [lo, hi]) in b.iter().enumerate() {
+        if !(*lo > 0.0 && lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return Err(Error::invalid(
+                format!("{field}[{}]", i + 1),
+                format!("[{lo}, {hi}]"),
+                "0 < low ≤ high, finite",
+            ));
+        }
+    }
+    Ok(b)
+}
+
+// Columns of the step record that are written in more than one place.
+const COL_TERMINATED: usize = 26;
+const COL_TRUNCATED: usize = 27;
+const COL_BREACH: usize = 28;
+const COL_DIVERGED: usize = 34;
+
+/// One RL environment instance: a [`SampledSim`] restarted per episode.
+pub struct Stepper {
+    base: Config,
+    spec: StepSpec,
+    ticks_per_step: u64,
+    bounds: Option<GainBounds>,
+    /// c, k in force (gains mode; the config's otherwise).
+    gains: ([f64; 2], [f64; 2]),
+    sim: Option<SampledSim>,
+    reference: Reference,
+    funnel: [Funnel; 2],
+    /// The measurement behind the observation and the time it was taken (s).
+    seen: (f64, Measurement),
+    prev_action: [f64; ACTION_MAX],
+    done: bool,
+    divergence: Option<Divergence>,
+    /// Ticks done in this episode, and per episode.
+    k: u64,
+    total_ticks: u64,
+}
+
+fn check_positive2(field: &str, v: [f64; 2]) -> Result<(), Error> {
+    for (i, x) in v.iter().enumerate() {
+        if !(*x > 0.0 && x.is_finite()) {
+            return Err(Error::invalid(format!("{field}[{}]", i + 1), x, "> 0 and finite"));
+        }
+    }
+    Ok(())
+}
+
+fn check_positive(field: &str, x: f64) -> Result<(), Error> {
+    if x > 0.0 && x.is_finite() { Ok(()) } else { Err(Error::invalid(field, x, "> 0 and finite")) }
+}
+
+fn check_non_negative(field: &str, x: f64) -> Result<(), Error> {
+    if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(Error::invalid(field, x, "≥ 0 and finite")) }
+}
+
+fn pcc_gains(cfg: &ControllerConfig) -> Option<([f64; 2], [f64; 2])> {
+    match cfg {
+        ControllerConfig::Pcc { c, k, .. } => Some((*c, *k)),
+        _ => None,
+    }
+}
+
+impl Stepper {
+    /// `cfg` is the base config (any controller for residual mode, PCC for gains; replaced by a
+    /// zero open loop in torque mode). Sampled mode only.
+    pub fn new(cfg: &Config, spec: StepSpec) -> Result<Self, Error> {
+        let mut base = cfg.clone();
+        if base.sim.mode != Mode::Sampled {
+            return Err(Error::invalid("sim.mode", "continuous", "`sampled` for a stepped environment"));
+        }
+        check_positive("agent_period", spec.agent_period)?;
+        check_positive("episode_duration", spec.episode_duration)?;
+        check_positive2("torque_scale", spec.torque_scale)?;
+        let w = spec.weights;
+        for (name, x) in [("track", w.track), ("torque", w.torque), ("rate", w.rate), ("breach", w.breach)] {
+            check_non_negative(&format!("reward_weights.{name}"), x)?;
+        }
+        let dt = base.sim.sample_period;
+        let ratio = spec.agent_period / dt;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+            return Err(Error::invalid(
+                "agent_period",
+                spec.agent_period,
+                format!("a whole multiple of sim.sample_period = {dt}"),
+            ));
+        }
+        let ticks_per_step = ratio.round() as u64;
+        let total_ticks = (spec.episode_duration / dt).round() as u64;
+        if spec.mode == ActionMode::Torque {
+            base.controller = ControllerConfig::OpenLoop { torque_table: String::new(), samples: vec![[0.0; 3]] };
+        }
+        base.sim.duration = spec.episode_duration;
+        base.sim.log_period = 0.0;
+        base.sim.stop_on_breach = true;
+        base.resolve()?;
+        base.validate()?;
+        let gains = pcc_gains(&base.controller);
+        let bounds = match (spec.mode, gains) {
+            (ActionMode::Gains, Some((c, k))) => Some(GainBounds {
+                c: bounds_of("c_bounds", spec.c_bounds, c)?,
+                k: bounds_of("k_bounds", spec.k_bounds, k)?,
+            }),
+            (ActionMode::Gains, None) => {
+                return Err(Error::invalid("controller.kind", base.controller.name(), "`pcc` in gains mode"));
+            }
+            _ => None,
+        };
+        let reference = Reference::new(&base.reference, base.plant.length);
+        let funnel = base.funnel.joints();
+        Ok(Self {
+            gains: gains.unwrap_or(([0.0; 2], [0.0; 2])),
+            base,
+            spec,
+            ticks_per_step,
+            bounds,
+            sim: None,
+            reference,
+            funnel,
+            seen: (0.0, Measurement { q: [0.0; 2], dq: [0.0; 2] }),
+            prev_action: [0.0; ACTION_MAX],
+            done: true,
+            divergence: None,
+            k: 0,
+            total_ticks,
+        })
+    }
+
+    /// The resolved base config.
+    pub fn config(&self) -> &Config {
+        &self.base
+    }
+
+    /// Controller ticks per agent step.
+    pub fn ticks_per_step(&self) -> u64 {
+        self.ticks_per_step
+    }
+
+    /// Entries of an action: 4 in gains mode (c_1, c_2, k_1, k_2), 2 otherwise.
+    pub fn action_dim(&self) -> usize {
+        if self.spec.mode == ActionMode::Gains { ACTION_MAX } else { 2 }
+    }
+
+    /// Gains mode: the `[lo, hi]` bounds of c and of k per joint.
+    pub fn gain_bounds(&self) -> Option<(Bounds2, Bounds2)> {
+        self.bounds.map(|b| (b.c, b.k))
+    }
+
+    /// The config of one episode: the base with `ep` applied.
+    pub fn episode_config(&self, ep: &Episode) -> Result<Config, Error> {
+        let mut cfg = self.base.clone();
+        cfg.sim.seed = ep.seed;
+        if let Some(e) = ep.initial_error {
+            cfg.initial.error = e;
+        }
+        let p: &mut PlantConfig = &mut cfg.plant;
+        if let Some(m) = ep.payload {
+            check_non_negative("payload", m)?;
+            p.payload = m;
+        }
+        check_positive2("friction_scale", ep.friction_scale)?;
+        check_positive2("mass_scale", ep.mass_scale)?;
+        check_positive2("inertia_scale", ep.inertia_scale)?;
+        for i in 0..2 {
+            p.perturbation.friction[i] *= ep.friction_scale[i];
+            p.perturbation.mass[i] *= ep.mass_scale[i];
+            p.perturbation.inertia[i] *= ep.inertia_scale[i];
+        }
+        check_non_negative("disturbance_scale", ep.disturbance_scale)?;
+        cfg.disturbance.scale *= ep.disturbance_scale;
+        let (sa, sf) = (ep.reference_amplitude_scale, ep.reference_frequency_scale);
+        check_positive("reference_amplitude_scale", sa)?;
+        check_positive("reference_frequency_scale", sf)?;
+        #[allow(clippy::float_cmp)] // exactly 1 means "unchanged": the resolved RBF layout stays valid
+        let reference_changed = sa != 1.0 || sf != 1.0;
+        if reference_changed {
+            match &mut cfg.reference {
+                ReferenceConfig::Sine { amplitude, omega, .. } => {
+                    amplitude.iter_mut().for_each(|a| *a *= sa);
+                    omega.iter_mut().for_each(|w| *w *= sf);
+                }
+                ReferenceConfig::Circle { radius, omega, .. } => {
+                    *radius *= sa;
+                    *omega *= sf;
+                }
+                ReferenceConfig::PointToPoint { start, end, move_time, .. } => {
+                    for i in 0..2 {
+                        end[i] = start[i] + sa * (end[i] - start[i]);
+                    }
+                    *move_time /= sf;
+                }
+            }
+            // Re-derive the RBF layout and M_n from the new reference.
+            if let Some((rbf, mn)) = cfg.controller.resolvable_mut() {
+                rbf.joints = None;
+                *mn = None;
+            }
+        }
+        if let Some(std) = ep.sensor_noise_std {
+            check_non_negative("sensor_noise_std", std)?;
+            cfg.sensor = match cfg.sensor {
+                SensorConfig::Encoder { resolution, velocity_cutoff_hz, .. } => {
+                    SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std: std }
+                }
+                SensorConfig::Exact if std > 0.0 => SensorConfig::Encoder {
+                    resolution: std::f64::consts::FRAC_PI_2 / 10216.0,
+                    velocity_cutoff_hz: 50.0,
+                    noise_std: std,
+                },
+                SensorConfig::Exact => SensorConfig::Exact,
+            };
+        }
+        cfg.resolve()?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Start an episode; writes the first observation.
+    pub fn reset(&mut self, ep: &Episode, obs: &mut [f32]) -> Result<(), Error> {
+        let cfg = self.episode_config(ep)?;
+        let sim = SampledSim::new(&cfg)?;
+        self.reference = Reference::new(&cfg.reference, cfg.plant.length);
+        // No tick has measured yet: the first observation shows the true initial state.
+        let (q, dq) = sim.state();
+        self.seen = (sim.time(), sim.last_measurement().unwrap_or(Measurement { q, dq }));
+        self.gains = pcc_gains(&cfg.controller).unwrap_or(([0.0; 2], [0.0; 2]));
+        self.sim = Some(sim);
+        self.k = 0;
+        self.prev_action = [0.0; ACTION_MAX];
+        self.done = false;
+        self.divergence = None;
+        self.observe(obs);
+        Ok(())
+    }
+
+    /// True after a terminal or truncating step, until the next reset.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// The divergence record of the last episode, if it diverged.
+    pub fn divergence(&self) -> Option<&Divergence> {
+        self.divergence.as_ref()
+    }
+
+    fn observe(&self, obs: &mut [f32]) {
+        let (t, m) = self.seen;
+        let refs = self.reference.eval(t);
+        let mut o = [0.0f64; OBS_DIM];
+        for i in 0..2 {
+            let e = m.q[i] - refs[i].q;
+            let de = m.dq[i] - refs[i].dq;
+            let (f, df) = self.funnel[i].bound(t, e);
+            o[i] = e / f;
+            o[2 + i] = DE_TIME * de / f;
+            o[4 + i] = m.q[i].sin();
+            o[6 + i] = m.q[i].cos();
+            o[8 + i] = m.dq[i] / VEL_SCALE;
+            o[10 + i] = refs[i].q / std::f64::consts::PI;
+            o[12 + i] = refs[i].dq / VEL_SCALE;
+            o[14 + i] = refs[i].ddq / ACC_SCALE;
+            let (rho0, a) = (self.funnel[i].max_rho0(), self.funnel[i].max_decay());
+            o[16 + i] = f / rho0;
+            o[18 + i] = df / (rho0 * a);
+        }
+        o[20..20 + ACTION_MAX].copy_from_slice(&self.prev_action);
+        for (dst, src) in obs.iter_mut().zip(o) {
+            *dst = clip(src);
+        }
+    }
+
+    /// One agent step: `action` ([`Stepper::action_dim`] entries, each clipped to [−1, 1]; NaN is
+    /// an error) held for `ticks_per_step` controller ticks. Writes the next observation and the
+    /// step record.
+    pub fn step(&mut self, action: &[f64], obs: &mut [f32], rec: &mut StepRecord) -> Result<(), Error> {
+        let n_act = self.action_dim();
+        if action.len() != n_act {
+            return Err(Error::invalid("action", format!("{} entries", action.len()), format!("{n_act} entries")));
+        }
+        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+            return Err(Error::invalid(format!("action[{}]", i + 1), action[i], "a finite number in [-1, 1]"));
+        }
+        if self.done || self.sim.is_none() {
+            return Err(Error::invalid("episode", "finished", "reset() before step()"));
+        }
+        let mut a = [0.0; ACTION_MAX];
+        for (dst, x) in a.iter_mut().zip(action) {
+            *dst = x.clamp(-1.0, 1.0);
+        }
+        let extra = match self.spec.mode {
+            ActionMode::Residual | ActionMode::Torque => [0, 1].map(|i| a[i] * self.spec.torque_scale[i]),
+            ActionMode::Gains => [0.0; 2],
+        };
+        let Some(mut sim) = self.sim.take() else {
+            return Err(Error::invalid("episode", "finished", "reset() before step()"));
+        };
+        if let Some(b) = self.bounds {
+            let c = [0, 1].map(|i| log_scale(b.c[i], a[i]));
+            let k = [0, 1].map(|i| log_scale(b.k[i], a[2 + i]));
+            sim.set_pcc_gains(c, k)?;
+            self.gains = (c, k);
+        }
+        let mut tau_sq = [0.0; 2];
+        let mut n = 0u32;
+        let mut early = false;
+        for _ in 0..self.ticks_per_step {
+            let t0 = sim.time();
+            let status = sim.tick(extra);
+            #[allow(clippy::float_cmp)] // the clock is k · T_s: it moves exactly when the tick integrated
+            let integrated = sim.time() != t0;
+            if integrated {
+                if let Some(m) = sim.last_measurement() {
+                    self.seen = (t0, m);
+                }
+                let (tau, _) = sim.last_torque();
+                tau_sq[0] += tau[0] * tau[0];
+                tau_sq[1] += tau[1] * tau[1];
+                n += 1;
+                self.k += 1;
+            }
+            if status == Status::Finished {
+                early = true;
+                break;
+            }
+        }
+        let tau_ms = if n > 0 { tau_sq.map(|s| s / f64::from(n)) } else { [0.0; 2] };
+        let t = sim.time();
+        let (q, dq) = sim.state();
+        let refs = self.reference.eval(t);
+        let e = [q[0] - refs[0].q, q[1] - refs[1].q];
+        let bound = [0, 1].map(|i| active_bound(&self.funnel[i], t, e[i]));
+        let outside = (0..2).any(|i| !(e[i].abs() < bound[i]));
+        let at_end = self.k >= self.total_ticks;
+        let mut out = StepRecord::default();
+        let r = &mut out.0;
+        let (mut terminated, mut truncated) = (false, false);
+        if outside || early || at_end {
+            if !early {
+                // Let the rollout record the breach or the end: a tick at a state outside the
+                // funnel, or at the end, stops before integrating.
+                sim.tick([0.0; 2]);
+            }
+            let metrics = sim.finish().metrics;
+            if let Some(b) = metrics.breach {
+                terminated = true;
+                write_breach(r, &b);
+            }
+            if let Some(d) = metrics.divergence {
+                terminated = true;
+                r[COL_DIVERGED] = 1.0;
+                r[COL_DIVERGED + 1] = d.t;
+                r[COL_DIVERGED + 2] = d.joint as f64;
+                self.divergence = Some(d);
+            }
+            truncated = !terminated;
+        } else {
+            self.sim = Some(sim);
+        }
+        let w = self.spec.weights;
+        let ratio = [0, 1].map(|i| e[i] / bound[i]);
+        let sq = |x: f64| if x.is_finite() { (x * x).min(25.0) } else { 25.0 };
+        let track = -w.track * (sq(ratio[0]) + sq(ratio[1]));
+        let ts = self.spec.torque_scale;
+        let torque = -w.torque * (tau_ms[0] / (ts[0] * ts[0]) + tau_ms[1] / (ts[1] * ts[1]));
+        let rate = -w.rate * (0..n_act).map(|j| (a[j] - self.prev_action[j]).powi(2)).sum::<f64>();
+        let breach = if terminated { -w.breach } else { 0.0 };
+        r[0] = ((track + torque) + rate) + breach;
+        r[1] = track;
+        r[2] = torque;
+        r[3] = rate;
+        r[4] = breach;
+        let violation = if outside || r[COL_BREACH] > 0.5 { 1.0 } else { 0.0 };
+        r[5] = violation;
+        r[6] = violation;
+        r[9] = t;
+        for i in 0..2 {
+            r[7 + i] = if ratio[i].is_finite() { ratio[i].abs() - 1.0 } else { f64::MAX };
+            r[10 + i] = q[i];
+            r[12 + i] = dq[i];
+            r[14 + i] = e[i];
+            r[16 + i] = bound[i];
+            r[18 + i] = extra[i];
+            r[20 + i] = self.gains.1[i];
+            r[22 + i] = self.gains.0[i];
+            r[24 + i] = tau_ms[i].sqrt();
+        }
+        r[COL_TERMINATED] = f64::from(u8::from(terminated));
+        r[COL_TRUNCATED] = f64::from(u8::from(truncated));
+        self.prev_action = a;
+        self.done = terminated || truncated;
+        self.observe(obs);
+        *rec = out;
+        Ok(())
+    }
+}
+
+fn write_breach(r: &mut [f64; INFO_DIM], b: &Breach) {
+    r[COL_BREACH] = 1.0;
+    r[COL_BREACH + 1] = b.t;
+    r[COL_BREACH + 2] = b.joint as f64;
+    r[COL_BREACH + 3] = b.error;
+    r[COL_BREACH + 4] = b.bound;
+    r[COL_BREACH + 5] = match b.funnel {
+        FunnelKind::Spec => 0.0,
+        FunnelKind::Controller => 1.0,
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn record_columns_match_names() {
+        assert_eq!(INFO_NAMES[COL_TERMINATED], "terminated");
+        assert_eq!(INFO_NAMES[COL_TRUNCATED], "truncated");
+        assert_eq!(INFO_NAMES[COL_BREACH], "breach");
+        assert_eq!(INFO_NAMES[COL_BREACH + 5], "breach_funnel");
+        assert_eq!(INFO_NAMES[COL_DIVERGED], "diverged");
+        assert_eq!(INFO_NAMES[COL_DIVERGED + 2], "divergence_joint");
+        assert_eq!(INFO_NAMES[20], "gain_k_1");
+        assert_eq!(INFO_NAMES[22], "gain_c_1");
+        assert_eq!(INFO_NAMES[24], "torque_rms_1");
+    }
+
+    #[test]
+    fn log_scale_hits_the_bounds() {
+        assert_eq!(log_scale([2.0, 8.0], -1.0).to_bits(), 2.0f64.to_bits());
+        assert!((log_scale([2.0, 8.0], 1.0) - 8.0).abs() < 1e-12);
+        assert!((log_scale([2.0, 8.0], 0.0) - 4.0).abs() < 1e-12);
+        assert_eq!(log_scale([3.5, 3.5], 0.3).to_bits(), 3.5f64.to_bits());
+    }
+}

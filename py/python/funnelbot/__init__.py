@@ -1,0 +1,162 @@
+"""funnelbot: fast rollouts of the Scorbot funnel-control simulator and Gymnasium environments.
+
+- `simulate(preset=..., config=..., overrides=[...])`: one rollout, numpy trajectory + metrics dict
+  (the same names as the `simulate` CLI's JSON line).
+- `rollout_batch([...])`: many rollouts in parallel (rayon), a metrics table.
+- Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
+  `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from funnelbot import _core
+from funnelbot._common import config_sources
+from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
+from funnelbot.vector import ScorbotVecEnv
+
+__all__ = [
+    "ENV_IDS",
+    "MetricsTable",
+    "SafetyGymnasiumWrapper",
+    "ScorbotEnv",
+    "ScorbotVecEnv",
+    "SimResult",
+    "rollout_batch",
+    "simulate",
+]
+
+#: Episode length of the registered IDs: 500 agent steps of 10 ms = 5 s.
+MAX_EPISODE_STEPS = 500
+
+ENV_IDS = {
+    "funnelbot/ScorbotResidual-v0": "residual",
+    "funnelbot/ScorbotGains-v0": "gains",
+    "funnelbot/ScorbotTorque-v0": "torque",
+}
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One rollout: `metrics` (dict, CLI names), `trajectory` (name → array; per-joint signals
+    have shape (n, 2)) or None when `sim.log_period = 0`, and the resolved config as TOML."""
+
+    metrics: dict[str, Any]
+    trajectory: dict[str, np.ndarray] | None
+    config_toml: str
+
+
+def _torque_table(table: Any) -> np.ndarray | None:
+    if table is None:
+        return None
+    arr = np.ascontiguousarray(np.asarray(table, dtype=np.float64))
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"torque_table has shape {arr.shape}: expected (n, 3) with columns t, tau1, tau2")
+    return arr
+
+
+def simulate(
+    preset: str | None = None,
+    config: Mapping[str, Any] | str | Path | None = None,
+    overrides: Sequence[str] = (),
+    torque_table: Any = None,
+) -> SimResult:
+    """One rollout of a preset and/or config (dict or TOML path) with `key.path=value` overrides.
+
+    `torque_table` (rows t, τ1, τ2 in s, N·m) feeds an `open_loop` controller. Invalid input raises
+    `ValueError` naming the field.
+    """
+    if isinstance(overrides, str):
+        raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
+    toml_text, json_text = config_sources(config)
+    metrics, traj, cfg = _core.simulate(
+        preset, toml_text, json_text, [str(o) for o in overrides], _torque_table(torque_table)
+    )
+    trajectory = None
+    if traj is not None:
+        trajectory = {k: (v if v.ndim == 1 else v.T) for k, v in traj.items()}
+    return SimResult(json.loads(metrics), trajectory, cfg)
+
+
+@dataclass(frozen=True)
+class MetricsTable:
+    """Metrics of a batch: `rows` (one metrics dict per config) and `columns` (name → array over
+    the batch; per-joint metrics split into `name_1`, `name_2`; `breach_t` NaN where none)."""
+
+    rows: list[dict[str, Any]]
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    cols: dict[str, list[Any]] = {}
+    for row in rows:
+        for k, v in row.items():
+            if k in ("breach", "divergence"):
+                continue
+            if isinstance(v, list):
+                cols.setdefault(f"{k}_1", []).append(v[0])
+                cols.setdefault(f"{k}_2", []).append(v[1])
+            else:
+                cols.setdefault(k, []).append(v)
+        b = row.get("breach")
+        cols.setdefault("breached", []).append(b is not None)
+        cols.setdefault("breach_t", []).append(np.nan if b is None else b["t"])
+        cols.setdefault("breach_joint", []).append(0 if b is None else b["joint"])
+        cols.setdefault("diverged", []).append(row.get("divergence") is not None)
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def rollout_batch(
+    configs: Sequence[Mapping[str, Any]] | int,
+    *,
+    preset: str | None = None,
+    config: Mapping[str, Any] | str | Path | None = None,
+    overrides: Sequence[str] = (),
+    threads: int = 0,
+) -> MetricsTable:
+    """Many rollouts in parallel (rayon; `threads=0`: one per core), metrics only.
+
+    Each item of `configs` may hold `preset`, `config` and `overrides` (appended after the shared
+    `overrides`); an int n runs n copies of the shared config. Results are in input order and do
+    not depend on `threads`.
+    """
+    items: list[Mapping[str, Any]] = [{}] * configs if isinstance(configs, int) else list(configs)
+    batch = []
+    for i, item in enumerate(items):
+        unknown = set(item) - {"preset", "config", "overrides"}
+        if unknown:
+            raise ValueError(f"config {i}: unknown keys {sorted(unknown)}; known: preset, config, overrides")
+        toml_text, json_text = config_sources(item.get("config", config))
+        extra = item.get("overrides", ())
+        if isinstance(extra, str):
+            raise ValueError(f"config {i}: `overrides` must be a list of strings")
+        batch.append((item.get("preset", preset), toml_text, json_text, [*map(str, overrides), *map(str, extra)]))
+    rows = [json.loads(m) for m in _core.rollout_batch(batch, int(threads))]
+    return MetricsTable(rows, _columns(rows))
+
+
+def _register() -> None:
+    for env_id, mode in ENV_IDS.items():
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point="funnelbot.env:ScorbotEnv",
+            vector_entry_point="funnelbot.vector:ScorbotVecEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs={"mode": mode},
+        )
+
+
+_register()

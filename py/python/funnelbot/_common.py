@@ -1,0 +1,230 @@
+"""Shared plumbing of the single and vector envs: core construction, episode draws, info records."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from funnelbot import _core
+
+MODES = ("residual", "gains", "torque")
+
+INFO_NAMES: list[str] = _core.Core.info_names()
+OBS_NAMES: list[str] = _core.Core.obs_names()
+COL = {name: i for i, name in enumerate(INFO_NAMES)}
+
+#: Episode options drawn per joint (two values) and scalar ones, in the order they are drawn.
+PAIR_OPTIONS = ("initial_error", "friction_scale", "mass_scale", "inertia_scale")
+SCALAR_OPTIONS = (
+    "payload",
+    "disturbance_scale",
+    "reference_amplitude_scale",
+    "reference_frequency_scale",
+    "sensor_noise_std",
+)
+EPISODE_OPTIONS = PAIR_OPTIONS + SCALAR_OPTIONS
+
+#: Default torque scale (N·m per unit action) per mode.
+DEFAULT_TORQUE_SCALE = {"residual": 2.0, "gains": 2.0, "torque": 15.0}
+
+
+def config_sources(
+    config: Mapping[str, Any] | str | Path | None,
+) -> tuple[str | None, str | None]:
+    """(TOML text, JSON text) for a config given as a dict or as the path of a TOML file."""
+    if config is None:
+        return None, None
+    if isinstance(config, Mapping):
+        return None, json.dumps(dict(config))
+    if isinstance(config, (str, Path)):
+        return Path(config).read_text(), None
+    raise ValueError(f"invalid `config` = {config!r}: expected a dict, a path to a TOML file, or None")
+
+
+def _finite(name: str, x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"invalid `{name}` = {x!r}: expected a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"invalid `{name}` = {x!r}: expected a finite number")
+    return v
+
+
+def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
+    """Ranges of domain randomisation: each option is a number (fixed) or (low, high) (uniform)."""
+    out: dict[str, tuple[float, float]] = {}
+    if randomize is None:
+        return out
+    if not isinstance(randomize, Mapping):
+        raise ValueError(f"invalid `randomize` = {randomize!r}: expected a dict of option -> (low, high)")
+    for key, value in randomize.items():
+        if key not in EPISODE_OPTIONS:
+            raise ValueError(f"unknown randomize option `{key}`; known: {', '.join(EPISODE_OPTIONS)}")
+        if isinstance(value, (int, float, np.floating, np.integer)):
+            lo = hi = _finite(f"randomize.{key}", value)
+        else:
+            try:
+                lo_raw, hi_raw = value
+            except (TypeError, ValueError):
+                raise ValueError(f"invalid `randomize.{key}` = {value!r}: expected a number or (low, high)") from None
+            lo, hi = _finite(f"randomize.{key}", lo_raw), _finite(f"randomize.{key}", hi_raw)
+        if lo > hi:
+            raise ValueError(f"invalid `randomize.{key}` = {value!r}: low must be ≤ high")
+        out[key] = (lo, hi)
+    return out
+
+
+def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Exact per-episode values from `reset(options=...)` (keys of EPISODE_OPTIONS)."""
+    out: dict[str, Any] = {}
+    if options is None:
+        return out
+    if not isinstance(options, Mapping):
+        raise ValueError(f"invalid `options` = {options!r}: expected a dict")
+    for key, value in options.items():
+        if key == "reset_mask":
+            continue
+        if key not in EPISODE_OPTIONS:
+            raise ValueError(f"unknown reset option `{key}`; known: {', '.join(EPISODE_OPTIONS)}, reset_mask")
+        if key in PAIR_OPTIONS:
+            arr = np.asarray(value, dtype=object).reshape(-1)
+            if arr.size == 1:
+                arr = np.array([arr[0], arr[0]], dtype=object)
+            if arr.size != 2:
+                raise ValueError(f"invalid `{key}` = {value!r}: expected a number or two numbers")
+            out[key] = [_finite(key, arr[0]), _finite(key, arr[1])]
+        else:
+            out[key] = _finite(key, value)
+    return out
+
+
+def draw_episode(
+    rng: np.random.Generator, ranges: Mapping[str, tuple[float, float]], options: Mapping[str, Any]
+) -> dict[str, Any]:
+    """One episode's parameters: the sim seed, then every randomised option in a fixed order.
+
+    All draws happen whatever the options say, so the random stream does not depend on them.
+    """
+    ep: dict[str, Any] = {"seed": int(rng.integers(0, 2**63 - 1))}
+    for key in EPISODE_OPTIONS:
+        if key not in ranges:
+            continue
+        lo, hi = ranges[key]
+        n = 2 if key in PAIR_OPTIONS else 1
+        v = rng.uniform(lo, hi, size=n)
+        ep[key] = [float(v[0]), float(v[1])] if n == 2 else float(v[0])
+    ep.update(options)
+    return ep
+
+
+def parse_bounds(name: str, value: Any) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """Gain bounds as ((lo_1, hi_1), (lo_2, hi_2)): from None, (lo, hi) for both joints, or per joint."""
+    if value is None:
+        return None
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"invalid `{name}` = {value!r}: expected (low, high) or ((low, high), (low, high))") from None
+    if arr.shape == (2,):
+        arr = np.stack([arr, arr])
+    if arr.shape != (2, 2):
+        raise ValueError(f"invalid `{name}` = {value!r}: expected (low, high) or ((low, high), (low, high))")
+    return ((float(arr[0, 0]), float(arr[0, 1])), (float(arr[1, 0]), float(arr[1, 1])))
+
+
+def build_core(
+    num_envs: int,
+    *,
+    mode: str,
+    preset: str | None,
+    config: Mapping[str, Any] | str | Path | None,
+    overrides: Sequence[str],
+    agent_period: float,
+    episode_duration: float,
+    torque_scale: float | Sequence[float] | None,
+    c_bounds: Any,
+    k_bounds: Any,
+    w_track: float,
+    w_torque: float,
+    w_rate: float,
+    w_breach: float,
+    threads: int,
+) -> _core.Core:
+    if mode not in MODES:
+        raise ValueError(f"invalid `mode` = {mode!r}: expected one of {', '.join(MODES)}")
+    toml_text, json_text = config_sources(config)
+    if torque_scale is None:
+        torque_scale = DEFAULT_TORQUE_SCALE[mode]
+    ts = np.broadcast_to(np.asarray(torque_scale, dtype=float), (2,))
+    if isinstance(overrides, str):
+        raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
+    weights = tuple(_finite(n, w) for n, w in
+                    (("w_track", w_track), ("w_torque", w_torque), ("w_rate", w_rate), ("w_breach", w_breach)))
+    return _core.Core(
+        int(num_envs),
+        mode,
+        preset=preset,
+        config_toml=toml_text,
+        config_json=json_text,
+        overrides=[str(o) for o in overrides],
+        agent_period=_finite("agent_period", agent_period),
+        episode_duration=_finite("episode_duration", episode_duration),
+        torque_scale=(float(ts[0]), float(ts[1])),
+        c_bounds=parse_bounds("c_bounds", c_bounds),
+        k_bounds=parse_bounds("k_bounds", k_bounds),
+        weights=weights,  # type: ignore[arg-type]
+        threads=int(threads),
+    )
+
+
+PAIRS = ("constraint_values", "q", "dq", "e", "bound", "agent_torque", "gain_c", "gain_k", "torque_rms")
+
+
+def info_of(rec: np.ndarray, core: _core.Core, index: int) -> dict[str, Any]:
+    """The info dict of one step record (a row of the core's record buffer)."""
+    info: dict[str, Any] = {
+        "reward_track": float(rec[COL["reward_track"]]),
+        "reward_torque": float(rec[COL["reward_torque"]]),
+        "reward_rate": float(rec[COL["reward_rate"]]),
+        "reward_breach": float(rec[COL["reward_breach"]]),
+        "cost": float(rec[COL["cost"]]),
+        "constraint_violation": int(rec[COL["constraint_violation"]]),
+        "t": float(rec[COL["t"]]),
+    }
+    for name in PAIRS:
+        c = COL[f"{name}_1"]
+        info[name] = rec[c : c + 2].copy()
+    if rec[COL["breach"]] > 0.5:
+        info["breach"] = {
+            "t": float(rec[COL["breach_t"]]),
+            "joint": int(rec[COL["breach_joint"]]),
+            "error": float(rec[COL["breach_error"]]),
+            "bound": float(rec[COL["breach_bound"]]),
+            "funnel": "spec" if rec[COL["breach_funnel"]] < 0.5 else "controller",
+        }
+    if rec[COL["diverged"]] > 0.5:
+        info["divergence"] = {
+            "t": float(rec[COL["divergence_t"]]),
+            "joint": int(rec[COL["divergence_joint"]]),
+            "reason": core.divergence_reason(index) or "",
+        }
+    return info
+
+
+def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """Actions as float64 of `shape`; wrong shape or non-finite values raise ValueError."""
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"invalid action {actions!r}: expected numbers of shape {shape}") from None
+    if a.shape != shape:
+        raise ValueError(f"invalid action shape {a.shape}: expected {shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"invalid action {a.tolist()}: every entry must be finite (the range is [-1, 1])")
+    return np.ascontiguousarray(a)

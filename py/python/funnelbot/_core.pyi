@@ -1,0 +1,83 @@
+"""Stub of the native module `funnelbot._core` (checked by `python -m mypy.stubtest funnelbot._core`)."""
+
+from typing import final
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["Core", "INFO_DIM", "OBS_DIM", "rollout_batch", "simulate"]
+
+OBS_DIM: int
+INFO_DIM: int
+
+def simulate(
+    preset: str | None = None,
+    config_toml: str | None = None,
+    config_json: str | None = None,
+    overrides: list[str] = ...,
+    torque_table: npt.NDArray[np.float64] | None = None,
+) -> tuple[str, dict[str, npt.NDArray[np.float64]] | None, str]:
+    """One rollout: (metrics JSON, trajectory dict of arrays or None, resolved config TOML)."""
+
+def rollout_batch(
+    configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
+) -> list[str]:
+    """Many rollouts in parallel; one metrics JSON per config, in order."""
+
+@final
+class Core:
+    """`num_envs` stepped environments; batch calls run in parallel with the GIL released."""
+
+    def __new__(
+        cls,
+        num_envs: int,
+        mode: str,
+        preset: str | None = None,
+        config_toml: str | None = None,
+        config_json: str | None = None,
+        overrides: list[str] = ...,
+        agent_period: float = 0.01,
+        episode_duration: float = 5.0,
+        torque_scale: tuple[float, float] = ...,
+        c_bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+        k_bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+        weights: tuple[float, float, float, float] = ...,
+        threads: int = 1,
+    ) -> Core: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    def set_threads(self, threads: int) -> None: ...
+    @property
+    def action_dim(self) -> int: ...
+    def gain_bounds(
+        self,
+    ) -> tuple[tuple[tuple[float, float], tuple[float, float]], tuple[tuple[float, float], tuple[float, float]]] | None: ...
+    @property
+    def ticks_per_step(self) -> int: ...
+    @property
+    def sample_period(self) -> float: ...
+    @staticmethod
+    def obs_names() -> list[str]: ...
+    @staticmethod
+    def info_names() -> list[str]: ...
+    @staticmethod
+    def obs_limit() -> float: ...
+    def config_toml(self) -> str: ...
+    def link_lengths(self) -> tuple[float, float]: ...
+    def reset(
+        self,
+        mask: npt.NDArray[np.bool_],
+        episodes: list[dict[str, object]],
+        obs: npt.NDArray[np.float32],
+    ) -> None: ...
+    def step(
+        self,
+        actions: npt.NDArray[np.float64],
+        skip: npt.NDArray[np.bool_],
+        obs: npt.NDArray[np.float32],
+        rec: npt.NDArray[np.float64],
+    ) -> None: ...
+    def done(self) -> list[bool]: ...
+    def divergence_reason(self, i: int) -> str | None: ...

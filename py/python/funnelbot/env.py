@@ -1,0 +1,250 @@
+"""`ScorbotEnv`: the Gymnasium env around the Rust stepping core (`funnelbot._core.Core`)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from funnelbot import _core
+from funnelbot._common import (
+    COL,
+    OBS_NAMES,
+    build_core,
+    check_actions,
+    draw_episode,
+    info_of,
+    parse_options,
+    parse_randomize,
+)
+
+OBS_LIMIT = float(_core.Core.obs_limit())
+
+
+def observation_space() -> spaces.Box:
+    return spaces.Box(-OBS_LIMIT, OBS_LIMIT, (len(OBS_NAMES),), np.float32)
+
+
+def action_space(dim: int = 2) -> spaces.Box:
+    return spaces.Box(-1.0, 1.0, (dim,), np.float32)
+
+
+class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
+    r"""The 2-link Scorbot arm under a prescribed-performance funnel, stepped at the agent's period.
+
+    ## Description
+    A 2-link arm in the vertical plane (Han & Lee 2015) must track a reference q_d(t) while each
+    joint's error e_i = q_i − q_d,i stays inside its funnel |e_i| < F_i(t) = (ρ0 − ρ∞)e^{−at} + ρ∞.
+    The simulation is funnelbot's sampled 1 kHz loop (RK4 plant, DC motor with 12 V saturation in
+    the default preset `paper-exp-sine-pcc`); the agent acts every `agent_period` (10 ms = 10
+    controller ticks) and its action is held in between. Three modes (IDs):
+
+    - `funnelbot/ScorbotResidual-v0` (`mode="residual"`): τ = u_PCC + a ⊙ torque_scale, a bounded
+      residual torque added to the base PCC controller's command.
+    - `funnelbot/ScorbotGains-v0` (`mode="gains"`): the agent schedules both PCC gains, c_i
+      (inside r) and k_i (on r), on a log scale within their bounds:
+      g = lo · (hi/lo)^{(a+1)/2}; the new gains act from the step's first tick (adaptive states
+      kept). Gains held constant give, to the last bit, the episode of a config with those gains.
+    - `funnelbot/ScorbotTorque-v0` (`mode="torque"`): the controller is open loop and the agent
+      commands the joint torque τ = a ⊙ torque_scale directly.
+
+    ## Action Space
+    Clipped to [−1, 1]; NaN or a wrong shape raises `ValueError`.
+    Residual/torque: `Box(-1, 1, (2,), float32)`, one entry per joint, N·m = a · torque_scale.
+    Gains: `Box(-1, 1, (4,), float32)` = (a_c,1, a_c,2, a_k,1, a_k,2); a = −1 is the lower bound,
+    +1 the upper, 0 the geometric mean.
+
+    ## Observation Space
+    `Box(-5, 5, (24,), float32)`; every entry is clipped to ±5. Signals are *measured*: the
+    measurement the controller read at the step's last tick (through the configured sensor, e.g.
+    encoder noise; taken at t − T_s, with the reference and funnel at that instant); the reset
+    observation shows the true initial state (no tick has measured yet). F is the spec funnel
+    on the side of the error.
+
+    | index | name | meaning | unit before scaling |
+    |---|---|---|---|
+    | 0-1 | e_over_f | e_i / F_i(t) (|·| < 1 inside the funnel) | rad / rad |
+    | 2-3 | de_scaled | 0.1 s · ė_i / F_i | (rad/s) / rad |
+    | 4-5 | sin_q | sin q_i | — |
+    | 6-7 | cos_q | cos q_i | — |
+    | 8-9 | dq_scaled | q̇_i / 10 | rad/s |
+    | 10-11 | qd_scaled | q_d,i / π | rad |
+    | 12-13 | dqd_scaled | q̇_d,i / 10 | rad/s |
+    | 14-15 | ddqd_scaled | q̈_d,i / 100 | rad/s² |
+    | 16-17 | f_scaled | F_i(t) / ρ0_i | rad |
+    | 18-19 | df_scaled | Ḟ_i(t) / (ρ0_i a_i) | rad/s |
+    | 20-23 | prev_action | previous (clipped) action; 22-23 are 0 outside gains mode | — |
+
+    ## Rewards
+    With the true error at the end of the step and τ the joint torque actually applied (after
+    the actuator model and its 12 V saturation; the base controller's share included), per tick:
+
+    - `reward_track` = −w_track Σ_i min((e_i/F_i)², 25)            (funnel units)
+    - `reward_torque` = −w_torque Σ_i mean_ticks(τ_i²) / torque_scale_i²   (`info["torque_rms"]` = √mean τ²)
+    - `reward_rate` = −w_rate Σ_j (a_j − a_prev,j)²                 (over the action's entries)
+    - `reward_breach` = −w_breach on the step that ends in a funnel breach or divergence, else 0
+
+    reward = ((reward_track + reward_torque) + reward_rate) + reward_breach exactly; the four terms
+    are in `info`. Safe-RL channel: `info["cost"]` (1.0 on a breach, else 0.0),
+    `info["constraint_values"]` = |e_i|/F_i − 1 per joint (≤ 0 inside the funnel, > 0 outside),
+    `info["constraint_violation"]` (0/1). `SafetyGymnasiumWrapper` returns the 6-tuple.
+
+    ## Starting State
+    q(0) = q_d(0) + initial error (config `initial.error`, or drawn), q̇(0) from the config. The
+    sim seed (sensor and disturbance noise) and every option of `randomize` are drawn from
+    `self.np_random` at each reset; `reset(options=...)` sets exact values for one episode.
+    Options: `initial_error` (rad, per joint), `payload` (kg), `friction_scale`, `mass_scale`,
+    `inertia_scale` (factors per joint), `disturbance_scale`, `reference_amplitude_scale`,
+    `reference_frequency_scale` (factors), `sensor_noise_std` (rad; an exact sensor becomes the
+    Scorbot encoder when > 0). Invalid values (e.g. an initial error outside the funnel) raise
+    `ValueError` naming the field.
+
+    ## Episode End
+    - Termination: the true error leaves the spec funnel (`info["breach"]` = {t, joint, error,
+      bound, funnel}), the PCC refuses a measured state outside its own funnel (funnel
+      "controller"), or the state diverges (`info["divergence"]`).
+    - Truncation: `max_episode_steps` of the registration (500 steps = 5 s); the env itself also
+      truncates when the simulated time reaches `episode_duration`.
+
+    ## Arguments
+    | parameter | type | default | description |
+    |---|---|---|---|
+    | mode | str | "residual" | "residual", "gains" or "torque" |
+    | preset | str | "paper-exp-sine-pcc" | funnelbot preset (see `simulate --list-presets`) |
+    | config | dict / path / None | None | config layer over the preset (same schema as TOML) |
+    | overrides | list[str] | [] | "key.path=value" overrides, as `simulate --set` |
+    | agent_period | float | 0.01 | agent period (s), a multiple of sim.sample_period |
+    | episode_duration | float | 5.0 | simulated seconds per episode |
+    | torque_scale | float or (2,) | 2.0 (15.0 torque mode) | N·m per unit action |
+    | c_bounds | (lo, hi), per joint ((lo, hi), (lo, hi)), or None | None | gains mode: c ∈ [lo, hi] (0 < lo ≤ hi); None: [c_0/4, 4 c_0] |
+    | k_bounds | (lo, hi), per joint, or None | None | gains mode: k ∈ [lo, hi]; None: [k_0/4, 4 k_0] |
+    | w_track, w_torque, w_rate, w_breach | float | 1.0, 0.01, 0.01, 10.0 | reward weights (≥ 0) |
+    | randomize | dict | None | option → number or (low, high), drawn uniformly per episode |
+    | render_mode | str | None | "rgb_array" |
+    | threads | int | 1 | rayon threads of the core |
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        mode: str = "residual",
+        preset: str | None = "paper-exp-sine-pcc",
+        config: Mapping[str, Any] | str | Path | None = None,
+        overrides: Sequence[str] = (),
+        agent_period: float = 0.01,
+        episode_duration: float = 5.0,
+        torque_scale: float | Sequence[float] | None = None,
+        c_bounds: Any = None,
+        k_bounds: Any = None,
+        w_track: float = 1.0,
+        w_torque: float = 0.01,
+        w_rate: float = 0.01,
+        w_breach: float = 10.0,
+        randomize: Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        threads: int = 1,
+        render_size: tuple[int, int] = (240, 360),
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"invalid `render_mode` = {render_mode!r}: expected None or 'rgb_array'")
+        self.mode = mode
+        self.render_mode = render_mode
+        self._ranges = parse_randomize(randomize)
+        self._core = build_core(
+            1,
+            mode=mode,
+            preset=preset,
+            config=config,
+            overrides=overrides,
+            agent_period=agent_period,
+            episode_duration=episode_duration,
+            torque_scale=torque_scale,
+            c_bounds=c_bounds,
+            k_bounds=k_bounds,
+            w_track=w_track,
+            w_torque=w_torque,
+            w_rate=w_rate,
+            w_breach=w_breach,
+            threads=threads,
+        )
+        self.agent_period = float(agent_period)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.agent_period))}
+        self.observation_space = observation_space()
+        self.action_space = action_space(self._core.action_dim)
+        self._obs = np.zeros((1, len(OBS_NAMES)), np.float32)
+        self._rec = np.zeros((1, len(COL)), np.float64)
+        self._act = np.zeros((1, self._core.action_dim), np.float64)
+        self._noskip = np.zeros(1, bool)
+        self._all = np.ones(1, bool)
+        self._render_size = (int(render_size[0]), int(render_size[1]))
+        self._last: dict[str, Any] | None = None
+        self.episode_params: dict[str, Any] = {}
+
+    @property
+    def core(self) -> _core.Core:
+        """The Rust core (one sub-env)."""
+        return self._core
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        exact = parse_options(options)
+        ep = draw_episode(self.np_random, self._ranges, exact)
+        self._core.reset(self._all, [ep], self._obs)
+        self.episode_params = ep
+        self._last = None
+        return self._obs[0].copy(), {"episode_params": dict(ep)}
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        self._act[0] = check_actions(action, (self._core.action_dim,))
+        self._core.step(self._act, self._noskip, self._obs, self._rec)
+        rec = self._rec[0]
+        info = info_of(rec, self._core, 0)
+        self._last = info
+        return (
+            self._obs[0].copy(),
+            float(rec[COL["reward"]]),
+            bool(rec[COL["terminated"]] > 0.5),
+            bool(rec[COL["truncated"]] > 0.5),
+            info,
+        )
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        if self.render_mode != "rgb_array":
+            return None
+        from funnelbot.render import draw_frame
+
+        if self._last is None:
+            q = self._obs_angles()
+            frame = draw_frame(self._render_size, self._core.link_lengths(), q, q, np.zeros(2), np.ones(2))
+        else:
+            info = self._last
+            q = info["q"]
+            frame = draw_frame(
+                self._render_size, self._core.link_lengths(), q, q - info["e"], info["e"], info["bound"]
+            )
+        return frame
+
+    def _obs_angles(self) -> np.ndarray:
+        o = self._obs[0].astype(np.float64)
+        return np.arctan2(o[4:6], o[6:8])
+
+    def close(self) -> None:
+        self._last = None
+
+
+class SafetyGymnasiumWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Returns Safety-Gymnasium's 6-tuple `(obs, reward, cost, terminated, truncated, info)`."""
+
+    def step(self, action: Any) -> tuple[Any, ...]:  # type: ignore[override]
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, float(info.get("cost", 0.0)), terminated, truncated, info

@@ -1,0 +1,234 @@
+"""`ScorbotVecEnv`: a native `gymnasium.vector.VectorEnv`; one Rust call steps every sub-env in parallel."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from funnelbot import _core
+from funnelbot._common import (
+    COL,
+    OBS_NAMES,
+    PAIRS,
+    build_core,
+    check_actions,
+    draw_episode,
+    info_of,
+    parse_options,
+    parse_randomize,
+)
+from funnelbot.env import action_space, observation_space
+
+
+class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """`num_envs` independent `ScorbotEnv`s (same arguments, see its docstring) stepped by one
+    call into Rust (rayon, `threads` threads; results do not depend on the thread count).
+
+    Sub-env i reset with `seed=s` behaves exactly like `ScorbotEnv` reset with `seed=s + i`.
+    `autoreset_mode`: NEXT_STEP (default; the step after a done resets that sub-env, returns reward
+    0, terminated = truncated = False and ignores its action), SAME_STEP (`infos["final_obs"]`,
+    `infos["final_info"]`) or DISABLED (reset with `options={"reset_mask": mask}`).
+    `max_episode_steps` (passed by `gymnasium.make_vec`) truncates episodes like `TimeLimit`.
+    Infos are dicts of arrays, each key `k` with its boolean mask `_k`.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        mode: str = "residual",
+        preset: str | None = "paper-exp-sine-pcc",
+        config: Mapping[str, Any] | str | Path | None = None,
+        overrides: Sequence[str] = (),
+        agent_period: float = 0.01,
+        episode_duration: float = 5.0,
+        torque_scale: float | Sequence[float] | None = None,
+        c_bounds: Any = None,
+        k_bounds: Any = None,
+        w_track: float = 1.0,
+        w_torque: float = 0.01,
+        w_rate: float = 0.01,
+        w_breach: float = 10.0,
+        randomize: Mapping[str, Any] | None = None,
+        max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        threads: int = 1,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError("ScorbotVecEnv does not render; use ScorbotEnv(render_mode='rgb_array')")
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
+        self.num_envs = int(num_envs)
+        self._ranges = parse_randomize(randomize)
+        self._core = build_core(
+            self.num_envs,
+            mode=mode,
+            preset=preset,
+            config=config,
+            overrides=overrides,
+            agent_period=agent_period,
+            episode_duration=episode_duration,
+            torque_scale=torque_scale,
+            c_bounds=c_bounds,
+            k_bounds=k_bounds,
+            w_track=w_track,
+            w_torque=w_torque,
+            w_rate=w_rate,
+            w_breach=w_breach,
+            threads=threads,
+        )
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
+            raise ValueError(f"invalid `max_episode_steps` = {max_episode_steps}: expected ≥ 1")
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.mode = mode
+        self.single_observation_space = observation_space()
+        self.single_action_space = action_space(self._core.action_dim)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n = self.num_envs
+        self._obs = np.zeros((n, len(OBS_NAMES)), np.float32)
+        self._rec = np.zeros((n, len(COL)), np.float64)
+        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self._autoreset = np.zeros(n, bool)
+        self._elapsed = np.zeros(n, np.int64)
+        self._started = False
+        self.episode_params: list[dict[str, Any]] = [{} for _ in range(n)]
+
+    @property
+    def core(self) -> _core.Core:
+        return self._core
+
+    def set_threads(self, threads: int) -> None:
+        """Change the number of rayon threads (results are identical for any count)."""
+        self._core.set_threads(int(threads))
+
+    def _reset_envs(self, mask: np.ndarray, options: Mapping[str, Any]) -> dict[str, Any]:
+        idx = np.flatnonzero(mask)
+        eps = [draw_episode(self._rngs[i], self._ranges, options) for i in idx]
+        self._core.reset(mask, eps, self._obs)
+        infos: dict[str, Any] = {}
+        for i, ep in zip(idx, eps):
+            self.episode_params[i] = ep
+            infos = self._add_info(infos, {"episode_params": dict(ep)}, int(i))
+        self._elapsed[mask] = 0
+        self._autoreset[mask] = False
+        return infos
+
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"{len(seeds)} seeds for num_envs = {n}")
+        mask = np.ones(n, bool)
+        if options is not None and "reset_mask" in options:
+            mask = options["reset_mask"]
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+                raise ValueError(f"`options['reset_mask']` must be a bool numpy array of shape ({n},)")
+            if not mask.any():
+                raise ValueError("`options['reset_mask']` must contain at least one True value")
+        exact = parse_options(options)
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None or not self._started:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        self._started = True
+        infos = self._reset_envs(mask, exact)
+        return self._obs.copy(), infos
+
+    def _infos(self, rec: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+        infos: dict[str, Any] = {}
+        for name in ("reward_track", "reward_torque", "reward_rate", "reward_breach", "cost", "t"):
+            infos[name] = rec[:, COL[name]].copy()
+            infos["_" + name] = mask.copy()
+        infos["constraint_violation"] = rec[:, COL["constraint_violation"]].astype(np.int64)
+        infos["_constraint_violation"] = mask.copy()
+        for name in PAIRS:
+            c = COL[f"{name}_1"]
+            infos[name] = rec[:, c : c + 2].copy()
+            infos["_" + name] = mask.copy()
+        breach = mask & (rec[:, COL["breach"]] > 0.5)
+        if breach.any():
+            funnel = np.where(rec[:, COL["breach_funnel"]] < 0.5, "spec", "controller").astype(object)
+            funnel[~breach] = None
+            infos["breach"] = {
+                "t": rec[:, COL["breach_t"]].copy(),
+                "joint": rec[:, COL["breach_joint"]].astype(np.int64),
+                "error": rec[:, COL["breach_error"]].copy(),
+                "bound": rec[:, COL["breach_bound"]].copy(),
+                "funnel": funnel,
+            }
+            for k in list(infos["breach"]):
+                infos["breach"]["_" + k] = breach.copy()
+            infos["_breach"] = breach
+        diverged = mask & (rec[:, COL["diverged"]] > 0.5)
+        if diverged.any():
+            reasons = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(diverged):
+                reasons[i] = self._core.divergence_reason(int(i)) or ""
+            infos["divergence"] = {
+                "t": rec[:, COL["divergence_t"]].copy(),
+                "joint": rec[:, COL["divergence_joint"]].astype(np.int64),
+                "reason": reasons,
+            }
+            for k in list(infos["divergence"]):
+                infos["divergence"]["_" + k] = diverged.copy()
+            infos["_divergence"] = diverged
+        return infos
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise ValueError("call reset() before step()")
+        n = self.num_envs
+        acts = check_actions(actions, (n, self._core.action_dim))
+        skip = np.zeros(n, bool)
+        reset_infos: dict[str, Any] = {}
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
+            skip = self._autoreset.copy()
+            reset_infos = self._reset_envs(skip, {})
+        elif self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
+            bad = np.flatnonzero(self._autoreset).tolist()
+            raise ValueError(f"sub-envs {bad} are done: reset them with options={{'reset_mask': mask}} first")
+        self._rec[skip] = 0.0
+        self._core.step(acts, skip, self._obs, self._rec)
+        stepped = ~skip
+        rec = self._rec
+        rewards = np.where(stepped, rec[:, COL["reward"]], 0.0)
+        terminated = stepped & (rec[:, COL["terminated"]] > 0.5)
+        truncated = stepped & (rec[:, COL["truncated"]] > 0.5)
+        self._elapsed[stepped] += 1
+        if self.max_episode_steps is not None:
+            truncated |= stepped & ~terminated & (self._elapsed >= self.max_episode_steps)
+        infos = self._infos(rec, stepped)
+        infos.update(reset_infos)
+        done = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            for i in np.flatnonzero(done):
+                final = {"final_obs": self._obs[i].copy(), "final_info": info_of(rec[i], self._core, int(i))}
+                infos = self._add_info(infos, final, int(i))
+            infos.update(self._reset_envs(done, {}))
+        else:
+            self._autoreset = done
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        pass

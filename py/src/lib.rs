@@ -1,0 +1,449 @@
+//! `funnelbot._core`: the Python binding of `funnelbot-env`. Conversions and error mapping only;
+//! the physics, the stepping API and the validation live in the env crate. Every rollout and batch
+//! step runs with the GIL released; arrays go to numpy without copying.
+
+use numpy::{
+    IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray2, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rayon::prelude::*;
+
+use funnelbot_env::step::{
+    ActionMode, Bounds2, Episode, INFO_DIM, INFO_NAMES, OBS_DIM, OBS_LIMIT, OBS_NAMES, RewardWeights, StepRecord,
+    StepSpec, Stepper, build_config,
+};
+use funnelbot_env::{Config, Error, Layers, Trajectory};
+
+/// Every `funnelbot_env::Error` becomes a `ValueError` whose message names the field.
+fn value_error(e: Error) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn parse_error(e: impl std::fmt::Display) -> Error {
+    Error::Parse { message: e.to_string() }
+}
+
+/// Preset, then a TOML file's text, then a JSON-encoded dict, then `key.path=value` overrides.
+fn layers(
+    preset: Option<&str>,
+    config_toml: Option<&str>,
+    config_json: Option<&str>,
+    overrides: &[String],
+) -> Result<Layers, Error> {
+    let mut l = match preset {
+        Some(p) => Layers::preset(p)?,
+        None => Layers::default(),
+    };
+    if let Some(text) = config_toml {
+        l.push_toml(text)?;
+    }
+    if let Some(json) = config_json {
+        let v: serde_json::Value = serde_json::from_str(json).map_err(parse_error)?;
+        let t = toml::Value::try_from(v).map_err(parse_error)?;
+        let text = toml::to_string(&t).map_err(parse_error)?;
+        l.push_toml(&text)?;
+    }
+    for o in overrides {
+        l.set(o)?;
+    }
+    Ok(l)
+}
+
+fn torque_rows(table: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Option<Vec<[f64; 3]>>> {
+    let Some(table) = table else { return Ok(None) };
+    let shape = table.shape();
+    if shape.len() != 2 || shape[1] != 3 {
+        return Err(PyValueError::new_err(format!(
+            "torque_table has shape {shape:?}: expected (n, 3) with columns t, tau1, tau2"
+        )));
+    }
+    let a = table.as_array();
+    Ok(Some(a.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect()))
+}
+
+fn config_of(
+    preset: Option<&str>,
+    config_toml: Option<&str>,
+    config_json: Option<&str>,
+    overrides: &[String],
+    torque_table: Option<Vec<[f64; 3]>>,
+) -> Result<Config, Error> {
+    build_config(&layers(preset, config_toml, config_json, overrides)?, torque_table)
+}
+
+fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| PyValueError::new_err(format!("invalid `threads` = {threads}: {e}")))
+}
+
+/// Per-joint columns as a (2, n) array (row i: joint i + 1).
+fn joint_array<'py>(py: Python<'py>, cols: [Vec<f64>; 2]) -> PyResult<Bound<'py, PyAny>> {
+    let n = cols[0].len();
+    let [mut a, b] = cols;
+    a.extend_from_slice(&b);
+    Ok(a.into_pyarray(py).reshape([2, n])?.into_any())
+}
+
+fn trajectory_dict<'py>(py: Python<'py>, tr: Trajectory) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t", tr.t.into_pyarray(py))?;
+    d.set_item("q", joint_array(py, tr.q)?)?;
+    d.set_item("dq", joint_array(py, tr.dq)?)?;
+    d.set_item("qd", joint_array(py, tr.qd)?)?;
+    d.set_item("dqd", joint_array(py, tr.dqd)?)?;
+    d.set_item("e", joint_array(py, tr.e)?)?;
+    d.set_item("bound", joint_array(py, tr.bound)?)?;
+    d.set_item("bound_upper", joint_array(py, tr.bound_upper)?)?;
+    d.set_item("bound_lower", joint_array(py, tr.bound_lower)?)?;
+    d.set_item("tau", joint_array(py, tr.tau)?)?;
+    d.set_item("tau_cmd", joint_array(py, tr.tau_cmd)?)?;
+    d.set_item("voltage", joint_array(py, tr.voltage)?)?;
+    d.set_item("r", joint_array(py, tr.r)?)?;
+    d.set_item("w_norm", joint_array(py, tr.w_norm)?)?;
+    d.set_item("sigma_hat", joint_array(py, tr.sigma_hat)?)?;
+    Ok(d)
+}
+
+/// One rollout. Returns (metrics as JSON, trajectory dict or None, resolved config as TOML).
+#[pyfunction]
+#[pyo3(signature = (preset=None, config_toml=None, config_json=None, overrides=Vec::new(), torque_table=None))]
+fn simulate<'py>(
+    py: Python<'py>,
+    preset: Option<&str>,
+    config_toml: Option<&str>,
+    config_json: Option<&str>,
+    overrides: Vec<String>,
+    torque_table: Option<PyReadonlyArray2<'py, f64>>,
+) -> PyResult<(String, Option<Bound<'py, PyDict>>, String)> {
+    let rows = torque_rows(torque_table)?;
+    let cfg = config_of(preset, config_toml, config_json, &overrides, rows).map_err(value_error)?;
+    let rollout = py.detach(|| funnelbot_env::simulate(&cfg)).map_err(value_error)?;
+    let metrics = serde_json::to_string(&rollout.metrics).map_err(|e| value_error(parse_error(e)))?;
+    let traj = rollout.trajectory.map(|t| trajectory_dict(py, t)).transpose()?;
+    Ok((metrics, traj, cfg.to_toml()))
+}
+
+/// One config of a batch: (preset, config TOML text, config JSON, overrides).
+type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
+
+/// Many rollouts in parallel (metrics only). Returns one metrics JSON per config, in order.
+#[pyfunction]
+#[pyo3(signature = (configs, threads=0))]
+fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
+    let mut cfgs = Vec::with_capacity(configs.len());
+    for (i, (p, t, j, o)) in configs.iter().enumerate() {
+        let mut cfg = config_of(p.as_deref(), t.as_deref(), j.as_deref(), o, None)
+            .map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
+        cfg.sim.log_period = 0.0;
+        cfgs.push(cfg);
+    }
+    let pool = pool(threads)?;
+    let results: Vec<_> = py.detach(|| pool.install(|| cfgs.par_iter().map(funnelbot_env::simulate).collect()));
+    let mut out = Vec::with_capacity(results.len());
+    for (i, r) in results.into_iter().enumerate() {
+        let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
+        out.push(serde_json::to_string(&r.metrics).map_err(|e| value_error(parse_error(e)))?);
+    }
+    Ok(out)
+}
+
+fn pair(field: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
+    let two = v.extract::<Vec<f64>>().ok().filter(|x| x.len() == 2).map(|x| [x[0], x[1]]);
+    two.ok_or(())
+        .or_else(|_| v.extract::<f64>().map(|x| [x, x]))
+        .map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number or two numbers")))
+}
+
+fn number(field: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    v.extract::<f64>().map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number")))
+}
+
+/// An [`Episode`] from a dict with the field names of `Episode`; unknown keys are errors.
+fn episode(d: &Bound<'_, PyDict>) -> PyResult<Episode> {
+    let mut ep = Episode::default();
+    for (k, v) in d.iter() {
+        let key: String = k.extract()?;
+        match key.as_str() {
+            "seed" => {
+                ep.seed = v.extract::<u64>().map_err(|_| {
+                    PyValueError::new_err(format!("invalid `seed` = {v}: expected an integer in [0, 2^64)"))
+                })?;
+            }
+            "initial_error" => ep.initial_error = Some(pair(&key, &v)?),
+            "payload" => ep.payload = Some(number(&key, &v)?),
+            "friction_scale" => ep.friction_scale = pair(&key, &v)?,
+            "mass_scale" => ep.mass_scale = pair(&key, &v)?,
+            "inertia_scale" => ep.inertia_scale = pair(&key, &v)?,
+            "disturbance_scale" => ep.disturbance_scale = number(&key, &v)?,
+            "reference_amplitude_scale" => ep.reference_amplitude_scale = number(&key, &v)?,
+            "reference_frequency_scale" => ep.reference_frequency_scale = number(&key, &v)?,
+            "sensor_noise_std" => ep.sensor_noise_std = Some(number(&key, &v)?),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown episode option `{other}`; known: seed, initial_error, payload, friction_scale, \
+                     mass_scale, inertia_scale, disturbance_scale, reference_amplitude_scale, \
+                     reference_frequency_scale, sensor_noise_std"
+                )));
+            }
+        }
+    }
+    Ok(ep)
+}
+
+fn check_shape(name: &str, shape: &[usize], expected: &[usize]) -> PyResult<()> {
+    if shape == expected {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!("`{name}` has shape {shape:?}, expected {expected:?}")))
+    }
+}
+
+/// `num_envs` stepped environments sharing one base config; batch calls step them in parallel
+/// on a dedicated rayon pool of `threads` threads (results do not depend on the thread count).
+#[pyclass(module = "funnelbot._core")]
+struct Core {
+    envs: Vec<Stepper>,
+    pool: rayon::ThreadPool,
+    threads: usize,
+}
+
+#[pymethods]
+impl Core {
+    #[new]
+    #[pyo3(signature = (
+        num_envs, mode, preset=None, config_toml=None, config_json=None, overrides=Vec::new(),
+        agent_period=0.01, episode_duration=5.0, torque_scale=(2.0, 2.0), c_bounds=None, k_bounds=None,
+        weights=(1.0, 0.01, 0.01, 10.0), threads=1
+    ))]
+    #[allow(clippy::too_many_arguments)] // mirrors the Python constructor's keyword arguments
+    fn new(
+        num_envs: usize,
+        mode: &str,
+        preset: Option<&str>,
+        config_toml: Option<&str>,
+        config_json: Option<&str>,
+        overrides: Vec<String>,
+        agent_period: f64,
+        episode_duration: f64,
+        torque_scale: (f64, f64),
+        c_bounds: Option<[[f64; 2]; 2]>,
+        k_bounds: Option<[[f64; 2]; 2]>,
+        weights: (f64, f64, f64, f64),
+        threads: usize,
+    ) -> PyResult<Self> {
+        if num_envs == 0 {
+            return Err(PyValueError::new_err("invalid `num_envs` = 0: expected ≥ 1"));
+        }
+        if threads == 0 {
+            return Err(PyValueError::new_err("invalid `threads` = 0: expected ≥ 1"));
+        }
+        let mode = ActionMode::parse(mode).map_err(value_error)?;
+        let cfg = config_of(preset, config_toml, config_json, &overrides, None).map_err(value_error)?;
+        let spec = StepSpec {
+            mode,
+            agent_period,
+            episode_duration,
+            torque_scale: [torque_scale.0, torque_scale.1],
+            c_bounds,
+            k_bounds,
+            weights: RewardWeights { track: weights.0, torque: weights.1, rate: weights.2, breach: weights.3 },
+        };
+        let first = Stepper::new(&cfg, spec.clone()).map_err(value_error)?;
+        let mut envs = Vec::with_capacity(num_envs);
+        for _ in 1..num_envs {
+            envs.push(Stepper::new(&cfg, spec.clone()).map_err(value_error)?);
+        }
+        envs.insert(0, first);
+        Ok(Self { envs, pool: pool(threads)?, threads })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    #[getter]
+    fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Rebuild the thread pool with `threads` threads.
+    fn set_threads(&mut self, threads: usize) -> PyResult<()> {
+        if threads == 0 {
+            return Err(PyValueError::new_err("invalid `threads` = 0: expected ≥ 1"));
+        }
+        self.pool = pool(threads)?;
+        self.threads = threads;
+        Ok(())
+    }
+
+    /// Entries of one action: 4 in gains mode (c_1, c_2, k_1, k_2), 2 otherwise.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.envs[0].action_dim()
+    }
+
+    /// Gains mode: ((c_lo, c_hi) per joint, (k_lo, k_hi) per joint); None in the other modes.
+    fn gain_bounds(&self) -> Option<(Bounds2, Bounds2)> {
+        self.envs[0].gain_bounds()
+    }
+
+    #[getter]
+    fn ticks_per_step(&self) -> u64 {
+        self.envs[0].ticks_per_step()
+    }
+
+    #[getter]
+    fn sample_period(&self) -> f64 {
+        self.envs[0].config().sim.sample_period
+    }
+
+    #[staticmethod]
+    fn obs_names() -> Vec<&'static str> {
+        OBS_NAMES.to_vec()
+    }
+
+    #[staticmethod]
+    fn info_names() -> Vec<&'static str> {
+        INFO_NAMES.to_vec()
+    }
+
+    #[staticmethod]
+    fn obs_limit() -> f32 {
+        OBS_LIMIT
+    }
+
+    /// The resolved base config as TOML.
+    fn config_toml(&self) -> String {
+        self.envs[0].config().to_toml()
+    }
+
+    /// Link lengths (m), for rendering.
+    fn link_lengths(&self) -> (f64, f64) {
+        let l = self.envs[0].config().plant.length;
+        (l[0], l[1])
+    }
+
+    /// Reset the envs where `mask` is true, with one episode dict each (in index order); writes
+    /// their rows of `obs` (num_envs × OBS_DIM). On an error the other masked envs may have been reset.
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mask: PyReadonlyArray1<'_, bool>,
+        episodes: Vec<Bound<'_, PyDict>>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+    ) -> PyResult<()> {
+        let n = self.envs.len();
+        check_shape("mask", mask.shape(), &[n])?;
+        check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
+        let mask = mask.as_slice()?.to_vec();
+        let count = mask.iter().filter(|m| **m).count();
+        if episodes.len() != count {
+            return Err(PyValueError::new_err(format!("{} episode dicts for {count} envs to reset", episodes.len())));
+        }
+        let mut eps = episodes.iter().map(episode).collect::<PyResult<Vec<_>>>()?.into_iter();
+        let jobs: Vec<Option<Episode>> = mask.iter().map(|m| if *m { eps.next() } else { None }).collect();
+        let obs = obs.as_slice_mut()?;
+        let envs = &mut self.envs;
+        let results: Vec<Result<(), Error>> = py.detach(|| {
+            self.pool.install(|| {
+                envs.par_iter_mut()
+                    .zip(obs.par_chunks_mut(OBS_DIM))
+                    .zip(jobs.par_iter())
+                    .map(|((env, o), job)| match job {
+                        Some(ep) => env.reset(ep, o),
+                        None => Ok(()),
+                    })
+                    .collect()
+            })
+        });
+        results.into_iter().collect::<Result<(), Error>>().map_err(value_error)
+    }
+
+    /// Step the envs where `skip` is false with their rows of `actions` (num_envs × action_dim, float64);
+    /// writes their rows of `obs` and of `rec` (num_envs × INFO_DIM, see `info_names`). Skipped
+    /// rows are left as they are. Actions are validated for all envs before any env steps.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray2<'_, f64>,
+        skip: PyReadonlyArray1<'_, bool>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        mut rec: PyReadwriteArray2<'_, f64>,
+    ) -> PyResult<()> {
+        let n = self.envs.len();
+        let dim = self.envs[0].action_dim();
+        check_shape("actions", actions.shape(), &[n, dim])?;
+        check_shape("skip", skip.shape(), &[n])?;
+        check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
+        check_shape("rec", rec.shape(), &[n, INFO_DIM])?;
+        let a = actions.as_array();
+        let skip = skip.as_slice()?.to_vec();
+        let mut acts = Vec::with_capacity(n);
+        for i in 0..n {
+            let act: Vec<f64> = (0..dim).map(|j| a[[i, j]]).collect();
+            if !skip[i] {
+                if let Some(j) = act.iter().position(|x| !x.is_finite()) {
+                    return Err(PyValueError::new_err(format!(
+                        "invalid `action[{}]` = {} (env {i}): expected a finite number in [-1, 1]",
+                        j + 1,
+                        act[j]
+                    )));
+                }
+                if self.envs[i].is_done() {
+                    return Err(PyValueError::new_err(format!(
+                        "env {i}: the episode is over (or never started): call reset() before step()"
+                    )));
+                }
+            }
+            acts.push(act);
+        }
+        let obs = obs.as_slice_mut()?;
+        let rec = rec.as_slice_mut()?;
+        let envs = &mut self.envs;
+        let results: Vec<Result<(), Error>> = py.detach(|| {
+            self.pool.install(|| {
+                envs.par_iter_mut()
+                    .zip(obs.par_chunks_mut(OBS_DIM))
+                    .zip(rec.par_chunks_mut(INFO_DIM))
+                    .enumerate()
+                    .map(|(i, ((env, o), r))| {
+                        if skip[i] {
+                            return Ok(());
+                        }
+                        let mut out = StepRecord::default();
+                        env.step(&acts[i], o, &mut out)?;
+                        r.copy_from_slice(&out.0);
+                        Ok(())
+                    })
+                    .collect()
+            })
+        });
+        results.into_iter().collect::<Result<(), Error>>().map_err(value_error)
+    }
+
+    /// Whether each env's episode is over (terminal or truncated) or not started.
+    fn done(&self) -> Vec<bool> {
+        self.envs.iter().map(Stepper::is_done).collect()
+    }
+
+    /// The divergence reason of env `i`'s last episode, if it diverged.
+    fn divergence_reason(&self, i: usize) -> PyResult<Option<String>> {
+        let env = self.envs.get(i).ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
+        Ok(env.divergence().map(|d| d.reason.clone()))
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_batch, m)?)?;
+    m.add_class::<Core>()?;
+    m.add("OBS_DIM", OBS_DIM)?;
+    m.add("INFO_DIM", INFO_DIM)?;
+    Ok(())
+}

@@ -1,0 +1,176 @@
+"""`simulate`, `rollout_batch`, error mapping, and property tests of constructor args and reset options."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import funnelbot
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_simulate_returns_numpy_trajectory_and_metrics() -> None:
+    r = funnelbot.simulate(preset="paper-sim-pcc-k5", overrides=["sim.duration=0.5"])
+    assert r.metrics["completed"] and r.metrics["breach"] is None
+    tr = r.trajectory
+    assert tr is not None and tr["t"].ndim == 1 and tr["q"].shape == (len(tr["t"]), 2)
+    np.testing.assert_array_equal(tr["e"], tr["q"] - tr["qd"])
+    assert "[controller]" in r.config_toml
+
+
+def test_metrics_names_equal_the_cli() -> None:
+    # `make test-py` builds the CLI from the same sources and names it; a stale binary would
+    # compare two different versions, so nothing is guessed here.
+    exe = os.environ.get("FUNNELBOT_SIMULATE")
+    if exe is None:
+        pytest.skip("set FUNNELBOT_SIMULATE to a simulate binary built from this checkout (make test-py does)")
+    args = ["--preset", "paper-exp-sine-pcc", "--set", "sim.duration=0.2"]
+    cli = json.loads(subprocess.run([str(exe), *args], check=True, capture_output=True, text=True).stdout)
+    py = funnelbot.simulate(preset="paper-exp-sine-pcc", overrides=["sim.duration=0.2"]).metrics
+    assert list(py) == list(cli)
+    assert py == cli
+
+
+def test_config_dict_and_path(tmp_path: Path) -> None:
+    cfg = {"extends": "paper-sim-pcc-k5", "sim": {"duration": 0.3}, "controller": {"k": [7.0, 7.0]}}
+    a = funnelbot.simulate(config=cfg)
+    p = tmp_path / "c.toml"
+    p.write_text('extends = "paper-sim-pcc-k5"\n[sim]\nduration = 0.3\n[controller]\nk = [7.0, 7.0]\n')
+    b = funnelbot.simulate(config=p)
+    assert a.metrics == b.metrics
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"preset": "nope"}, "unknown preset"),
+        ({"preset": "paper-sim-pcc-k5", "overrides": ["sim.duration=-1"]}, "sim.duration"),
+        ({"preset": "paper-sim-pcc-k5", "overrides": ["initial.error=[0.5, 0.0]"]}, "initial error"),
+        ({"preset": "paper-sim-pcc-k5", "overrides": ["sim.nonsense=1"]}, "nonsense"),
+        ({"preset": "paper-sim-pcc-k5", "torque_table": np.zeros((2, 3))}, "controller.kind"),
+        ({"preset": "paper-sim-pcc-k5", "config": {"controller": {"kind": "open_loop"}}}, "torque_table"),
+        ({"preset": "paper-sim-pcc-k5", "config": 5}, "config"),
+    ],
+)
+def test_bad_input_is_value_error_naming_the_field(kwargs, field) -> None:
+    with pytest.raises(ValueError, match=field):
+        funnelbot.simulate(**kwargs)
+
+
+def test_rollout_batch_matches_simulate_for_any_thread_count() -> None:
+    configs = [{"overrides": [f"controller.k=[{k}, {k}]"]} for k in (5.0, 10.0, 20.0)]
+    shared = dict(preset="paper-exp-sine-pcc", overrides=["sim.duration=0.3", "sim.log_period=0"])
+    t1 = funnelbot.rollout_batch(configs, threads=1, **shared)
+    t2 = funnelbot.rollout_batch(configs, threads=2, **shared)
+    assert t1.rows == t2.rows and len(t1) == 3
+    one = funnelbot.simulate(preset="paper-exp-sine-pcc", overrides=[*shared["overrides"], "controller.k=[20.0, 20.0]"])
+    assert t1.rows[2] == one.metrics
+    assert t1.columns["rms_torque_1"].shape == (3,) and not t1.columns["breached"].any()
+    with pytest.raises(ValueError, match="config 1"):
+        funnelbot.rollout_batch([{}, {"overrides": ["sim.duration=0"]}], **shared)
+
+
+# --- property tests ---------------------------------------------------------------------------
+
+finite = st.floats(-10, 10, allow_nan=False)
+anyfloat = st.one_of(st.floats(-5, 5), st.just(math.nan), st.just(math.inf), st.just(0.0))
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@SETTINGS
+@given(
+    mode=st.sampled_from(["residual", "gains", "torque"]),
+    agent_period=st.sampled_from([0.001, 0.005, 0.01, 0.0105, 0.0, -0.01, math.nan]),
+    episode_duration=st.sampled_from([0.02, 1.0, 0.0, -1.0, math.inf]),
+    torque_scale=st.one_of(anyfloat, st.tuples(anyfloat, anyfloat)),
+    bounds=st.one_of(st.none(), st.tuples(anyfloat, anyfloat)),
+    w=st.tuples(anyfloat, anyfloat, anyfloat, anyfloat),
+)
+def test_constructor_args_accepted_or_value_error(mode, agent_period, episode_duration, torque_scale, bounds, w):
+    try:
+        env = funnelbot.ScorbotEnv(
+            mode=mode, agent_period=agent_period, episode_duration=episode_duration, torque_scale=torque_scale,
+            c_bounds=bounds, k_bounds=bounds, w_track=w[0], w_torque=w[1], w_rate=w[2], w_breach=w[3],
+        )
+    except ValueError:
+        return
+    obs, _ = env.reset(seed=0)
+    assert np.all(np.isfinite(obs))
+    obs, r, *_ = env.step(np.ones(env.action_space.shape, np.float32))
+    assert np.all(np.isfinite(obs)) and math.isfinite(r)
+
+
+pair = st.one_of(anyfloat, st.lists(anyfloat, min_size=1, max_size=3))
+OPTION = {
+    "initial_error": st.one_of(st.floats(-0.3, 0.3), st.lists(st.floats(-0.3, 0.3), min_size=2, max_size=2), pair),
+    "payload": anyfloat,
+    "friction_scale": pair,
+    "mass_scale": pair,
+    "inertia_scale": pair,
+    "disturbance_scale": anyfloat,
+    "reference_amplitude_scale": anyfloat,
+    "reference_frequency_scale": anyfloat,
+    "sensor_noise_std": st.one_of(st.floats(0, 1e-3), anyfloat),
+    "bogus": st.just(1.0),
+}
+
+
+@SETTINGS
+@given(options=st.dictionaries(st.sampled_from(list(OPTION)), st.just(None), max_size=4).flatmap(
+    lambda d: st.fixed_dictionaries({k: OPTION[k] for k in d})))
+def test_reset_options_accepted_or_value_error(options) -> None:
+    env = funnelbot.ScorbotEnv()
+    try:
+        obs, _ = env.reset(seed=0, options=options)
+    except ValueError:
+        obs, _ = env.reset(seed=0)  # the env stays usable
+        return
+    assert np.all(np.isfinite(obs))
+    for _ in range(3):
+        obs, r, te, tr, _ = env.step(np.zeros(2, np.float32))
+        assert np.all(np.isfinite(obs)) and math.isfinite(r)
+        if te or tr:
+            break
+
+
+@SETTINGS
+@given(randomize=st.dictionaries(
+    st.sampled_from(["payload", "friction_scale", "mass_scale", "disturbance_scale", "initial_error", "nope"]),
+    st.one_of(anyfloat, st.tuples(anyfloat, anyfloat)), max_size=3))
+def test_randomize_ranges_accepted_or_value_error(randomize) -> None:
+    try:
+        env = funnelbot.ScorbotEnv(randomize=randomize)
+        obs, _ = env.reset(seed=1)
+    except ValueError:
+        return
+    assert np.all(np.isfinite(obs))
+
+
+def test_specific_rejections() -> None:
+    env = funnelbot.ScorbotEnv()
+    for options, field in [
+        ({"payload": -1.0}, "payload"),
+        ({"initial_error": [0.5, 0.0]}, "initial error"),
+        ({"friction_scale": math.nan}, "friction_scale"),
+        ({"nope": 1}, "nope"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            env.reset(seed=0, options=options)
+    with pytest.raises(ValueError, match="mode"):
+        funnelbot.ScorbotEnv(mode="fly")
+    with pytest.raises(ValueError, match="agent_period"):
+        funnelbot.ScorbotEnv(agent_period=0.0015)
+    with pytest.raises(ValueError, match="pcc"):
+        funnelbot.ScorbotEnv(mode="gains", preset="paper-exp-sine-smc")
+    with pytest.raises(ValueError, match="sim.mode"):
+        funnelbot.ScorbotEnv(preset="paper-sim-pcc-k5")
