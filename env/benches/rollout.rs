@@ -12,21 +12,27 @@ use funnelbot_env::{Config, SampledSim, Status, simulate};
 const TICKS: u64 = 10_000;
 
 fn ticks(c: &mut Criterion) {
-    let mut cfg = Config::preset("bench-pcc-1khz").unwrap();
-    cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
     let mut g = c.benchmark_group("pcc_1khz_25_units");
     g.throughput(Throughput::Elements(TICKS));
-    // Set-up (config resolution, RBF layout, buffers) is excluded: this is the per-tick cost.
-    g.bench_function("ticks", |b| {
-        b.iter_batched(
-            || SampledSim::new(&cfg).unwrap(),
-            |mut sim| {
-                while sim.tick([0.0; 2]) == Status::Running {}
-                black_box(sim.finish())
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    // `stable`: the preset as resolved (2 RK4 substeps, what RK4 stability needs on this plant);
+    // `1_substep`: the same loop with one RK4 step per tick (unstable in the stick zone).
+    for (name, stable) in [("ticks_stable", true), ("ticks_1_substep", false)] {
+        let mut cfg = Config::preset("bench-pcc-1khz").unwrap();
+        cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
+        cfg.sim.stable_substeps = stable;
+        cfg.sim.substeps = 1;
+        // Set-up (config resolution, RBF layout, buffers) is excluded: this is the per-tick cost.
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || SampledSim::new(&cfg).unwrap(),
+                |mut sim| {
+                    while sim.tick([0.0; 2]) == Status::Running {}
+                    black_box(sim.finish())
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
     g.finish();
 }
 

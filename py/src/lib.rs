@@ -405,23 +405,37 @@ impl Core {
         let obs = obs.as_slice_mut()?;
         let rec = rec.as_slice_mut()?;
         let envs = &mut self.envs;
+        let work = |(i, ((env, o), r)): (usize, ((&mut Stepper, &mut [f32]), &mut [f64]))| -> Result<(), Error> {
+            if skip[i] {
+                return Ok(());
+            }
+            let mut out = StepRecord::default();
+            env.step(&acts[i], o, &mut out)?;
+            r.copy_from_slice(&out.0);
+            Ok(())
+        };
+        // One sub-env or one thread: step inline; handing the work to the pool costs more than
+        // the ten control ticks of a step.
+        let inline = n == 1 || self.threads == 1;
+        let pool = &self.pool;
         let results: Vec<Result<(), Error>> = py.detach(|| {
-            self.pool.install(|| {
-                envs.par_iter_mut()
-                    .zip(obs.par_chunks_mut(OBS_DIM))
-                    .zip(rec.par_chunks_mut(INFO_DIM))
+            if inline {
+                envs.iter_mut()
+                    .zip(obs.chunks_mut(OBS_DIM))
+                    .zip(rec.chunks_mut(INFO_DIM))
                     .enumerate()
-                    .map(|(i, ((env, o), r))| {
-                        if skip[i] {
-                            return Ok(());
-                        }
-                        let mut out = StepRecord::default();
-                        env.step(&acts[i], o, &mut out)?;
-                        r.copy_from_slice(&out.0);
-                        Ok(())
-                    })
+                    .map(work)
                     .collect()
-            })
+            } else {
+                pool.install(|| {
+                    envs.par_iter_mut()
+                        .zip(obs.par_chunks_mut(OBS_DIM))
+                        .zip(rec.par_chunks_mut(INFO_DIM))
+                        .enumerate()
+                        .map(work)
+                        .collect()
+                })
+            }
         });
         results.into_iter().collect::<Result<(), Error>>().map_err(value_error)
     }
