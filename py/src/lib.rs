@@ -16,6 +16,9 @@ use funnelbot_env::step::{
 };
 use funnelbot_env::{Config, Error, Layers, Trajectory};
 
+/// One sub-env's share of a batch step: its index, stepper, observation row and info row.
+type StepJob<'a> = (usize, ((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]));
+
 /// Every `funnelbot_env::Error` becomes a `ValueError` whose message names the field.
 fn value_error(e: Error) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -405,7 +408,7 @@ impl Core {
         let obs = obs.as_slice_mut()?;
         let rec = rec.as_slice_mut()?;
         let envs = &mut self.envs;
-        let work = |(i, ((env, o), r)): (usize, ((&mut Stepper, &mut [f32]), &mut [f64]))| -> Result<(), Error> {
+        let work = |(i, ((env, o), r)): StepJob<'_>| -> Result<(), Error> {
             if skip[i] {
                 return Ok(());
             }
