@@ -39,8 +39,9 @@ pub struct Divergence {
     pub reason: String,
 }
 
-/// Summary of one rollout. Per-joint arrays are [joint 1, joint 2].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Summary of one rollout. Per-joint arrays are [joint 1, joint 2]. `Default` is the summary of
+/// a rollout that never started (all zeros, not completed).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// Simulated time reached (s); less than `sim.duration` when the run stopped early.
     pub duration: f64,

@@ -530,7 +530,7 @@ impl Problem {
                     Err(e) => {
                         // A scenario the config rejects (e.g. initial error outside a searched
                         // funnel) counts as an immediate breach.
-                        let mut m = empty_metrics();
+                        let mut m = Metrics::default();
                         m.divergence = Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() });
                         (ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }, None)
                     }
@@ -582,28 +582,6 @@ pub fn fitness_of(
         }
     }
     Fitness::new(objective.of(&metrics), violation, g)
-}
-
-fn empty_metrics() -> Metrics {
-    Metrics {
-        duration: 0.0,
-        completed: false,
-        breach: None,
-        divergence: None,
-        rms_torque: [0.0; 2],
-        peak_torque: [0.0; 2],
-        torque_sq_integral: 0.0,
-        rms_commanded_torque: [0.0; 2],
-        saturated_fraction: [0.0; 2],
-        max_error_ratio: [0.0; 2],
-        min_margin: [0.0; 2],
-        tracking_rmse: [0.0; 2],
-        final_max_error: [0.0; 2],
-        torque_variation: [0.0; 2],
-        electrical_energy: 0.0,
-        violation: 0.0,
-        steps: 0,
-    }
 }
 
 impl CostFunction for Problem {
