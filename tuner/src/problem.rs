@@ -530,8 +530,10 @@ impl Problem {
                     Err(e) => {
                         // A scenario the config rejects (e.g. initial error outside a searched
                         // funnel) counts as an immediate breach.
-                        let mut m = Metrics::default();
-                        m.divergence = Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() });
+                        let m = Metrics {
+                            divergence: Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() }),
+                            ..Metrics::default()
+                        };
                         (ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }, None)
                     }
                 }
