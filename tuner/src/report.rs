@@ -55,6 +55,9 @@ pub struct TuneResult {
     pub tuned: Assessment,
     pub paper: Assessment,
     pub history: Vec<Generation>,
+    /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
+    pub scenarios: Vec<crate::problem::Scenario>,
+    pub held_out_scenarios: Vec<crate::problem::Scenario>,
 }
 
 /// Assemble the result from a finished solver.
@@ -95,6 +98,8 @@ pub fn assemble(problem: &Problem, solver: &CmaEs, tuned: Assessment, paper: Ass
         tuned,
         paper,
         history: solver.history().to_vec(),
+        scenarios: problem.scenarios.clone(),
+        held_out_scenarios: problem.held_out.clone(),
     }
 }
 
