@@ -1622,7 +1622,11 @@ fn draw_heatmap(root: &Area<'_>, map: &Heatmap, xa: &[f64], ya: &[f64], s: f64) 
     let mut builder = ChartBuilder::on(&main);
     builder.margin(px(8.0 * s)).margin_right(px(4.0 * s)).x_label_area_size(x_area).y_label_area_size(y_area);
     if !map.title.is_empty() {
-        builder.caption(&map.title, bold_font(16.0 * s));
+        // The caption is centred over the map; shrink a title wider than it instead of clipping.
+        let avail = f64::from(w - cb_w) - 16.0 * s;
+        let width = f64::from(text_width(root, &map.title, &bold_font(16.0 * s)));
+        let size = if width > avail && width > 0.0 { 16.0 * s * avail / width } else { 16.0 * s };
+        builder.caption(&map.title, bold_font(size));
     }
     let mut chart = builder.build_cartesian_2d(Axis::new(x0, x1, &xt), Axis::new(y0, y1, &yt)).dr()?;
     let xfmt = |v: &f64| xt.label_at(*v, x0, x1);
