@@ -255,6 +255,19 @@ pub struct TuneConfig {
     pub validation: ValidationConfig,
 }
 
+impl TuneConfig {
+    /// The same problem for another controller family: that family's base preset and default
+    /// parameters unless it is the family already configured.
+    pub fn for_family(mut self, family: Family) -> Self {
+        if family != self.controller {
+            self.base = None;
+            self.search.params.clear();
+        }
+        self.controller = family;
+        self
+    }
+}
+
 impl Default for TuneConfig {
     fn default() -> Self {
         Self {
@@ -506,39 +519,25 @@ impl Problem {
         Ok(cfg)
     }
 
-    /// Run a config on a scenario set.
-    pub fn run_scenarios(
-        &self,
-        cfg: &Config,
-        scenarios: &[Scenario],
-        log: bool,
-    ) -> Vec<(ScenarioResult, Option<funnelbot_env::Trajectory>)> {
-        scenarios
-            .iter()
-            .map(|s| {
-                let mut c = cfg.clone();
-                s.apply(&mut c, &self.config.scenarios);
-                if log {
-                    c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
-                    c.sim.stop_on_breach = false;
-                }
-                match simulate(&c) {
-                    Ok(r) => {
-                        let feasible = self.feasible(&r.metrics);
-                        (ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }, r.trajectory)
-                    }
-                    Err(e) => {
-                        // A scenario the config rejects (e.g. initial error outside a searched
-                        // funnel) counts as an immediate breach.
-                        let m = Metrics {
-                            divergence: Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() }),
-                            ..Metrics::default()
-                        };
-                        (ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }, None)
-                    }
-                }
-            })
-            .collect()
+    /// Run a config on one scenario (metrics only).
+    pub fn run_scenario(&self, cfg: &Config, s: &Scenario) -> ScenarioResult {
+        let mut c = cfg.clone();
+        s.apply(&mut c, &self.config.scenarios);
+        match simulate(&c) {
+            Ok(r) => {
+                let feasible = self.feasible(&r.metrics);
+                ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }
+            }
+            Err(e) => {
+                // A scenario the config rejects (e.g. initial error outside a searched
+                // funnel) counts as an immediate breach.
+                let m = Metrics {
+                    divergence: Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() }),
+                    ..Metrics::default()
+                };
+                ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }
+            }
+        }
     }
 
     fn feasible(&self, m: &Metrics) -> bool {
@@ -555,22 +554,18 @@ impl Problem {
             // Outside the spec funnel or an invalid combination: infeasible, ranked last.
             Err(_) => return Fitness::new(f64::INFINITY, 1e6, 1e6),
         };
-        let runs = self.run_scenarios(&cfg, &self.scenarios, false);
+        let runs: Vec<_> = self.scenarios.iter().map(|s| self.run_scenario(&cfg, s)).collect();
         fitness_of(&runs, self.config.objective, self.config.margin)
     }
 }
 
 /// Deb-compatible fitness: objective over completed rollouts, violation = Σ (graded funnel
 /// violation + the fraction of the run lost to a stop), +∞ for divergence; g = max ratio − (1 − m).
-pub fn fitness_of(
-    runs: &[(ScenarioResult, Option<funnelbot_env::Trajectory>)],
-    objective: Objective,
-    margin: f64,
-) -> Fitness {
+pub fn fitness_of(runs: &[ScenarioResult], objective: Objective, margin: f64) -> Fitness {
     let mut violation = 0.0;
     let mut g = f64::NEG_INFINITY;
-    let metrics: Vec<Metrics> = runs.iter().map(|(r, _)| r.metrics.clone()).collect();
-    for (r, _) in runs {
+    let metrics: Vec<Metrics> = runs.iter().map(|r| r.metrics.clone()).collect();
+    for r in runs {
         let m = &r.metrics;
         if m.divergence.is_some() {
             return Fitness::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);

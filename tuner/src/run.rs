@@ -113,7 +113,7 @@ pub fn evaluate(problem: &Problem, x: &[f64], held_out: bool) -> Result<Evaluati
     let set = if held_out { &problem.held_out } else { &problem.scenarios };
     let runs = run_parallel(problem, &cfg, set);
     let fitness = fitness_of(&runs, problem.config.objective, problem.config.margin);
-    Ok(Evaluation { fitness, scenarios: runs.into_iter().map(|(r, _)| r).collect() })
+    Ok(Evaluation { fitness, scenarios: runs })
 }
 
 /// The paper's gains on a scenario set.
@@ -121,14 +121,14 @@ pub fn evaluate_paper(problem: &Problem, held_out: bool) -> Evaluation {
     let set = if held_out { &problem.held_out } else { &problem.scenarios };
     let runs = run_parallel(problem, &problem.paper, set);
     let fitness = fitness_of(&runs, problem.config.objective, problem.config.margin);
-    Evaluation { fitness, scenarios: runs.into_iter().map(|(r, _)| r).collect() }
+    Evaluation { fitness, scenarios: runs }
 }
 
 fn run_parallel(
     problem: &Problem,
     cfg: &funnelbot_env::Config,
     set: &[crate::problem::Scenario],
-) -> Vec<(ScenarioResult, Option<funnelbot_env::Trajectory>)> {
+) -> Vec<ScenarioResult> {
     use rayon::prelude::*;
-    set.par_iter().flat_map(|s| problem.run_scenarios(cfg, std::slice::from_ref(s), false)).collect()
+    set.par_iter().map(|s| problem.run_scenario(cfg, s)).collect()
 }

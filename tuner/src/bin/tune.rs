@@ -58,11 +58,7 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
         }
     };
     if let Some(c) = args.controller {
-        if c != cfg.controller {
-            cfg.base = None;
-            cfg.search.params.clear();
-        }
-        cfg.controller = c;
+        cfg = cfg.for_family(c);
     }
     if let Some(b) = args.budget {
         cfg.search.budget = b;
@@ -193,12 +189,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
     let mut rows = Vec::new();
     for family in [Family::Pcc, Family::Smc, Family::Fsmc] {
-        let mut c = config.clone();
-        if c.controller != family {
-            c.base = None;
-            c.search.params.clear();
-        }
-        c.controller = family;
+        let c = config.clone().for_family(family);
         if let Some(row) = pool.install(|| tune_one(c, &dir.join(family.name()), false, threads, None))? {
             rows.push(row);
         }
