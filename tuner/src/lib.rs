@@ -1,5 +1,6 @@
 //! funnelbot-tuner: CMA-ES on argmin, tuning problems, reports and the thin binaries.
 
+pub mod bound;
 pub mod cmaes;
 mod error;
 pub mod io;

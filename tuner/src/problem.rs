@@ -253,6 +253,31 @@ pub struct TuneConfig {
     pub search: SearchConfig,
     pub scenarios: ScenarioConfig,
     pub validation: ValidationConfig,
+    pub bound: BenchmarkConfig,
+}
+
+/// The minimum-torque benchmark (`crate::bound`) on the nominal scenario, solved after tuning
+/// and reported beside the tuned and the paper's gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchmarkConfig {
+    /// Solve it (about 15 s for the default 10 s problem at 10 ms).
+    pub enabled: bool,
+    /// Grid step Δt (s), a whole multiple of `sim.sample_period` dividing `sim.duration`.
+    pub dt: f64,
+}
+
+impl Default for BenchmarkConfig {
+    fn default() -> Self {
+        Self { enabled: true, dt: 0.01 }
+    }
+}
+
+impl BenchmarkConfig {
+    /// The benchmark's settings for a problem with margin `margin` (the tuner's own).
+    pub fn settings(&self, margin: f64) -> crate::bound::BoundSettings {
+        crate::bound::BoundSettings { dt: self.dt, margin, ..Default::default() }
+    }
 }
 
 impl TuneConfig {
@@ -279,6 +304,7 @@ impl Default for TuneConfig {
             search: SearchConfig::default(),
             scenarios: ScenarioConfig::default(),
             validation: ValidationConfig::default(),
+            bound: BenchmarkConfig::default(),
         }
     }
 }
@@ -421,6 +447,9 @@ impl Problem {
             layers.set(s)?;
         }
         let paper = layers.build()?;
+        if c.bound.enabled {
+            crate::bound::check(&paper, &c.bound.settings(c.margin))?;
+        }
         if paper.controller.name() != c.controller.name() {
             return Err(TunerError::Usage(format!(
                 "base `{base_name}` has controller.kind = \"{}\" but controller = \"{}\" is being tuned",

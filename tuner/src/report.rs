@@ -8,6 +8,7 @@ use std::path::Path;
 use funnelbot_env::{Config, Trajectory};
 use serde::Serialize;
 
+use crate::bound::{Bound, minimum_torque};
 use crate::cmaes::{CmaEs, Fitness, Generation};
 use crate::error::TunerError;
 use crate::io::write_atomic;
@@ -58,10 +59,101 @@ pub struct TuneResult {
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
     pub scenarios: Vec<crate::problem::Scenario>,
     pub held_out_scenarios: Vec<crate::problem::Scenario>,
+    /// The minimum-torque benchmark on the nominal scenario (`None` when `bound.enabled = false`).
+    pub bound: Option<BoundSummary>,
+}
+
+/// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
+/// (N²·m²·s), gaps (controller − benchmark) / benchmark. A local optimum with the plant and the
+/// disturbance known: a yardstick, not a certified lower bound (see `crate::bound`).
+#[derive(Clone, Debug, Serialize)]
+pub struct BoundSummary {
+    /// `converged`, `stalled`, `max_iterations`, or `infeasible` / `failed` (then `message`
+    /// says why and there is no cost).
+    pub status: String,
+    pub message: Option<String>,
+    pub cost: Option<f64>,
+    /// √(cost / T) (N·m).
+    pub rms_torque: Option<f64>,
+    /// The tuned controller's nominal rollout (`None` if it breached).
+    pub tuned_cost: Option<f64>,
+    pub gap: Option<f64>,
+    /// The paper's gains on the same scenario (`None` if they breached).
+    pub paper_cost: Option<f64>,
+    pub paper_gap: Option<f64>,
+    /// SCP iterations (convex subproblems).
+    pub iterations: usize,
+    pub dt: f64,
+    pub margin: f64,
+}
+
+/// The benchmark solved for a tuning run, with what the report plots.
+pub struct Benchmark {
+    pub summary: BoundSummary,
+    pub bound: Option<Bound>,
+    /// Wall time of the solve (s), for report.md only (result.json stays deterministic).
+    pub seconds: f64,
+}
+
+/// Solve the benchmark on the nominal scenario, warm-started from the tuned controller's
+/// rollout, and compare both controllers with it. A failed solve is reported, not fatal.
+pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, TunerError> {
+    let bc = &problem.config.bound;
+    if !bc.enabled {
+        return Ok(None);
+    }
+    let settings = bc.settings(problem.config.margin);
+    let started = std::time::Instant::now();
+    let mut tuned = tuned_config(problem, x)?;
+    tuned.sim.log_period = tuned.sim.sample_period;
+    let tuned_run = funnelbot_env::simulate(&tuned)?;
+    let mut paper = problem.paper.clone();
+    problem.scenarios[0].apply(&mut paper, &problem.config.scenarios);
+    paper.sim.log_period = 0.0;
+    let paper_run = funnelbot_env::simulate(&paper)?;
+    let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
+    let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
+    let mut summary = BoundSummary {
+        status: String::new(),
+        message: None,
+        cost: None,
+        rms_torque: None,
+        tuned_cost,
+        gap: None,
+        paper_cost,
+        paper_gap: None,
+        iterations: 0,
+        dt: settings.dt,
+        margin: settings.margin,
+    };
+    let bound = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings) {
+        Ok(b) => {
+            summary.status = b.status.name().into();
+            summary.cost = Some(b.cost);
+            summary.rms_torque = Some(b.rms_torque);
+            summary.gap = tuned_cost.map(|c| crate::bound::gap(&b, c));
+            summary.paper_gap = paper_cost.map(|c| crate::bound::gap(&b, c));
+            summary.iterations = b.iterations.len();
+            Some(b)
+        }
+        Err(e @ TunerError::Usage(_)) => return Err(e),
+        Err(e) => {
+            summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
+            summary.message = Some(e.to_string());
+            None
+        }
+    };
+    Ok(Some(Benchmark { summary, bound, seconds: started.elapsed().as_secs_f64() }))
 }
 
 /// Assemble the result from a finished solver.
-pub fn assemble(problem: &Problem, solver: &CmaEs, tuned: Assessment, paper: Assessment) -> TuneResult {
+pub fn assemble(
+    problem: &Problem,
+    solver: &CmaEs,
+    tuned: Assessment,
+    paper: Assessment,
+    bound: Option<BoundSummary>,
+) -> TuneResult {
     let (x, fitness, feasible) = best_point(solver);
     let values = problem.decode(&x);
     let paper_x = problem.paper_point();
@@ -100,6 +192,7 @@ pub fn assemble(problem: &Problem, solver: &CmaEs, tuned: Assessment, paper: Ass
         history: solver.history().to_vec(),
         scenarios: problem.scenarios.clone(),
         held_out_scenarios: problem.held_out.clone(),
+        bound,
     }
 }
 
@@ -158,6 +251,7 @@ pub fn write_all(
     problem: &Problem,
     result: &TuneResult,
     x: &[f64],
+    benchmark: Option<&Benchmark>,
     wall_seconds: f64,
     threads: usize,
 ) -> Result<(), TunerError> {
@@ -182,7 +276,10 @@ pub fn write_all(
     };
     let (tt, tp) = (log(&tuned), log(&paper));
     plots(dir, result, tt.as_ref(), tp.as_ref())?;
-    let md = markdown(problem, result, wall_seconds, threads);
+    if let (Some(b), Some(t)) = (benchmark.and_then(|b| b.bound.as_ref()), tt.as_ref()) {
+        bound_plot(dir, b, t)?;
+    }
+    let md = markdown(problem, result, benchmark, wall_seconds, threads);
     write_atomic(&dir.join("report.md"), md.as_bytes())
 }
 
@@ -248,7 +345,72 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
     Ok(())
 }
 
-fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> String {
+/// `bound.png`: τ* against the tuned controller's torque, and both errors in the funnel.
+fn bound_plot(dir: &Path, b: &Bound, tuned: &Trajectory) -> Result<(), TunerError> {
+    let n = b.tau[0].len();
+    let mut panels = Vec::new();
+    for j in 0..2 {
+        panels.push(
+            Panel::new(format!("Torque, joint {}", j + 1), "t (s)", "N·m")
+                .with_series(Series::line("tuned", tuned.t.clone(), tuned.tau[j].clone()).with_color(0))
+                .with_series(Series::line("benchmark τ*", b.t[..n].to_vec(), b.tau[j].clone()).with_color(3)),
+        );
+    }
+    for j in 0..2 {
+        let mut panel = Panel::new(format!("Error, joint {}", j + 1), "t (s)", "rad");
+        panel.push(Series::dashed("±F (spec)", b.t.clone(), b.bound_upper[j].clone()).with_color(6));
+        panel.push(
+            Series::dashed("", b.t.clone(), b.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>()).with_color(6),
+        );
+        panel.push(Series::line("tuned", tuned.t.clone(), tuned.e[j].clone()).with_color(0));
+        panel.push(Series::line("benchmark", b.t.clone(), b.e[j].clone()).with_color(3));
+        panels.push(panel);
+    }
+    let fig = Figure::new(panels).with_columns(2).with_title(format!(
+        "Minimum-torque benchmark vs tuned controller (nominal): ∫‖τ*‖²dt = {:.3} N²·m²·s",
+        b.cost
+    ));
+    write_png(&dir.join("bound.png"), &fig).map_err(|e| TunerError::Optimiser(e.to_string()))
+}
+
+/// The benchmark section of report.md.
+fn bound_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
+    let Some(b) = &r.bound else { return };
+    let _ = writeln!(s, "\n## Minimum-torque benchmark\n");
+    let Some(cost) = b.cost else {
+        let _ = writeln!(s, "The benchmark did not solve ({}): {}\n", b.status, b.message.as_deref().unwrap_or(""));
+        return;
+    };
+    let seconds = benchmark.map_or(String::new(), |b| format!(" in {:.1} s", b.seconds));
+    let _ = writeln!(
+        s,
+        "The least ∫‖τ‖²dt that any controller could spend on the nominal scenario with the plant and the \
+         disturbance known, keeping |e| ≤ (1 − {}) F at every {} ms grid point: {cost:.4} N²·m²·s (RMS ‖τ‖ {:.3} N·m), \
+         status `{}` after {} SCP iterations{seconds}, warm-started from the tuned rollout. It is a local optimum \
+         of a non-convex problem, a yardstick rather than a certified lower bound: a feedback controller must \
+         also cope with what it does not know.\n",
+        b.margin,
+        1e3 * b.dt,
+        b.rms_torque.unwrap_or(f64::NAN),
+        b.status,
+        b.iterations,
+    );
+    let _ = writeln!(s, "| controller | ∫‖τ‖²dt (N²·m²·s) | gap to the benchmark |\n|---|---|---|");
+    let _ = writeln!(s, "| benchmark τ* | {cost:.4} | — |");
+    for (name, c, g) in [("tuned", b.tuned_cost, b.gap), ("paper gains", b.paper_cost, b.paper_gap)] {
+        match (c, g) {
+            (Some(c), Some(g)) => {
+                let _ = writeln!(s, "| {name} | {c:.4} | {:+.1} % |", 100.0 * g);
+            }
+            _ => {
+                let _ = writeln!(s, "| {name} | breached | — |");
+            }
+        }
+    }
+    let _ = writeln!(s, "\n![benchmark](bound.png)\n");
+}
+
+fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wall: f64, threads: usize) -> String {
     let mut s = String::new();
     let c = &problem.config;
     let base = c.base.clone().unwrap_or_else(|| c.controller.default_base().into());
@@ -349,6 +511,7 @@ fn markdown(problem: &Problem, r: &TuneResult, wall: f64, threads: usize) -> Str
         s,
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
+    bound_section(&mut s, r, benchmark);
     let _ = writeln!(
         s,
         "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n"

@@ -49,11 +49,26 @@ fn interrupted_and_resumed_run_matches_uninterrupted_run() {
     let out = tune(&["--config", &cfg, "--out", a.to_str().unwrap(), "--threads", "2"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let reference = result(&a);
-    for f in
-        ["report.md", "tuned.toml", "convergence.png", "errors.png", "torques.png", "voltages.png", "checkpoint.json"]
-    {
+    for f in [
+        "report.md",
+        "tuned.toml",
+        "convergence.png",
+        "errors.png",
+        "torques.png",
+        "voltages.png",
+        "bound.png",
+        "checkpoint.json",
+    ] {
         assert!(a.join(f).is_file(), "missing {f}");
     }
+    // The minimum-torque benchmark: below the tuned controller, with the gap that says by how much.
+    let r: serde_json::Value = serde_json::from_str(&reference).unwrap();
+    let b = &r["bound"];
+    let (cost, tuned, gap) =
+        (b["cost"].as_f64().unwrap(), b["tuned_cost"].as_f64().unwrap(), b["gap"].as_f64().unwrap());
+    assert!(cost > 0.0 && cost < tuned, "benchmark {cost} vs tuned {tuned}");
+    assert!((gap - (tuned - cost) / cost).abs() < 1e-12, "{b}");
+    assert!(std::fs::read_to_string(a.join("report.md")).unwrap().contains("## Minimum-torque benchmark"));
 
     // Deterministic interruption after 3 generations, then resume with another thread count.
     let b = dir("b");

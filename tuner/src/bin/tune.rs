@@ -8,7 +8,7 @@ use std::time::Instant;
 use clap::Parser;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::problem::{Family, Problem, TuneConfig};
-use funnelbot_tuner::report::{Assessment, assemble, best_point, fair_comparison, write_all};
+use funnelbot_tuner::report::{Assessment, assemble, benchmark, best_point, fair_comparison, write_all};
 use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -120,11 +120,15 @@ fn tune_one(
     let (x, _, feasible) = best_point(&solver);
     let tuned = Assessment { training: evaluate(&problem, &x, false)?, held_out: evaluate(&problem, &x, true)? };
     let paper = Assessment { training: evaluate_paper(&problem, false), held_out: evaluate_paper(&problem, true) };
-    let result = assemble(&problem, &solver, tuned, paper);
-    write_all(dir, &problem, &result, &x, start.elapsed().as_secs_f64(), threads)?;
+    if problem.config.bound.enabled {
+        eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
+    }
+    let bench = benchmark(&problem, &x)?;
+    let result = assemble(&problem, &solver, tuned, paper, bench.as_ref().map(|b| b.summary.clone()));
+    write_all(dir, &problem, &result, &x, bench.as_ref(), start.elapsed().as_secs_f64(), threads)?;
     let (n, t_rms, p_rms) = fair_comparison(&result);
     eprintln!(
-        "{}: {} {} = {:.4} {} after {} evaluations; held-out breaches: tuned {}/{}, paper {}/{}{}; wrote {}",
+        "{}: {} {} = {:.4} {} after {} evaluations; held-out breaches: tuned {}/{}, paper {}/{}{}{}; wrote {}",
         result.controller,
         if feasible { "best feasible" } else { "NO FEASIBLE POINT; least violating" },
         result.objective,
@@ -139,6 +143,14 @@ fn tune_one(
             format!("; RMS ‖τ‖ where the paper does not breach: tuned {t_rms:.3} vs paper {p_rms:.3} N·m")
         } else {
             String::new()
+        },
+        match result.bound.as_ref() {
+            Some(b) => match (b.cost, b.gap) {
+                (Some(c), Some(g)) => format!("; benchmark ∫‖τ‖²dt {c:.3}, tuned gap {:+.1} %", 100.0 * g),
+                (Some(c), None) => format!("; benchmark ∫‖τ‖²dt {c:.3}"),
+                _ => format!("; benchmark {}", b.status),
+            },
+            None => String::new(),
         },
         dir.join("report.md").display()
     );

@@ -49,6 +49,9 @@ struct Args {
     /// Start from the reference or from a rollout of the config's controller.
     #[arg(long, value_enum, default_value_t = WarmStart::Reference)]
     warm_start: WarmStart,
+    /// Print one line per SCP iteration to stderr.
+    #[arg(long)]
+    verbose: bool,
     /// Directory for tau_star.csv (a replayable torque table), q_star.csv, iterations.json and
     /// tau_star.png.
     #[arg(long, value_name = "DIR")]
@@ -57,8 +60,13 @@ struct Args {
 
 fn run(args: Args) -> Result<bool, TunerError> {
     let cfg = load_config(args.preset.as_deref(), &args.config, &args.set)?;
-    let settings =
-        BoundSettings { dt: args.dt, margin: args.margin, max_iterations: args.max_iterations, ..Default::default() };
+    let settings = BoundSettings {
+        dt: args.dt,
+        margin: args.margin,
+        max_iterations: args.max_iterations,
+        verbose: args.verbose,
+        ..Default::default()
+    };
     settings.validate()?;
     // The config's own controller on the same scenario, for the gap and the warm start.
     let rollout = if matches!(cfg.controller, ControllerConfig::OpenLoop { .. }) {
@@ -88,7 +96,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         "accepted": bound.accepted(),
         "solve_seconds": bound.solve_seconds,
         "qp_seconds": bound.qp_seconds,
-        "max_defect": bound.max_defect,
+        "violation": bound.violation,
         "max_error_ratio": bound.max_error_ratio,
         "intervals": bound.tau[0].len(),
         "dt": bound.dt,

@@ -59,37 +59,44 @@ fn relative_l2(a: &[Vec<f64>; 2], b: &[Vec<f64>; 2]) -> f64 {
     (num / den).sqrt()
 }
 
-/// With a very narrow funnel (width w, no initial error) the optimum is forced onto the
-/// reference, so τ* tends to its inverse-dynamics torque as w → 0.
+/// With a very narrow funnel (width w, starting on the reference at its velocity) the optimum is
+/// forced onto the reference, so τ* tends to its inverse-dynamics torque as w → 0. (Starting at
+/// rest would not do: with the angles pinned at the grid points, a velocity error is a mode of
+/// the zero-order-hold sampling zero at z = −1 and would ring through the whole horizon.)
 #[test]
 fn narrow_funnel_tends_to_the_inverse_dynamics_torque() {
     let mut diffs = Vec::new();
-    for w in [2e-3, 1e-5] {
+    for w in [2e-3, 1e-5, 1e-7] {
         let mut cfg = nominal(1.0);
         cfg.funnel = FunnelConfig::Symmetric { rho0: [w; 2], rho_inf: [w; 2], decay: [1.0; 2] };
         cfg.initial.error = [0.0; 2];
+        let r = Reference::new(&cfg.reference, cfg.plant.length).eval(0.0);
+        cfg.initial.velocity = [r[0].dq, r[1].dq];
         let b = minimum_torque(&cfg, None, &settings(0.02, 0.0)).unwrap();
         let id = reference_torque(&cfg, &b);
         let id_cost: f64 = (0..id[0].len()).map(|k| b.dt * (id[0][k].powi(2) + id[1][k].powi(2))).sum();
         diffs.push((relative_l2(&b.tau, &id), b.cost / id_cost));
     }
-    let (wide, narrow) = (diffs[0], diffs[1]);
-    assert!(narrow.0 < 0.05, "w = 1e-5: ‖τ* − τ_ID‖/‖τ_ID‖ = {:.4} (expected < 5 %)", narrow.0);
-    assert!((narrow.1 - 1.0).abs() < 0.05, "w = 1e-5: cost / ID cost = {:.4}", narrow.1);
-    assert!(narrow.0 < wide.0, "the torque gap must shrink with the funnel: {diffs:?}");
-    assert!(wide.1 < narrow.1, "a wider funnel cannot cost more: {diffs:?}");
+    for pair in diffs.windows(2) {
+        assert!(pair[1].0 < pair[0].0, "the torque gap must shrink with the funnel: {diffs:?}");
+        assert!(pair[0].1 < pair[1].1 + 1e-3, "a wider funnel cannot cost (much) more: {diffs:?}");
+    }
+    let narrow = diffs[2];
+    assert!(narrow.0 < 0.05, "w = 1e-7: ‖τ* − τ_ID‖/‖τ_ID‖ = {:.4} (expected < 5 %)", narrow.0);
+    assert!((narrow.1 - 1.0).abs() < 0.01, "w = 1e-7: cost / ID cost = {:.4}", narrow.1);
 }
 
 /// τ* replayed open-loop through the env (the `open_loop` controller, 1 kHz, DC motor) follows
-/// the planned states and stays inside the funnel. The transcription is the env's own sampled
-/// integrator, so the only error is the remaining SCP defect amplified by the open-loop
-/// instability of the upright arm (≈ 12 /s): 1 s keeps that amplification near 1e5.
+/// the planned states and stays inside the funnel. Every SCP iterate is a rollout of the env's
+/// own sampled integrator, so the only difference is floating-point rounding, amplified by the
+/// open-loop instability of the arm.
 #[test]
 fn open_loop_replay_reproduces_the_plan_inside_the_funnel() {
     let cfg = nominal(1.0);
     let b = minimum_torque(&cfg, None, &settings(0.02, 0.02)).unwrap();
-    assert!(b.max_defect <= 1e-6, "defect {:.3e}", b.max_defect);
-    assert!(b.max_error_ratio <= 0.98 + 1e-6, "plan outside the margin: {}", b.max_error_ratio);
+    let tol = BoundSettings::default().violation_tol;
+    assert!(b.violation <= tol, "violation {:.3e}", b.violation);
+    assert!(b.max_error_ratio <= 0.98 + tol, "plan outside the margin: {}", b.max_error_ratio);
     let mut replay = b.replay_config(&cfg);
     replay.sim.log_period = b.dt;
     let run = simulate(&replay).unwrap();
@@ -110,8 +117,8 @@ fn open_loop_replay_reproduces_the_plan_inside_the_funnel() {
     assert!(rel < 1e-3, "replayed ∫‖τ‖²dt {} vs planned {}", m.torque_sq_integral, b.cost);
 }
 
-/// Accepted SCP iterates decrease the true merit (for a fixed penalty), and the reported cost is
-/// the last accepted iterate's.
+/// Accepted SCP iterates decrease the true merit (within a continuation stage, for a fixed
+/// penalty), and the reported cost is the last accepted iterate's.
 #[test]
 fn accepted_iterates_decrease_the_true_merit() {
     let cfg = nominal(2.0);
@@ -119,7 +126,8 @@ fn accepted_iterates_decrease_the_true_merit() {
     let accepted: Vec<_> = b.iterations.iter().filter(|i| i.accepted).collect();
     assert!(accepted.len() >= 3, "{} accepted steps", accepted.len());
     for w in accepted.windows(2) {
-        if (w[0].penalty - w[1].penalty).abs() < f64::EPSILON * w[0].penalty {
+        let same = |a: f64, b: f64| (a - b).abs() <= f64::EPSILON * a;
+        if same(w[0].penalty, w[1].penalty) && same(w[0].smoothing, w[1].smoothing) {
             assert!(w[1].trial_merit < w[0].trial_merit, "merit rose: {} → {}", w[0].trial_merit, w[1].trial_merit);
         }
     }

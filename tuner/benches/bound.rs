@@ -1,6 +1,7 @@
 //! The minimum-torque benchmark on the default tuning problem's nominal scenario (PCC §4.2 sine
 //! experiment: 10 s, DC motor, 1 kHz replay), 10 ms grid (1000 intervals), warm start from the
-//! reference. One sample = one whole SCP solve. Results go into BENCHMARKS.md.
+//! reference (ε-continuation, 4 stages). One sample = one whole SCP solve. Results go into
+//! BENCHMARKS.md.
 //!
 //! Run: `cargo bench -p funnelbot-tuner --bench bound`
 
@@ -17,7 +18,7 @@ fn bound(c: &mut Criterion) {
     let settings = BoundSettings { dt: 0.01, margin: problem.config.margin, ..BoundSettings::default() };
     let b = minimum_torque(&cfg, None, &settings).unwrap();
     eprintln!(
-        "bound: status {:?}, cost {:.6} N²·m²·s, rms {:.4} N·m, {} iterations ({} accepted), {:.2} s (clarabel {:.2} s), defect {:.2e}",
+        "bound: status {:?}, cost {:.6} N²·m²·s, rms {:.4} N·m, {} iterations ({} accepted), {:.2} s (clarabel {:.2} s), violation {:.2e}",
         b.status,
         b.cost,
         b.rms_torque,
@@ -25,7 +26,7 @@ fn bound(c: &mut Criterion) {
         b.accepted(),
         b.solve_seconds,
         b.qp_seconds,
-        b.max_defect
+        b.violation
     );
     let mut g = c.benchmark_group("bound_default_nominal");
     g.sample_size(10);
