@@ -2,10 +2,15 @@
 
     .venv/bin/python experiments/train/train.py --algo ppo --mode residual --steps 200000 --out out/train/ppo
 
+The base controller is `--preset` (default paper-exp-sine-pcc) with the optional TOML layer
+`--base-config` over it (e.g. the tuner's out/tune/tuned.toml); reward weights, torque scale and
+gains-mode bounds are the env's constructor arguments (defaults: the env's).
+
 Writes to --out: `model.zip`, `learning_curve.png` (episode return vs. env steps, from VecMonitor),
 `monitor.csv`, and `eval.md`: on held-out seeds (never used in training), the trained policy
-(deterministic) against the base controller (zero residual / the config's c, k), with the mean
-RMS applied torque, the number of funnel breaches and the mean minimum margin min_t(1 − |e|/F).
+(deterministic) against the base controller of the same config (zero residual / the config's
+c, k), and any `--compare-action` constant actions, with the mean RMS applied torque, the number
+of funnel breaches and the mean minimum margin min_t(1 − |e|/F).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import argparse
 import csv
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,9 +43,30 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--eval-seeds", type=int, default=20, help="held-out episodes in the evaluation")
     p.add_argument("--episode-steps", type=int, default=500, help="agent steps per episode (10 ms each)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("env (base controller and reward; defaults are the env's)")
+    g.add_argument("--preset", default="paper-exp-sine-pcc", help="funnelbot preset of the base controller")
+    g.add_argument("--base-config", type=Path, default=None, metavar="TOML",
+                   help="config layer over --preset, e.g. the tuner's out/tune/tuned.toml")
+    g.add_argument("--torque-scale", type=float, default=None,
+                   help="N·m per unit action (residual) and the torque penalty's scale (default: the env's, 2.0)")
+    g.add_argument("--w-track", type=float, default=1.0, help="weight of −Σ(e/F)²")
+    g.add_argument("--w-torque", type=float, default=0.01, help="weight of −Σ mean τ² / torque_scale²")
+    g.add_argument("--w-rate", type=float, default=0.01, help="weight of −Σ(a − a_prev)²")
+    g.add_argument("--w-breach", type=float, default=10.0, help="penalty on a breach or divergence")
+    g.add_argument("--c-bounds", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="gains mode: c ∈ [LO, HI] for both joints (default: the config's c ÷/× 4)")
+    g.add_argument("--k-bounds", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="gains mode: k ∈ [LO, HI] for both joints (default: the config's k ÷/× 4)")
+    p.add_argument("--compare-action", type=float, nargs="+", action="append", default=[], metavar="A",
+                   help="also evaluate this constant action (repeatable), e.g. the best constant gains")
+    p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads (the machine is shared)")
     a = p.parse_args(argv)
-    if a.steps < 1 or a.n_envs < 1 or a.eval_seeds < 1 or a.episode_steps < 1:
-        p.error("--steps, --n-envs, --eval-seeds and --episode-steps must be ≥ 1")
+    if a.steps < 1 or a.n_envs < 1 or a.eval_seeds < 1 or a.episode_steps < 1 or a.torch_threads < 1:
+        p.error("--steps, --n-envs, --eval-seeds, --episode-steps and --torch-threads must be ≥ 1")
+    dim = 4 if a.mode == "gains" else 2
+    for act in a.compare_action:
+        if len(act) != dim or any(not -1.0 <= x <= 1.0 for x in act):
+            p.error(f"--compare-action needs {dim} numbers in [-1, 1] in {a.mode} mode, got {act}")
     return a
 
 
@@ -47,28 +74,42 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 RANDOMIZE = {"initial_error": (-0.05, 0.05), "payload": (0.0, 0.3), "friction_scale": (0.8, 1.2)}
 
 
-def env_kwargs(mode: str) -> dict[str, Any]:
-    return {"mode": mode, "randomize": RANDOMIZE}
+def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """Constructor arguments of the env (training and evaluation alike)."""
+    kw: dict[str, Any] = {
+        "mode": args.mode,
+        "preset": args.preset,
+        "randomize": RANDOMIZE,
+        "torque_scale": args.torque_scale,
+        "w_track": args.w_track,
+        "w_torque": args.w_torque,
+        "w_rate": args.w_rate,
+        "w_breach": args.w_breach,
+    }
+    if args.base_config is not None:
+        kw["config"] = args.base_config
+    if args.mode == "gains":
+        kw["c_bounds"] = args.c_bounds
+        kw["k_bounds"] = args.k_bounds
+    return kw
 
 
-def evaluate(policy: Any, mode: str, seeds: list[int], episode_steps: int) -> dict[str, float]:
+def evaluate(policy: Any, kwargs: dict[str, Any], seeds: list[int], episode_steps: int) -> dict[str, Any]:
     """Mean RMS torque (N·m, over joints and time), breaches, mean min margin over episodes.
 
     `policy(obs) -> action`, or None for the base controller (the action that means "no change":
     zero residual, or in gains mode the config's c and k, i.e. bounds lo = hi = the config's).
+    `kwargs` are the env's (`env_kwargs`). Per-episode RMS torques are in `"rms_per_episode"`.
     """
+    mode = kwargs["mode"]
+    if policy is None and mode == "gains":
+        import tomllib
+
+        ctrl = tomllib.loads(funnelbot.ScorbotEnv(**kwargs).core.config_toml())["controller"]
+        kwargs = {**kwargs, "c_bounds": [(c, c) for c in ctrl["c"]], "k_bounds": [(k, k) for k in ctrl["k"]]}
     rms, breaches, margins, returns = [], 0, [], []
     for s in seeds:
-        if policy is None and mode == "gains":
-            env = funnelbot.ScorbotEnv(**env_kwargs(mode))
-            import tomllib
-
-            ctrl = tomllib.loads(env.core.config_toml())["controller"]
-            env = funnelbot.ScorbotEnv(
-                **env_kwargs(mode), c_bounds=[(c, c) for c in ctrl["c"]], k_bounds=[(k, k) for k in ctrl["k"]]
-            )
-        else:
-            env = funnelbot.ScorbotEnv(**env_kwargs(mode))
+        env = funnelbot.ScorbotEnv(**kwargs)
         obs, _ = env.reset(seed=s)
         dim = env.action_space.shape[0]
         sq, n, margin, ret = 0.0, 0, np.inf, 0.0
@@ -90,18 +131,24 @@ def evaluate(policy: Any, mode: str, seeds: list[int], episode_steps: int) -> di
         "breaches": float(breaches),
         "min_margin": float(np.mean(margins)),
         "return": float(np.mean(returns)),
+        "rms_per_episode": [float(x) for x in rms],
     }
 
 
-def eval_table(trained: dict[str, float], base: dict[str, float], n: int, label: str) -> str:
+def eval_table(
+    trained: dict[str, Any], base: dict[str, Any], n: int, label: str,
+    extra: Sequence[tuple[str, dict[str, Any]]] = (),
+) -> str:
     rows = [
         "| controller | mean RMS torque (N·m) | breaches | mean min margin 1 − \\|e\\|/F | mean return |",
         "|---|---|---|---|---|",
     ]
-    for name, m in ((f"trained ({label})", trained), ("base controller", base)):
+    for name, m in ((f"trained ({label})", trained), ("base controller", base), *extra):
         rows.append(
             f"| {name} | {m['rms_torque']:.4f} | {int(m['breaches'])}/{n} | {m['min_margin']:.4f} | {m['return']:.2f} |"
         )
+    wins = sum(t < b for t, b in zip(trained["rms_per_episode"], base["rms_per_episode"]))
+    rows.append(f"\nTrained RMS torque below the base controller's in {wins}/{n} episodes.")
     return "\n".join(rows) + "\n"
 
 
@@ -133,11 +180,13 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor
 
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    venv = VecMonitor(
-        ScorbotSB3VecEnv(num_envs=args.n_envs, max_episode_steps=args.episode_steps, **env_kwargs(args.mode))
-    )
+    kwargs = env_kwargs(args)
+    venv = VecMonitor(ScorbotSB3VecEnv(num_envs=args.n_envs, max_episode_steps=args.episode_steps, **kwargs))
     venv.seed(args.seed)
     rows: list[tuple[float, float]] = []
 
@@ -171,13 +220,18 @@ def main(argv: list[str] | None = None) -> int:
     def policy(obs: np.ndarray) -> np.ndarray:
         return model.predict(obs, deterministic=True)[0]
 
-    trained = evaluate(policy, args.mode, seeds, args.episode_steps)
-    base = evaluate(None, args.mode, seeds, args.episode_steps)
-    table = eval_table(trained, base, len(seeds), label)
+    trained = evaluate(policy, kwargs, seeds, args.episode_steps)
+    base = evaluate(None, kwargs, seeds, args.episode_steps)
+    extra = []
+    for act in args.compare_action:
+        const = np.asarray(act, np.float32)
+        extra.append((f"constant action {list(act)}", evaluate(lambda _o, c=const: c, kwargs, seeds, args.episode_steps)))
+    table = eval_table(trained, base, len(seeds), label, extra)
+    env_desc = ", ".join(f"{k}={v}" for k, v in kwargs.items() if k not in ("mode", "randomize") and v is not None)
     header = (
         f"# Evaluation: {label}\n\n{len(seeds)} held-out episodes (seeds {seeds[0]}..{seeds[-1]}), "
-        f"{args.episode_steps} steps of 10 ms, randomisation {RANDOMIZE}. Training: {train_s:.0f} s wall, "
-        f"{args.n_envs} envs.\n\n"
+        f"{args.episode_steps} steps of 10 ms, randomisation {RANDOMIZE}. Env: {env_desc}. "
+        f"Training: {train_s:.0f} s wall, {args.n_envs} envs.\n\n"
     )
     (out / "eval.md").write_text(header + table)
     print(header + table)

@@ -126,16 +126,17 @@ def test_seed_gives_reproducible_resets() -> None:
     assert a.venv.episode_params == b.venv.episode_params
 
 
-def _train(tmp_path, algo: str, steps: int, n_envs: int) -> None:
+def _train(tmp_path, algo: str, steps: int, n_envs: int, mode: str = "residual", extra: tuple[str, ...] = ()) -> str:
     from experiments_train import train  # type: ignore[import-not-found]
 
     out = tmp_path / algo
-    train.main(["--algo", algo, "--mode", "residual", "--steps", str(steps), "--seed", "0",
+    train.main(["--algo", algo, "--mode", mode, "--steps", str(steps), "--seed", "0",
                 "--n-envs", str(n_envs), "--out", str(out), "--eval-seeds", "2", "--episode-steps", "50",
-                "--no-progress"])
+                "--no-progress", *extra])
     assert (out / "model.zip").is_file() and (out / "learning_curve.png").is_file()
     table = (out / "eval.md").read_text()
     assert "trained" in table and "base controller" in table
+    return table
 
 
 def test_smoke_train_ppo(tmp_path, train_module) -> None:
@@ -144,3 +145,12 @@ def test_smoke_train_ppo(tmp_path, train_module) -> None:
 
 def test_smoke_train_sac(tmp_path, train_module) -> None:
     _train(tmp_path, "sac", 500, 1)
+
+
+def test_smoke_train_gains_on_a_base_config(tmp_path, train_module) -> None:
+    from pathlib import Path
+
+    tuned = Path(__file__).resolve().parents[2] / "experiments" / "train" / "tuned-pcc.toml"
+    table = _train(tmp_path, "ppo", 512, 2, mode="gains",
+                   extra=("--base-config", str(tuned), "--w-breach", "100", "--compare-action", "1", "1", "1", "1"))
+    assert "constant action [1.0, 1.0, 1.0, 1.0]" in table and "tuned-pcc.toml" in table
