@@ -77,6 +77,8 @@ struct Summary {
     held_out_breaches: usize,
     held_out: usize,
     paper_breaches: usize,
+    /// Nominal ∫‖τ‖²dt relative to the minimum-torque benchmark.
+    gap: Option<f64>,
 }
 
 fn tune_one(
@@ -162,6 +164,7 @@ fn tune_one(
         held_out_breaches: result.tuned.held_out.breaches(),
         held_out: result.tuned.held_out.scenarios.len(),
         paper_breaches: result.paper.held_out.breaches(),
+        gap: result.bound.as_ref().and_then(|b| b.gap),
     }))
 }
 
@@ -207,18 +210,19 @@ fn run(args: Args) -> Result<bool, TunerError> {
         }
     }
     let mut md = String::from(
-        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios and budget (`tune --compare`).\n\n| controller | feasible | least feasible objective | held-out breaches (tuned) | held-out breaches (paper gains) |\n|---|---|---|---|---|\n",
+        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios and budget (`tune --compare`).\n\n| controller | feasible | least feasible objective | held-out breaches (tuned) | held-out breaches (paper gains) | nominal gap to the minimum-torque benchmark |\n|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {} | {} | {}/{} | {}/{} |\n",
+            "| {} | {} | {} | {}/{} | {}/{} | {} |\n",
             r.family,
             if r.feasible { "yes" } else { "no" },
             if r.feasible { format!("{:.4} {}", r.objective, r.unit) } else { "—".into() },
             r.held_out_breaches,
             r.held_out,
             r.paper_breaches,
-            r.held_out
+            r.held_out,
+            r.gap.map_or("—".into(), |g| format!("{:+.1} %", 100.0 * g))
         ));
     }
     funnelbot_tuner::io::write_atomic(&dir.join("compare.md"), md.as_bytes())?;
