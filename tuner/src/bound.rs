@@ -1105,7 +1105,7 @@ pub fn check(cfg: &Config, settings: &BoundSettings) -> Result<(), TunerError> {
 ///
 /// The smoothed Coulomb friction tanh(q̇/ε) is what makes the problem hard: where a joint
 /// creeps at |q̇| ≈ ε the linear model holds only over tiny steps. The solve therefore runs a
-/// continuation in ε ([`smoothing_schedule`]: 0.27, 0.09, 0.03, 0.01 rad/s for the Scorbot),
+/// continuation in ε (`smoothing_schedule`: 0.27, 0.09, 0.03, 0.01 rad/s for the Scorbot),
 /// each stage starting from the last one's trajectory; only the last stage, on the true plant,
 /// is reported. Intermediate stages stop at 10 × `tol`.
 ///
