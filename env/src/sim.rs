@@ -266,6 +266,9 @@ pub struct SampledSim {
     log_every: u64,
     last: Row,
     measured: Option<Measurement>,
+    /// The sensor's reading at t = 0 taken by [`SampledSim::measure_initial`]; the first tick uses
+    /// it instead of reading the sensor again (the sensor's noise and filter advance once per tick).
+    initial: Option<Measurement>,
     /// F_d at the RK4 stage times of one period (2·substeps + 1 instants).
     stage_disturbance: Vec<[f64; 2]>,
     finished: bool,
@@ -305,6 +308,7 @@ impl SampledSim {
             log_every,
             last: Row::default(),
             measured: None,
+            initial: None,
             stage_disturbance: vec![[0.0; 2]; 2 * cfg.sim.substeps + 1],
             finished: false,
             parts,
@@ -324,6 +328,19 @@ impl SampledSim {
     /// What the controllers saw at the last tick (`None` before the first).
     pub fn last_measurement(&self) -> Option<Measurement> {
         self.measured
+    }
+
+    /// The sensor's reading of the initial state, through the configured sensor (encoder
+    /// quantisation, noise) like every later one; deterministic per `sim.seed`. It is the
+    /// measurement the first tick's controller then uses, so calling this does not change the
+    /// rollout, and calling it again returns the same reading. After the first tick it returns
+    /// the last tick's measurement, as [`SampledSim::last_measurement`].
+    pub fn measure_initial(&mut self) -> Measurement {
+        if let Some(m) = self.measured {
+            return m;
+        }
+        let (q, dq) = self.state();
+        *self.initial.get_or_insert_with(|| self.sensor.measure(q, dq))
     }
 
     /// Applied and commanded torque (N·m) held over the last tick.
@@ -403,7 +420,10 @@ impl SampledSim {
         if at_end {
             return self.stop(row);
         }
-        let m = self.sensor.measure(q, dq);
+        let m = match self.initial.take() {
+            Some(m) => m,
+            None => self.sensor.measure(q, dq),
+        };
         self.measured = Some(m);
         let [w0, w1] = &self.w;
         let [d0, d1] = &mut self.dw;

@@ -15,8 +15,8 @@
 //!
 //! Observation (measured signals, as a real agent would see; see [`OBS_NAMES`]): the measurement
 //! the controller read at the last tick ([`SampledSim::last_measurement`], taken at t − T_s)
-//! with the reference and funnel at that same instant; at reset, before any tick, the true
-//! initial state. Every entry is clipped to ±[`OBS_LIMIT`]. Reward and constraint use the true
+//! with the reference and funnel at that same instant; at reset, the sensor's reading of the
+//! initial state ([`SampledSim::measure_initial`], the one the first tick uses). Every entry is clipped to ±[`OBS_LIMIT`]. Reward and constraint use the true
 //! error at the end of the step, and the joint torque τ actually applied
 //! ([`SampledSim::last_torque`], after the actuator and its saturation), averaged over the step:
 //! ```text
@@ -492,11 +492,11 @@ impl Stepper {
     /// Start an episode; writes the first observation.
     pub fn reset(&mut self, ep: &Episode, obs: &mut [f32]) -> Result<(), Error> {
         let cfg = self.episode_config(ep)?;
-        let sim = SampledSim::new(&cfg)?;
+        let mut sim = SampledSim::new(&cfg)?;
         self.reference = Reference::new(&cfg.reference, cfg.plant.length);
-        // No tick has measured yet: the first observation shows the true initial state.
-        let (q, dq) = sim.state();
-        self.seen = (sim.time(), sim.last_measurement().unwrap_or(Measurement { q, dq }));
+        // The first observation is the sensor's reading at t = 0, the one the first tick's
+        // controller uses.
+        self.seen = (sim.time(), sim.measure_initial());
         self.gains = pcc_gains(&cfg.controller).unwrap_or(([0.0; 2], [0.0; 2]));
         self.sim = Some(sim);
         self.k = 0;

@@ -241,3 +241,29 @@ def test_safety_wrapper_six_tuple() -> None:
     env.reset(seed=0)
     out = env.step(np.ones(2, np.float32))
     assert len(out) == 6 and out[2] == out[5]["cost"]
+
+
+def test_reset_observation_goes_through_the_encoder() -> None:
+    """The first observation is the encoder's reading of the initial state, not the exact state:
+    sin/cos of the quantised angle, and e/F from it (a coarse 0.01 rad encoder makes it visible)."""
+    res = 0.01
+    encoder = {"sensor": {"kind": "encoder", "resolution": res, "velocity_cutoff_hz": 50.0}}
+    options = {"initial_error": [-0.0537, 0.0421]}
+    exact_env = funnelbot.ScorbotEnv()
+    exact, _ = exact_env.reset(seed=0, options=options)
+    enc_env = funnelbot.ScorbotEnv(config=encoder)
+    obs, _ = enc_env.reset(seed=0, options=options)
+    q = np.arctan2(exact[4:6].astype(np.float64), exact[6:8].astype(np.float64))
+    qm = np.round(q / res) * res
+    np.testing.assert_allclose(obs[4:6], np.sin(qm), atol=1e-6)
+    np.testing.assert_allclose(obs[6:8], np.cos(qm), atol=1e-6)
+    assert np.all(np.abs(obs[4:6] - exact[4:6]) > 1e-4), "the reset angle must be quantised"
+    # e/F moves by the quantisation error over F(0) = ρ0 = 0.2.
+    np.testing.assert_allclose(obs[:2] - exact[:2], (qm - q) / 0.2, atol=1e-5)
+    # Deterministic per seed, with encoder noise too.
+    noisy = {"sensor": {**encoder["sensor"], "noise_std": 0.02}}
+    a, _ = funnelbot.ScorbotEnv(config=noisy).reset(seed=3, options=options)
+    b, _ = funnelbot.ScorbotEnv(config=noisy).reset(seed=3, options=options)
+    c, _ = funnelbot.ScorbotEnv(config=noisy).reset(seed=4, options=options)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[:2], c[:2])

@@ -62,8 +62,9 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     `Box(-5, 5, (24,), float32)`; every entry is clipped to ±5. Signals are *measured*: the
     measurement the controller read at the step's last tick (through the configured sensor, e.g.
     encoder noise; taken at t − T_s, with the reference and funnel at that instant); the reset
-    observation shows the true initial state (no tick has measured yet). F is the spec funnel
-    on the side of the error.
+    observation is the sensor's reading of the initial state at t = 0 (quantised and noisy like
+    every later one, deterministic per seed), the reading the first tick's controller uses. F is
+    the spec funnel on the side of the error.
 
     | index | name | meaning | unit before scaling |
     |---|---|---|---|
