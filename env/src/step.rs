@@ -565,7 +565,8 @@ impl Stepper {
             ActionMode::Residual | ActionMode::Torque => [0, 1].map(|i| a[i] * self.spec.torque_scale[i]),
             ActionMode::Gains => [0.0; 2],
         };
-        let Some(mut sim) = self.sim.take() else {
+        // Borrowed in place (a `SampledSim` is large); taken out only when the episode ends.
+        let Some(sim) = self.sim.as_mut() else {
             return Err(Error::invalid("episode", "finished", "reset() before step()"));
         };
         if let Some(b) = self.bounds {
@@ -605,8 +606,8 @@ impl Stepper {
         let bound = [0, 1].map(|i| active_bound(&self.funnel[i], t, e[i]));
         let outside = (0..2).any(|i| !(e[i].abs() < bound[i]));
         let at_end = self.k >= self.total_ticks;
-        let mut out = StepRecord::default();
-        let r = &mut out.0;
+        rec.0 = [0.0; INFO_DIM];
+        let r = &mut rec.0;
         let (mut terminated, mut truncated) = (false, false);
         if outside || early || at_end {
             if !early {
@@ -614,7 +615,7 @@ impl Stepper {
                 // funnel, or at the end, stops before integrating.
                 sim.tick([0.0; 2]);
             }
-            let metrics = sim.finish().metrics;
+            let metrics = self.sim.take().map(|sim| sim.finish().metrics).unwrap_or_default();
             if let Some(b) = metrics.breach {
                 terminated = true;
                 write_breach(r, &b);
@@ -627,8 +628,6 @@ impl Stepper {
                 self.divergence = Some(d);
             }
             truncated = !terminated;
-        } else {
-            self.sim = Some(sim);
         }
         let w = self.spec.weights;
         let ratio = [0, 1].map(|i| e[i] / bound[i]);
@@ -663,7 +662,6 @@ impl Stepper {
         self.prev_action = a;
         self.done = terminated || truncated;
         self.observe(obs);
-        *rec = out;
         Ok(())
     }
 }
