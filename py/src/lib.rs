@@ -1,11 +1,17 @@
 //! `funnelbot._core`: the Python binding of `funnelbot-env`. Conversions and error mapping only;
 //! the physics, the stepping API and the validation live in the env crate. Every rollout and batch
-//! step runs with the GIL released; arrays go to numpy without copying.
+//! step runs with the GIL released; arrays go to numpy without copying, and a step allocates no
+//! Rust buffers (the actions, records and masks live in the `Core`).
 
+mod info;
+
+use numpy::ndarray::ArrayView2;
 use numpy::{
-    IntoPyArray, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray2, PyUntypedArrayMethods,
+    Element, IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadwriteArray2, PyUntypedArrayMethods, ToPyArray,
 };
 use pyo3::exceptions::PyValueError;
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
@@ -16,8 +22,8 @@ use funnelbot_env::step::{
 };
 use funnelbot_env::{Config, Error, Layers, Trajectory};
 
-/// One sub-env's share of a batch step: its index, stepper, observation row and info row.
-type StepJob<'a> = (usize, ((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]));
+/// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
+type StepJob<'a> = (((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]), (&'a [f64], &'a bool));
 
 /// Every `funnelbot_env::Error` becomes a `ValueError` whose message names the field.
 fn value_error(e: Error) -> PyErr {
@@ -201,9 +207,76 @@ fn check_shape(name: &str, shape: &[usize], expected: &[usize]) -> PyResult<()> 
     if shape == expected {
         Ok(())
     } else {
-        Err(PyValueError::new_err(format!("`{name}` has shape {shape:?}, expected {expected:?}")))
+        Err(PyValueError::new_err(format!("`{name}` has shape {}, expected {}", tuple(shape), tuple(expected))))
     }
 }
+
+/// A shape as Python prints it: `(2,)`, `(4, 2)`.
+fn tuple(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+/// Copy `a` (shape `shape`, rows of `shape.last()` entries) into `out` as f64, refusing
+/// non-finite entries by the action's index (and the env's, for a batch).
+fn copy_finite<T: Element + Copy + Into<f64>>(
+    a: &Bound<'_, PyArrayDyn<T>>,
+    shape: &[usize],
+    out: &mut [f64],
+) -> PyResult<()> {
+    if a.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "invalid action shape {}: expected {}",
+            tuple(a.shape()),
+            tuple(shape)
+        )));
+    }
+    let a = a.try_readonly().map_err(|e| PyValueError::new_err(format!("invalid action: {e}")))?;
+    let dim = shape.last().copied().unwrap_or(1).max(1);
+    for (k, (dst, src)) in out.iter_mut().zip(a.as_array().iter()).enumerate() {
+        let x: f64 = (*src).into();
+        if !x.is_finite() {
+            let env = if shape.len() > 1 { format!(" (env {})", k / dim) } else { String::new() };
+            return Err(PyValueError::new_err(format!(
+                "invalid `action[{}]` = {x}{env}: expected a finite number in [-1, 1]",
+                k % dim + 1
+            )));
+        }
+        *dst = x;
+    }
+    Ok(())
+}
+
+/// Read actions of `shape` into `out`: a float32 or float64 array is read in place; anything else
+/// goes through `numpy.asarray(actions, float64)` first. Bad input is a `ValueError`.
+fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize], out: &mut [f64]) -> PyResult<()> {
+    if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+        return copy_finite(a, shape, out);
+    }
+    if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+        return copy_finite(a, shape, out);
+    }
+    let py = actions.py();
+    let bad = || {
+        let shown = actions.repr().map_or_else(|_| "?".to_string(), |r| r.to_string());
+        PyValueError::new_err(format!("invalid action {shown}: expected numbers of shape {}", tuple(shape)))
+    };
+    let converted = py
+        .import(intern!(py, "numpy"))?
+        .call_method1(intern!(py, "asarray"), (actions, intern!(py, "float64")))
+        .map_err(|_| bad())?;
+    let a = converted.cast::<PyArrayDyn<f64>>().map_err(|_| bad())?;
+    copy_finite(a, shape, out)
+}
+
+/// (rewards, terminated, truncated, infos) of a batch step.
+type BatchOut<'py> =
+    (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyDict>);
+
+/// (observation, reward, terminated, truncated, info) of a single env's step.
+type SingleOut<'py> = (Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>);
 
 /// `num_envs` stepped environments sharing one base config; batch calls step them in parallel
 /// on a dedicated rayon pool of `threads` threads (results do not depend on the thread count).
@@ -212,6 +285,26 @@ struct Core {
     envs: Vec<Stepper>,
     pool: rayon::ThreadPool,
     threads: usize,
+    /// The last step's record of every env (num_envs × INFO_DIM, row-major); zeros for an env
+    /// that did not step.
+    recs: Vec<f64>,
+    /// The last step's actions (num_envs × action_dim), as f64.
+    acts: Vec<f64>,
+    /// Per-env flags of the last step: stepped, terminated, truncated.
+    stepped: Vec<bool>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl Core {
+    fn record_view(&self) -> PyResult<ArrayView2<'_, f64>> {
+        ArrayView2::from_shape((self.envs.len(), INFO_DIM), &self.recs)
+            .map_err(|e| PyValueError::new_err(format!("record buffer: {e}")))
+    }
+
+    fn reason(&self, i: usize) -> Option<String> {
+        self.envs.get(i).and_then(Stepper::divergence).map(|d| d.reason.clone())
+    }
 }
 
 #[pymethods]
@@ -256,12 +349,22 @@ impl Core {
             weights: RewardWeights { track: weights.0, torque: weights.1, rate: weights.2, breach: weights.3 },
         };
         let first = Stepper::new(&cfg, spec.clone()).map_err(value_error)?;
+        let dim = first.action_dim();
         let mut envs = Vec::with_capacity(num_envs);
+        envs.push(first);
         for _ in 1..num_envs {
             envs.push(Stepper::new(&cfg, spec.clone()).map_err(value_error)?);
         }
-        envs.insert(0, first);
-        Ok(Self { envs, pool: pool(threads)?, threads })
+        Ok(Self {
+            envs,
+            pool: pool(threads)?,
+            threads,
+            recs: vec![0.0; num_envs * INFO_DIM],
+            acts: vec![0.0; num_envs * dim],
+            stepped: vec![false; num_envs],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+        })
     }
 
     #[getter]
@@ -343,7 +446,7 @@ impl Core {
         let n = self.envs.len();
         check_shape("mask", mask.shape(), &[n])?;
         check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
-        let mask = mask.as_slice()?.to_vec();
+        let mask = mask.as_slice()?;
         let count = mask.iter().filter(|m| **m).count();
         if episodes.len() != count {
             return Err(PyValueError::new_err(format!("{} episode dicts for {count} envs to reset", episodes.len())));
@@ -367,53 +470,40 @@ impl Core {
         results.into_iter().collect::<Result<(), Error>>().map_err(value_error)
     }
 
-    /// Step the envs where `skip` is false with their rows of `actions` (num_envs × action_dim, float64);
-    /// writes their rows of `obs` and of `rec` (num_envs × INFO_DIM, see `info_names`). Skipped
-    /// rows are left as they are. Actions are validated for all envs before any env steps.
-    fn step(
+    /// Step the envs where `skip` is false with their rows of `actions` (num_envs × action_dim,
+    /// float32 or float64, every entry finite; other array-likes are converted with
+    /// `numpy.asarray`), writing their rows of `obs` (num_envs × OBS_DIM; skipped rows are left
+    /// as they are). Returns fresh arrays (rewards, terminated, truncated) and Gymnasium's vector
+    /// info dict (arrays over the envs, each key `k` with its mask `_k`: the envs that stepped);
+    /// a skipped env has reward 0, both flags false and a zero record. Everything is validated
+    /// before any env steps.
+    fn step<'py>(
         &mut self,
-        py: Python<'_>,
-        actions: PyReadonlyArray2<'_, f64>,
-        skip: PyReadonlyArray1<'_, bool>,
-        mut obs: PyReadwriteArray2<'_, f32>,
-        mut rec: PyReadwriteArray2<'_, f64>,
-    ) -> PyResult<()> {
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+        skip: PyReadonlyArray1<'py, bool>,
+        mut obs: PyReadwriteArray2<'py, f32>,
+    ) -> PyResult<BatchOut<'py>> {
         let n = self.envs.len();
         let dim = self.envs[0].action_dim();
-        check_shape("actions", actions.shape(), &[n, dim])?;
         check_shape("skip", skip.shape(), &[n])?;
         check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
-        check_shape("rec", rec.shape(), &[n, INFO_DIM])?;
-        let a = actions.as_array();
-        let skip = skip.as_slice()?.to_vec();
-        let mut acts = Vec::with_capacity(n);
-        for i in 0..n {
-            let act: Vec<f64> = (0..dim).map(|j| a[[i, j]]).collect();
-            if !skip[i] {
-                if let Some(j) = act.iter().position(|x| !x.is_finite()) {
-                    return Err(PyValueError::new_err(format!(
-                        "invalid `action[{}]` = {} (env {i}): expected a finite number in [-1, 1]",
-                        j + 1,
-                        act[j]
-                    )));
-                }
-                if self.envs[i].is_done() {
-                    return Err(PyValueError::new_err(format!(
-                        "env {i}: the episode is over (or never started): call reset() before step()"
-                    )));
-                }
-            }
-            acts.push(act);
+        read_actions(actions, &[n, dim], &mut self.acts)?;
+        let skip = skip.as_slice()?;
+        if let Some(i) = (0..n).find(|&i| !skip[i] && self.envs[i].is_done()) {
+            return Err(PyValueError::new_err(format!(
+                "env {i}: the episode is over (or never started): call reset() before step()"
+            )));
         }
         let obs = obs.as_slice_mut()?;
-        let rec = rec.as_slice_mut()?;
-        let envs = &mut self.envs;
-        let work = |(i, ((env, o), r)): StepJob<'_>| -> Result<(), Error> {
-            if skip[i] {
+        let (envs, recs, acts) = (&mut self.envs, &mut self.recs, &self.acts);
+        let work = |(((env, o), r), (a, skipped)): StepJob<'_>| -> Result<(), Error> {
+            if *skipped {
+                r.fill(0.0);
                 return Ok(());
             }
             let mut out = StepRecord::default();
-            env.step(&acts[i], o, &mut out)?;
+            env.step(a, o, &mut out)?;
             r.copy_from_slice(&out.0);
             Ok(())
         };
@@ -421,26 +511,77 @@ impl Core {
         // the ten control ticks of a step.
         let inline = n == 1 || self.threads == 1;
         let pool = &self.pool;
-        let results: Vec<Result<(), Error>> = py.detach(|| {
+        py.detach(|| {
             if inline {
                 envs.iter_mut()
                     .zip(obs.chunks_mut(OBS_DIM))
-                    .zip(rec.chunks_mut(INFO_DIM))
-                    .enumerate()
-                    .map(work)
-                    .collect()
+                    .zip(recs.chunks_mut(INFO_DIM))
+                    .zip(acts.chunks(dim).zip(skip))
+                    .try_for_each(work)
             } else {
                 pool.install(|| {
                     envs.par_iter_mut()
                         .zip(obs.par_chunks_mut(OBS_DIM))
-                        .zip(rec.par_chunks_mut(INFO_DIM))
-                        .enumerate()
-                        .map(work)
-                        .collect()
+                        .zip(recs.par_chunks_mut(INFO_DIM))
+                        .zip(acts.par_chunks(dim).zip(skip))
+                        .try_for_each(work)
                 })
             }
-        });
-        results.into_iter().collect::<Result<(), Error>>().map_err(value_error)
+        })
+        .map_err(value_error)?;
+        for (i, r) in self.recs.chunks(INFO_DIM).enumerate() {
+            self.stepped[i] = !skip[i];
+            self.terminated[i] = r[info::TERMINATED] > 0.5;
+            self.truncated[i] = r[info::TRUNCATED] > 0.5;
+        }
+        let recs = self.record_view()?;
+        let infos = info::vector_info(py, recs, &self.stepped, |i| self.reason(i))?;
+        Ok((
+            recs.column(info::REWARD).to_pyarray(py),
+            PyArray1::from_slice(py, &self.terminated),
+            PyArray1::from_slice(py, &self.truncated),
+            infos,
+        ))
+    }
+
+    /// One step of a single env (num_envs = 1) with `action` (action_dim entries, float32 or
+    /// float64, finite; other array-likes go through `numpy.asarray`). Returns Gymnasium's
+    /// (observation, reward, terminated, truncated, info), all fresh objects.
+    fn step_single<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<SingleOut<'py>> {
+        let [env] = self.envs.as_mut_slice() else {
+            return Err(PyValueError::new_err(format!(
+                "step_single needs num_envs = 1, this core has {}",
+                self.envs.len()
+            )));
+        };
+        let dim = env.action_dim();
+        read_actions(action, &[dim], &mut self.acts)?;
+        if env.is_done() {
+            return Err(PyValueError::new_err("the episode is over (or never started): call reset() before step()"));
+        }
+        let mut obs = [0.0f32; OBS_DIM];
+        let mut rec = StepRecord::default();
+        let a = &self.acts[..dim];
+        py.detach(|| env.step(a, &mut obs, &mut rec)).map_err(value_error)?;
+        self.recs.copy_from_slice(&rec.0);
+        let r = &rec.0;
+        let info = info::env_info(py, r, env.divergence().map(|d| d.reason.as_str()))?;
+        Ok((PyArray1::from_slice(py, &obs), r[info::REWARD], r[info::TERMINATED] > 0.5, r[info::TRUNCATED] > 0.5, info))
+    }
+
+    /// The info dict of env `i`'s last step, in the single env's layout.
+    fn info<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        let rec: &[f64; INFO_DIM] = self
+            .recs
+            .get(i * INFO_DIM..(i + 1) * INFO_DIM)
+            .and_then(|r| r.try_into().ok())
+            .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
+        info::env_info(py, rec, self.reason(i).as_deref())
+    }
+
+    /// The last step's records (num_envs × INFO_DIM, columns `info_names()`), a copy.
+    fn records<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(self.record_view()?.to_pyarray(py))
     }
 
     /// Whether each env's episode is over (terminal or truncated) or not started.

@@ -1,4 +1,4 @@
-"""Shared plumbing of the single and vector envs: core construction, episode draws, info records."""
+"""Shared plumbing of the single and vector envs: core construction, episode draws, action checks."""
 
 from __future__ import annotations
 
@@ -14,9 +14,7 @@ from funnelbot import _core
 
 MODES = ("residual", "gains", "torque")
 
-INFO_NAMES: list[str] = _core.Core.info_names()
 OBS_NAMES: list[str] = _core.Core.obs_names()
-COL = {name: i for i, name in enumerate(INFO_NAMES)}
 
 #: Episode options drawn per joint (two values) and scalar ones, in the order they are drawn.
 PAIR_OPTIONS = ("initial_error", "friction_scale", "mass_scale", "inertia_scale")
@@ -181,40 +179,6 @@ def build_core(
         weights=weights,  # type: ignore[arg-type]
         threads=int(threads),
     )
-
-
-PAIRS = ("constraint_values", "q", "dq", "e", "bound", "agent_torque", "gain_c", "gain_k", "torque_rms")
-
-
-def info_of(rec: np.ndarray, core: _core.Core, index: int) -> dict[str, Any]:
-    """The info dict of one step record (a row of the core's record buffer)."""
-    info: dict[str, Any] = {
-        "reward_track": float(rec[COL["reward_track"]]),
-        "reward_torque": float(rec[COL["reward_torque"]]),
-        "reward_rate": float(rec[COL["reward_rate"]]),
-        "reward_breach": float(rec[COL["reward_breach"]]),
-        "cost": float(rec[COL["cost"]]),
-        "constraint_violation": int(rec[COL["constraint_violation"]]),
-        "t": float(rec[COL["t"]]),
-    }
-    for name in PAIRS:
-        c = COL[f"{name}_1"]
-        info[name] = rec[c : c + 2].copy()
-    if rec[COL["breach"]] > 0.5:
-        info["breach"] = {
-            "t": float(rec[COL["breach_t"]]),
-            "joint": int(rec[COL["breach_joint"]]),
-            "error": float(rec[COL["breach_error"]]),
-            "bound": float(rec[COL["breach_bound"]]),
-            "funnel": "spec" if rec[COL["breach_funnel"]] < 0.5 else "controller",
-        }
-    if rec[COL["diverged"]] > 0.5:
-        info["divergence"] = {
-            "t": float(rec[COL["divergence_t"]]),
-            "joint": int(rec[COL["divergence_joint"]]),
-            "reason": core.divergence_reason(index) or "",
-        }
-    return info
 
 
 def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Stub of the native module `funnelbot._core` (checked by `python -m mypy.stubtest funnelbot._core`)."""
 
-from typing import final
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
@@ -74,10 +74,18 @@ class Core:
     ) -> None: ...
     def step(
         self,
-        actions: npt.NDArray[np.float64],
+        actions: npt.ArrayLike,
         skip: npt.NDArray[np.bool_],
         obs: npt.NDArray[np.float32],
-        rec: npt.NDArray[np.float64],
-    ) -> None: ...
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_], dict[str, Any]]:
+        """Step the envs where `skip` is false; (rewards, terminated, truncated, vector infos)."""
+    def step_single(
+        self, action: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """One step of a single env (num_envs = 1): (obs, reward, terminated, truncated, info)."""
+    def info(self, i: int) -> dict[str, Any]:
+        """The info dict of env `i`'s last step (single-env layout)."""
+    def records(self) -> npt.NDArray[np.float64]:
+        """The last step's records (num_envs × INFO_DIM, columns `info_names()`), a copy."""
     def done(self) -> list[bool]: ...
     def divergence_reason(self, i: int) -> str | None: ...

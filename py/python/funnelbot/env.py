@@ -12,12 +12,9 @@ from gymnasium import spaces
 
 from funnelbot import _core
 from funnelbot._common import (
-    COL,
     OBS_NAMES,
     build_core,
-    check_actions,
     draw_episode,
-    info_of,
     parse_options,
     parse_randomize,
 )
@@ -181,9 +178,6 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = observation_space()
         self.action_space = action_space(self._core.action_dim)
         self._obs = np.zeros((1, len(OBS_NAMES)), np.float32)
-        self._rec = np.zeros((1, len(COL)), np.float64)
-        self._act = np.zeros((1, self._core.action_dim), np.float64)
-        self._noskip = np.zeros(1, bool)
         self._all = np.ones(1, bool)
         self._render_size = (int(render_size[0]), int(render_size[1]))
         self._last: dict[str, Any] | None = None
@@ -206,18 +200,11 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs[0].copy(), {"episode_params": dict(ep)}
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        self._act[0] = check_actions(action, (self._core.action_dim,))
-        self._core.step(self._act, self._noskip, self._obs, self._rec)
-        rec = self._rec[0]
-        info = info_of(rec, self._core, 0)
-        self._last = info
-        return (
-            self._obs[0].copy(),
-            float(rec[COL["reward"]]),
-            bool(rec[COL["terminated"]] > 0.5),
-            bool(rec[COL["truncated"]] > 0.5),
-            info,
-        )
+        # One call: the core validates the action (ValueError naming it), steps, and builds the
+        # observation, the Python float/bools and the info dict.
+        out = self._core.step_single(action)
+        self._last = out[4]
+        return out
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         if self.render_mode != "rgb_array":

@@ -17,7 +17,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
-from funnelbot._common import info_of
 from funnelbot.vector import ScorbotVecEnv
 
 #: Registered episode length (agent steps) used when `max_episode_steps` is not given.
@@ -63,8 +62,8 @@ class ScorbotSB3VecEnv(VecEnv):
         actions, self._actions = self._actions, None
         # Gymnasium-style step; sub-envs that end here are reset below, in the same step.
         obs, rewards, terminated, truncated, _ = self.venv.step(actions)
-        rec = self.venv._rec
-        infos: list[dict[str, Any]] = [info_of(rec[i], self.venv.core, i) for i in range(self.num_envs)]
+        core = self.venv.core
+        infos: list[dict[str, Any]] = [core.info(i) for i in range(self.num_envs)]
         dones = terminated | truncated
         if dones.any():
             for i in np.flatnonzero(dones):

@@ -13,13 +13,10 @@ from gymnasium.vector.utils import batch_space
 
 from funnelbot import _core
 from funnelbot._common import (
-    COL,
     OBS_NAMES,
-    PAIRS,
     build_core,
     check_actions,
     draw_episode,
-    info_of,
     parse_options,
     parse_randomize,
 )
@@ -96,7 +93,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
         self._obs = np.zeros((n, len(OBS_NAMES)), np.float32)
-        self._rec = np.zeros((n, len(COL)), np.float64)
+        self._noskip = np.zeros(n, bool)  # read-only: the skip mask of a step without resets
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._autoreset = np.zeros(n, bool)
         self._elapsed = np.zeros(n, np.int64)
@@ -153,79 +150,39 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         infos = self._reset_envs(mask, exact)
         return self._obs.copy(), infos
 
-    def _infos(self, rec: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
-        infos: dict[str, Any] = {}
-        for name in ("reward_track", "reward_torque", "reward_rate", "reward_breach", "cost", "t"):
-            infos[name] = rec[:, COL[name]].copy()
-            infos["_" + name] = mask.copy()
-        infos["constraint_violation"] = rec[:, COL["constraint_violation"]].astype(np.int64)
-        infos["_constraint_violation"] = mask.copy()
-        for name in PAIRS:
-            c = COL[f"{name}_1"]
-            infos[name] = rec[:, c : c + 2].copy()
-            infos["_" + name] = mask.copy()
-        breach = mask & (rec[:, COL["breach"]] > 0.5)
-        if breach.any():
-            funnel = np.where(rec[:, COL["breach_funnel"]] < 0.5, "spec", "controller").astype(object)
-            funnel[~breach] = None
-            infos["breach"] = {
-                "t": rec[:, COL["breach_t"]].copy(),
-                "joint": rec[:, COL["breach_joint"]].astype(np.int64),
-                "error": rec[:, COL["breach_error"]].copy(),
-                "bound": rec[:, COL["breach_bound"]].copy(),
-                "funnel": funnel,
-            }
-            for k in list(infos["breach"]):
-                infos["breach"]["_" + k] = breach.copy()
-            infos["_breach"] = breach
-        diverged = mask & (rec[:, COL["diverged"]] > 0.5)
-        if diverged.any():
-            reasons = np.full(self.num_envs, None, dtype=object)
-            for i in np.flatnonzero(diverged):
-                reasons[i] = self._core.divergence_reason(int(i)) or ""
-            infos["divergence"] = {
-                "t": rec[:, COL["divergence_t"]].copy(),
-                "joint": rec[:, COL["divergence_joint"]].astype(np.int64),
-                "reason": reasons,
-            }
-            for k in list(infos["divergence"]):
-                infos["divergence"]["_" + k] = diverged.copy()
-            infos["_divergence"] = diverged
-        return infos
-
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise ValueError("call reset() before step()")
-        n = self.num_envs
-        acts = check_actions(actions, (n, self._core.action_dim))
-        skip = np.zeros(n, bool)
-        reset_infos: dict[str, Any] = {}
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
+        skip = self._noskip
+        reset_infos: dict[str, Any] | None = None
+        if self._autoreset.any():
+            if self.autoreset_mode == AutoresetMode.DISABLED:
+                bad = np.flatnonzero(self._autoreset).tolist()
+                raise ValueError(f"sub-envs {bad} are done: reset them with options={{'reset_mask': mask}} first")
+            # NEXT_STEP: reset the sub-envs that ended on the last step; they skip this step.
+            # Bad actions must raise before that reset changes any state.
+            actions = check_actions(actions, (self.num_envs, self._core.action_dim))
             skip = self._autoreset.copy()
             reset_infos = self._reset_envs(skip, {})
-        elif self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
-            bad = np.flatnonzero(self._autoreset).tolist()
-            raise ValueError(f"sub-envs {bad} are done: reset them with options={{'reset_mask': mask}} first")
-        self._rec[skip] = 0.0
-        self._core.step(acts, skip, self._obs, self._rec)
-        stepped = ~skip
-        rec = self._rec
-        rewards = np.where(stepped, rec[:, COL["reward"]], 0.0)
-        terminated = stepped & (rec[:, COL["terminated"]] > 0.5)
-        truncated = stepped & (rec[:, COL["truncated"]] > 0.5)
-        self._elapsed[stepped] += 1
+        # One call: validates the actions, steps the batch with the GIL released, returns fresh
+        # reward/flag arrays and the vector info dict (masks: the sub-envs that stepped).
+        rewards, terminated, truncated, infos = self._core.step(actions, skip, self._obs)
+        if reset_infos is None:
+            self._elapsed += 1
+        else:
+            self._elapsed += ~skip
+            infos.update(reset_infos)
         if self.max_episode_steps is not None:
-            truncated |= stepped & ~terminated & (self._elapsed >= self.max_episode_steps)
-        infos = self._infos(rec, stepped)
-        infos.update(reset_infos)
+            truncated |= ~terminated & (self._elapsed >= self.max_episode_steps)
         done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            for i in np.flatnonzero(done):
-                final = {"final_obs": self._obs[i].copy(), "final_info": info_of(rec[i], self._core, int(i))}
-                infos = self._add_info(infos, final, int(i))
-            infos.update(self._reset_envs(done, {}))
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            if done.any():
+                for i in np.flatnonzero(done):
+                    final = {"final_obs": self._obs[i].copy(), "final_info": self._core.info(int(i))}
+                    infos = self._add_info(infos, final, int(i))
+                infos.update(self._reset_envs(done, {}))
         else:
             self._autoreset = done
         return self._obs.copy(), rewards, terminated, truncated, infos
