@@ -1,14 +1,24 @@
 """Speed of the Python side, measured side by side in one run (not a test).
 
-    .venv/bin/python experiments/bench_env.py [--quick]
+    .venv/bin/python experiments/bench_env.py [--quick] [--repeats N]
 
-Reports, each as the median of 5 repeats:
-- single env agent-steps/s through `gymnasium.make` (each agent step = 10 control ticks at 1 kHz);
-- `ScorbotVecEnv` agent-steps/s and control ticks/s at num_envs = 64, 256, 1024 (all cores);
+Every quantity is the median of N repeats (default 7), and the repeats of all rows are
+interleaved (repeat 1 of every row, then repeat 2, ...), so load from other processes on a shared
+machine hits every row alike and the ratios stay meaningful. Rows:
+
+- the single env through `gymnasium.make` (each agent step = 10 control ticks at 1 kHz), and
+  `Reacher-v5` (MuJoCo, when `mujoco` is installed) through `gymnasium.make`;
+- the single env's ceiling: the Rust core alone on one thread, `funnelbot.rollout_batch` of
+  metrics-only rollouts of the env's own configuration (preset `paper-exp-sine-pcc`, 5 s), in
+  ticks/s ÷ 10 ticks per agent step: the speed of an env whose Python side cost nothing;
 - Gymnasium's `SyncVectorEnv` of 8 `ScorbotEnv`s;
-- `Reacher-v5` (MuJoCo) single env, when `mujoco` is installed;
-- the Rust core's ticks/s on the same cores: `funnelbot.rollout_batch` of metrics-only rollouts of
-  the env's own configuration (one call into Rust, no per-step boundary).
+- `ScorbotVecEnv` at num_envs = 64, 256, 1024 on all cores (one episode of at most 500 steps
+  from a reset, the reset not timed), against the Rust core's ticks/s on the same cores
+  (`rollout_batch` as above with `threads` = all cores).
+
+Core ticks are counted from the rollouts' metrics (`steps`), and the core's set-up (config
+parsing and resolution, once per rollout; not part of an env step) is measured separately, as
+rollouts of one tick, and subtracted.
 """
 
 from __future__ import annotations
@@ -17,6 +27,7 @@ import argparse
 import os
 import statistics
 import time
+from collections.abc import Callable
 
 import gymnasium
 import numpy as np
@@ -24,22 +35,19 @@ import numpy as np
 import funnelbot
 
 TICKS_PER_STEP = 10  # agent period 10 ms over the 1 kHz loop
+CORE_OVERRIDES = ["sim.duration=5.0", "sim.log_period=0.0"]  # the env's default episode
+SETUP_OVERRIDES = ["sim.duration=0.001", "sim.log_period=0.0"]  # one tick: set-up only
+
+#: A measurement: returns (count, seconds) for one repeat.
+Run = Callable[[], tuple[float, float]]
 
 
-def median_rate(fn, repeats: int) -> float:
-    rates = []
-    for _ in range(repeats):
-        n, seconds = fn()
-        rates.append(n / seconds)
-    return statistics.median(rates)
-
-
-def single_env(env_id: str, steps: int):
+def single_env(env_id: str, steps: int) -> Run:
     env = gymnasium.make(env_id)
     env.reset(seed=0)
     action = np.zeros(env.action_space.shape, dtype=np.float32)
 
-    def run():
+    def run() -> tuple[float, float]:
         env.reset(seed=0)
         t0 = time.perf_counter()
         for _ in range(steps):
@@ -51,12 +59,11 @@ def single_env(env_id: str, steps: int):
     return run
 
 
-def vector_env(num_envs: int, steps: int, threads: int):
+def vector_env(num_envs: int, steps: int, threads: int) -> Run:
     venv = funnelbot.ScorbotVecEnv(num_envs=num_envs, threads=threads)
-    venv.reset(seed=0)
     actions = np.zeros(venv.action_space.shape, dtype=np.float32)
 
-    def run():
+    def run() -> tuple[float, float]:
         venv.reset(seed=0)
         t0 = time.perf_counter()
         for _ in range(steps):
@@ -66,11 +73,11 @@ def vector_env(num_envs: int, steps: int, threads: int):
     return run
 
 
-def sync_vector(num_envs: int, steps: int):
+def sync_vector(num_envs: int, steps: int) -> Run:
     venv = gymnasium.make_vec("funnelbot/ScorbotResidual-v0", num_envs=num_envs, vectorization_mode="sync")
     actions = np.zeros(venv.action_space.shape, dtype=np.float32)
 
-    def run():
+    def run() -> tuple[float, float]:
         venv.reset(seed=0)
         t0 = time.perf_counter()
         for _ in range(steps):
@@ -80,15 +87,13 @@ def sync_vector(num_envs: int, steps: int):
     return run
 
 
-def core(rollouts: int, threads: int):
-    # The env's default episode: preset paper-exp-sine-pcc for 5 s, metrics only.
-    overrides = ["sim.duration=5.0", "sim.log_period=0.0"]
-    ticks = rollouts * 5000
+def rollouts(count: int, threads: int, overrides: list[str]) -> Run:
+    """`count` metrics-only rollouts of the env's config: (ticks, seconds)."""
 
-    def run():
+    def run() -> tuple[float, float]:
         t0 = time.perf_counter()
-        funnelbot.rollout_batch(rollouts, preset="paper-exp-sine-pcc", overrides=overrides, threads=threads)
-        return ticks, time.perf_counter() - t0
+        table = funnelbot.rollout_batch(count, preset="paper-exp-sine-pcc", overrides=overrides, threads=threads)
+        return float(table.columns["steps"].sum()), time.perf_counter() - t0
 
     return run
 
@@ -96,34 +101,69 @@ def core(rollouts: int, threads: int):
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="fewer steps (a smoke run, numbers not for BENCHMARKS.md)")
+    p.add_argument("--repeats", type=int, default=7, help="repeats per row (the median is reported)")
     args = p.parse_args()
     scale = 0.1 if args.quick else 1.0
     threads = os.cpu_count() or 1
-    reps = 5
-    rows: list[tuple[str, str]] = []
+    reps = max(1, args.repeats)
 
-    single = median_rate(single_env("funnelbot/ScorbotResidual-v0", int(5000 * scale)), reps)
-    rows.append(("single env, gymnasium.make (agent steps/s)", f"{single:,.0f}"))
-    reacher = None
+    runs: dict[str, Run] = {"single": single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))}
     try:
         import mujoco  # noqa: F401
 
-        reacher = median_rate(single_env("Reacher-v5", int(20000 * scale)), reps)
-        rows.append(("Reacher-v5 single env (steps/s)", f"{reacher:,.0f}"))
-        rows.append(("single env / Reacher-v5", f"{single / reacher:.2f}x"))
+        runs["reacher"] = single_env("Reacher-v5", int(5000 * scale))
     except ImportError:
-        rows.append(("Reacher-v5 single env (steps/s)", "not measured: mujoco not installed"))
-    sync = median_rate(sync_vector(8, int(1000 * scale)), reps)
-    rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{sync:,.0f}"))
-    core_rate = median_rate(core(max(8, int(64 * scale)), threads), reps)
-    rows.append((f"Rust core, rollout_batch on {threads} threads (ticks/s)", f"{core_rate:,.0f}"))
-    for n in (64, 256, 1024):
-        rate = median_rate(vector_env(n, max(10, int(200 * scale * 64 / n)), threads), reps)
-        ticks = rate * TICKS_PER_STEP
-        rows.append((f"ScorbotVecEnv num_envs={n} (agent steps/s | ticks/s | of core)", f"{rate:,.0f} | {ticks:,.0f} | {100 * ticks / core_rate:.0f} %"))
+        pass
+    count = max(2 * threads, int(32 * scale))
+    runs["core1"] = rollouts(max(2, int(8 * scale)), 1, CORE_OVERRIDES)
+    runs["core1_setup"] = rollouts(max(2, int(8 * scale)), 1, SETUP_OVERRIDES)
+    runs["sync8"] = sync_vector(8, int(1000 * scale))
+    runs["core"] = rollouts(count, threads, CORE_OVERRIDES)
+    runs["core_setup"] = rollouts(count, threads, SETUP_OVERRIDES)
+    sizes = (64, 256, 1024)
+    for n in sizes:
+        runs[f"vec{n}"] = vector_env(n, max(5, int(min(500, 65536 // n) * scale)), threads)
+
+    samples: dict[str, list[tuple[float, float]]] = {k: [] for k in runs}
+    for _ in range(reps):
+        for key, run in runs.items():
+            samples[key].append(run())
+
+    def rate(key: str) -> float:
+        return statistics.median(n / s for n, s in samples[key])
+
+    def seconds(key: str) -> float:
+        return statistics.median(s for _, s in samples[key])
+
+    def core_rate(key: str) -> float:
+        ticks = samples[key][0][0] - samples[f"{key}_setup"][0][0]
+        return ticks / (seconds(key) - seconds(f"{key}_setup"))
+
+    rows: list[tuple[str, str]] = []
+    single = rate("single")
+    rows.append(("single env, gymnasium.make (agent steps/s)", f"{single:,.0f}"))
+    if "reacher" in runs:
+        reacher = rate("reacher")
+        rows.append(("Reacher-v5, gymnasium.make (steps/s)", f"{reacher:,.0f}"))
+        rows.append(("single env / Reacher-v5", f"{single / reacher:.2f}x"))
+    else:
+        rows.append(("Reacher-v5 (steps/s)", "not measured: mujoco not installed"))
+    ceiling = core_rate("core1") / TICKS_PER_STEP
+    rows.append(("ceiling: Rust core on 1 thread, ticks/s / 10 (steps/s)", f"{ceiling:,.0f}"))
+    rows.append(("single env / ceiling", f"{100 * single / ceiling:.0f} %"))
+    rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{rate('sync8'):,.0f}"))
+    core = core_rate("core")
+    rows.append((f"Rust core, rollout_batch on {threads} threads (ticks/s)", f"{core:,.0f}"))
+    for n in sizes:
+        r = rate(f"vec{n}")
+        ticks = r * TICKS_PER_STEP
+        rows.append(
+            (f"ScorbotVecEnv num_envs={n} (agent steps/s | ticks/s | of core)",
+             f"{r:,.0f} | {ticks:,.0f} | {100 * ticks / core:.0f} %")
+        )
 
     width = max(len(k) for k, _ in rows)
-    print(f"funnelbot env benchmark, {threads} threads, median of {reps}")
+    print(f"funnelbot env benchmark, {threads} threads, median of {reps} interleaved repeats")
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
 
