@@ -2,9 +2,10 @@
 
     .venv/bin/python experiments/bench_env.py [--quick] [--repeats N]
 
-Every quantity is the median of N repeats (default 7), and the repeats of all rows are
-interleaved (repeat 1 of every row, then repeat 2, ...), so load from other processes on a shared
-machine hits every row alike and the ratios stay meaningful. Rows:
+Every quantity is the median of N repeats (default 7). The repeats of all rows are interleaved
+(repeat 1 of every row, then repeat 2, ...), and each ratio is the median of per-repeat ratios of
+two rows run one right after the other, so load from other processes on a shared machine hits
+both sides of a ratio alike. Rows:
 
 - the single env through `gymnasium.make` (each agent step = 10 control ticks at 1 kHz), and
   `Reacher-v5` (MuJoCo, when `mujoco` is installed) through `gymnasium.make`;
@@ -13,8 +14,8 @@ machine hits every row alike and the ratios stay meaningful. Rows:
   ticks/s ÷ 10 ticks per agent step: the speed of an env whose Python side cost nothing;
 - Gymnasium's `SyncVectorEnv` of 8 `ScorbotEnv`s;
 - `ScorbotVecEnv` at num_envs = 64, 256, 1024 on all cores (one episode of at most 500 steps
-  from a reset, the reset not timed), against the Rust core's ticks/s on the same cores
-  (`rollout_batch` as above with `threads` = all cores).
+  from a reset, the reset not timed), each against the Rust core's ticks/s on the same cores
+  measured just before it (`rollout_batch` as above with `threads` = all cores).
 
 Core ticks are counted from the rollouts' metrics (`steps`), and the core's set-up (config
 parsing and resolution, once per rollout; not part of an env step) is measured separately, as
@@ -107,21 +108,24 @@ def main() -> None:
     threads = os.cpu_count() or 1
     reps = max(1, args.repeats)
 
-    runs: dict[str, Run] = {"single": single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))}
+    count = max(2 * threads, int(32 * scale))
+    single_count = max(2, int(24 * scale))
+    sizes = (64, 256, 1024)
+    # One repeat runs these in this order; each ratio pairs rows that run next to each other.
+    runs: dict[str, Run] = {}
     try:
         import mujoco  # noqa: F401
 
         runs["reacher"] = single_env("Reacher-v5", int(5000 * scale))
     except ImportError:
         pass
-    count = max(2 * threads, int(32 * scale))
-    runs["core1"] = rollouts(max(2, int(8 * scale)), 1, CORE_OVERRIDES)
-    runs["core1_setup"] = rollouts(max(2, int(8 * scale)), 1, SETUP_OVERRIDES)
+    runs["single"] = single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))
+    runs["core1"] = rollouts(single_count, 1, CORE_OVERRIDES)
+    runs["core1_setup"] = rollouts(single_count, 1, SETUP_OVERRIDES)
     runs["sync8"] = sync_vector(8, int(1000 * scale))
-    runs["core"] = rollouts(count, threads, CORE_OVERRIDES)
     runs["core_setup"] = rollouts(count, threads, SETUP_OVERRIDES)
-    sizes = (64, 256, 1024)
     for n in sizes:
+        runs[f"core_{n}"] = rollouts(count, threads, CORE_OVERRIDES)
         runs[f"vec{n}"] = vector_env(n, max(5, int(min(500, 65536 // n) * scale)), threads)
 
     samples: dict[str, list[tuple[float, float]]] = {k: [] for k in runs}
@@ -129,41 +133,46 @@ def main() -> None:
         for key, run in runs.items():
             samples[key].append(run())
 
-    def rate(key: str) -> float:
-        return statistics.median(n / s for n, s in samples[key])
+    def rates(key: str) -> list[float]:
+        return [n / s for n, s in samples[key]]
 
-    def seconds(key: str) -> float:
-        return statistics.median(s for _, s in samples[key])
+    def core_rates(key: str, setup: str) -> list[float]:
+        """Ticks/s with the set-up (median over the repeats) subtracted."""
+        ticks_setup, _ = samples[setup][0]
+        seconds_setup = statistics.median(s for _, s in samples[setup])
+        return [(n - ticks_setup) / (s - seconds_setup) for n, s in samples[key]]
 
-    def core_rate(key: str) -> float:
-        ticks = samples[key][0][0] - samples[f"{key}_setup"][0][0]
-        return ticks / (seconds(key) - seconds(f"{key}_setup"))
+    def ratio(a: list[float], b: list[float]) -> float:
+        """Median of the per-repeat ratios a/b (rows measured side by side)."""
+        return statistics.median(x / y for x, y in zip(a, b))
 
+    med = statistics.median
     rows: list[tuple[str, str]] = []
-    single = rate("single")
-    rows.append(("single env, gymnasium.make (agent steps/s)", f"{single:,.0f}"))
+    single = rates("single")
+    rows.append(("single env, gymnasium.make (agent steps/s)", f"{med(single):,.0f}"))
     if "reacher" in runs:
-        reacher = rate("reacher")
-        rows.append(("Reacher-v5, gymnasium.make (steps/s)", f"{reacher:,.0f}"))
-        rows.append(("single env / Reacher-v5", f"{single / reacher:.2f}x"))
+        reacher = rates("reacher")
+        rows.append(("Reacher-v5, gymnasium.make (steps/s)", f"{med(reacher):,.0f}"))
+        rows.append(("single env / Reacher-v5", f"{ratio(single, reacher):.2f}x"))
     else:
         rows.append(("Reacher-v5 (steps/s)", "not measured: mujoco not installed"))
-    ceiling = core_rate("core1") / TICKS_PER_STEP
-    rows.append(("ceiling: Rust core on 1 thread, ticks/s / 10 (steps/s)", f"{ceiling:,.0f}"))
-    rows.append(("single env / ceiling", f"{100 * single / ceiling:.0f} %"))
-    rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{rate('sync8'):,.0f}"))
-    core = core_rate("core")
-    rows.append((f"Rust core, rollout_batch on {threads} threads (ticks/s)", f"{core:,.0f}"))
+    ceiling = [r / TICKS_PER_STEP for r in core_rates("core1", "core1_setup")]
+    rows.append(("ceiling: Rust core on 1 thread, ticks/s / 10 (steps/s)", f"{med(ceiling):,.0f}"))
+    if "reacher" in runs:
+        rows.append(("ceiling / Reacher-v5", f"{ratio(ceiling, reacher):.2f}x"))
+    rows.append(("single env / ceiling", f"{100 * ratio(single, ceiling):.0f} %"))
+    rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{med(rates('sync8')):,.0f}"))
     for n in sizes:
-        r = rate(f"vec{n}")
-        ticks = r * TICKS_PER_STEP
+        core = core_rates(f"core_{n}", "core_setup")
+        ticks = [r * TICKS_PER_STEP for r in rates(f"vec{n}")]
+        rows.append((f"Rust core, rollout_batch on {threads} threads, next to num_envs={n} (ticks/s)", f"{med(core):,.0f}"))
         rows.append(
             (f"ScorbotVecEnv num_envs={n} (agent steps/s | ticks/s | of core)",
-             f"{r:,.0f} | {ticks:,.0f} | {100 * ticks / core:.0f} %")
+             f"{med(ticks) / TICKS_PER_STEP:,.0f} | {med(ticks):,.0f} | {100 * ratio(ticks, core):.0f} %")
         )
 
     width = max(len(k) for k, _ in rows)
-    print(f"funnelbot env benchmark, {threads} threads, median of {reps} interleaved repeats")
+    print(f"funnelbot env benchmark, {threads} threads, medians of {reps} interleaved repeats (ratios: of paired repeats)")
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
 
