@@ -12,6 +12,8 @@ both sides of a ratio alike. Rows:
 - the single env's ceiling: the Rust core alone on one thread, `funnelbot.rollout_batch` of
   metrics-only rollouts of the env's own configuration (preset `paper-exp-sine-pcc`, 5 s), in
   ticks/s ÷ 10 ticks per agent step: the speed of an env whose Python side cost nothing;
+- `ScorbotVecEnv` at num_envs = 256 on one thread against that same one-thread core (what the
+  batch step costs besides the ticks, without the per-step fork-join across cores);
 - Gymnasium's `SyncVectorEnv` of 8 `ScorbotEnv`s;
 - `ScorbotVecEnv` at num_envs = 64, 256, 1024 on all cores (one episode of at most 500 steps
   from a reset, the reset not timed), each against the Rust core's ticks/s on the same cores
@@ -122,6 +124,7 @@ def main() -> None:
     runs["single"] = single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))
     runs["core1"] = rollouts(single_count, 1, CORE_OVERRIDES)
     runs["core1_setup"] = rollouts(single_count, 1, SETUP_OVERRIDES)
+    runs["vec256_t1"] = vector_env(256, max(5, int(100 * scale)), 1)
     runs["sync8"] = sync_vector(8, int(1000 * scale))
     runs["core_setup"] = rollouts(count, threads, SETUP_OVERRIDES)
     for n in sizes:
@@ -161,6 +164,11 @@ def main() -> None:
     if "reacher" in runs:
         rows.append(("ceiling / Reacher-v5", f"{ratio(ceiling, reacher):.2f}x"))
     rows.append(("single env / ceiling", f"{100 * ratio(single, ceiling):.0f} %"))
+    ticks_t1 = [r * TICKS_PER_STEP for r in rates("vec256_t1")]
+    rows.append(
+        ("ScorbotVecEnv num_envs=256 on 1 thread (ticks/s | of core on 1 thread)",
+         f"{med(ticks_t1):,.0f} | {100 * ratio(ticks_t1, [c * TICKS_PER_STEP for c in ceiling]):.0f} %")
+    )
     rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{med(rates('sync8')):,.0f}"))
     for n in sizes:
         core = core_rates(f"core_{n}", "core_setup")
