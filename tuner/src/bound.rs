@@ -22,15 +22,25 @@
 //! - **Convex subproblem** (a QP for clarabel) in the deviations (δx, δτ) from the current
 //!   iterate: Σ Δt ‖τ + δτ‖² + μ Σ s subject to the dynamics linearised by central finite
 //!   differences of Φ_k (hard equality rows), δx_0 = 0, the funnel and actuator limits as linear
-//!   rows relaxed by slacks s ≥ 0 (one per joint and grid point, so the QP is always feasible),
-//!   and a trust region |δq| ≤ ρ, |δq̇| ≤ 10ρ /s, |δτ| ≤ 50ρ N·m/rad.
+//!   rows, and a trust region |δq| ≤ ρ, |δq̇| ≤ 10ρ /s, |δτ| ≤ 50ρ N·m/rad. Each limit row aims
+//!   0.1 % of the limit inside it (a back-off for the rollout's second-order error, see below)
+//!   but never inward of where the iterate already is, and carries a slack s ≥ 0 only where the
+//!   iterate violates it, so δ = 0 is always feasible and the QP's value at δ = 0 is J.
 //! - **Closed-loop rollout.** The QP's plan (x + δx, τ + δτ) is not applied open loop: the
 //!   trial is x'_0 = x_0, τ'_k = τ_k + δτ_k − K_k (x'_k − x_k − δx_k), x'_{k+1} = Φ_k(x'_k, τ'_k),
 //!   with K_k the time-varying LQR gains of the linearisation and τ'_k clamped to the actuator
 //!   limit at x'_k. Every iterate therefore satisfies the true dynamics exactly (no defect, no
 //!   virtual controls), and the feedback keeps the trial within O(δ²) of the plan even though
 //!   the arm is open-loop unstable. Only the funnel and the motor limit at the interval's end can
-//!   be violated, by O(δ²), and the merit J = Σ Δt‖τ‖² + μ Σ violation charges that.
+//!   be violated, by O(δ²); the merit J = Σ Δt‖τ‖² + μ Σ max(0, v − `violation_tol`/2) charges
+//!   violations v (in units of the funnel side or the limit) past a dead band. Without the dead
+//!   band and the back-off, every step touching the funnel would be charged for the rollout's
+//!   second-order error and the trust region would shrink to nothing (the Maratos effect).
+//! - **Continuation in the friction smoothing.** tanh(q̇/ε) with ε = 0.01 rad/s is what makes
+//!   the problem hard (the optimum lets joints creep at |q̇| ≈ ε, where the linear model holds
+//!   only over tiny steps), so the solve runs stages ε = 0.27, 0.09, 0.03, 0.01 rad/s, each
+//!   starting from the last one's trajectory with the torque corrected for the change of
+//!   friction; only the last stage, on the true plant, is reported.
 //! - **Ratio test.** A step is accepted when (J − J_trial)/(J − L) > η, L the QP's optimal
 //!   value; ρ halves on rejection or a ratio below 0.25 and doubles above 0.75. Accepted
 //!   iterates decrease J strictly (fixed μ).
@@ -39,7 +49,8 @@
 //!   (stalled: the linear model is not trusted anywhere; this happens where a joint creeps at
 //!   |q̇| ≈ ε and the smoothed Coulomb friction is at its steepest). If the violation is still
 //!   above `violation_tol`, μ is raised ×10 up to `max_penalty`, and the problem is reported
-//!   infeasible if it stays.
+//!   infeasible if it stays. The result satisfies |e| ≤ (1 − m + `violation_tol`) F at every grid
+//!   point (default 1e-4: 0.01 % of the funnel's width).
 //!
 //! **What the number means.** It is the cost of a trajectory that the plant really follows
 //! (replaying τ* through the env reproduces it up to floating-point rounding, amplified by the
