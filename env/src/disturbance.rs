@@ -102,6 +102,9 @@ impl DisturbanceConfig {
 #[derive(Clone, Debug, Default)]
 pub struct Disturbance {
     terms: Vec<(usize, f64, f64, f64)>,
+    /// (sin ωδ, cos ωδ) per term for the grid step δ = `grid_step` (see [`Disturbance::with_grid_step`]).
+    rotation: Vec<(f64, f64)>,
+    grid_step: Option<f64>,
 }
 
 impl Disturbance {
@@ -121,7 +124,16 @@ impl Disturbance {
             }
         }
         terms.retain(|t| t.1 != 0.0);
-        Self { terms }
+        Self { terms, rotation: Vec::new(), grid_step: None }
+    }
+
+    /// Precompute each term's phasor rotation for grids of step `delta`, so that
+    /// [`Disturbance::eval_grid`] with that step costs one `sin_cos` per term instead of two.
+    /// The results are bit-for-bit the same.
+    pub fn with_grid_step(mut self, delta: f64) -> Self {
+        self.rotation = self.terms.iter().map(|&(_, _, w, _)| (w * delta).sin_cos()).collect();
+        self.grid_step = Some(delta);
+        self
     }
 
     /// F_d at t0, t0 + δ, …, t0 + (n − 1)δ into `out` (n = `out.len()`), rotating each term's
@@ -130,9 +142,10 @@ impl Disturbance {
     #[inline]
     pub fn eval_grid(&self, t0: f64, delta: f64, out: &mut [[f64; 2]]) {
         out.iter_mut().for_each(|o| *o = [0.0; 2]);
-        for &(i, a, w, p) in &self.terms {
+        let cached = self.grid_step.is_some_and(|step| step.to_bits() == delta.to_bits());
+        for (j, &(i, a, w, p)) in self.terms.iter().enumerate() {
             let (mut s, mut c) = (w * t0 + p).sin_cos();
-            let (sr, cr) = (w * delta).sin_cos();
+            let (sr, cr) = if cached { self.rotation[j] } else { (w * delta).sin_cos() };
             for o in out.iter_mut() {
                 o[i] += a * s;
                 (s, c) = (s * cr + c * sr, c * cr - s * sr);
@@ -165,6 +178,9 @@ mod tests {
         let mut grid = [[0.0; 2]; 9];
         for t0 in [0.0, 1.2345, 99.9995] {
             d.eval_grid(t0, 2.5e-4, &mut grid);
+            let mut cached = [[0.0; 2]; 9];
+            d.clone().with_grid_step(2.5e-4).eval_grid(t0, 2.5e-4, &mut cached);
+            assert_eq!(grid, cached, "the cached rotation changes nothing");
             for (j, g) in grid.iter().enumerate() {
                 let p = d.eval(t0 + 2.5e-4 * j as f64);
                 assert!((g[0] - p[0]).abs() < 1e-11 && (g[1] - p[1]).abs() < 1e-11, "t0 = {t0}, j = {j}");

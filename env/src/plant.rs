@@ -226,8 +226,13 @@ impl Plant {
     /// Forward dynamics q̈ = M⁻¹ (τ − C q̇ − G − F_f − F_d), with `load` = τ − F_d.
     #[inline]
     pub fn acceleration(&self, q: Vector2<f64>, dq: Vector2<f64>, load: Vector2<f64>) -> Vector2<f64> {
-        let (s2, c2) = q[1].sin_cos();
-        let (s1, c1) = q[0].sin_cos();
+        self.acceleration_at(&Trig::of(q), dq, load)
+    }
+
+    /// [`Plant::acceleration`] with sin and cos of the angles already known.
+    #[inline]
+    pub fn acceleration_at(&self, trig: &Trig, dq: Vector2<f64>, load: Vector2<f64>) -> Vector2<f64> {
+        let ([s1, s2], [c1, c2]) = (trig.sin, trig.cos);
         let s12 = s1 * c2 + c1 * s2;
         let h = self.a2 * s2;
         let m11 = self.a1 + 2.0 * self.a2 * c2 + self.rotor[0];
@@ -239,6 +244,39 @@ impl Plant {
         let (r1, r2) = (load[0] - b1, load[1] - b2);
         let det = m11 * m22 - m12 * m12;
         Vector2::new((m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
+    }
+
+    /// One classical RK4 step of length `h` with the actuator input held: `torque(q̇)` is the
+    /// actuator's torque at the true velocity, `disturbance` F_d at the step's start, middle and
+    /// end. Returns (q, q̇) at the end. This is the sampled loop's integrator; the
+    /// minimum-torque benchmark calls it too, so both integrate the same floating-point map.
+    ///
+    /// The three later stages sit within h·|q̇| of the first, so their sines and cosines come
+    /// from the first stage's by the addition theorem ([`Trig::shifted`]): one `sin_cos` pair
+    /// per step instead of four, which is most of a tick's libm time.
+    #[inline]
+    pub fn rk4_step(
+        &self,
+        h: f64,
+        q: Vector2<f64>,
+        dq: Vector2<f64>,
+        disturbance: [[f64; 2]; 3],
+        torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
+    ) -> (Vector2<f64>, Vector2<f64>) {
+        let [d_start, d_mid, d_end] = disturbance;
+        let trig = Trig::of(q);
+        let accel = |d: [f64; 2], trig: &Trig, dq: Vector2<f64>| {
+            let tau = torque(dq);
+            self.acceleration_at(trig, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
+        };
+        let a1 = accel(d_start, &trig, dq);
+        let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
+        let a2 = accel(d_mid, &trig.shifted(q, q2), v2);
+        let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
+        let a3 = accel(d_mid, &trig.shifted(q, q3), v3);
+        let (q4, v4) = (q + h * v3, dq + h * a3);
+        let a4 = accel(d_end, &trig.shifted(q, q4), v4);
+        (q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4), dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
     }
 
     /// Inverse dynamics τ = M q̈ + C q̇ + G + F_f (no disturbance).
@@ -274,5 +312,52 @@ impl Plant {
     pub fn mass_matrix_rate(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
         let d = -self.a2 * q[1].sin() * dq[1];
         Matrix2::new(2.0 * d, d, d, 0.0)
+    }
+}
+
+/// sin and cos of both joint angles: all the dynamics need of q.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Trig {
+    pub sin: [f64; 2],
+    pub cos: [f64; 2],
+}
+
+impl Trig {
+    /// Largest shift |δ| (rad) [`Trig::shifted`] takes by the addition theorem; beyond it,
+    /// and for non-finite input, it calls `sin_cos`. RK4's stage shifts are h|q̇| or less, so
+    /// this covers |q̇| ≤ 31 rad/s at h = 0.5 ms. The Taylor series below stop after δ⁵ and δ⁶;
+    /// the first omitted terms, δ⁷/7! and δ⁸/8!, are below 5e-17 here.
+    pub const MAX_SHIFT: f64 = 1.0 / 64.0;
+
+    #[inline]
+    pub fn of(q: Vector2<f64>) -> Self {
+        let ((s1, c1), (s2, c2)) = (q[0].sin_cos(), q[1].sin_cos());
+        Trig { sin: [s1, s2], cos: [c1, c2] }
+    }
+
+    /// sin and cos at `to` from these, taken at `from`, when the two are close:
+    /// sin(q + δ) = sin q + (cos q sin δ − sin q (1 − cos δ)) and
+    /// cos(q + δ) = cos q − (sin q sin δ + cos q (1 − cos δ)), with δ = to − from and sin δ,
+    /// 1 − cos δ from their Taylor series. The correction is small, so the result carries the
+    /// rounding of sin q and cos q plus about one ulp: within 4.5e-16 of `Trig::of(to)`
+    /// (tested), against RK4's own local error of ~1e-14 rad per step here.
+    #[inline]
+    pub fn shifted(&self, from: Vector2<f64>, to: Vector2<f64>) -> Self {
+        let d = [to[0] - from[0], to[1] - from[1]];
+        // Written without `abs() > MAX` so that NaN also takes the exact path.
+        if !(d[0].abs() <= Self::MAX_SHIFT && d[1].abs() <= Self::MAX_SHIFT) {
+            return Trig::of(to);
+        }
+        let mut out = *self;
+        for i in 0..2 {
+            let d2 = d[i] * d[i];
+            // d − d³/3! + d⁵/5! and d²/2! − d⁴/4! + d⁶/6!, nested.
+            let sin_d = d[i] * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)));
+            let vers_d = 0.5 * d2 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
+            let (s, c) = (self.sin[i], self.cos[i]);
+            out.sin[i] = s + (c * sin_d - s * vers_d);
+            out.cos[i] = c - (s * sin_d + c * vers_d);
+        }
+        out
     }
 }

@@ -277,13 +277,16 @@ pub struct SampledSim {
 impl SampledSim {
     pub fn new(cfg: &Config) -> Result<Self, Error> {
         let cfg = resolved(cfg)?;
-        let parts = Parts::new(&cfg)?;
+        let mut parts = Parts::new(&cfg)?;
+        let dt = cfg.sim.sample_period;
+        // The stage grid of `integrate`: steps of h/2, h = dt / substeps (the same operations).
+        let stage_step = 0.5 * (dt / cfg.sim.substeps as f64);
+        parts.disturbance = std::mem::take(&mut parts.disturbance).with_grid_step(stage_step);
         let r0 = parts.reference.eval(0.0);
         let q = Vector2::new(r0[0].q + cfg.initial.error[0], r0[1].q + cfg.initial.error[1]);
         let dq = Vector2::new(cfg.initial.velocity[0], cfg.initial.velocity[1]);
         let units = parts.units();
         let sigma0 = cfg.controller.common().map_or(0.0, |c| c.adaptation.sigma_hat0);
-        let dt = cfg.sim.sample_period;
         let ticks = (cfg.sim.duration / dt).round() as u64;
         let log_every = if cfg.sim.log_period > 0.0 { (cfg.sim.log_period / dt).round().max(1.0) as u64 } else { 0 };
         let traj = (log_every > 0).then(|| {
@@ -488,25 +491,12 @@ impl SampledSim {
         let h = self.dt / self.substeps as f64;
         // The disturbance at every distinct RK4 stage time of the period: t0 + j h/2.
         p.disturbance.eval_grid(t0, 0.5 * h, &mut self.stage_disturbance);
-        let accel = |d: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>| {
-            let tau = p.actuator.torque(drive.input, dq);
-            p.plant.acceleration(q, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
-        };
         let (mut q, mut dq) = (self.q, self.dq);
         for s in 0..self.substeps {
-            let (d_start, d_mid, d_end) =
-                (self.stage_disturbance[2 * s], self.stage_disturbance[2 * s + 1], self.stage_disturbance[2 * s + 2]);
+            let d = &self.stage_disturbance[2 * s..2 * s + 3];
             let tau = p.actuator.torque(drive.input, dq);
             self.acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
-            let a1 = accel(d_start, q, dq);
-            let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-            let a2 = accel(d_mid, q2, v2);
-            let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-            let a3 = accel(d_mid, q3, v3);
-            let (q4, v4) = (q + h * v3, dq + h * a3);
-            let a4 = accel(d_end, q4, v4);
-            q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
-            dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+            (q, dq) = p.plant.rk4_step(h, q, dq, [d[0], d[1], d[2]], |v| p.actuator.torque(drive.input, v));
         }
         self.q = q;
         self.dq = dq;

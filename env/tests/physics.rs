@@ -11,7 +11,7 @@ use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::disturbance::DisturbanceConfig;
 use funnelbot_env::funnel::{Envelope, Funnel, FunnelConfig};
 use funnelbot_env::ode::Dopri5;
-use funnelbot_env::plant::{Plant, PlantConfig};
+use funnelbot_env::plant::{Plant, PlantConfig, Trig};
 use funnelbot_env::rbf::{Rbf, RbfLayout};
 use funnelbot_env::reference::{Elbow, Reference, ReferenceConfig, forward_kinematics, inverse_kinematics};
 use funnelbot_env::{Config, Mode, simulate};
@@ -151,6 +151,61 @@ proptest! {
         let sum = plant.mass_matrix(q) * ddq + plant.coriolis(q, dq) * dq + plant.gravity(q) + plant.friction(dq);
         let tau = plant.inverse_dynamics(q, dq, ddq);
         prop_assert!((sum - tau).norm() <= 1e-12 * (1.0 + tau.norm()), "{sum} vs {tau}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(1024))]
+
+    /// The addition-theorem shift of the RK4 stages agrees with `sin_cos` at the shifted angle
+    /// within 4.5e-16 (two ulps of 1): both carry libm's rounding (< 1 ulp each) and the
+    /// shift adds about one more. Angles far beyond the arm's range, shifts up to and past
+    /// `MAX_SHIFT` (past it, the exact path must be taken).
+    #[test]
+    fn shifted_trig_matches_sin_cos(
+        q in uniform2(-20.0..20.0f64), frac in uniform2(-1.2..1.2f64)
+    ) {
+        let from = Vector2::new(q[0], q[1]);
+        let to = from + Trig::MAX_SHIFT * Vector2::new(frac[0], frac[1]);
+        let (shifted, exact) = (Trig::of(from).shifted(from, to), Trig::of(to));
+        for i in 0..2 {
+            prop_assert!((shifted.sin[i] - exact.sin[i]).abs() <= 4.5e-16, "sin, joint {i}: {shifted:?} vs {exact:?}");
+            prop_assert!((shifted.cos[i] - exact.cos[i]).abs() <= 4.5e-16, "cos, joint {i}: {shifted:?} vs {exact:?}");
+        }
+        if frac.iter().any(|f| f.abs() > 1.0) {
+            prop_assert_eq!(shifted, exact);
+        }
+    }
+
+    /// `Plant::rk4_step` is the textbook RK4 of eq. (1) with a velocity-dependent actuator
+    /// torque and a disturbance at the stage times, written here calling `acceleration` (one
+    /// `sin_cos` per stage). The two differ only by the shifted sines, a few 1e-16 in q̈'s
+    /// gravity and Coriolis terms, times h: 1e-15 rad and 1e-12 rad/s are far above that and
+    /// far below anything a step size changes.
+    #[test]
+    fn rk4_step_is_textbook_rk4(
+        cfg in plant_config(), q in angles(), dq in velocities(),
+        input in uniform2(-20.0..20.0f64), d in uniform2(uniform2(-1.0..1.0f64)), h in 1e-4..2e-3f64
+    ) {
+        let plant = Plant::actual(&cfg);
+        let torque = |v: Vector2<f64>| Vector2::new(input[0] - 0.7 * v[0], input[1] - 0.3 * v[1]);
+        let accel = |dist: [f64; 2], q: Vector2<f64>, v: Vector2<f64>| {
+            let tau = torque(v);
+            plant.acceleration(q, v, Vector2::new(tau[0] - dist[0], tau[1] - dist[1]))
+        };
+        let dist = [d[0], d[1], [0.5 * (d[0][0] + d[1][0]), 0.5 * (d[0][1] + d[1][1])]];
+        let a1 = accel(dist[0], q, dq);
+        let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
+        let a2 = accel(dist[1], q2, v2);
+        let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
+        let a3 = accel(dist[1], q3, v3);
+        let (q4, v4) = (q + h * v3, dq + h * a3);
+        let a4 = accel(dist[2], q4, v4);
+        let q_ref = q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
+        let dq_ref = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+        let (q_new, dq_new) = plant.rk4_step(h, q, dq, dist, torque);
+        prop_assert!((q_new - q_ref).amax() <= 1e-15, "q: {q_new} vs {q_ref}");
+        prop_assert!((dq_new - dq_ref).amax() <= 1e-12, "q̇: {dq_new} vs {dq_ref}");
     }
 }
 

@@ -320,7 +320,6 @@ pub fn gap(bound: &Bound, rollout_cost: f64) -> f64 {
 }
 
 /// The one-interval map Φ_k and everything it needs.
-/// The one-interval map Φ_k and everything it needs.
 struct Model {
     plant: Plant,
     actuator: Actuator,
@@ -335,34 +334,22 @@ struct Model {
 }
 
 impl Model {
-    /// x_{k+1} = Φ_k(x_k, τ_k), the same floating-point operations as the env's sampled loop.
+    /// x_{k+1} = Φ_k(x_k, τ_k), the same floating-point operations as the env's sampled loop
+    /// (`Plant::rk4_step` over the same disturbance grid) with an exact sensor.
     fn step(&self, k: usize, x: [f64; 4], tau: [f64; 2]) -> [f64; 4] {
         let (mut q, mut dq) = (Vector2::new(x[0], x[1]), Vector2::new(x[2], x[3]));
+        let h = self.period / self.substeps as f64;
+        let mut grid = vec![[0.0; 2]; 2 * self.substeps + 1];
         for s in 0..self.samples {
             let t0 = (k * self.samples + s) as f64 * self.period;
             let input = if self.hold_voltage { self.actuator.command(tau, [dq[0], dq[1]]).input } else { tau };
             let torque = |dq: Vector2<f64>| {
                 if self.hold_voltage { self.actuator.torque(input, dq) } else { Vector2::new(input[0], input[1]) }
             };
-            let accel = |d: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>| {
-                let tau = torque(dq);
-                self.plant.acceleration(q, dq, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
-            };
-            let h = self.period / self.substeps as f64;
-            let mut d_start = self.disturbance.eval(t0);
+            self.disturbance.eval_grid(t0, 0.5 * h, &mut grid);
             for sub in 0..self.substeps {
-                let t = t0 + sub as f64 * h;
-                let (d_mid, d_end) = (self.disturbance.eval(t + 0.5 * h), self.disturbance.eval(t + h));
-                let a1 = accel(d_start, q, dq);
-                let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-                let a2 = accel(d_mid, q2, v2);
-                let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-                let a3 = accel(d_mid, q3, v3);
-                let (q4, v4) = (q + h * v3, dq + h * a3);
-                let a4 = accel(d_end, q4, v4);
-                d_start = d_end;
-                q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
-                dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+                let d = [grid[2 * sub], grid[2 * sub + 1], grid[2 * sub + 2]];
+                (q, dq) = self.plant.rk4_step(h, q, dq, d, torque);
             }
         }
         [q[0], q[1], dq[0], dq[1]]
@@ -562,7 +549,8 @@ impl Problem {
         let model = Model {
             plant: Plant::actual(&cfg.plant),
             actuator,
-            disturbance: Disturbance::new(&cfg.disturbance, cfg.sim.seed),
+            disturbance: Disturbance::new(&cfg.disturbance, cfg.sim.seed)
+                .with_grid_step(0.5 * (period / substeps as f64)),
             samples,
             period,
             substeps,
