@@ -3,8 +3,8 @@
 //! **Sampled** (what a real loop does): at t_k = k T_s the sensor is read, each joint's
 //! controller computes u_i from its own signals, the adaptive laws advance by one Euler step,
 //! the actuator holds its input (torque, or voltage for the DC motor) and the plant is
-//! integrated over [t_k, t_k + T_s] by `substeps` RK4 steps. The spec funnel is checked on the
-//! true error at every tick.
+//! integrated over [t_k, t_k + T_s] by `substeps` RK4 steps ([`Plant::rk4_step`]). The spec
+//! funnel is checked on the true error at every tick.
 //!
 //! **Continuous** (the paper's analysis): the controller lives inside the ODE right-hand side,
 //! the adaptive weights are part of the state, and Dormand–Prince 5(4) integrates the whole loop
