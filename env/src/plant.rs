@@ -340,7 +340,7 @@ impl Trig {
     /// cos(q + δ) = cos q − (sin q sin δ + cos q (1 − cos δ)), with δ = to − from and sin δ,
     /// 1 − cos δ from their Taylor series. The correction is small, so the result carries the
     /// rounding of sin q and cos q plus about one ulp: within 4.5e-16 of `Trig::of(to)`
-    /// (tested), against RK4's own local error of ~1e-14 rad per step here.
+    /// (tested); an error in q̈ of that relative size is far below RK4's own O(h⁵) local error.
     #[inline]
     pub fn shifted(&self, from: Vector2<f64>, to: Vector2<f64>) -> Self {
         let d = [to[0] - from[0], to[1] - from[1]];
