@@ -154,6 +154,31 @@ proptest! {
     }
 }
 
+/// Classical RK4 of eq. (1) written from `Plant::acceleration` alone (one `sin_cos` per stage):
+/// the independent reference for `Plant::rk4_step` and the integrator of the energy test.
+/// `dist` is F_d at the step's start, middle and end; `torque(q̇)` the actuator's torque.
+fn textbook_rk4(
+    plant: &Plant,
+    h: f64,
+    q: Vector2<f64>,
+    dq: Vector2<f64>,
+    dist: [[f64; 2]; 3],
+    torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
+) -> (Vector2<f64>, Vector2<f64>) {
+    let accel = |d: [f64; 2], q: Vector2<f64>, v: Vector2<f64>| {
+        let tau = torque(v);
+        plant.acceleration(q, v, Vector2::new(tau[0] - d[0], tau[1] - d[1]))
+    };
+    let a1 = accel(dist[0], q, dq);
+    let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
+    let a2 = accel(dist[1], q2, v2);
+    let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
+    let a3 = accel(dist[1], q3, v3);
+    let (q4, v4) = (q + h * v3, dq + h * a3);
+    let a4 = accel(dist[2], q4, v4);
+    (q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4), dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(1024))]
 
@@ -178,8 +203,8 @@ proptest! {
     }
 
     /// `Plant::rk4_step` is the textbook RK4 of eq. (1) with a velocity-dependent actuator
-    /// torque and a disturbance at the stage times, written here calling `acceleration` (one
-    /// `sin_cos` per stage). The two differ only by the shifted sines, a few 1e-16 in q̈'s
+    /// torque and a disturbance at the stage times (`textbook_rk4`, one `sin_cos` per stage).
+    /// The two differ only by the shifted sines, a few 1e-16 in q̈'s
     /// gravity and Coriolis terms, times h: 1e-15 rad and 1e-12 rad/s are far above that and
     /// far below anything a step size changes.
     #[test]
@@ -189,20 +214,8 @@ proptest! {
     ) {
         let plant = Plant::actual(&cfg);
         let torque = |v: Vector2<f64>| Vector2::new(input[0] - 0.7 * v[0], input[1] - 0.3 * v[1]);
-        let accel = |dist: [f64; 2], q: Vector2<f64>, v: Vector2<f64>| {
-            let tau = torque(v);
-            plant.acceleration(q, v, Vector2::new(tau[0] - dist[0], tau[1] - dist[1]))
-        };
         let dist = [d[0], d[1], [0.5 * (d[0][0] + d[1][0]), 0.5 * (d[0][1] + d[1][1])]];
-        let a1 = accel(dist[0], q, dq);
-        let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-        let a2 = accel(dist[1], q2, v2);
-        let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-        let a3 = accel(dist[1], q3, v3);
-        let (q4, v4) = (q + h * v3, dq + h * a3);
-        let a4 = accel(dist[2], q4, v4);
-        let q_ref = q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
-        let dq_ref = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+        let (q_ref, dq_ref) = textbook_rk4(&plant, h, q, dq, dist, torque);
         let (q_new, dq_new) = plant.rk4_step(h, q, dq, dist, torque);
         prop_assert!((q_new - q_ref).amax() <= 1e-15, "q: {q_new} vs {q_ref}");
         prop_assert!((dq_new - dq_ref).amax() <= 1e-12, "q̇: {dq_new} vs {dq_ref}");
@@ -252,15 +265,7 @@ proptest! {
         let zero = Vector2::zeros();
         let mut states = vec![(q, dq)];
         for _ in 0..4000 {
-            let a1 = plant.acceleration(q, dq, zero);
-            let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-            let a2 = plant.acceleration(q2, v2, zero);
-            let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-            let a3 = plant.acceleration(q3, v3, zero);
-            let (q4, v4) = (q + h * v3, dq + h * a3);
-            let a4 = plant.acceleration(q4, v4, zero);
-            q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
-            dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+            (q, dq) = textbook_rk4(&plant, h, q, dq, [[0.0; 2]; 3], |_| zero);
             states.push((q, dq));
         }
         let drift = energy_drift(&plant, states.into_iter());
