@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
 use crate::actuator::ActuatorConfig;
+use crate::check;
 use crate::controller::ControllerConfig;
 use crate::disturbance::DisturbanceConfig;
 use crate::error::Error;
@@ -180,13 +181,11 @@ impl Config {
         self.controller.validate_rbf_size("controller")?;
         self.actuator.validate("actuator")?;
         check::positive("sim.sample_period", self.sim.sample_period)?;
-        if self.sim.substeps == 0 || self.sim.substeps > 10_000 {
-            return Err(Error::invalid("sim.substeps", self.sim.substeps, "1..=10000"));
-        }
+        check::substeps("sim.substeps", self.sim.substeps)?;
         if self.sim.mode == Mode::Sampled && self.sim.stable_substeps {
             let actuator = crate::actuator::Actuator::new(&self.actuator, self.plant.gear_ratio);
             let rate = Plant::actual(&self.plant).stiffest_rate(actuator.damping());
-            let need = (self.sim.sample_period * rate / 2.5).ceil().clamp(1.0, 10_000.0) as usize;
+            let need = (self.sim.sample_period * rate / 2.5).ceil().clamp(1.0, check::MAX_SUBSTEPS as f64) as usize;
             self.sim.substeps = self.sim.substeps.max(need);
         }
         if let Some((rbf, nominal_inertia)) = self.controller.resolvable_mut() {
@@ -226,9 +225,6 @@ impl Config {
         let s = &self.sim;
         check::positive("sim.duration", s.duration)?;
         check::positive("sim.sample_period", s.sample_period)?;
-        if s.substeps == 0 || s.substeps > 10_000 {
-            return Err(Error::invalid("sim.substeps", s.substeps, "1..=10000"));
-        }
         check::non_negative("sim.log_period", s.log_period)?;
         check::positive("sim.rtol", s.rtol)?;
         check::positive("sim.atol", s.atol)?;
@@ -246,15 +242,12 @@ impl Config {
                     format!("≤ sim.duration = {}", s.duration),
                 ));
             }
-            if s.log_period > 0.0 {
-                let ratio = s.log_period / s.sample_period;
-                if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
-                    return Err(Error::invalid(
-                        "sim.log_period",
-                        s.log_period,
-                        format!("0 or a whole multiple of sim.sample_period = {}", s.sample_period),
-                    ));
-                }
+            if s.log_period > 0.0 && check::whole_multiple(s.log_period, s.sample_period).is_none() {
+                return Err(Error::invalid(
+                    "sim.log_period",
+                    s.log_period,
+                    format!("0 or a whole multiple of sim.sample_period = {}", s.sample_period),
+                ));
             }
         } else if !matches!(self.sensor, SensorConfig::Exact) {
             return Err(Error::invalid(
@@ -422,38 +415,6 @@ pub fn merge(base: &mut Table, over: Table) {
             (_, v) => {
                 base.insert(k, v);
             }
-        }
-    }
-}
-
-/// Validation helpers: each error names the field, the value and the allowed range.
-pub(crate) mod check {
-    use crate::error::Error;
-
-    pub fn finite(field: &str, v: f64) -> Result<(), Error> {
-        if v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "a finite number")) }
-    }
-
-    pub fn positive(field: &str, v: f64) -> Result<(), Error> {
-        if v > 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "> 0 and finite")) }
-    }
-
-    pub fn non_negative(field: &str, v: f64) -> Result<(), Error> {
-        if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "≥ 0 and finite")) }
-    }
-
-    pub fn open_interval(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
-        if v > lo && v < hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in ({lo}, {hi})"))) }
-    }
-
-    pub fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
-        if v >= lo && v <= hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in [{lo}, {hi}]"))) }
-    }
-
-    pub fn all_finite(field: &str, v: &[f64]) -> Result<(), Error> {
-        match v.iter().position(|x| !x.is_finite()) {
-            None => Ok(()),
-            Some(i) => Err(Error::invalid(format!("{field}[{}]", i + 1), v[i], "a finite number")),
         }
     }
 }

@@ -24,7 +24,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::check;
+use crate::check;
 use crate::error::Error;
 use crate::funnel::{Funnel, FunnelConfig};
 use crate::rbf::{Rbf, RbfLayout};

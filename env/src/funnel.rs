@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::check;
+use crate::check;
 use crate::error::Error;
 
 /// One exponential bound F(t) = (ρ0 − ρ∞) e^{−a t} + ρ∞.

@@ -28,6 +28,7 @@
 //! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
 
 pub mod actuator;
+mod check;
 pub mod config;
 pub mod controller;
 pub mod disturbance;

@@ -19,7 +19,7 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::config::check;
+use crate::check;
 use crate::error::Error;
 
 /// Physical parameters of the arm (SI units). Defaults are the `scorbot-paper` preset of

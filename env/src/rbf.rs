@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::check;
+use crate::check;
 use crate::error::Error;
 
 /// The RBF layout of one joint, fully explicit (what `--dump-config` prints).

@@ -9,7 +9,7 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::config::check;
+use crate::check;
 use crate::error::Error;
 
 /// Reference of one joint at one instant.

@@ -27,6 +27,7 @@
 //! reward = ((reward_track + reward_torque) + reward_rate) + reward_breach
 //! ```
 
+use crate::check;
 use crate::config::{Config, Layers, Mode};
 use crate::controller::ControllerConfig;
 use crate::error::Error;
@@ -311,23 +312,6 @@ pub struct Stepper {
     total_ticks: u64,
 }
 
-fn check_positive2(field: &str, v: [f64; 2]) -> Result<(), Error> {
-    for (i, x) in v.iter().enumerate() {
-        if !(*x > 0.0 && x.is_finite()) {
-            return Err(Error::invalid(format!("{field}[{}]", i + 1), x, "> 0 and finite"));
-        }
-    }
-    Ok(())
-}
-
-fn check_positive(field: &str, x: f64) -> Result<(), Error> {
-    if x > 0.0 && x.is_finite() { Ok(()) } else { Err(Error::invalid(field, x, "> 0 and finite")) }
-}
-
-fn check_non_negative(field: &str, x: f64) -> Result<(), Error> {
-    if x >= 0.0 && x.is_finite() { Ok(()) } else { Err(Error::invalid(field, x, "≥ 0 and finite")) }
-}
-
 fn pcc_gains(cfg: &ControllerConfig) -> Option<([f64; 2], [f64; 2])> {
     match cfg {
         ControllerConfig::Pcc { c, k, .. } => Some((*c, *k)),
@@ -343,23 +327,17 @@ impl Stepper {
         if base.sim.mode != Mode::Sampled {
             return Err(Error::invalid("sim.mode", "continuous", "`sampled` for a stepped environment"));
         }
-        check_positive("agent_period", spec.agent_period)?;
-        check_positive("episode_duration", spec.episode_duration)?;
-        check_positive2("torque_scale", spec.torque_scale)?;
+        check::positive("agent_period", spec.agent_period)?;
+        check::positive("episode_duration", spec.episode_duration)?;
+        check::positive2("torque_scale", spec.torque_scale)?;
         let w = spec.weights;
         for (name, x) in [("track", w.track), ("torque", w.torque), ("rate", w.rate), ("breach", w.breach)] {
-            check_non_negative(&format!("reward_weights.{name}"), x)?;
+            check::non_negative(&format!("reward_weights.{name}"), x)?;
         }
         let dt = base.sim.sample_period;
-        let ratio = spec.agent_period / dt;
-        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
-            return Err(Error::invalid(
-                "agent_period",
-                spec.agent_period,
-                format!("a whole multiple of sim.sample_period = {dt}"),
-            ));
-        }
-        let ticks_per_step = ratio.round() as u64;
+        let ticks_per_step = check::whole_multiple(spec.agent_period, dt).ok_or_else(|| {
+            Error::invalid("agent_period", spec.agent_period, format!("a whole multiple of sim.sample_period = {dt}"))
+        })?;
         let total_ticks = (spec.episode_duration / dt).round() as u64;
         if spec.mode == ActionMode::Torque {
             base.controller = ControllerConfig::OpenLoop { torque_table: String::new(), samples: vec![[0.0; 3]] };
@@ -429,22 +407,22 @@ impl Stepper {
         }
         let p: &mut PlantConfig = &mut cfg.plant;
         if let Some(m) = ep.payload {
-            check_non_negative("payload", m)?;
+            check::non_negative("payload", m)?;
             p.payload = m;
         }
-        check_positive2("friction_scale", ep.friction_scale)?;
-        check_positive2("mass_scale", ep.mass_scale)?;
-        check_positive2("inertia_scale", ep.inertia_scale)?;
+        check::positive2("friction_scale", ep.friction_scale)?;
+        check::positive2("mass_scale", ep.mass_scale)?;
+        check::positive2("inertia_scale", ep.inertia_scale)?;
         for i in 0..2 {
             p.perturbation.friction[i] *= ep.friction_scale[i];
             p.perturbation.mass[i] *= ep.mass_scale[i];
             p.perturbation.inertia[i] *= ep.inertia_scale[i];
         }
-        check_non_negative("disturbance_scale", ep.disturbance_scale)?;
+        check::non_negative("disturbance_scale", ep.disturbance_scale)?;
         cfg.disturbance.scale *= ep.disturbance_scale;
         let (sa, sf) = (ep.reference_amplitude_scale, ep.reference_frequency_scale);
-        check_positive("reference_amplitude_scale", sa)?;
-        check_positive("reference_frequency_scale", sf)?;
+        check::positive("reference_amplitude_scale", sa)?;
+        check::positive("reference_frequency_scale", sf)?;
         #[allow(clippy::float_cmp)] // exactly 1 means "unchanged": the resolved RBF layout stays valid
         let reference_changed = sa != 1.0 || sf != 1.0;
         if reference_changed {
@@ -471,7 +449,7 @@ impl Stepper {
             }
         }
         if let Some(std) = ep.sensor_noise_std {
-            check_non_negative("sensor_noise_std", std)?;
+            check::non_negative("sensor_noise_std", std)?;
             cfg.sensor = match cfg.sensor {
                 SensorConfig::Encoder { resolution, velocity_cutoff_hz, .. } => {
                     SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std: std }
