@@ -1,7 +1,7 @@
 //! # funnelbot-experiments
 //!
 //! `repro` regenerates every paper figure (Fig. 2, 4-7 of Han & Lee 2015), the claims table
-//! and the four studies beyond the paper from the presets in `experiments/presets/`, into one
+//! and the four studies beyond the paper from the presets in `env/presets/`, into one
 //! output directory:
 //!
 //! - [`figures`]: Fig. 2 (a)-(j), Figs. 4-5, Fig. 6, Fig. 7 as PNGs.
