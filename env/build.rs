@@ -30,7 +30,9 @@ fn main() -> io::Result<()> {
     let mut files = Vec::new();
     collect(&root, &root, &mut files)?;
     files.sort();
-    let mut table = String::from("/// Every file of `env/presets/`: (name, TOML text), sorted by name.\npub(crate) const PRESETS: &[(&str, &str)] = &[\n");
+    let mut table = String::from(
+        "/// Every file of `env/presets/`: (name, TOML text), sorted by name.\npub(crate) const PRESETS: &[(&str, &str)] = &[\n",
+    );
     for (name, path) in &files {
         table.push_str(&format!("    ({name:?}, include_str!({:?})),\n", path.display().to_string()));
     }

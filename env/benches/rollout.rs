@@ -17,10 +17,15 @@ fn ticks(c: &mut Criterion) {
     // `stable`: the preset as resolved (2 RK4 substeps, what RK4 stability needs on this plant);
     // `1_substep`: the same loop with one RK4 step per tick (unstable in the stick zone).
     for (name, stable) in [("ticks_stable", true), ("ticks_1_substep", false)] {
-        let mut cfg = Config::preset("bench-pcc-1khz").unwrap();
-        cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
-        cfg.sim.stable_substeps = stable;
-        cfg.sim.substeps = 1;
+        let cfg = Config::preset("bench-pcc-1khz")
+            .and_then(|c| {
+                c.edit(|c| {
+                    c.sim.duration = TICKS as f64 * c.sim.sample_period;
+                    c.sim.stable_substeps = stable;
+                    c.sim.substeps = 1;
+                })
+            })
+            .unwrap();
         // Set-up (config resolution, RBF layout, buffers) is excluded: this is the per-tick cost.
         g.bench_function(name, |b| {
             b.iter_batched(
@@ -40,9 +45,14 @@ fn rollouts(c: &mut Criterion) {
     let mut g = c.benchmark_group("rollout_10s");
     g.sample_size(20);
     for preset in ["bench-pcc-1khz", "paper-exp-sine-pcc", "paper-sim-pcc-k5"] {
-        let mut cfg = Config::preset(preset).unwrap();
-        cfg.sim.duration = 10.0;
-        cfg.sim.log_period = 0.0;
+        let cfg = Config::preset(preset)
+            .and_then(|c| {
+                c.edit(|c| {
+                    c.sim.duration = 10.0;
+                    c.sim.log_period = 0.0;
+                })
+            })
+            .unwrap();
         g.bench_function(preset, |b| b.iter(|| black_box(simulate(&cfg).unwrap())));
     }
     g.finish();

@@ -5,7 +5,8 @@
 //! overrides, merged table by table. A table whose `kind` changes is replaced, not merged.
 //! Unknown keys are errors at every level (`deny_unknown_fields`). After merging, the config is
 //! *resolved* (derived defaults made explicit: the controller's funnel, M_n, RBF centres) and
-//! validated; [`Config::to_toml`] prints the resolved config, which reloads to the same config.
+//! validated, once, by [`Resolved::new`]: the rollouts take only a [`Resolved`].
+//! [`Config::to_toml`] prints the resolved config, which reloads to the same config.
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -135,23 +136,20 @@ fn default_sensor() -> SensorConfig {
 
 impl Config {
     /// A built-in preset, resolved and validated.
-    pub fn preset(name: &str) -> Result<Self, Error> {
+    pub fn preset(name: &str) -> Result<Resolved, Error> {
         Layers::preset(name)?.build()
     }
 
     /// A config from TOML text (it may `extends` a preset), resolved and validated.
-    pub fn from_toml(text: &str) -> Result<Self, Error> {
+    pub fn from_toml(text: &str) -> Result<Resolved, Error> {
         let mut layers = Layers::default();
         layers.push_toml(text)?;
         layers.build()
     }
 
     /// Deserialize a merged table, resolve and validate.
-    pub fn from_table(table: Table) -> Result<Self, Error> {
-        let mut cfg: Config = Value::Table(table).try_into().map_err(|e: toml::de::Error| parse_error(e))?;
-        cfg.resolve()?;
-        cfg.validate()?;
-        Ok(cfg)
+    pub fn from_table(table: Table) -> Result<Resolved, Error> {
+        Resolved::new(deserialize(table)?)
     }
 
     /// The resolved config as TOML (every value explicit); reloading it gives the same config.
@@ -160,8 +158,8 @@ impl Config {
     }
 
     /// Make the derived defaults explicit: the PCC's own funnel (= spec), M_n, RBF layouts, and
-    /// the RK4 substeps needed for stability. Idempotent.
-    pub fn resolve(&mut self) -> Result<(), Error> {
+    /// the RK4 substeps needed for stability. Idempotent. Run only by [`Resolved::new`].
+    fn resolve(&mut self) -> Result<(), Error> {
         self.plant.validate("plant")?;
         Reference::validate(&self.reference, self.plant.length, "reference")?;
         self.funnel.validate("funnel")?;
@@ -220,8 +218,9 @@ impl Config {
         Ok(())
     }
 
-    /// Check every rule; errors name the field, the value and the allowed range.
-    pub fn validate(&self) -> Result<(), Error> {
+    /// Check every rule; errors name the field, the value and the allowed range. Run only by
+    /// [`Resolved::new`], after [`Config::resolve`].
+    fn validate(&self) -> Result<(), Error> {
         let s = &self.sim;
         check::positive("sim.duration", s.duration)?;
         check::positive("sim.sample_period", s.sample_period)?;
@@ -285,6 +284,50 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// A config whose derived defaults are explicit and whose every rule holds: the only form the
+/// rollouts ([`crate::simulate`], [`crate::SampledSim`], [`crate::step::Stepper`]) accept.
+///
+/// [`Resolved::new`] is its one constructor, and the one place where a config is resolved and
+/// validated. A caller that perturbs a config (a scenario, an episode, a `--set` after loading)
+/// edits a copy and resolves it again with [`Resolved::edit`] (or `into_inner`, change,
+/// [`Resolved::new`]); the derived values already made explicit are kept, as resolution only
+/// fills what is unset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Resolved(Config);
+
+impl Resolved {
+    /// Resolve the derived defaults, then check every rule.
+    pub fn new(mut cfg: Config) -> Result<Self, Error> {
+        cfg.resolve()?;
+        cfg.validate()?;
+        Ok(Self(cfg))
+    }
+
+    /// A copy changed by `change`, resolved and validated again.
+    pub fn edit(&self, change: impl FnOnce(&mut Config)) -> Result<Self, Error> {
+        let mut cfg = self.0.clone();
+        change(&mut cfg);
+        Self::new(cfg)
+    }
+
+    /// The plain config, to change and resolve again.
+    pub fn into_inner(self) -> Config {
+        self.0
+    }
+}
+
+impl std::ops::Deref for Resolved {
+    type Target = Config;
+
+    fn deref(&self) -> &Config {
+        &self.0
+    }
+}
+
+fn deserialize(table: Table) -> Result<Config, Error> {
+    Value::Table(table).try_into().map_err(|e: toml::de::Error| parse_error(e))
 }
 
 fn parse_error(e: impl std::fmt::Display) -> Error {
@@ -352,8 +395,29 @@ impl Layers {
     }
 
     /// Deserialize, resolve and validate.
-    pub fn build(&self) -> Result<Config, Error> {
-        Config::from_table(self.table.clone())
+    pub fn build(&self) -> Result<Resolved, Error> {
+        self.build_with_torque_table(None)
+    }
+
+    /// Deserialize, attach an open-loop torque table (rows t, τ1, τ2; s, N·m, N·m) when given,
+    /// resolve and validate. The table is data, not part of the TOML schema (`samples` is set by
+    /// the caller that read the file or array), so it is attached between deserialisation and
+    /// validation. Every front end (CLI, Python) builds its config here.
+    pub fn build_with_torque_table(&self, torque_table: Option<Vec<[f64; 3]>>) -> Result<Resolved, Error> {
+        let mut cfg = deserialize(self.table.clone())?;
+        if let Some(rows) = torque_table {
+            match &mut cfg.controller {
+                ControllerConfig::OpenLoop { samples, .. } => *samples = rows,
+                other => {
+                    return Err(Error::invalid(
+                        "controller.kind",
+                        other.name(),
+                        "`open_loop` when a torque table is given",
+                    ));
+                }
+            }
+        }
+        Resolved::new(cfg)
     }
 }
 

@@ -8,8 +8,8 @@
 //! ```
 //! use funnelbot_env::{simulate, Config};
 //!
-//! let mut cfg = Config::preset("paper-sim-pcc-k5")?;
-//! cfg.sim.duration = 1.0;
+//! // A preset is resolved and validated once; a change makes a new resolved config.
+//! let cfg = Config::preset("paper-sim-pcc-k5")?.edit(|c| c.sim.duration = 1.0)?;
 //! let run = simulate(&cfg)?;
 //! assert!(run.metrics.breach.is_none());
 //! # Ok::<(), funnelbot_env::Error>(())
@@ -25,7 +25,8 @@
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
-//! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
+//! - [`config`]: the TOML schema, layering, and [`Resolved`], the one resolved and validated form
+//!   the rollouts take; [`presets`]: the built-in configs (the files of `env/presets/`).
 
 pub mod actuator;
 mod check;
@@ -44,7 +45,7 @@ pub mod sensor;
 pub mod sim;
 pub mod step;
 
-pub use config::{Config, Layers, Mode};
+pub use config::{Config, Layers, Mode, Resolved};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};
-pub use sim::{Rollout, SampledSim, Status, simulate};
+pub use sim::{Interval, Rollout, SampledSim, Status, simulate};

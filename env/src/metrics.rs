@@ -79,6 +79,13 @@ pub struct Metrics {
     pub steps: u64,
 }
 
+impl Metrics {
+    /// ‖(RMS τ_1, RMS τ_2)‖ (N·m): the one-number torque effort the reports and studies compare.
+    pub fn rms_norm(&self) -> f64 {
+        self.rms_torque[0].hypot(self.rms_torque[1])
+    }
+}
+
 /// Running sums behind [`Metrics`]; fixed size, no allocation.
 #[derive(Clone, Debug)]
 pub(crate) struct Accumulator {

@@ -1,10 +1,12 @@
-//! Adaptive Dormand–Prince 5(4) with FSAL, error-per-step control and Hermite dense output.
+//! Adaptive Dormand–Prince 5(4) with FSAL, error-per-step control and the method's own
+//! continuous extension as dense output.
 //!
 //! Written here rather than taken from a crate because the closed loop needs three things the
 //! Rust ODE crates do not combine: a right-hand side that can *refuse* a state (PCC is undefined
 //! outside its funnel, so a stage that leaves it rejects the step and the step shrinks until the
 //! crossing is bracketed to `min_step`), allocation-free stepping over a runtime-sized state
-//! (the adaptive weights), and access to the stage derivatives for the dense output used to log and locate events.
+//! (the adaptive weights), and access to the stage derivatives for the dense output used to log
+//! and locate events.
 //!
 //! Coefficients: Dormand & Prince (1980), as tabulated in Hairer, Nørsett & Wanner, *Solving
 //! ODEs I*, Table 5.2. Error norm: RMS of e_i / (atol + rtol·max(|y_i|, |y_new,i|)); step factor

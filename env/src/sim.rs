@@ -14,7 +14,7 @@
 use nalgebra::Vector2;
 
 use crate::actuator::{Actuator, Drive};
-use crate::config::{Config, Mode};
+use crate::config::{Config, Mode, Resolved};
 use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
 use crate::disturbance::Disturbance;
 use crate::error::Error;
@@ -33,8 +33,8 @@ pub struct Rollout {
     pub trajectory: Option<Trajectory>,
 }
 
-/// Run one rollout of `cfg` (resolved and validated first; the input is not modified).
-pub fn simulate(cfg: &Config) -> Result<Rollout, Error> {
+/// Run one rollout of `cfg`.
+pub fn simulate(cfg: &Resolved) -> Result<Rollout, Error> {
     match cfg.sim.mode {
         Mode::Sampled => Ok(SampledSim::new(cfg)?.run()),
         Mode::Continuous => run_continuous(cfg),
@@ -78,17 +78,12 @@ struct Parts {
     reference: Reference,
     spec: [Funnel; 2],
     control: Control,
-    /// PCC stops at every breach; its own funnel equals the spec funnel.
-    pcc: Option<bool>,
+    /// The controller is a PCC: undefined outside its funnel, so the run stops at every breach.
+    pcc: bool,
+    /// A PCC whose own funnel is the spec funnel: its refusing a state is a spec breach.
+    pcc_funnel_is_spec: bool,
     stop_on_breach: bool,
     max_velocity: f64,
-}
-
-fn resolved(cfg: &Config) -> Result<Config, Error> {
-    let mut cfg = cfg.clone();
-    cfg.resolve()?;
-    cfg.validate()?;
-    Ok(cfg)
 }
 
 impl Parts {
@@ -130,9 +125,9 @@ impl Parts {
                 ]))
             }
         };
-        let pcc = match &cfg.controller {
-            ControllerConfig::Pcc { funnel, .. } => Some(funnel.as_ref() == Some(&cfg.funnel)),
-            _ => None,
+        let (pcc, pcc_funnel_is_spec) = match &cfg.controller {
+            ControllerConfig::Pcc { funnel, .. } => (true, funnel.as_ref() == Some(&cfg.funnel)),
+            _ => (false, false),
         };
         Ok(Self {
             plant,
@@ -142,13 +137,14 @@ impl Parts {
             spec: cfg.funnel.joints(),
             control,
             pcc,
+            pcc_funnel_is_spec,
             stop_on_breach: cfg.sim.stop_on_breach,
             max_velocity: cfg.sim.max_velocity,
         })
     }
 
     fn stops_at_breach(&self) -> bool {
-        self.pcc.is_some() || self.stop_on_breach
+        self.pcc || self.stop_on_breach
     }
 
     fn units(&self) -> [usize; 2] {
@@ -275,9 +271,8 @@ pub struct SampledSim {
 }
 
 impl SampledSim {
-    pub fn new(cfg: &Config) -> Result<Self, Error> {
-        let cfg = resolved(cfg)?;
-        let mut parts = Parts::new(&cfg)?;
+    pub fn new(cfg: &Resolved) -> Result<Self, Error> {
+        let mut parts = Parts::new(cfg)?;
         let dt = cfg.sim.sample_period;
         // The stage grid of `integrate`: steps of h/2, h = dt / substeps (the same operations).
         let stage_step = 0.5 * (dt / cfg.sim.substeps as f64);
@@ -484,22 +479,66 @@ impl SampledSim {
         Status::Finished
     }
 
-    /// RK4 over one sample period with the actuator input held.
+    /// The plant over one sample period with the actuator input held; the torque metrics
+    /// accumulate per RK4 substep.
     #[inline]
     fn integrate(&mut self, t0: f64, drive: &Drive, cmd: [f64; 2]) {
         let p = &self.parts;
-        let h = self.dt / self.substeps as f64;
-        // The disturbance at every distinct RK4 stage time of the period: t0 + j h/2.
-        p.disturbance.eval_grid(t0, 0.5 * h, &mut self.stage_disturbance);
-        let (mut q, mut dq) = (self.q, self.dq);
+        let acc = &mut self.acc;
+        let interval =
+            Interval { plant: &p.plant, disturbance: &p.disturbance, period: self.dt, substeps: self.substeps };
+        (self.q, self.dq) = interval.advance(
+            t0,
+            (self.q, self.dq),
+            |v| p.actuator.torque(drive.input, v),
+            &mut self.stage_disturbance,
+            |h, dq| {
+                let tau = p.actuator.torque(drive.input, dq);
+                acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
+            },
+        );
+    }
+}
+
+/// One controller period of the sampled loop seen from the plant: a zero-order-hold torque
+/// τ(q̇) (the actuator's, with its input held), the disturbance on the RK4 stage grid, and
+/// `substeps` RK4 steps of h = T_s / substeps. [`SampledSim`] advances every tick with it, and
+/// the minimum-torque benchmark uses it as its one-interval map, so both integrate the plant
+/// with the same floating-point operations.
+#[derive(Clone, Copy, Debug)]
+pub struct Interval<'a> {
+    pub plant: &'a Plant,
+    /// Built with [`Disturbance::with_grid_step`]`(0.5 * period / substeps)` for speed; the
+    /// values are the same without it.
+    pub disturbance: &'a Disturbance,
+    /// T_s (s).
+    pub period: f64,
+    /// RK4 steps per period.
+    pub substeps: usize,
+}
+
+impl Interval<'_> {
+    /// (q, q̇) at t0 + T_s from (q, q̇) at t0. `stage_disturbance` is scratch for F_d at the
+    /// 2·substeps + 1 stage times t0 + j h/2 (resized if needed; no allocation when it has that
+    /// length); `each_substep(h, q̇)` sees the velocity at the start of every substep.
+    #[inline]
+    pub fn advance(
+        &self,
+        t0: f64,
+        (mut q, mut dq): (Vector2<f64>, Vector2<f64>),
+        torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
+        stage_disturbance: &mut Vec<[f64; 2]>,
+        mut each_substep: impl FnMut(f64, Vector2<f64>),
+    ) -> (Vector2<f64>, Vector2<f64>) {
+        let h = self.period / self.substeps as f64;
+        stage_disturbance.resize(2 * self.substeps + 1, [0.0; 2]);
+        self.disturbance.eval_grid(t0, 0.5 * h, stage_disturbance);
         for s in 0..self.substeps {
-            let d = &self.stage_disturbance[2 * s..2 * s + 3];
-            let tau = p.actuator.torque(drive.input, dq);
-            self.acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
-            (q, dq) = p.plant.rk4_step(h, q, dq, [d[0], d[1], d[2]], |v| p.actuator.torque(drive.input, v));
+            let d = &stage_disturbance[2 * s..2 * s + 3];
+            each_substep(h, dq);
+            (q, dq) = self.plant.rk4_step(h, q, dq, [d[0], d[1], d[2]], &torque);
         }
-        self.q = q;
-        self.dq = dq;
+        (q, dq)
     }
 }
 
@@ -579,9 +618,8 @@ impl Continuous {
     }
 }
 
-fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
-    let cfg = resolved(cfg)?;
-    let parts = Parts::new(&cfg)?;
+fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
+    let parts = Parts::new(cfg)?;
     let n = parts.units();
     let len = 4 + n[0] + n[1] + 2;
     let r0 = parts.reference.eval(0.0);
@@ -601,7 +639,7 @@ fn run_continuous(cfg: &Config) -> Result<Rollout, Error> {
     let mut traj = (s.log_period > 0.0).then(Trajectory::default);
     let mut scratch = vec![0.0; len];
     let mut ylog = vec![0.0; len];
-    let spec_is_controller = sys.parts.pcc == Some(true);
+    let spec_is_controller = sys.parts.pcc_funnel_is_spec;
     let stops = sys.parts.stops_at_breach();
 
     let mut aux0 = sys.rhs(0.0, &y, &mut scratch).map_err(|(i, s)| Error::InitialErrorOutsideFunnel {

@@ -28,7 +28,7 @@
 //! ```
 
 use crate::check;
-use crate::config::{Config, Layers, Mode};
+use crate::config::{Mode, Resolved};
 use crate::controller::ControllerConfig;
 use crate::error::Error;
 use crate::funnel::Funnel;
@@ -211,30 +211,6 @@ pub const INFO_NAMES: [&str; INFO_DIM] = [
     "divergence_joint",
 ];
 
-/// Build a config from layers, with an optional open-loop torque table (rows t, τ1, τ2), then
-/// resolve and validate it. The table is not part of the TOML schema (`samples` is set by
-/// callers), so it is attached between deserialisation and validation.
-pub fn build_config(layers: &Layers, torque_table: Option<Vec<[f64; 3]>>) -> Result<Config, Error> {
-    let mut cfg: Config = toml::Value::Table(layers.table().clone())
-        .try_into()
-        .map_err(|e: toml::de::Error| Error::Parse { message: e.to_string().trim().to_string() })?;
-    if let Some(rows) = torque_table {
-        match &mut cfg.controller {
-            ControllerConfig::OpenLoop { samples, .. } => *samples = rows,
-            other => {
-                return Err(Error::invalid(
-                    "controller.kind",
-                    other.name(),
-                    "`open_loop` when a torque table is given",
-                ));
-            }
-        }
-    }
-    cfg.resolve()?;
-    cfg.validate()?;
-    Ok(cfg)
-}
-
 /// Sign-aware spec bounds, exactly as the rollout checks them.
 fn active_bound(f: &Funnel, t: f64, e: f64) -> f64 {
     let (upper, lower) = f.sides(t);
@@ -293,7 +269,7 @@ const COL_DIVERGED: usize = 34;
 
 /// One RL environment instance: a [`SampledSim`] restarted per episode.
 pub struct Stepper {
-    base: Config,
+    base: Resolved,
     spec: StepSpec,
     ticks_per_step: u64,
     bounds: Option<GainBounds>,
@@ -322,8 +298,8 @@ fn pcc_gains(cfg: &ControllerConfig) -> Option<([f64; 2], [f64; 2])> {
 impl Stepper {
     /// `cfg` is the base config (any controller for residual mode, PCC for gains; replaced by a
     /// zero open loop in torque mode). Sampled mode only.
-    pub fn new(cfg: &Config, spec: StepSpec) -> Result<Self, Error> {
-        let mut base = cfg.clone();
+    pub fn new(cfg: &Resolved, spec: StepSpec) -> Result<Self, Error> {
+        let mut base = (**cfg).clone();
         if base.sim.mode != Mode::Sampled {
             return Err(Error::invalid("sim.mode", "continuous", "`sampled` for a stepped environment"));
         }
@@ -345,8 +321,7 @@ impl Stepper {
         base.sim.duration = spec.episode_duration;
         base.sim.log_period = 0.0;
         base.sim.stop_on_breach = true;
-        base.resolve()?;
-        base.validate()?;
+        let base = Resolved::new(base)?;
         let gains = pcc_gains(&base.controller);
         let bounds = match (spec.mode, gains) {
             (ActionMode::Gains, Some((c, k))) => Some(GainBounds {
@@ -379,7 +354,7 @@ impl Stepper {
     }
 
     /// The resolved base config.
-    pub fn config(&self) -> &Config {
+    pub fn config(&self) -> &Resolved {
         &self.base
     }
 
@@ -399,8 +374,8 @@ impl Stepper {
     }
 
     /// The config of one episode: the base with `ep` applied.
-    pub fn episode_config(&self, ep: &Episode) -> Result<Config, Error> {
-        let mut cfg = self.base.clone();
+    pub fn episode_config(&self, ep: &Episode) -> Result<Resolved, Error> {
+        let mut cfg = (*self.base).clone();
         cfg.sim.seed = ep.seed;
         if let Some(e) = ep.initial_error {
             cfg.initial.error = e;
@@ -462,9 +437,7 @@ impl Stepper {
                 SensorConfig::Exact => SensorConfig::Exact,
             };
         }
-        cfg.resolve()?;
-        cfg.validate()?;
-        Ok(cfg)
+        Resolved::new(cfg)
     }
 
     /// Start an episode; writes the first observation.

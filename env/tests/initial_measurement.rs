@@ -7,13 +7,13 @@
 
 use funnelbot_env::sensor::Measurement;
 use funnelbot_env::step::{ActionMode, Episode, OBS_DIM, RewardWeights, StepSpec, Stepper};
-use funnelbot_env::{Config, Layers, SampledSim, Status};
+use funnelbot_env::{Layers, Resolved, SampledSim, Status};
 
 /// A coarse encoder (0.01 rad per count) so the quantisation of the initial angle is visible;
 /// the initial errors are not multiples of it.
 const RESOLUTION: f64 = 0.01;
 
-fn config(sensor: &str, seed: u64) -> Config {
+fn config(sensor: &str, seed: u64) -> Resolved {
     let mut l = Layers::preset("paper-exp-sine-pcc").unwrap();
     l.push_toml(sensor).unwrap();
     l.set("initial.error=[-0.0537, 0.0421]").unwrap();
@@ -31,7 +31,7 @@ fn encoder(noise_std: f64) -> String {
 
 const EXACT: &str = "[sensor]\nkind = \"exact\"\n";
 
-fn sim(cfg: &Config) -> SampledSim {
+fn sim(cfg: &Resolved) -> SampledSim {
     SampledSim::new(cfg).unwrap()
 }
 

@@ -1,7 +1,7 @@
 //! The two time semantics agree with each other and with themselves as their resolution
 //! increases, on a non-stiff case (§4.1 PCC with a wide funnel, ideal actuator).
 
-use funnelbot_env::{Config, Layers, Mode, simulate};
+use funnelbot_env::{Config, Layers, Mode, Resolved, simulate};
 
 /// A non-stiff closed loop: c/ρ∞ = 5 / 0.2.
 fn base() -> Layers {
@@ -14,7 +14,7 @@ fn base() -> Layers {
 }
 
 fn final_state(cfg: &Config) -> [f64; 4] {
-    let tr = simulate(cfg).unwrap().trajectory.unwrap();
+    let tr = simulate(&Resolved::new(cfg.clone()).unwrap()).unwrap().trajectory.unwrap();
     let k = tr.len() - 1;
     assert!((tr.t[k] - 2.0).abs() < 1e-9, "ended at {}", tr.t[k]);
     [tr.q[0][k], tr.q[1][k], tr.dq[0][k], tr.dq[1][k]]
@@ -28,7 +28,7 @@ fn dist(a: [f64; 4], b: [f64; 4]) -> f64 {
 #[test]
 fn adaptive_integrator_converges_with_tolerance() {
     let at = |rtol: f64| {
-        let mut cfg = base().build().unwrap();
+        let mut cfg = base().build().unwrap().into_inner();
         cfg.sim.rtol = rtol;
         cfg.sim.atol = rtol * 1e-2;
         final_state(&cfg)
@@ -43,12 +43,12 @@ fn adaptive_integrator_converges_with_tolerance() {
 /// adaptive laws are first order in T_s, so the gap shrinks about tenfold per decade.
 #[test]
 fn sampled_converges_to_continuous_as_period_shrinks() {
-    let mut cont = base().build().unwrap();
+    let mut cont = base().build().unwrap().into_inner();
     cont.sim.rtol = 1e-11;
     cont.sim.atol = 1e-13;
     let reference = final_state(&cont);
     let gap = |ts: f64| {
-        let mut cfg = base().build().unwrap();
+        let mut cfg = base().build().unwrap().into_inner();
         cfg.sim.mode = Mode::Sampled;
         cfg.sim.sample_period = ts;
         dist(final_state(&cfg), reference)

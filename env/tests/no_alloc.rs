@@ -30,9 +30,14 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn allocations(preset: &str, duration: f64) -> usize {
-    let mut cfg = Config::preset(preset).unwrap();
-    cfg.sim.duration = duration;
-    cfg.sim.log_period = 0.0;
+    let cfg = Config::preset(preset)
+        .and_then(|c| {
+            c.edit(|c| {
+                c.sim.duration = duration;
+                c.sim.log_period = 0.0;
+            })
+        })
+        .unwrap();
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let m = simulate(&cfg).unwrap().metrics;
     assert!(m.completed && m.breach.is_none(), "{preset}: {m:?}");

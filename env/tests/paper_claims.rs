@@ -5,13 +5,8 @@
 use funnelbot_env::{Config, Metrics, simulate};
 
 fn run(preset: &str) -> Metrics {
-    let mut cfg = Config::preset(preset).expect("preset");
-    cfg.sim.log_period = 0.0;
+    let cfg = Config::preset(preset).and_then(|c| c.edit(|c| c.sim.log_period = 0.0)).expect("preset");
     simulate(&cfg).expect("rollout").metrics
-}
-
-fn rms_norm(m: &Metrics) -> f64 {
-    (m.rms_torque[0].powi(2) + m.rms_torque[1].powi(2)).sqrt()
 }
 
 /// §4.1: "PCC errors stay inside the funnel" for k = 5 and k = 10 over the whole run.
@@ -54,7 +49,7 @@ fn pcc_k5_uses_less_rms_torque_than_smc_and_fsmc() {
                 m.rms_torque[j]
             );
         }
-        assert!(rms_norm(&pcc) < rms_norm(&m));
+        assert!(pcc.rms_norm() < m.rms_norm());
     }
 }
 

@@ -14,7 +14,7 @@ use funnelbot_env::ode::Dopri5;
 use funnelbot_env::plant::{Plant, PlantConfig, Trig};
 use funnelbot_env::rbf::{Rbf, RbfLayout};
 use funnelbot_env::reference::{Elbow, Reference, ReferenceConfig, forward_kinematics, inverse_kinematics};
-use funnelbot_env::{Config, Mode, simulate};
+use funnelbot_env::{Config, Mode, Resolved, simulate};
 use nalgebra::{Matrix2, Vector2};
 use proptest::array::uniform2;
 use proptest::prelude::*;
@@ -276,7 +276,7 @@ proptest! {
 /// A passive-arm config: zero torque table, no friction, no disturbance, a funnel wide enough
 /// (ρ0 = ρ∞ = 10 rad) never to matter, started at q(0) = q0, q̇(0) = dq0.
 fn passive_arm(plant: PlantConfig, mode: Mode, q0: [f64; 2], dq0: [f64; 2]) -> Config {
-    let mut cfg = Config::preset("paper-sim-pcc-k5").expect("preset builds");
+    let mut cfg = Config::preset("paper-sim-pcc-k5").expect("preset builds").into_inner();
     cfg.plant = frictionless(plant);
     cfg.disturbance = DisturbanceConfig::default();
     cfg.actuator = ActuatorConfig::Ideal { torque_limit: [f64::INFINITY; 2] };
@@ -299,7 +299,7 @@ const STATES: [([f64; 2], [f64; 2]); 3] =
 
 /// Logged-trajectory energy drift of one passive rollout.
 fn rollout_drift(cfg: &Config) -> f64 {
-    let run = simulate(cfg).expect("passive rollout runs");
+    let run = simulate(&Resolved::new(cfg.clone()).expect("passive arm is valid")).expect("passive rollout runs");
     assert!(run.metrics.completed, "rollout stopped early: {:?}", run.metrics);
     let traj = run.trajectory.expect("logged");
     assert!(traj.len() > 100, "only {} rows logged", traj.len());

@@ -5,7 +5,7 @@
 //! or `Error::UnknownPreset` and name the culprit in the message.
 
 use funnelbot_env::controller::ControllerConfig;
-use funnelbot_env::{Config, Error, Layers, presets};
+use funnelbot_env::{Config, Error, Layers, Resolved, presets};
 
 const PCC: &str = "paper-sim-pcc-k5";
 const SMC: &str = "paper-sim-smc-k5";
@@ -16,7 +16,7 @@ const CIRCLE: &str = "paper-exp-circle-pcc";
 const ASYM: &str = "paper-exp-asym-pcc";
 
 /// `preset` with the overrides applied, resolved and validated.
-fn build(preset: &str, sets: &[&str]) -> Result<Config, Error> {
+fn build(preset: &str, sets: &[&str]) -> Result<Resolved, Error> {
     let mut layers = Layers::preset(preset)?;
     for s in sets {
         layers.set(s)?;
@@ -239,9 +239,7 @@ fn open_loop_without_table() {
 fn open_loop_table_rows() {
     let base = Config::preset(PCC).expect("preset builds");
     let with = |samples: Vec<[f64; 3]>| {
-        let mut cfg = base.clone();
-        cfg.controller = ControllerConfig::OpenLoop { torque_table: "tau.csv".into(), samples };
-        cfg.validate()
+        base.edit(|c| c.controller = ControllerConfig::OpenLoop { torque_table: "tau.csv".into(), samples })
     };
     assert!(with(vec![[0.0, 0.1, -0.1], [0.5, 0.0, 0.0]]).is_ok());
     let err = with(vec![[0.0, 0.0, 0.0], [0.0, 1.0, 1.0]]).expect_err("repeated t");
@@ -595,6 +593,53 @@ fn every_preset_builds() {
             panic!("preset {name} does not build: {e}");
         }
     }
+}
+
+/// Every TOML file under `env/presets/` is a built-in preset or layer with the file's text: the
+/// table is generated from the folder, so a new file cannot be forgotten.
+#[test]
+fn every_preset_file_is_embedded() {
+    fn files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).expect("env/presets is readable") {
+            let path = entry.expect("directory entry").path();
+            if path.is_dir() {
+                files(&path, out);
+            } else if path.extension().is_some_and(|e| e == "toml") {
+                out.push(path);
+            }
+        }
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("presets");
+    let mut found = Vec::new();
+    files(&root, &mut found);
+    assert_eq!(found.len(), presets::all_names().len(), "files {found:?} vs embedded {:?}", presets::all_names());
+    for path in found {
+        let rel = path.strip_prefix(&root).expect("under env/presets").with_extension("");
+        let name = rel.to_string_lossy().replace(std::path::MAIN_SEPARATOR, "/");
+        let text = std::fs::read_to_string(&path).expect("preset file is readable");
+        assert_eq!(presets::text(&name), Some(text.as_str()), "{name} is not embedded with its file's text");
+        assert!(name.starts_with("layers/") || presets::names().contains(&name.as_str()), "{name} not runnable");
+    }
+}
+
+/// The only way to a `Resolved` is `Resolved::new`, which validates: an invalid edit of a valid
+/// preset is refused with the field named, and the refused config is never handed out.
+#[test]
+fn resolved_config_is_refused_when_invalid() {
+    let base = Config::preset(PCC).expect("preset builds");
+    let err = base.edit(|c| c.sim.duration = -1.0).expect_err("negative duration");
+    assert_eq!(err.field(), Some("sim.duration"));
+    let mut cfg = base.clone().into_inner();
+    cfg.sim.substeps = 0;
+    let err = Resolved::new(cfg).expect_err("zero substeps");
+    assert_eq!(err.field(), Some("sim.substeps"));
+    assert!(err.to_string().contains("1..=10000"), "{err}");
+    let err = base.edit(|c| c.sim.log_period = 1.5e-3).expect_err("log period not a multiple of T_s");
+    assert_eq!(err.field(), Some("sim.log_period"));
+    // A valid edit re-resolves: the result equals building the same change from the layers.
+    let edited = base.edit(|c| c.sim.seed = 7).expect("valid edit");
+    assert_eq!(edited.sim.seed, 7);
+    assert_eq!(edited, build(PCC, &["sim.seed=7"]).expect("same change through the layers"));
 }
 
 /// `to_toml` of every resolved preset reloads with `from_toml` to an equal config, and printing
