@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use funnelbot_env::Metrics;
 
-use crate::common::{Ctx, ExpError, Outputs, Run, breach_text, failed, rms_norm};
+use crate::common::{Ctx, ExpError, Outputs, Run, breach_text, failed};
 use crate::figures::{circle_runs, fig2_runs, sine_runs};
 
 /// The three verdicts.
@@ -83,7 +83,7 @@ fn spread(v: &[f64]) -> f64 {
 }
 
 fn tau(m: &Metrics) -> String {
-    format!("{:.3} N·m ({:.3}, {:.3})", rms_norm(m), m.rms_torque[0], m.rms_torque[1])
+    format!("{:.3} N·m ({:.3}, {:.3})", m.rms_norm(), m.rms_torque[0], m.rms_torque[1])
 }
 
 /// Compute every claim from one set of rollouts.
@@ -189,7 +189,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     let mut wins = Vec::new();
     let mut parts = Vec::new();
     for k in 0..3 {
-        let (p, s, f) = (rms_norm(sim(0, k)), rms_norm(sim(1, k)), rms_norm(sim(2, k)));
+        let (p, s, f) = (sim(0, k).rms_norm(), sim(1, k).rms_norm(), sim(2, k).rms_norm());
         parts.push(format!("k = {}: PCC {p:.3}, SMC {s:.3}, FSMC {f:.3}", ks[k]));
         if p < s && p < f {
             wins.push(format!("k = {}", ks[k]));
@@ -267,7 +267,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     });
 
     // C7: torque in the experiment.
-    let (p, s, f) = (rms_norm(pcc), rms_norm(smc), rms_norm(fsmc));
+    let (p, s, f) = (pcc.rms_norm(), smc.rms_norm(), fsmc.rms_norm());
     let verdict = if p < s && p < f {
         Verdict::Holds
     } else if p < s || p < f {

@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use funnelbot_env::{Config, Layers, Metrics, Rollout, Trajectory, simulate};
+use funnelbot_env::{Config, Layers, Metrics, Resolved, Rollout, Trajectory, simulate};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::plot::PlotError;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -221,7 +221,7 @@ impl Ctx {
         if !run.log {
             layers.set("sim.log_period=0").map_err(wrap)?;
         }
-        layers.build().map_err(wrap)
+        layers.build().map(Resolved::into_inner).map_err(wrap)
     }
 
     /// Simulate one run and count it on the progress bar.
@@ -231,9 +231,12 @@ impl Ctx {
         Ok(r)
     }
 
-    /// Simulate a config and count it on the progress bar.
+    /// Resolve and simulate a config (the caller may have changed it) and count it on the
+    /// progress bar.
     pub fn simulate(&self, cfg: &Config, context: &str) -> Result<Rollout, ExpError> {
-        let r = simulate(cfg).map_err(|source| ExpError::Config { context: context.into(), source })?;
+        let r = Resolved::new(cfg.clone())
+            .and_then(|c| simulate(&c))
+            .map_err(|source| ExpError::Config { context: context.into(), source })?;
         self.bar.inc(1);
         Ok(r)
     }
@@ -265,11 +268,6 @@ pub(crate) fn write_text(path: &Path, text: &str) -> Result<(), ExpError> {
 pub fn traj(r: &Rollout) -> &Trajectory {
     static EMPTY: std::sync::OnceLock<Trajectory> = std::sync::OnceLock::new();
     r.trajectory.as_ref().unwrap_or_else(|| EMPTY.get_or_init(Trajectory::default))
-}
-
-/// ‖(RMS τ1, RMS τ2)‖ (N·m).
-pub fn rms_norm(m: &Metrics) -> f64 {
-    m.rms_torque[0].hypot(m.rms_torque[1])
 }
 
 /// The run left the funnel or blew up.

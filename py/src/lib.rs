@@ -18,9 +18,9 @@ use rayon::prelude::*;
 
 use funnelbot_env::step::{
     ActionMode, Bounds2, Episode, INFO_DIM, INFO_NAMES, OBS_DIM, OBS_LIMIT, OBS_NAMES, RewardWeights, StepRecord,
-    StepSpec, Stepper, build_config,
+    StepSpec, Stepper,
 };
-use funnelbot_env::{Config, Error, Layers, Trajectory};
+use funnelbot_env::{Error, Layers, Resolved, Trajectory};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
 type StepJob<'a> = (((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]), (&'a [f64], &'a bool));
@@ -78,8 +78,8 @@ fn config_of(
     config_json: Option<&str>,
     overrides: &[String],
     torque_table: Option<Vec<[f64; 3]>>,
-) -> Result<Config, Error> {
-    build_config(&layers(preset, config_toml, config_json, overrides)?, torque_table)
+) -> Result<Resolved, Error> {
+    layers(preset, config_toml, config_json, overrides)?.build_with_torque_table(torque_table)
 }
 
 fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
@@ -145,9 +145,9 @@ type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
 fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
     let mut cfgs = Vec::with_capacity(configs.len());
     for (i, (p, t, j, o)) in configs.iter().enumerate() {
-        let mut cfg = config_of(p.as_deref(), t.as_deref(), j.as_deref(), o, None)
+        let cfg = config_of(p.as_deref(), t.as_deref(), j.as_deref(), o, None)
+            .and_then(|c| c.edit(|c| c.sim.log_period = 0.0))
             .map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
-        cfg.sim.log_period = 0.0;
         cfgs.push(cfg);
     }
     let pool = pool(threads)?;

@@ -72,7 +72,7 @@ use funnelbot_env::disturbance::Disturbance;
 use funnelbot_env::funnel::Funnel;
 use funnelbot_env::plant::Plant;
 use funnelbot_env::reference::Reference;
-use funnelbot_env::{Config, Mode, Trajectory};
+use funnelbot_env::{Config, Interval, Mode, Trajectory};
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Matrix4x2, Vector2};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -334,23 +334,24 @@ struct Model {
 }
 
 impl Model {
-    /// x_{k+1} = Φ_k(x_k, τ_k), the same floating-point operations as the env's sampled loop
-    /// (`Plant::rk4_step` over the same disturbance grid) with an exact sensor.
+    /// x_{k+1} = Φ_k(x_k, τ_k): the env's own sampled-interval integrator ([`Interval`], what
+    /// `SampledSim` advances every tick with) over each controller period, with an exact sensor.
     fn step(&self, k: usize, x: [f64; 4], tau: [f64; 2]) -> [f64; 4] {
         let (mut q, mut dq) = (Vector2::new(x[0], x[1]), Vector2::new(x[2], x[3]));
-        let h = self.period / self.substeps as f64;
-        let mut grid = vec![[0.0; 2]; 2 * self.substeps + 1];
+        let interval = Interval {
+            plant: &self.plant,
+            disturbance: &self.disturbance,
+            period: self.period,
+            substeps: self.substeps,
+        };
+        let mut grid = Vec::with_capacity(2 * self.substeps + 1);
         for s in 0..self.samples {
             let t0 = (k * self.samples + s) as f64 * self.period;
             let input = if self.hold_voltage { self.actuator.command(tau, [dq[0], dq[1]]).input } else { tau };
             let torque = |dq: Vector2<f64>| {
                 if self.hold_voltage { self.actuator.torque(input, dq) } else { Vector2::new(input[0], input[1]) }
             };
-            self.disturbance.eval_grid(t0, 0.5 * h, &mut grid);
-            for sub in 0..self.substeps {
-                let d = [grid[2 * sub], grid[2 * sub + 1], grid[2 * sub + 2]];
-                (q, dq) = self.plant.rk4_step(h, q, dq, d, torque);
-            }
+            (q, dq) = interval.advance(t0, (q, dq), torque, &mut grid, |_, _| {});
         }
         [q[0], q[1], dq[0], dq[1]]
     }

@@ -5,15 +5,15 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use funnelbot_env::controller::ControllerConfig;
-use funnelbot_env::{Config, Layers, Trajectory};
+use funnelbot_env::{Layers, Resolved, Trajectory};
 
 use crate::error::TunerError;
 
 /// Build a config from an optional preset, config files merged in order, and `key=value`
 /// overrides; loads the open-loop torque table (relative paths are relative to the config file
-/// that names it, else to the working directory).
-pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> Result<Config, TunerError> {
+/// that names it, else to the working directory). Resolution and validation are the env's
+/// ([`Layers::build_with_torque_table`]), as for every front end.
+pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> Result<Resolved, TunerError> {
     if preset.is_none() && files.is_empty() {
         return Err(TunerError::Usage("give a --preset NAME or a --config FILE (see --list-presets)".into()));
     }
@@ -30,38 +30,21 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
     for s in sets {
         layers.set(s)?;
     }
-    let mut table = layers.table().clone();
-    let needs_table =
-        table.get("controller").and_then(|c| c.get("kind")).and_then(|k| k.as_str()).is_some_and(|k| k == "open_loop");
+    let controller = layers.table().get("controller");
+    let needs_table = controller.and_then(|c| c.get("kind")).and_then(|k| k.as_str()).is_some_and(|k| k == "open_loop");
     if !needs_table {
-        return Ok(Config::from_table(table)?);
+        return Ok(layers.build()?);
     }
     // The open-loop table is data, not config: read it here and hand it to the library.
-    let path = table
-        .get("controller")
-        .and_then(|c| c.get("torque_table"))
-        .and_then(|p| p.as_str())
-        .unwrap_or_default()
-        .to_string();
+    let path = controller.and_then(|c| c.get("torque_table")).and_then(|p| p.as_str()).unwrap_or_default();
     if path.is_empty() {
         return Err(TunerError::Usage(
             "controller.kind = \"open_loop\" needs controller.torque_table = \"file.csv\"".into(),
         ));
     }
-    let full = if Path::new(&path).is_absolute() { PathBuf::from(&path) } else { table_dir.join(&path) };
+    let full = if Path::new(path).is_absolute() { PathBuf::from(path) } else { table_dir.join(path) };
     let samples = read_torque_table(&full)?;
-    if let Some(toml::Value::Table(c)) = table.get_mut("controller") {
-        c.insert("torque_table".into(), toml::Value::String(path));
-    }
-    let mut cfg: Config = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| funnelbot_env::Error::Parse { message: e.to_string() })?;
-    if let ControllerConfig::OpenLoop { samples: s, .. } = &mut cfg.controller {
-        *s = samples;
-    }
-    cfg.resolve()?;
-    cfg.validate()?;
-    Ok(cfg)
+    Ok(layers.build_with_torque_table(Some(samples))?)
 }
 
 /// Read a CSV with a header row and columns t,tau1,tau2 (s, N·m, N·m).

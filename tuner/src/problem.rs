@@ -15,7 +15,7 @@ use argmin::core::{CostFunction, Error as ArgminError};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::funnel::FunnelConfig;
 use funnelbot_env::sensor::SensorConfig;
-use funnelbot_env::{Config, Layers, Metrics, simulate};
+use funnelbot_env::{Config, Layers, Metrics, Resolved, simulate};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -446,7 +446,7 @@ impl Problem {
         for s in &c.set {
             layers.set(s)?;
         }
-        let paper = layers.build()?;
+        let paper = layers.build()?.into_inner();
         if c.bound.enabled {
             crate::bound::check(&paper, &c.bound.settings(c.margin))?;
         }
@@ -535,7 +535,7 @@ impl Problem {
         for (p, v) in self.params.iter().zip(self.decode(x)) {
             set_path(&mut t, &p.path, Value::Float(v))?;
         }
-        let cfg = Config::from_table(t)?;
+        let cfg = Config::from_table(t)?.into_inner();
         if let ControllerConfig::Pcc { funnel: Some(f), .. } = &cfg.controller {
             let (fc, fs) = (f.joints(), self.spec.joints());
             if let Some(j) = (0..2).find(|&j| !fc[j].inside(&fs[j])) {
@@ -552,7 +552,7 @@ impl Problem {
     pub fn run_scenario(&self, cfg: &Config, s: &Scenario) -> ScenarioResult {
         let mut c = cfg.clone();
         s.apply(&mut c, &self.config.scenarios);
-        match simulate(&c) {
+        match Resolved::new(c).and_then(|c| simulate(&c)) {
             Ok(r) => {
                 let feasible = self.feasible(&r.metrics);
                 ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use funnelbot_env::{Config, Trajectory};
+use funnelbot_env::{Config, Resolved, Trajectory};
 use serde::Serialize;
 
 use crate::bound::{Bound, minimum_torque};
@@ -106,11 +106,11 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
     let started = std::time::Instant::now();
     let mut tuned = tuned_config(problem, x)?;
     tuned.sim.log_period = tuned.sim.sample_period;
-    let tuned_run = funnelbot_env::simulate(&tuned)?;
+    let tuned_run = funnelbot_env::simulate(&Resolved::new(tuned.clone())?)?;
     let mut paper = problem.paper.clone();
     problem.scenarios[0].apply(&mut paper, &problem.config.scenarios);
     paper.sim.log_period = 0.0;
-    let paper_run = funnelbot_env::simulate(&paper)?;
+    let paper_run = funnelbot_env::simulate(&Resolved::new(paper)?)?;
     let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
     let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
     let mut summary = BoundSummary {
@@ -216,10 +216,6 @@ pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> 
     Ok(cfg)
 }
 
-fn rms_norm(m: &funnelbot_env::Metrics) -> f64 {
-    m.rms_torque[0].hypot(m.rms_torque[1])
-}
-
 fn breach_text(r: &crate::problem::ScenarioResult) -> String {
     match (&r.metrics.breach, &r.metrics.divergence) {
         (Some(b), _) => format!("joint {} at {:.3} s", b.joint, b.t),
@@ -238,7 +234,7 @@ pub fn fair_comparison(r: &TuneResult) -> (usize, f64, f64) {
         .iter()
         .zip(&r.paper.held_out.scenarios)
         .filter(|(_, p)| p.feasible)
-        .map(|(t, p)| (rms_norm(&t.metrics), rms_norm(&p.metrics)))
+        .map(|(t, p)| (t.metrics.rms_norm(), p.metrics.rms_norm()))
         .collect();
     let n = pairs.len();
     let mean = |f: fn(&(f64, f64)) -> f64| if n > 0 { pairs.iter().map(f).sum::<f64>() / n as f64 } else { f64::NAN };
@@ -272,7 +268,7 @@ pub fn write_all(
     let log = |c: &Config| {
         let mut c = c.clone();
         c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
-        funnelbot_env::simulate(&c).ok().and_then(|r| r.trajectory)
+        Resolved::new(c).and_then(|c| funnelbot_env::simulate(&c)).ok().and_then(|r| r.trajectory)
     };
     let (tt, tp) = (log(&tuned), log(&paper));
     plots(dir, result, tt.as_ref(), tp.as_ref())?;
@@ -497,11 +493,11 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
             s,
             "| {} | {:.3} | {:.2} | {:.3} | {} | {:.3} | {:.2} | {:.3} | {} |",
             t.scenario,
-            rms_norm(mt),
+            mt.rms_norm(),
             mt.peak_torque[0].max(mt.peak_torque[1]),
             mt.min_margin[0].min(mt.min_margin[1]),
             breach_text(t),
-            rms_norm(mp),
+            mp.rms_norm(),
             mp.peak_torque[0].max(mp.peak_torque[1]),
             mp.min_margin[0].min(mp.min_margin[1]),
             breach_text(p)

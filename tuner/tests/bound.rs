@@ -8,7 +8,7 @@ use std::process::Command;
 use funnelbot_env::funnel::FunnelConfig;
 use funnelbot_env::plant::Plant;
 use funnelbot_env::reference::Reference;
-use funnelbot_env::{Config, simulate};
+use funnelbot_env::{Config, Resolved, simulate};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::bound::{Bound, BoundSettings, gap, minimum_torque};
 use funnelbot_tuner::problem::{Problem, TuneConfig};
@@ -99,7 +99,7 @@ fn open_loop_replay_reproduces_the_plan_inside_the_funnel() {
     assert!(b.max_error_ratio <= 0.98 + tol, "plan outside the margin: {}", b.max_error_ratio);
     let mut replay = b.replay_config(&cfg);
     replay.sim.log_period = b.dt;
-    let run = simulate(&replay).unwrap();
+    let run = simulate(&Resolved::new(replay).unwrap()).unwrap();
     let tr = run.trajectory.unwrap();
     assert_eq!(tr.len(), b.t.len());
     let mut worst = 0.0_f64;
@@ -194,7 +194,7 @@ fn bound_is_below_the_controller_on_the_default_problem() {
     let mut cfg = nominal(2.0);
     let b = minimum_torque(&cfg, None, &settings(0.02, 0.02)).unwrap();
     cfg.sim.log_period = cfg.sim.sample_period;
-    let run = simulate(&cfg).unwrap();
+    let run = simulate(&Resolved::new(cfg.clone()).unwrap()).unwrap();
     let paper = run.metrics.torque_sq_integral;
     assert!(b.cost < paper, "bound {} ≥ paper PCC {paper}", b.cost);
     let g = gap(&b, paper);

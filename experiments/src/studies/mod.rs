@@ -15,7 +15,7 @@ use std::fmt::Write as _;
 
 use funnelbot_env::Metrics;
 
-use crate::common::{breach_text, rms_norm};
+use crate::common::breach_text;
 
 /// A markdown table row of the usual metrics.
 pub(crate) fn metrics_row(label: &str, m: &Metrics) -> String {
@@ -24,7 +24,7 @@ pub(crate) fn metrics_row(label: &str, m: &Metrics) -> String {
         breach_text(m),
         m.max_error_ratio[0],
         m.max_error_ratio[1],
-        rms_norm(m),
+        m.rms_norm(),
         m.rms_torque[0],
         m.rms_torque[1],
         100.0 * m.saturated_fraction[0],

@@ -7,7 +7,7 @@ use funnelbot_env::Trajectory;
 use funnelbot_tuner::plot::{Figure, Panel, Series, write_png};
 
 use super::{metrics_header, metrics_row};
-use crate::common::{Ctx, ExpError, Outputs, Run, failed, rms_norm, traj};
+use crate::common::{Ctx, ExpError, Outputs, Run, failed, traj};
 
 const PRESETS: [&str; 16] = [
     "paper-sim-pcc-k5",
@@ -80,7 +80,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
                 if failed(b) { "fails" } else { "inside" }
             ));
         }
-        tau_ratio.push((p, rms_norm(b) / rms_norm(a)));
+        tau_ratio.push((p, b.rms_norm() / a.rms_norm()));
     }
     let fails = |k: usize| (0..PRESETS.len()).filter(|i| failed(&rolls[2 * i + k].metrics)).count();
     let (lo, hi) = tau_ratio.iter().fold((f64::INFINITY, 0.0_f64), |(l, h), (_, r)| (l.min(*r), h.max(*r)));

@@ -16,7 +16,7 @@ use funnelbot_tuner::report::best_point;
 use funnelbot_tuner::run::{new_solver, optimise};
 use rayon::prelude::*;
 
-use crate::common::{Ctx, ExpError, Outputs, QUICK_DURATION, failed, rms_norm, write_text};
+use crate::common::{Ctx, ExpError, Outputs, QUICK_DURATION, failed, write_text};
 
 /// Tuner budget in quick mode.
 pub const QUICK_BUDGET: u64 = 48;
@@ -139,7 +139,7 @@ fn grid(ctx: &Ctx, base: &Config, problem: &Problem, scen: &[Scenario]) -> Resul
                 cfg.sim.duration = cfg.sim.duration.min(QUICK_DURATION);
             }
             match ctx.simulate(&cfg, "robustness cell") {
-                Ok(r) => Ok((fi, pi, failed(&r.metrics), rms_norm(&r.metrics))),
+                Ok(r) => Ok((fi, pi, failed(&r.metrics), r.metrics.rms_norm())),
                 // A scenario the config rejects (initial error outside the funnel) is a breach.
                 Err(ExpError::Config { .. }) => Ok((fi, pi, true, f64::NAN)),
                 Err(e) => Err(e),

@@ -13,7 +13,7 @@ use funnelbot_env::plant::Plant;
 use funnelbot_tuner::plot::{Heatmap, write_heatmap_png};
 use nalgebra::Vector2;
 
-use crate::common::{Ctx, ExpError, Outputs, Run, fail_time, failed, rms_norm};
+use crate::common::{Ctx, ExpError, Outputs, Run, fail_time, failed};
 
 const PRESET: &str = "paper-exp-sine-pcc";
 
@@ -111,7 +111,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
         };
         let marks: Vec<Vec<bool>> =
             (0..rs.len()).map(|ri| (0..ts.len()).map(|ti| failed(at(ri, ti))).collect()).collect();
-        let rms = grid(&|m| rms_norm(m));
+        let rms = grid(&|m| m.rms_norm());
         let time = grid(&|m| fail_time(m).unwrap_or(duration));
         let sat = grid(&|m| 100.0 * m.saturated_fraction[0].max(m.saturated_fraction[1]));
         let map = |title: String, z: Vec<Vec<f64>>, bar: &str| {
@@ -189,7 +189,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
                 format!(
                     " At T_s = 1 ms, c/ρ∞ = 2500 (the paper's joint-1 value; joint 2 gets c = 2500 ρ∞,2 instead of the paper's 10): breach {}, RMS ‖τ‖ = {:.3} N·m, saturated {:.1} %.",
                     crate::common::breach_text(m),
-                    rms_norm(m),
+                    m.rms_norm(),
                     sat[ri][ti]
                 )
             })

@@ -8,7 +8,7 @@ use funnelbot_env::Trajectory;
 use funnelbot_tuner::plot::{Figure, Panel, Series, write_png};
 
 use super::{metrics_header, metrics_row};
-use crate::common::{Ctx, ExpError, Outputs, Run, failed, rms_norm, traj};
+use crate::common::{Ctx, ExpError, Outputs, Run, failed, traj};
 
 const VARIANTS: [&str; 2] = ["paper", "exact"];
 
@@ -74,14 +74,14 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
                 .abs()
                 .max((p.max_error_ratio[1] - e.max_error_ratio[1]).abs());
             cont_dr = cont_dr.max(dr);
-            cont_dt = cont_dt.max((rms_norm(p) - rms_norm(e)).abs() / rms_norm(p));
+            cont_dt = cont_dt.max((p.rms_norm() - e.rms_norm()).abs() / p.rms_norm());
         } else {
             sampled.push(format!(
                 "{label}: paper {} (RMS ‖τ‖ {:.3} N·m), exact {} (RMS ‖τ‖ {:.3} N·m)",
                 if failed(p) { format!("fails ({})", crate::common::breach_text(p)) } else { "inside".into() },
-                rms_norm(p),
+                p.rms_norm(),
                 if failed(e) { format!("fails ({})", crate::common::breach_text(e)) } else { "inside".into() },
-                rms_norm(e)
+                e.rms_norm()
             ));
         }
     }

@@ -72,9 +72,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
     let rollout = if matches!(cfg.controller, ControllerConfig::OpenLoop { .. }) {
         None
     } else {
-        let mut c = cfg.clone();
-        c.sim.log_period = c.sim.sample_period;
-        Some(simulate(&c)?)
+        Some(simulate(&cfg.edit(|c| c.sim.log_period = c.sim.sample_period)?)?)
     };
     let warm = match args.warm_start {
         WarmStart::Reference => None,
