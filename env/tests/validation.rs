@@ -5,7 +5,7 @@
 //! or `Error::UnknownPreset` and name the culprit in the message.
 
 use funnelbot_env::controller::ControllerConfig;
-use funnelbot_env::{Config, Error, Layers, Resolved, presets};
+use funnelbot_env::{Config, Error, Layers, Mode, Resolved, presets};
 
 const PCC: &str = "paper-sim-pcc-k5";
 const SMC: &str = "paper-sim-smc-k5";
@@ -634,7 +634,12 @@ fn resolved_config_is_refused_when_invalid() {
     let err = Resolved::new(cfg).expect_err("zero substeps");
     assert_eq!(err.field(), Some("sim.substeps"));
     assert!(err.to_string().contains("1..=10000"), "{err}");
-    let err = base.edit(|c| c.sim.log_period = 1.5e-3).expect_err("log period not a multiple of T_s");
+    let err = base
+        .edit(|c| {
+            c.sim.mode = Mode::Sampled;
+            c.sim.log_period = 1.5e-3;
+        })
+        .expect_err("sampled log period not a multiple of T_s");
     assert_eq!(err.field(), Some("sim.log_period"));
     // A valid edit re-resolves: the result equals building the same change from the layers.
     let edited = base.edit(|c| c.sim.seed = 7).expect("valid edit");
