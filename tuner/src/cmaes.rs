@@ -759,51 +759,6 @@ fn iqr(mut v: Vec<f64>) -> f64 {
     q(0.75) - q(0.25)
 }
 
-/// Serialisable snapshot of the ChaCha8 RNG (seed, stream, word position).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RngSnapshot {
-    seed: [u8; 32],
-    stream: u64,
-    word_pos_hi: u64,
-    word_pos_lo: u64,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(into = "RngSnapshot", from = "RngSnapshot")]
-struct SerRng(ChaCha8Rng);
-
-/// Equal when they produce the same stream (ChaCha8Rng's own `PartialEq` also compares the
-/// buffer layout, which differs after a snapshot round trip).
-impl PartialEq for SerRng {
-    fn eq(&self, other: &Self) -> bool {
-        self.0.get_seed() == other.0.get_seed()
-            && self.0.get_stream() == other.0.get_stream()
-            && self.0.get_word_pos() == other.0.get_word_pos()
-    }
-}
-
-impl From<SerRng> for RngSnapshot {
-    fn from(r: SerRng) -> Self {
-        let pos = r.0.get_word_pos();
-        RngSnapshot {
-            seed: r.0.get_seed(),
-            stream: r.0.get_stream(),
-            word_pos_hi: (pos >> 64) as u64,
-            word_pos_lo: pos as u64,
-        }
-    }
-}
-
-impl From<RngSnapshot> for SerRng {
-    fn from(s: RngSnapshot) -> Self {
-        let mut rng = ChaCha8Rng::from_seed(s.seed);
-        rng.set_stream(s.stream);
-        rng.set_word_pos((u128::from(s.word_pos_hi) << 64) | u128::from(s.word_pos_lo));
-        SerRng(rng)
-    }
-}
-
 /// CMA-ES solver for argmin; see the module docs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -812,7 +767,8 @@ pub struct CmaEs {
     #[serde(with = "real_vec")]
     x0: Vec<f64>,
     bounds: Option<Bounds>,
-    rng: SerRng,
+    /// rand_chacha's own serde form: seed, stream and word position.
+    rng: ChaCha8Rng,
     run: Option<Run>,
     al: AlState,
     restarts: usize,
@@ -836,7 +792,7 @@ impl CmaEs {
         }
         let config = CmaesConfig::default();
         Ok(CmaEs {
-            rng: SerRng(ChaCha8Rng::seed_from_u64(config.seed)),
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
             config,
             x0,
             bounds: None,
@@ -856,7 +812,7 @@ impl CmaEs {
     /// Replaces all settings (validated).
     pub fn with_config(mut self, config: CmaesConfig) -> Result<Self, CmaesError> {
         config.validate()?;
-        self.rng = SerRng(ChaCha8Rng::seed_from_u64(config.seed));
+        self.rng = ChaCha8Rng::seed_from_u64(config.seed);
         self.config = config;
         Ok(self)
     }
@@ -898,7 +854,7 @@ impl CmaEs {
     /// RNG seed.
     pub fn with_seed(mut self, seed: u64) -> Self {
         self.config.seed = seed;
-        self.rng = SerRng(ChaCha8Rng::seed_from_u64(seed));
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
         self
     }
 
@@ -1111,7 +1067,7 @@ impl CmaEs {
         self.restarts += 1;
         let pheno = match (&self.bounds, self.config.restart_mean) {
             (Some(b), RestartMean::Uniform) => {
-                let rng = &mut self.rng.0;
+                let rng = &mut self.rng;
                 (0..self.x0.len())
                     .map(|i| {
                         let u: f64 = rng.random();
@@ -1248,7 +1204,7 @@ where
         let mut ys: Vec<DVector<f64>> = Vec::with_capacity(lambda);
         let mut batch: Vec<Vec<f64>> = Vec::with_capacity(lambda + 1);
         for _ in 0..lambda {
-            let z: Vec<f64> = (0..n).map(|_| self.rng.0.sample::<f64, _>(StandardNormal)).collect();
+            let z: Vec<f64> = (0..n).map(|_| self.rng.sample::<f64, _>(StandardNormal)).collect();
             let y = &b * DVector::from_vec(z).component_mul(&d);
             let x = &mean + run.sigma * &y;
             batch.push(self.phenotype_of(x.as_slice()));
