@@ -21,6 +21,9 @@ pub enum TunerError {
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    /// A checkpoint that cannot be resumed: the field, the value found and what was expected.
+    #[error("{}: cannot resume: `{field}` = {value}; expected {expected}", path.display())]
+    Checkpoint { path: PathBuf, field: String, value: String, expected: String },
     /// The optimiser failed.
     #[error("optimiser: {0}")]
     Optimiser(String),
@@ -33,7 +36,11 @@ impl TunerError {
     /// Exit code: 2 for bad input, 1 for failures.
     pub fn exit_code(&self) -> i32 {
         match self {
-            TunerError::Config(_) | TunerError::InFile { .. } | TunerError::Usage(_) | TunerError::Table { .. } => 2,
+            TunerError::Config(_)
+            | TunerError::InFile { .. }
+            | TunerError::Usage(_)
+            | TunerError::Table { .. }
+            | TunerError::Checkpoint { .. } => 2,
             _ => 1,
         }
     }

@@ -5,22 +5,57 @@
 //! generation the whole solver (RNG position included) is written atomically to
 //! `checkpoint.json`, and `--resume` continues from it with `CmaEs::resume_state` — the
 //! continuation is bit-identical to an uninterrupted run.
+//!
+//! # The checkpoint is input, and is checked as input
+//! `checkpoint.json` is `{version, config_hash, config, solver}`. On `--resume`:
+//! [`load_checkpoint`] refuses a file larger than [`MAX_CHECKPOINT_BYTES`], a missing or other
+//! `version` than [`CHECKPOINT_VERSION`] (naming both), unknown keys, and a `config_hash` that
+//! is not the hash of the saved config's canonical form (so an edited config — a changed
+//! controller family, budget or scenario count — is refused before any work is done);
+//! [`resume_solver`] then checks the solver against a fresh one built from that config
+//! ([`CmaEs::check_resumable`]: settings, x0, bounds, dimensions, σ, C, λ, counters). Every
+//! refusal is [`TunerError::Checkpoint`] (field, value, expected; exit code 2).
 
+use std::hash::Hasher;
 use std::path::Path;
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor};
 use serde::{Deserialize, Serialize};
 
-use crate::cmaes::{CmaEs, CmaesConfig, Fitness, default_population_size};
+use crate::cmaes::{Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 use crate::error::TunerError;
 use crate::io::write_atomic;
 use crate::problem::{Problem, ScenarioResult, TuneConfig, fitness_of};
 
+/// Format version of `checkpoint.json`; a checkpoint of any other version is refused.
+/// 1 (unversioned): hand-written RNG form, no config hash. 2: rand_chacha's RNG form, the solver's
+/// `settings`, `run.distribution` / `run.keys`, and `version` / `config_hash`.
+pub const CHECKPOINT_VERSION: u32 = 2;
+
+/// Largest `checkpoint.json` read. A long run's checkpoint is dominated by its history (about
+/// 0.5 kB per generation) and key windows (at most 3 × 20 000 keys): tens of MB at most.
+pub const MAX_CHECKPOINT_BYTES: u64 = 256 << 20;
+
 /// What `checkpoint.json` holds.
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Checkpoint {
+    /// [`CHECKPOINT_VERSION`].
+    pub version: u32,
+    /// [`config_hash`] of `config`.
+    pub config_hash: String,
     pub config: TuneConfig,
     pub solver: CmaEs,
+}
+
+/// FNV-1a (64 bit) of the config's canonical serialisation (serde_json, fields in declaration
+/// order, floats in shortest round-trip form), as 16 hex digits. It detects edits of the saved
+/// config; it is not a cryptographic seal.
+pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
+    let bytes = serde_json::to_vec(config).map_err(|e| TunerError::Optimiser(format!("config to JSON: {e}")))?;
+    let mut h = fnv::FnvHasher::default();
+    h.write(&bytes);
+    Ok(format!("{:016x}", h.finish()))
 }
 
 /// A borrowed problem for argmin (which takes its problem by value).
@@ -35,11 +70,11 @@ impl CostFunction for Shared<'_> {
     }
 }
 
-/// A fresh solver for a problem, starting from the paper's gains.
+/// A fresh solver for a problem, starting from the paper's gains, in the box [0, 10]ⁿ.
 pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
     let s = &problem.config.search;
     let n = problem.params.len();
-    let cfg = CmaesConfig {
+    let settings = Settings {
         sigma0: s.sigma0,
         // A multiple of 4 so 1, 2 or 4 threads split a generation evenly; not the thread count
         // itself, so that the result does not depend on --threads.
@@ -48,11 +83,12 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
         ranking: s.ranking,
         max_evaluations: Some(s.budget),
         ipop_restarts: s.restarts,
-        ..CmaesConfig::default()
+        ..Settings::default()
     };
-    let opt = |e: crate::cmaes::CmaesError| TunerError::Usage(format!("search: {e}"));
+    let opt = |e: CmaesError| TunerError::Usage(format!("search: {e}"));
     let x0: Vec<f64> = problem.paper_point().iter().map(|x| x.clamp(0.5, 9.5)).collect();
-    CmaEs::new(x0).map_err(opt)?.with_config(cfg).map_err(opt)?.with_bounds(vec![0.0; n], vec![10.0; n]).map_err(opt)
+    let bounds = Bounds::new(vec![0.0; n], vec![10.0; n]).map_err(opt)?;
+    CmaEs::new(x0, Some(bounds), settings).map_err(opt)
 }
 
 /// Run generations until CMA-ES stops (or `stop_after` generations have been done in total, an
@@ -65,6 +101,7 @@ pub fn optimise(
     stop_after: Option<u64>,
     progress: &mut dyn FnMut(&CmaEs),
 ) -> Result<CmaEs, TunerError> {
+    let config_hash = config_hash(&problem.config)?;
     while solver.stop_reason().is_none() && stop_after.is_none_or(|n| solver.generations() < n) {
         let state = solver.resume_state();
         let next = solver.generations() + 1;
@@ -74,7 +111,12 @@ pub fn optimise(
             .map_err(|e| TunerError::Optimiser(e.to_string()))?;
         let stalled = res.solver.generations() < next && res.solver.stop_reason().is_none();
         solver = res.solver;
-        let ck = Checkpoint { config: problem.config.clone(), solver: solver.clone() };
+        let ck = Checkpoint {
+            version: CHECKPOINT_VERSION,
+            config_hash: config_hash.clone(),
+            config: problem.config.clone(),
+            solver: solver.clone(),
+        };
         let json = serde_json::to_vec(&ck).map_err(|e| TunerError::Optimiser(e.to_string()))?;
         write_atomic(&dir.join("checkpoint.json"), &json)?;
         progress(&solver);
@@ -86,12 +128,85 @@ pub fn optimise(
     Ok(solver)
 }
 
-/// Read `DIR/checkpoint.json`.
+/// Read and check `DIR/checkpoint.json`: size, version, keys, and that the config is the one the
+/// run was started with (its hash). The solver is checked against the problem by
+/// [`resume_solver`].
 pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
     let path = dir.join("checkpoint.json");
-    let text = std::fs::read_to_string(&path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
-    serde_json::from_str(&text)
-        .map_err(|e| TunerError::Usage(format!("{}: not a tune checkpoint: {e}", path.display())))
+    let refuse = |field: &str, value: String, expected: String| TunerError::Checkpoint {
+        path: path.clone(),
+        field: field.into(),
+        value,
+        expected,
+    };
+    let io = |source| TunerError::Io { path: path.clone(), source };
+    let size = std::fs::metadata(&path).map_err(io)?.len();
+    if size > MAX_CHECKPOINT_BYTES {
+        return Err(refuse("(file size)", format!("{size} bytes"), format!("at most {MAX_CHECKPOINT_BYTES} bytes")));
+    }
+    let text = std::fs::read_to_string(&path).map_err(io)?;
+    // The version first, so that an old or future file gets that message rather than a list
+    // of fields that do not match.
+    #[derive(Deserialize)]
+    struct Header {
+        version: Option<serde_json::Value>,
+    }
+    let header: Header = serde_json::from_str(&text)
+        .map_err(|e| refuse("(document)", e.to_string(), "a JSON object written by `tune` (checkpoint.json)".into()))?;
+    let expected_version = format!("{CHECKPOINT_VERSION} (written by this `tune`; start a new run)");
+    match header.version {
+        None => return Err(refuse("version", "missing (an unversioned, older checkpoint)".into(), expected_version)),
+        Some(v) if v != serde_json::Value::from(CHECKPOINT_VERSION) => {
+            return Err(refuse("version", v.to_string(), expected_version));
+        }
+        Some(_) => {}
+    }
+    let ck: Checkpoint = serde_json::from_str(&text)
+        .map_err(|e| refuse("(document)", e.to_string(), format!("a version {CHECKPOINT_VERSION} tune checkpoint")))?;
+    let hash = config_hash(&ck.config)?;
+    if ck.config_hash != hash {
+        return Err(refuse(
+            "config_hash",
+            ck.config_hash,
+            format!("{hash}, the hash of the saved config: the config was edited after the run started"),
+        ));
+    }
+    Ok(ck)
+}
+
+/// The solver of `DIR/checkpoint.json`, checked against `problem` (built from the checkpoint's
+/// own config): its settings, start and box must be those a fresh solver of the problem would
+/// have, and its state must satisfy the solver's invariants.
+pub fn resume_solver(problem: &Problem, dir: &Path) -> Result<CmaEs, TunerError> {
+    let ck = load_checkpoint(dir)?;
+    let path = dir.join("checkpoint.json");
+    if ck.config != problem.config {
+        return Err(TunerError::Checkpoint {
+            path,
+            field: "config".into(),
+            value: "a different tuning config".into(),
+            expected: "the config of the problem being resumed".into(),
+        });
+    }
+    let fresh = new_solver(problem)?;
+    ck.solver.check_resumable(&fresh).map_err(|e| match e {
+        CmaesError::InvalidState { field, value, expected } => {
+            TunerError::Checkpoint { path: path.clone(), field: format!("solver.{field}"), value, expected }
+        }
+        CmaesError::InvalidSetting { setting, value, requirement } => TunerError::Checkpoint {
+            path: path.clone(),
+            field: format!("solver.settings.{setting}"),
+            value,
+            expected: requirement.into(),
+        },
+        other => TunerError::Checkpoint {
+            path: path.clone(),
+            field: "solver".into(),
+            value: other.to_string(),
+            expected: "a solver of this problem".into(),
+        },
+    })?;
+    Ok(ck.solver)
 }
 
 /// One controller's results on a scenario set.

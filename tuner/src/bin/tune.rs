@@ -9,7 +9,7 @@ use clap::Parser;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::problem::{Family, Problem, TuneConfig};
 use funnelbot_tuner::report::{Assessment, assemble, benchmark, best_point, fair_comparison, write_all};
-use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise};
+use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
@@ -90,7 +90,7 @@ fn tune_one(
 ) -> Result<Option<Summary>, TunerError> {
     let start = Instant::now();
     let problem = Problem::new(config)?;
-    let solver = if resume { load_checkpoint(dir)?.solver } else { new_solver(&problem)? };
+    let solver = if resume { resume_solver(&problem, dir)? } else { new_solver(&problem)? };
     std::fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
     let budget = problem.config.search.budget;
     let bar = ProgressBar::new(budget).with_style(
