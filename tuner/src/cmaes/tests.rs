@@ -469,3 +469,55 @@ fn fitness_sanitising() {
     let back: Fitness = serde_json::from_str(&json).unwrap();
     assert_eq!(back, Fitness::diverged());
 }
+
+/// Every state a run passes through (restarts, AL, the end) is accepted on resume, and an edited
+/// one is refused naming the field.
+#[test]
+fn resumable_states_are_accepted_and_edited_ones_refused() {
+    let settings = Settings {
+        seed: 5,
+        ranking: Ranking::AugmentedLagrangian,
+        ipop_restarts: 2,
+        max_evaluations: Some(3000),
+        ..Settings::default()
+    };
+    let fresh = boxed(4, 1.0, settings);
+    let (full, _) = run(HalfSpace, fresh.clone());
+    assert!(full.restarts() > 0, "the run should restart at least once");
+    let mut seen_restart = false;
+    for generations in [1, 7, 40, full.generations() / 2, full.generations() - 1, full.generations()] {
+        let res = Executor::new(HalfSpace, fresh.clone()).configure(|s| s.max_iters(generations)).run().unwrap();
+        let back: CmaEs = serde_json::from_str(&serde_json::to_string(&res.solver).unwrap()).unwrap();
+        back.check_resumable(&fresh).unwrap_or_else(|e| panic!("after {generations} generations: {e}"));
+        seen_restart |= back.restarts() > 0;
+    }
+    assert!(seen_restart);
+    full.check_resumable(&fresh).unwrap();
+
+    let field = |s: &CmaEs| match s.check_resumable(&fresh).unwrap_err() {
+        CmaesError::InvalidState { field, .. } => field,
+        e => panic!("{e}"),
+    };
+    let mut s = full.clone();
+    s.run.as_mut().unwrap().distribution.mean.pop();
+    assert_eq!(field(&s), "run.distribution.mean");
+    let mut s = full.clone();
+    s.run.as_mut().unwrap().keys.deb_median.pop();
+    assert_eq!(field(&s), "run.keys.deb_median");
+    let mut s = full.clone();
+    s.al.mu = f64::NAN;
+    assert_eq!(field(&s), "al.mu");
+    let mut s = full.clone();
+    s.history[3].population_size += 1;
+    assert_eq!(field(&s), "history[3].population_size");
+    let mut s = full.clone();
+    s.best_feasible = None;
+    assert_eq!(field(&s), "best_feasible");
+    let mut s = full.clone();
+    s.x0[0] += 1.0;
+    assert_eq!(field(&s), "x0[0]");
+    let other = boxed(4, 1.0, Settings { seed: 6, ..fresh.settings().clone() });
+    assert!(
+        matches!(full.check_resumable(&other), Err(CmaesError::InvalidState { field, .. }) if field == "settings.seed")
+    );
+}
