@@ -1,20 +1,28 @@
 # One dev loop for people and CI. `make help` lists the targets.
 .DEFAULT_GOAL := help
 CARGO ?= cargo
+VENV ?= .venv
+PYTHON ?= python3
+
+# The test command builds the workspace once in the dev profile (dependencies at opt-level 2, see
+# Cargo.toml) and the Python module from the same artifacts: maturin sets these two variables for
+# pyo3's build script, so cargo must see the same values or it rebuilds pyo3 and everything above it.
+export PYO3_BUILD_EXTENSION_MODULE := 1
+export PYO3_ENVIRONMENT_SIGNATURE := $(shell $(PYTHON) -c 'import platform, sys; print(f"{sys.implementation.name}-{sys.version_info[0]}.{sys.version_info[1]}-{platform.architecture()[0]}")')
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
 
-test: lint test-rust test-py ## Everything CI runs: fmt, clippy, rustdoc (-D warnings), Rust and Python tests
+test: lint test-rust test-py ## Everything CI runs: fmt, clippy, rustdoc (-D warnings), Rust and Python tests, stub check
+
+lint: ## cargo fmt --check, clippy -D warnings, rustdoc -D warnings
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --workspace --no-deps --quiet
 
 test-rust: ## Rust tests: unit, integration, doc tests, benches compiled and run once
 	$(CARGO) test --workspace --all-targets
 	$(CARGO) test --workspace --doc
-
-lint: ## cargo fmt --check and clippy -D warnings
-	$(CARGO) fmt --all -- --check
-	$(CARGO) clippy --workspace --all-targets -- -D warnings
-	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --workspace --no-deps --quiet
 
 tune: ## The main job on its built-in default problem
 	$(CARGO) run --release --bin tune
@@ -30,18 +38,22 @@ fmt: ## Format the code
 
 .PHONY: help test test-rust lint tune bench repro fmt
 
-VENV ?= .venv
-PY_TARGET_DIR ?= $(CURDIR)/target
 PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib
 
-py-dev: ## Python venv (.venv) with funnelbot built in release mode (maturin develop)
-	python3 -m venv $(VENV)
+$(VENV)/.installed: Makefile
+	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q $(PIP_PACKAGES)
-	VIRTUAL_ENV=$(CURDIR)/$(VENV) CARGO_TARGET_DIR=$(PY_TARGET_DIR) $(VENV)/bin/maturin develop --release -m py/Cargo.toml
+	touch $@
+
+py-dev: $(VENV)/.installed ## Python venv (.venv) with funnelbot built from the dev-profile artifacts (maturin develop)
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop -q -m py/Cargo.toml
+
+py-release: $(VENV)/.installed ## The same, with the release profile (fat LTO: for benchmarks and training)
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop -q --release -m py/Cargo.toml
 
 test-py: py-dev ## Python tests (tests/python) and the stub check, in the venv of py-dev
 	$(CARGO) build --bin simulate
 	FUNNELBOT_SIMULATE=$(CURDIR)/target/debug/simulate $(VENV)/bin/python -m pytest tests/python -q
 	$(VENV)/bin/python -m mypy.stubtest funnelbot._core
 
-.PHONY: py-dev test-py
+.PHONY: py-dev py-release test-py

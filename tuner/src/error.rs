@@ -1,5 +1,6 @@
 //! The tuner crate's error type; binaries map it to exit codes (2: bad input, 1: failure).
 
+use std::fmt::Display;
 use std::path::PathBuf;
 
 /// Everything the tuner and the binaries can fail with.
@@ -9,10 +10,17 @@ pub enum TunerError {
     /// An invalid simulation config.
     #[error(transparent)]
     Config(#[from] funnelbot_env::Error),
-    /// An invalid config inside a named file.
+    /// An invalid simulation config inside a named file.
     #[error("{}: {source}", path.display())]
     InFile { path: PathBuf, source: funnelbot_env::Error },
-    /// Wrong use of the command line or the tuning config.
+    /// A tuning-config (`tune.toml`), checkpoint or command-line value outside its allowed range;
+    /// `field` is its dotted path (`search.budget`, `scenarios.count`, `--threads`).
+    #[error("invalid `{field}` = {value}: expected {expected}")]
+    InvalidField { field: String, value: String, expected: String },
+    /// A file that is not valid TOML / JSON, or does not fit the schema it must have.
+    #[error("{}: {message}", path.display())]
+    Parse { path: PathBuf, message: String },
+    /// A combination of command-line flags that does not make sense.
     #[error("{0}")]
     Usage(String),
     /// A malformed torque table.
@@ -24,7 +32,13 @@ pub enum TunerError {
     /// A checkpoint that cannot be resumed: the field, the value found and what was expected.
     #[error("{}: cannot resume: `{field}` = {value}; expected {expected}", path.display())]
     Checkpoint { path: PathBuf, field: String, value: String, expected: String },
-    /// The optimiser failed.
+    /// The worker thread pool could not be started.
+    #[error("could not start {threads} worker threads: {message}")]
+    ThreadPool { threads: usize, message: String },
+    /// An output could not be serialised (a bug, not bad input).
+    #[error("could not serialise {what}: {message}")]
+    Serialize { what: &'static str, message: String },
+    /// The optimiser or the benchmark's QP solver failed numerically.
     #[error("optimiser: {0}")]
     Optimiser(String),
     /// No candidate satisfied the funnel constraint.
@@ -33,11 +47,23 @@ pub enum TunerError {
 }
 
 impl TunerError {
+    /// A value outside its allowed range: the field's dotted path, the value, what is allowed.
+    pub fn invalid(field: impl Into<String>, value: impl Display, expected: impl Into<String>) -> Self {
+        TunerError::InvalidField { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+
+    /// A serde (or other) failure while writing `what`.
+    pub fn serialize(what: &'static str, e: impl Display) -> Self {
+        TunerError::Serialize { what, message: e.to_string() }
+    }
+
     /// Exit code: 2 for bad input, 1 for failures.
     pub fn exit_code(&self) -> i32 {
         match self {
             TunerError::Config(_)
             | TunerError::InFile { .. }
+            | TunerError::InvalidField { .. }
+            | TunerError::Parse { .. }
             | TunerError::Usage(_)
             | TunerError::Table { .. }
             | TunerError::Checkpoint { .. } => 2,

@@ -75,15 +75,71 @@ pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
     Ok(rows)
 }
 
-/// Write bytes to `path` atomically: a temporary file in the same directory, then a rename.
+/// Write bytes to `path` atomically: a temporary file beside it, flushed to disk, then renamed
+/// over it, and the directory flushed too, so a killed run leaves either the old file or the new
+/// one, never half of one. Only regular files are written: a path that names a directory, a
+/// device, a FIFO, a socket or a symbolic link is refused (a rename would replace it). The
+/// temporary file is removed on every error path.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TunerError> {
     let io = |source| TunerError::Io { path: path.to_path_buf(), source };
+    let Some(name) = path.file_name().filter(|_| !path.as_os_str().to_string_lossy().ends_with('/')) else {
+        return Err(TunerError::invalid("output path", path.display(), "a file path (it names a directory)"));
+    };
+    match fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => {
+            let kind = file_kind(&m.file_type());
+            return Err(TunerError::invalid(
+                "output path",
+                path.display(),
+                format!("a regular file or a new path (it is {kind}; only regular files are replaced)"),
+            ));
+        }
+        _ => {}
+    }
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io)?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    fs::write(&tmp, bytes).map_err(io)?;
-    fs::rename(&tmp, path).map_err(io)
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{}.{}-{n}.tmp", name.to_string_lossy(), std::process::id()));
+    let written = (|| {
+        let mut file = fs::File::create_new(&tmp)?;
+        std::io::Write::write_all(&mut file, bytes)?;
+        file.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    // The rename is durable once the directory entry is: flush the directory too (best effort:
+    // not every file system lets a directory be opened for syncing).
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+fn file_kind(t: &fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+    }
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_symlink() {
+        "a symbolic link"
+    } else {
+        "not a regular file"
+    }
 }
 
 /// The trajectory as CSV (SI units): t, q, q̇, q_d, q̇_d, e, the active spec bound F and both
