@@ -1,7 +1,7 @@
 //! Actuators: how the controller's torque command reaches the joint.
 //!
 //! - `ideal`: τ = clamp(τ_cmd, ±τ_max).
-//! - `dc_motor` (paper eq. (50), with the back-EMF corrected to N², see `shared/paper.md` §1):
+//! - `dc_motor` (paper eq. (50), with the back-EMF corrected to N², see `docs/decisions.md` D-2):
 //!   τ_i = k_τ,i V_i − B_e,i q̇_i, k_τ = N K_t / R, B_e = N² K_t K_b / R, |V_i| ≤ V_max.
 //!   The controller's τ is turned into a voltage by inverting this model with the *measured*
 //!   velocity, the voltage saturates and is held; the joint then feels the torque of that voltage

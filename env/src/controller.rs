@@ -93,7 +93,7 @@ impl AdaptationConfig {
     }
 }
 
-/// RBF networks of both joints: the default rule of `shared/paper.md` §4 (a `size` grid sized
+/// RBF networks of both joints: the default rule of `docs/decisions.md` D-3 (a `size` grid sized
 /// from the reference and funnel), or explicit layouts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

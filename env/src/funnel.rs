@@ -94,7 +94,7 @@ impl Funnel {
         }
     }
 
-    /// Largest initial width of either side (the RBF range rule uses it, paper.md §4).
+    /// Largest initial width of either side (the RBF range rule uses it, `docs/decisions.md` D-3).
     pub fn max_rho0(&self) -> f64 {
         match self {
             Funnel::Symmetric { envelope } => envelope.rho0,

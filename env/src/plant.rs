@@ -7,7 +7,7 @@
 //! Angles are measured from the vertical (forward kinematics (53): x = L1 sin q1 + L2 sin(q1+q2),
 //! y = L1 cos q1 + L2 cos(q1+q2), gravity along −y). With the lumped constants
 //! a1 = m1 lc1² + I1 + m2 (L1² + lc2²) + I2, a2 = m2 L1 lc2, a3 = m2 lc2² + I2,
-//! g1 = (m1 lc1 + m2 L1) g, g2 = m2 lc2 g (see `shared/paper.md` §1):
+//! g1 = (m1 lc1 + m2 L1) g, g2 = m2 lc2 g (see `docs/model.md` §Plant):
 //!
 //! ```text
 //! M = [[a1 + 2 a2 cos q2, a3 + a2 cos q2], [a3 + a2 cos q2, a3]]  (+ N_i² J_m on the diagonal)
@@ -23,7 +23,7 @@ use crate::config::check;
 use crate::error::Error;
 
 /// Physical parameters of the arm (SI units). Defaults are the `scorbot-paper` preset of
-/// `shared/scorbot.md`; every value can be overridden.
+/// `docs/model.md` §Plant (values and how good they are); every value can be overridden.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {

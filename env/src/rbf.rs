@@ -2,7 +2,7 @@
 //! Φ_j(X) = exp(−‖X − m_j‖² / (2 σ_j²)), f̂ = Ŵᵀ Φ(X), with X_i = [q_i, q̇_i].
 //!
 //! Widths are per input (σ_q, σ_q̇), which reduces to the paper's scalar σ_j when the inputs are
-//! scaled alike. On a grid of centres (the default rule of `shared/paper.md` §4) the Gaussian
+//! scaled alike. On a grid of centres (the default rule of `docs/decisions.md` D-3) the Gaussian
 //! factorises, Φ_{jk} = exp(−(q − c_j)²/2σ_q²) · exp(−(q̇ − d_k)²/2σ_q̇²), so a 5×5 grid costs 10
 //! exponentials instead of 25. On an evenly spaced axis the factors follow a recurrence,
 //! exp(−k(d − jΔ)²) = exp(−k d²) · exp(2kΔd)^j · exp(−kΔ²j²), so each axis costs 2 exponentials

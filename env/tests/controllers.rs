@@ -1,5 +1,5 @@
 //! Control laws and adaptive laws against values computed by hand (an independent Python
-//! evaluation of the formulas in `shared/paper.md` §3, pasted as literals), at fixed states.
+//! evaluation of the formulas in `docs/model.md` §PCC-§FSMC, pasted as literals), at fixed states.
 //! One RBF unit at the origin with unit widths, so Φ = exp(−(q² + q̇²)/2).
 
 use funnelbot_env::controller::{Adaptation, JointController, JointSignals, Law, SdotVariant};

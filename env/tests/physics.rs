@@ -1,4 +1,4 @@
-//! Property tests of the physics against the math of `shared/paper.md`: the plant identities of
+//! Property tests of the physics against the math of `docs/model.md`: the plant identities of
 //! eq. (1), the funnels (8)-(13), the references and kinematics (53), the RBF layer (14)-(15) and
 //! the Dormand–Prince integrator behind the continuous rollouts.
 //!

@@ -1,4 +1,4 @@
-//! `claims.md`: each claim of the paper (shared/paper.md §5, and what Figs. 4-7 show) next to
+//! `claims.md`: each claim of the paper (§4.1's stated claims, and what Figs. 4-7 show) next to
 //! the measured numbers and a verdict computed from them by a rule stated in the table.
 
 use std::fmt::Write as _;

@@ -1,7 +1,7 @@
 //! The studies beyond the paper; each writes its figures and a section of `studies.md`.
 //!
 //! 1. [`sampling`]: breach, breach time and RMS torque over sample period × c/ρ∞ for PCC,
-//!    against the estimate c·T_s/ρ∞ ≲ 1 of shared/paper.md §6.
+//!    against the estimate c·T_s/ρ∞ ≲ 1 (`docs/decisions.md` D-17).
 //! 2. [`sdot`]: the `paper` (|ė|) versus `exact` (sgn(e) ė) ṡ variant, continuous and 1 kHz.
 //! 3. [`plants`]: `scorbot-paper` (N = 65.5) versus `scorbot-er4u` (N = 510).
 //! 4. [`robustness`]: breach rate and torque over payload × friction, paper and tuned gains.

@@ -1,5 +1,5 @@
 //! Study 1: sample period T_s × c/ρ∞ for the §4.2 PCC (paper-exp-sine-pcc), with the paper's
-//! DC motor and with an ideal actuator, against the estimate c·T_s/ρ∞ ≲ 1 (shared/paper.md §6).
+//! DC motor and with an ideal actuator, against the estimate c·T_s/ρ∞ ≲ 1 (`docs/decisions.md` D-17).
 //!
 //! c is set per joint to (c/ρ∞)·ρ∞,i so both joints sit at the same c/ρ∞; k stays at the
 //! paper's 10. The estimate comes from the steady-state error dynamics ė ≈ −(c/ρ∞) e; the
