@@ -309,13 +309,14 @@ impl Core {
 
 #[pymethods]
 impl Core {
+    /// Every argument is required and, after `mode`, keyword-only: the defaults live once, in
+    /// the Python package's `EnvSettings` (`funnelbot/_common.py`), which fills them in.
     #[new]
     #[pyo3(signature = (
-        num_envs, mode, preset=None, config_toml=None, config_json=None, overrides=Vec::new(),
-        agent_period=0.01, episode_duration=5.0, torque_scale=(2.0, 2.0), c_bounds=None, k_bounds=None,
-        weights=(1.0, 0.01, 0.01, 10.0), threads=1
+        num_envs, mode, *, preset, config_toml, config_json, overrides, agent_period, episode_duration,
+        torque_scale, c_bounds, k_bounds, weights, threads
     ))]
-    #[allow(clippy::too_many_arguments)] // mirrors the Python constructor's keyword arguments
+    #[allow(clippy::too_many_arguments)] // the resolved settings of `EnvSettings`, one per argument
     fn new(
         num_envs: usize,
         mode: &str,

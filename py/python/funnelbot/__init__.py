@@ -19,12 +19,14 @@ import gymnasium
 import numpy as np
 
 from funnelbot import _core
-from funnelbot._common import config_sources
+from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, config_sources
 from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
 from funnelbot.vector import ScorbotVecEnv
 
 __all__ = [
     "ENV_IDS",
+    "MAX_EPISODE_STEPS",
+    "EnvSettings",
     "MetricsTable",
     "SafetyGymnasiumWrapper",
     "ScorbotEnv",
@@ -33,9 +35,6 @@ __all__ = [
     "rollout_batch",
     "simulate",
 ]
-
-#: Episode length of the registered IDs: 500 agent steps of 10 ms = 5 s.
-MAX_EPISODE_STEPS = 500
 
 ENV_IDS = {
     "funnelbot/ScorbotResidual-v0": "residual",

@@ -1,10 +1,12 @@
-"""Shared plumbing of the single and vector envs: core construction, episode draws, action checks."""
+"""Shared plumbing of the single and vector envs: the constructor settings and core construction,
+episode draws, action checks."""
 
 from __future__ import annotations
 
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,9 @@ EPISODE_OPTIONS = PAIR_OPTIONS + SCALAR_OPTIONS
 
 #: Default torque scale (N·m per unit action) per mode.
 DEFAULT_TORQUE_SCALE = {"residual": 2.0, "gains": 2.0, "torque": 15.0}
+
+#: Episode length of the registered IDs and of the SB3 adapter: 500 agent steps of 10 ms = 5 s.
+MAX_EPISODE_STEPS = 500
 
 
 def config_sources(
@@ -136,48 +141,65 @@ def parse_bounds(name: str, value: Any) -> tuple[tuple[float, float], tuple[floa
     return ((float(arr[0, 0]), float(arr[0, 1])), (float(arr[1, 0]), float(arr[1, 1])))
 
 
-def build_core(
-    num_envs: int,
-    *,
-    mode: str,
-    preset: str | None,
-    config: Mapping[str, Any] | str | Path | None,
-    overrides: Sequence[str],
-    agent_period: float,
-    episode_duration: float,
-    torque_scale: float | Sequence[float] | None,
-    c_bounds: Any,
-    k_bounds: Any,
-    w_track: float,
-    w_torque: float,
-    w_rate: float,
-    w_breach: float,
-    threads: int,
-) -> _core.Core:
-    if mode not in MODES:
-        raise ValueError(f"invalid `mode` = {mode!r}: expected one of {', '.join(MODES)}")
-    toml_text, json_text = config_sources(config)
-    if torque_scale is None:
-        torque_scale = DEFAULT_TORQUE_SCALE[mode]
+@dataclass(frozen=True)
+class EnvSettings:
+    """The constructor settings shared by `ScorbotEnv`, `ScorbotVecEnv` and `ScorbotSB3VecEnv`.
+
+    Each default is written here once; the env constructors take their keyword defaults from
+    `DEFAULT_SETTINGS`, and the native core has no defaults of its own. Meanings, units and
+    ranges: the Arguments table of `ScorbotEnv`'s docstring.
+    """
+
+    mode: str = "residual"
+    preset: str | None = "paper-exp-sine-pcc"
+    config: Mapping[str, Any] | str | Path | None = None
+    overrides: Sequence[str] = ()
+    agent_period: float = 0.01
+    episode_duration: float = 5.0
+    #: None: `DEFAULT_TORQUE_SCALE[mode]`.
+    torque_scale: float | Sequence[float] | None = None
+    #: None: [c_0/4, 4 c_0] around the config's gains (gains mode only).
+    c_bounds: Any = None
+    k_bounds: Any = None
+    w_track: float = 1.0
+    w_torque: float = 0.01
+    w_rate: float = 0.01
+    w_breach: float = 10.0
+    randomize: Mapping[str, Any] | None = None
+    threads: int = 1
+
+
+DEFAULT_SETTINGS = EnvSettings()
+
+
+def build_core(num_envs: int, settings: EnvSettings) -> _core.Core:
+    """The native core of `num_envs` sub-envs; every setting is checked here or in Rust (ValueError
+    naming the argument). `settings.randomize` is the envs' business (`parse_randomize`)."""
+    s = settings
+    if s.mode not in MODES:
+        raise ValueError(f"invalid `mode` = {s.mode!r}: expected one of {', '.join(MODES)}")
+    toml_text, json_text = config_sources(s.config)
+    torque_scale = DEFAULT_TORQUE_SCALE[s.mode] if s.torque_scale is None else s.torque_scale
     ts = np.broadcast_to(np.asarray(torque_scale, dtype=float), (2,))
-    if isinstance(overrides, str):
+    if isinstance(s.overrides, str):
         raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
     weights = tuple(_finite(n, w) for n, w in
-                    (("w_track", w_track), ("w_torque", w_torque), ("w_rate", w_rate), ("w_breach", w_breach)))
+                    (("w_track", s.w_track), ("w_torque", s.w_torque), ("w_rate", s.w_rate),
+                     ("w_breach", s.w_breach)))
     return _core.Core(
         int(num_envs),
-        mode,
-        preset=preset,
+        s.mode,
+        preset=s.preset,
         config_toml=toml_text,
         config_json=json_text,
-        overrides=[str(o) for o in overrides],
-        agent_period=_finite("agent_period", agent_period),
-        episode_duration=_finite("episode_duration", episode_duration),
+        overrides=[str(o) for o in s.overrides],
+        agent_period=_finite("agent_period", s.agent_period),
+        episode_duration=_finite("episode_duration", s.episode_duration),
         torque_scale=(float(ts[0]), float(ts[1])),
-        c_bounds=parse_bounds("c_bounds", c_bounds),
-        k_bounds=parse_bounds("k_bounds", k_bounds),
+        c_bounds=parse_bounds("c_bounds", s.c_bounds),
+        k_bounds=parse_bounds("k_bounds", s.k_bounds),
         weights=weights,  # type: ignore[arg-type]
-        threads=int(threads),
+        threads=int(s.threads),
     )
 
 

@@ -32,18 +32,20 @@ class Core:
         cls,
         num_envs: int,
         mode: str,
-        preset: str | None = None,
-        config_toml: str | None = None,
-        config_json: str | None = None,
-        overrides: list[str] = ...,
-        agent_period: float = 0.01,
-        episode_duration: float = 5.0,
-        torque_scale: tuple[float, float] = ...,
-        c_bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
-        k_bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
-        weights: tuple[float, float, float, float] = ...,
-        threads: int = 1,
-    ) -> Core: ...
+        *,
+        preset: str | None,
+        config_toml: str | None,
+        config_json: str | None,
+        overrides: list[str],
+        agent_period: float,
+        episode_duration: float,
+        torque_scale: tuple[float, float],
+        c_bounds: tuple[tuple[float, float], tuple[float, float]] | None,
+        k_bounds: tuple[tuple[float, float], tuple[float, float]] | None,
+        weights: tuple[float, float, float, float],
+        threads: int,
+    ) -> Core:
+        """No defaults: `funnelbot._common.EnvSettings` holds them and `build_core` fills them in."""
     @property
     def num_envs(self) -> int: ...
     @property

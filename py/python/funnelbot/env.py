@@ -12,7 +12,9 @@ from gymnasium import spaces
 
 from funnelbot import _core
 from funnelbot._common import (
+    DEFAULT_SETTINGS as _D,
     OBS_NAMES,
+    EnvSettings,
     build_core,
     draw_episode,
     parse_options,
@@ -114,7 +116,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     | mode | str | "residual" | "residual", "gains" or "torque" |
     | preset | str | "paper-exp-sine-pcc" | funnelbot preset (see `simulate --list-presets`) |
     | config | dict / path / None | None | config layer over the preset (same schema as TOML) |
-    | overrides | list[str] | [] | "key.path=value" overrides, as `simulate --set` |
+    | overrides | list[str] | () | "key.path=value" overrides, as `simulate --set` |
     | agent_period | float | 0.01 | agent period (s), a multiple of sim.sample_period |
     | episode_duration | float | 5.0 | simulated seconds per episode |
     | torque_scale | float or (2,) | 2.0 (15.0 torque mode) | N·m per unit action |
@@ -125,6 +127,9 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     | render_mode | str | None | "rgb_array" |
     | threads | int | 1 | rayon threads of the core |
 
+    The defaults are those of `funnelbot.EnvSettings` (written once there); the instance keeps the
+    settings it was built with as `env.settings`.
+
     ## Version History
     - v0: initial version.
     """
@@ -133,31 +138,28 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(
         self,
-        mode: str = "residual",
-        preset: str | None = "paper-exp-sine-pcc",
-        config: Mapping[str, Any] | str | Path | None = None,
-        overrides: Sequence[str] = (),
-        agent_period: float = 0.01,
-        episode_duration: float = 5.0,
-        torque_scale: float | Sequence[float] | None = None,
-        c_bounds: Any = None,
-        k_bounds: Any = None,
-        w_track: float = 1.0,
-        w_torque: float = 0.01,
-        w_rate: float = 0.01,
-        w_breach: float = 10.0,
-        randomize: Mapping[str, Any] | None = None,
+        mode: str = _D.mode,
+        preset: str | None = _D.preset,
+        config: Mapping[str, Any] | str | Path | None = _D.config,
+        overrides: Sequence[str] = _D.overrides,
+        agent_period: float = _D.agent_period,
+        episode_duration: float = _D.episode_duration,
+        torque_scale: float | Sequence[float] | None = _D.torque_scale,
+        c_bounds: Any = _D.c_bounds,
+        k_bounds: Any = _D.k_bounds,
+        w_track: float = _D.w_track,
+        w_torque: float = _D.w_torque,
+        w_rate: float = _D.w_rate,
+        w_breach: float = _D.w_breach,
+        randomize: Mapping[str, Any] | None = _D.randomize,
         render_mode: str | None = None,
-        threads: int = 1,
+        threads: int = _D.threads,
         render_size: tuple[int, int] = (240, 360),
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid `render_mode` = {render_mode!r}: expected None or 'rgb_array'")
-        self.mode = mode
-        self.render_mode = render_mode
-        self._ranges = parse_randomize(randomize)
-        self._core = build_core(
-            1,
+        #: The constructor's settings (defaults: `funnelbot._common.EnvSettings`).
+        self.settings = EnvSettings(
             mode=mode,
             preset=preset,
             config=config,
@@ -171,8 +173,13 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
             w_torque=w_torque,
             w_rate=w_rate,
             w_breach=w_breach,
+            randomize=randomize,
             threads=threads,
         )
+        self.mode = mode
+        self.render_mode = render_mode
+        self._ranges = parse_randomize(randomize)
+        self._core = build_core(1, self.settings)
         self.agent_period = float(agent_period)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.agent_period))}
         self.observation_space = observation_space()

@@ -17,17 +17,20 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
+from funnelbot._common import MAX_EPISODE_STEPS
 from funnelbot.vector import ScorbotVecEnv
 
-#: Registered episode length (agent steps) used when `max_episode_steps` is not given.
-DEFAULT_MAX_EPISODE_STEPS = 500
+#: Registered episode length (agent steps) used when `max_episode_steps` is not given; the same
+#: object as `funnelbot.MAX_EPISODE_STEPS` (kept under this name: public).
+DEFAULT_MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
 
 
 class ScorbotSB3VecEnv(VecEnv):
     """`num_envs` Scorbot envs stepped by one call into Rust, with SB3's same-step reset.
 
-    Keyword arguments are `ScorbotVecEnv`'s (`mode`, `preset`, `config`, `randomize`, ...; see
-    `ScorbotEnv`'s docstring); `max_episode_steps` defaults to the registered 500 (5 s).
+    Keyword arguments are `ScorbotVecEnv`'s (the fields of `funnelbot._common.EnvSettings`:
+    `mode`, `preset`, `config`, `randomize`, ...; see `ScorbotEnv`'s docstring) and take their
+    defaults from there; `max_episode_steps` defaults to the registered 500 (5 s).
     """
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = DEFAULT_MAX_EPISODE_STEPS, **kwargs: Any):

@@ -13,7 +13,9 @@ from gymnasium.vector.utils import batch_space
 
 from funnelbot import _core
 from funnelbot._common import (
+    DEFAULT_SETTINGS as _D,
     OBS_NAMES,
+    EnvSettings,
     build_core,
     check_actions,
     draw_episode,
@@ -40,23 +42,23 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def __init__(
         self,
         num_envs: int = 1,
-        mode: str = "residual",
-        preset: str | None = "paper-exp-sine-pcc",
-        config: Mapping[str, Any] | str | Path | None = None,
-        overrides: Sequence[str] = (),
-        agent_period: float = 0.01,
-        episode_duration: float = 5.0,
-        torque_scale: float | Sequence[float] | None = None,
-        c_bounds: Any = None,
-        k_bounds: Any = None,
-        w_track: float = 1.0,
-        w_torque: float = 0.01,
-        w_rate: float = 0.01,
-        w_breach: float = 10.0,
-        randomize: Mapping[str, Any] | None = None,
+        mode: str = _D.mode,
+        preset: str | None = _D.preset,
+        config: Mapping[str, Any] | str | Path | None = _D.config,
+        overrides: Sequence[str] = _D.overrides,
+        agent_period: float = _D.agent_period,
+        episode_duration: float = _D.episode_duration,
+        torque_scale: float | Sequence[float] | None = _D.torque_scale,
+        c_bounds: Any = _D.c_bounds,
+        k_bounds: Any = _D.k_bounds,
+        w_track: float = _D.w_track,
+        w_torque: float = _D.w_torque,
+        w_rate: float = _D.w_rate,
+        w_breach: float = _D.w_breach,
+        randomize: Mapping[str, Any] | None = _D.randomize,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        threads: int = 1,
+        threads: int = _D.threads,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None:
@@ -65,9 +67,8 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
         self.num_envs = int(num_envs)
-        self._ranges = parse_randomize(randomize)
-        self._core = build_core(
-            self.num_envs,
+        #: The constructor's settings (defaults: `funnelbot._common.EnvSettings`).
+        self.settings = EnvSettings(
             mode=mode,
             preset=preset,
             config=config,
@@ -81,8 +82,11 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             w_torque=w_torque,
             w_rate=w_rate,
             w_breach=w_breach,
+            randomize=randomize,
             threads=threads,
         )
+        self._ranges = parse_randomize(randomize)
+        self._core = build_core(self.num_envs, self.settings)
         if max_episode_steps is not None and int(max_episode_steps) < 1:
             raise ValueError(f"invalid `max_episode_steps` = {max_episode_steps}: expected ≥ 1")
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
