@@ -107,7 +107,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     let ok = (0..3).all(|k| !failed(sim(0, k)));
     claims.push(Claim {
         id: "C1",
-        source: "paper.md §5, §4.1 / Fig. 2(a)-(b)",
+        source: "paper §4.1 / Fig. 2(a)-(b)",
         claim: "PCC errors stay inside the funnel (k = 5, 10, 15)".into(),
         measured,
         rule: "holds if no PCC run breaches".into(),
@@ -140,7 +140,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     };
     claims.push(Claim {
         id: "C2",
-        source: "paper.md §5, §4.1 / Fig. 2(a)-(b)",
+        source: "paper §4.1 / Fig. 2(a)-(b)",
         claim: "PCC errors are insensitive to k".into(),
         measured,
         rule: "spread = (max − min)/mean of RMS ‖e‖ over k; holds if PCC's spread is below SMC's and FSMC's and its max/min ≤ 1.5".into(),
@@ -177,7 +177,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     };
     claims.push(Claim {
         id: "C3",
-        source: "paper.md §5, §4.1 / Fig. 2(c)-(f)",
+        source: "paper §4.1 / Fig. 2(c)-(f)",
         claim: "SMC/FSMC errors depend on k and leave the funnel".into(),
         measured: format!("{}; spreads as in C2", parts.join("; ")),
         rule: "holds if all six runs breach and both spreads exceed PCC's".into(),
@@ -202,7 +202,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     };
     claims.push(Claim {
         id: "C4",
-        source: "paper.md §5, §4.1 / Fig. 2(g)-(h)",
+        source: "paper §4.1 / Fig. 2(g)-(h)",
         claim: "PCC needs smaller torque than SMC/FSMC".into(),
         measured: format!("RMS ‖τ‖ (N·m) {}", parts.join("; ")),
         rule: "holds if PCC's RMS ‖τ‖ is the smallest at every k".into(),
@@ -344,7 +344,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
         commands: cmd(&[12, 13, 14]),
     });
 
-    // C10: paper.md §6 prediction.
+    // C10: the prediction of docs/decisions.md D-17.
     let verdict = if failed(pcc) {
         Verdict::Holds
     } else if failed(ideal) {
@@ -357,7 +357,7 @@ pub fn evaluate(ctx: &Ctx) -> Result<Vec<Claim>, ExpError> {
     };
     claims.push(Claim {
         id: "C10",
-        source: "paper.md §6 (our prediction, not the paper's claim)",
+        source: "docs/decisions.md D-17 (our prediction, not the paper's claim)",
         claim: "with c T_s/ρ∞ = 2.5 the §4.2 PCC at 1 kHz goes unstable and breaches".into(),
         measured: format!(
             "DC motor: breach {}, RMS τ {} vs {} in continuous time; ideal actuator: {}",

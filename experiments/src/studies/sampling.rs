@@ -229,7 +229,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
     write_heatmap_png(
         &ctx.path(&name),
         &Heatmap::new(
-            "estimate c·T_s/ρ∞ (paper.md §6: stable if ≲ 1)",
+            "estimate c·T_s/ρ∞ (stable if ≲ 1)",
             "sample period T_s [ms]",
             "c/ρ∞ [1/s]",
             ts.clone(),
