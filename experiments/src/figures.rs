@@ -14,8 +14,7 @@ const FSMC: usize = 2;
 
 /// Symmetric funnel ±F of joint `j` as two dashed black series.
 fn funnel(p: Panel, tr: &Trajectory, j: usize) -> Panel {
-    let [a, b] = Series::funnel_bounds("±F", &tr.t, &tr.bound_upper[j], FUNNEL);
-    p.with_series(a).with_series(b)
+    p.with_funnel("±F", &tr.t, &tr.bound_upper[j], &tr.bound_upper[j], FUNNEL)
 }
 
 /// Asymmetric funnel: +F_p and −F_n.
@@ -43,8 +42,7 @@ fn errors_zoom(title: String, runs: &[(&str, usize, &Trajectory)], j: usize, lo:
     }
     let tr = runs[0].2;
     let (t, f) = window(&tr.t, &tr.bound_upper[j], lo, hi);
-    let [a, b] = Series::funnel_bounds("±F", &t, &f, FUNNEL);
-    p.with_series(a).with_series(b).with_x_range(lo, hi).with_y_range(-y, y)
+    p.with_funnel("±F", &t, &f, &f, FUNNEL).with_x_range(lo, hi).with_y_range(-y, y)
 }
 
 fn last(v: &[f64]) -> f64 {

@@ -12,7 +12,7 @@ use crate::bound::{Bound, minimum_torque};
 use crate::cmaes::{CmaEs, Fitness, Generation};
 use crate::error::TunerError;
 use crate::io::write_atomic;
-use crate::plot::{Figure, LineStyle, Panel, Series, write_png};
+use crate::plot::{Figure, Panel, Series, write_png};
 use crate::problem::{Problem, TuneConfig};
 use crate::run::Evaluation;
 
@@ -310,13 +310,9 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
             .map(|j| {
                 let mut panel = Panel::new(format!("{title}, joint {}", j + 1), "t (s)", unit.to_string());
                 if funnel {
-                    panel.push(Series::dashed("±F (spec)", t.t.clone(), t.bound_upper[j].clone()).with_color(6));
-                    panel.push(
-                        Series::dashed("", t.t.clone(), t.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>())
-                            .with_color(6),
-                    );
+                    panel = panel.with_funnel("±F (spec)", &t.t, &t.bound_upper[j], &t.bound_lower[j], 6);
                 }
-                panel.push(Series::new("paper gains", p.t.clone(), pick(p, j), LineStyle::Solid).with_color(1));
+                panel.push(Series::line("paper gains", p.t.clone(), pick(p, j)).with_color(1));
                 panel.push(Series::line("tuned", t.t.clone(), pick(t, j)).with_color(0));
                 panel
             })
@@ -357,10 +353,12 @@ fn bound_plot(dir: &Path, b: &Bound, tuned: &Trajectory) -> Result<(), TunerErro
         );
     }
     for j in 0..2 {
-        let mut panel = Panel::new(format!("Error, joint {}", j + 1), "t (s)", "rad");
-        panel.push(Series::dashed("±F (spec)", b.t.clone(), b.bound_upper[j].clone()).with_color(6));
-        panel.push(
-            Series::dashed("", b.t.clone(), b.bound_lower[j].iter().map(|f| -f).collect::<Vec<_>>()).with_color(6),
+        let mut panel = Panel::new(format!("Error, joint {}", j + 1), "t (s)", "rad").with_funnel(
+            "±F (spec)",
+            &b.t,
+            &b.bound_upper[j],
+            &b.bound_lower[j],
+            6,
         );
         panel.push(Series::line("tuned", tuned.t.clone(), tuned.e[j].clone()).with_color(0));
         panel.push(Series::line("benchmark", b.t.clone(), b.e[j].clone()).with_color(3));

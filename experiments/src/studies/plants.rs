@@ -101,7 +101,6 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
         let (a, b) = (traj(&rolls[2 * (9 + c)]), traj(&rolls[2 * (9 + c) + 1]));
         for j in 0..2 {
             let ones = vec![1.0; a.t.len()];
-            let [f1, f2] = Series::funnel_bounds("±1 (funnel)", &a.t, &ones, 6);
             panels.push(
                 Panel::new(
                     format!("({}) §4.2 sine, {}, joint {}", ["a", "b", "c", "d", "e", "f"][2 * c + j], names[c], j + 1),
@@ -110,8 +109,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
                 )
                 .with_series(Series::line("scorbot-paper (N = 65.5)", a.t.clone(), ratio(a, j)).with_color(0))
                 .with_series(Series::line("scorbot-er4u (N = 510)", b.t.clone(), ratio(b, j)).with_color(1))
-                .with_series(f1)
-                .with_series(f2)
+                .with_funnel("±1 (funnel)", &a.t, &ones, &ones, 6)
                 .with_y_range(-1.5, 1.5),
             );
         }

@@ -44,12 +44,10 @@ pub(crate) fn units() -> u64 {
 }
 
 fn err_panel(title: String, a: &Trajectory, b: &Trajectory, j: usize) -> Panel {
-    let [f1, f2] = Series::funnel_bounds("±F", &a.t, &a.bound_upper[j], 6);
     Panel::new(title, "time [s]", format!("e{} [rad]", j + 1))
         .with_series(Series::line("ṡ = |ė| (paper)", a.t.clone(), a.e[j].clone()).with_color(0))
         .with_series(Series::line("ṡ = sgn(e) ė (exact)", b.t.clone(), b.e[j].clone()).with_color(1))
-        .with_series(f1)
-        .with_series(f2)
+        .with_funnel("±F", &a.t, &a.bound_upper[j], &a.bound_upper[j], 6)
 }
 
 pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
