@@ -231,21 +231,21 @@ fn validate(map: &Heatmap) -> R<(Vec<f64>, Vec<f64>)> {
             format!("{} (one per x centre)", map.x.len()),
         ));
     }
-    if let Some(mark) = &map.mark {
-        if mark.len() != map.z.len() || mark.iter().any(|row| row.len() != map.x.len()) {
-            let shape = format!("{} rows of {}", mark.len(), mark.first().map_or(0, Vec::len));
-            return Err(invalid(
-                "heat map mark shape",
-                shape,
-                format!("the shape of z, {} x {}", map.y.len(), map.x.len()),
-            ));
-        }
+    if let Some(mark) = &map.mark
+        && (mark.len() != map.z.len() || mark.iter().any(|row| row.len() != map.x.len()))
+    {
+        let shape = format!("{} rows of {}", mark.len(), mark.first().map_or(0, Vec::len));
+        return Err(invalid(
+            "heat map mark shape",
+            shape,
+            format!("the shape of z, {} x {}", map.y.len(), map.x.len()),
+        ));
     }
-    if let Some((lo, hi)) = map.z_range {
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) || (map.log_z && lo <= 0.0) {
-            let expected = if map.log_z { "0 < lo < hi, finite" } else { "lo < hi, finite" };
-            return Err(invalid("heat map z_range", format!("({lo}, {hi})"), expected));
-        }
+    if let Some((lo, hi)) = map.z_range
+        && (!(lo.is_finite() && hi.is_finite() && lo < hi) || (map.log_z && lo <= 0.0))
+    {
+        let expected = if map.log_z { "0 < lo < hi, finite" } else { "lo < hi, finite" };
+        return Err(invalid("heat map z_range", format!("({lo}, {hi})"), expected));
     }
     Ok((xe, ye))
 }
@@ -293,7 +293,11 @@ pub(super) fn draw(root: &Area<'_>, map: &Heatmap) -> R<()> {
     let (bar_lo, bar_hi) = if map.log_z { (10f64.powf(z0), 10f64.powf(z1)) } else { (z0, z1) };
     let z_ticks =
         if map.log_z { log_ticks(bar_lo, bar_hi) } else { RangedCoordf64::from(bar_lo..bar_hi).key_points(7) };
-    let label_w = z_ticks.iter().map(|v| text_width(root, &tick_label(*v), &tick_font)).max().unwrap_or(0);
+    let label_w = z_ticks
+        .iter()
+        .map(|v| text_width(root, &tick_label(*v, if map.log_z { 0.0 } else { z1 - z0 }), &tick_font))
+        .max()
+        .unwrap_or(0);
     let key_w =
         ["no data", map.mark_label.as_str()].iter().map(|t| text_width(root, t, &font(12.0 * s))).max().unwrap_or(0);
     let desc_w = if map.colorbar_label.is_empty() { 0 } else { px(26.0, s) };
@@ -365,7 +369,7 @@ where
 {
     let (w, _) = area.dim_in_pixel();
     let tick_font = font(13.0 * s);
-    let y_tick_w = map.y.iter().map(|v| text_width(area, &tick_label(*v), &tick_font)).max().unwrap_or(0);
+    let y_tick_w = map.y.iter().map(|v| text_width(area, &tick_label(*v, 0.0), &tick_font)).max().unwrap_or(0);
     let mut builder = ChartBuilder::on(area);
     builder
         .margin(px(8.0, s))
@@ -379,8 +383,8 @@ where
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_label_formatter(&|v| tick_label(*v))
-        .y_label_formatter(&|v| tick_label(*v))
+        .x_label_formatter(&|v| tick_label(*v, 0.0))
+        .y_label_formatter(&|v| tick_label(*v, 0.0))
         .x_desc(map.x_label.as_str())
         .y_desc(map.y_label.as_str())
         .label_style(tick_font)
@@ -445,6 +449,7 @@ where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
     let (w, h) = area.dim_in_pixel();
+    let z_span = if map.log_z { 0.0 } else { z.1 - z.0 };
     let mut chart = ChartBuilder::on(area)
         .set_label_area_size(LabelAreaPosition::Right, w.saturating_sub(bar_w))
         .build_cartesian_2d(0.0..1.0, y)
@@ -453,7 +458,7 @@ where
         .configure_mesh()
         .disable_mesh()
         .disable_x_axis()
-        .y_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v, z_span))
         .y_desc(map.colorbar_label.as_str())
         .label_style(font(13.0 * s))
         .axis_desc_style(font(15.0 * s))

@@ -270,16 +270,24 @@ struct Bounds {
 /// Runs of consecutive usable points in axis space; an unusable point (non-finite, or
 /// non-positive on a log axis) ends a run.
 fn runs(s: &Series, log_y: bool) -> Vec<Vec<Pt>> {
-    let mut out = vec![Vec::new()];
+    let (mut out, mut cur) = (Vec::new(), Vec::new());
     for (&x, &y) in s.x.iter().zip(&s.y) {
-        let y = if log_y { if y > 0.0 { y.log10() } else { f64::NAN } } else { y };
+        let y = if !log_y {
+            y
+        } else if y > 0.0 {
+            y.log10()
+        } else {
+            f64::NAN
+        };
         if x.is_finite() && y.is_finite() {
-            out.last_mut().map(|r| r.push((x, y)));
-        } else if !out.last().is_some_and(Vec::is_empty) {
-            out.push(Vec::new());
+            cur.push((x, y));
+        } else if !cur.is_empty() {
+            out.push(std::mem::take(&mut cur));
         }
     }
-    out.retain(|r| !r.is_empty());
+    if !cur.is_empty() {
+        out.push(cur);
+    }
     out
 }
 
@@ -351,8 +359,9 @@ where
     let n_x = ((f64::from(w) * 0.8) / (90.0 * s)).clamp(2.0, 10.0) as usize;
     let n_y = ((f64::from(h) * 0.65) / (40.0 * s)).clamp(2.0, max_y_labels as f64) as usize;
     // Plotters does not size the label areas to their labels: measure the labels it will draw.
+    let (x_span, y_span) = (b.x.1 - b.x.0, if panel.log_y { 0.0 } else { b.y.1 - b.y.0 });
     let y_tick_w =
-        ycoord.key_points(n_y).iter().map(|v| text_width(area, &tick_label(*v), &tick_font)).max().unwrap_or(0);
+        ycoord.key_points(n_y).iter().map(|v| text_width(area, &tick_label(*v, y_span), &tick_font)).max().unwrap_or(0);
     let y_area = y_tick_w + px(12.0, s) + if panel.y_label.is_empty() { 0 } else { px(24.0, s) };
     let x_area = px(22.0, s) + if panel.x_label.is_empty() { 0 } else { px(22.0, s) };
 
@@ -368,8 +377,8 @@ where
         .configure_mesh()
         .x_labels(n_x)
         .y_labels(n_y)
-        .x_label_formatter(&|v| tick_label(*v))
-        .y_label_formatter(&|v| tick_label(*v))
+        .x_label_formatter(&|v| tick_label(*v, x_span))
+        .y_label_formatter(&|v| tick_label(*v, y_span))
         .x_desc(panel.x_label.as_str())
         .y_desc(panel.y_label.as_str())
         .label_style(tick_font)
@@ -413,7 +422,9 @@ where
                     chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, color.filled()))).dr()?;
                 }
                 (LineStyle::Solid, _) => {
-                    chart.draw_series(LineSeries::new(pts, style)).dr()?;
+                    // Segment by segment: plotters joins a wide polyline with unbounded miters,
+                    // and a chattering signal's sharp turns become spikes across the figure.
+                    chart.draw_series(pts.windows(2).map(|w| PathElement::new(vec![w[0], w[1]], style))).dr()?;
                 }
                 (LineStyle::Dashed, _) => {
                     chart.draw_series(DashedLineSeries::new(pts, px(7.0, s), px(5.0, s), style)).dr()?;
@@ -427,7 +438,11 @@ where
         // all) still has exactly one entry.
         let a = chart.draw_series(std::iter::empty::<Circle<(f64, f64), u32>>()).dr()?;
         labels += 1;
-        let label = if has_data { ser.label.clone() } else { format!("{} (no data)", ser.label) };
+        let label = match (has_data, runs.is_empty()) {
+            (true, _) => ser.label.clone(),
+            (false, true) => format!("{} (no data)", ser.label),
+            (false, false) => format!("{} (off scale)", ser.label),
+        };
         let (len, gap) = (px(22.0, s) as i32, px(4.0, s));
         match ser.style {
             LineStyle::Solid => {
@@ -546,8 +561,7 @@ fn least_covered_corner(
         drawn.iter().filter(|p| p.0 >= x && p.0 <= x + w && p.1 >= y && p.1 <= y + h).count()
     };
     // The first corner wins ties: upper right when nothing is covered.
-    let best = corners.iter().min_by_key(|c| covered(c)).map_or(SeriesLabelPosition::UpperRight, |c| c.0.clone());
-    best
+    corners.iter().min_by_key(|c| covered(c)).map_or(SeriesLabelPosition::UpperRight, |c| c.0.clone())
 }
 
 #[cfg(test)]

@@ -228,10 +228,11 @@ fn fitting(area: &Area<'_>, text: &str, size: f64, avail: f64) -> f64 {
     if w > avail && w > 0.0 { size * avail / w } else { size }
 }
 
-/// A tick label of at most four significant digits (see [`short_number`]). Plotters' own
-/// f64 labels print up to eleven digits, too wide for the label areas.
-fn tick_label(v: f64) -> String {
-    short_number(v, 4)
+/// A tick label of at most four significant digits (see [`short_number`]); a value within
+/// 10⁻⁹ of the axis `span` of zero is "0" (plotters' ticks carry float noise such as
+/// -2.776e-17). Plotters' own f64 labels print up to eleven digits, too wide for the label areas.
+fn tick_label(v: f64, span: f64) -> String {
+    if v.abs() <= 1e-9 * span { "0".into() } else { short_number(v, 4) }
 }
 
 /// `v` rounded to `digits` significant digits and printed without float noise ("0.3", not

@@ -147,13 +147,14 @@ fn bad_input_names_the_field_and_what_is_allowed() {
 
 #[test]
 fn tick_labels_are_short_and_free_of_float_noise() {
-    assert_eq!(tick_label(0.1 + 0.2), "0.3");
-    assert_eq!(tick_label(-2.5), "-2.5");
-    assert_eq!(tick_label(1e-5), "1e-5");
-    assert_eq!(tick_label(2.5e-4), "2.5e-4");
-    assert_eq!(tick_label(100_000.0), "1e5");
-    assert_eq!(tick_label(1234.5678), "1235");
-    assert_eq!(tick_label(0.0), "0");
+    assert_eq!(tick_label(0.1 + 0.2, 0.0), "0.3");
+    assert_eq!(tick_label(-2.5, 0.0), "-2.5");
+    assert_eq!(tick_label(1e-5, 0.0), "1e-5");
+    assert_eq!(tick_label(2.5e-4, 0.0), "2.5e-4");
+    assert_eq!(tick_label(100_000.0, 0.0), "1e5");
+    assert_eq!(tick_label(1234.5678, 0.0), "1235");
+    assert_eq!(tick_label(0.0, 0.0), "0");
+    assert_eq!(tick_label(-2.776e-17, 0.5), "0");
     assert_eq!(short_number(0.45012, 3), "0.45");
 }
 
