@@ -196,6 +196,26 @@ impl Accumulator {
     }
 }
 
+/// Names of the per-joint columns of a [`Trajectory`], in order: its field names, and the names
+/// the CSV (`bound1`, `bound2`, ...), Python and the plots use. (CSVs before this list wrote `F`,
+/// `Fp`, `Fn` and `V` for `bound`, `bound_upper`, `bound_lower` and `voltage`.)
+pub const JOINT_COLUMNS: [&str; 14] = [
+    "q",
+    "dq",
+    "qd",
+    "dqd",
+    "e",
+    "bound",
+    "bound_upper",
+    "bound_lower",
+    "tau",
+    "tau_cmd",
+    "voltage",
+    "r",
+    "w_norm",
+    "sigma_hat",
+];
+
 /// A logged trajectory, one entry per logging instant; per-joint columns are `[joint1, joint2]`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trajectory {
@@ -271,6 +291,52 @@ impl Trajectory {
             self.w_norm[i].push(row.w_norm[i]);
             self.sigma_hat[i].push(row.sigma_hat[i]);
         }
+    }
+
+    /// The per-joint columns in order, by their one name (the field name): the CSV writes
+    /// `{name}1`, `{name}2` after `t`, Python's trajectory dict uses the name as its key.
+    /// `voltage` is empty without a DC motor.
+    pub fn joint_columns(&self) -> [(&'static str, &[Vec<f64>; 2]); 14] {
+        let names = JOINT_COLUMNS;
+        let cols = [
+            &self.q,
+            &self.dq,
+            &self.qd,
+            &self.dqd,
+            &self.e,
+            &self.bound,
+            &self.bound_upper,
+            &self.bound_lower,
+            &self.tau,
+            &self.tau_cmd,
+            &self.voltage,
+            &self.r,
+            &self.w_norm,
+            &self.sigma_hat,
+        ];
+        std::array::from_fn(|k| (names[k], cols[k]))
+    }
+
+    /// [`Trajectory::joint_columns`], by value: (t, the named per-joint columns).
+    pub fn into_columns(self) -> (Vec<f64>, [(&'static str, [Vec<f64>; 2]); 14]) {
+        let cols = [
+            self.q,
+            self.dq,
+            self.qd,
+            self.dqd,
+            self.e,
+            self.bound,
+            self.bound_upper,
+            self.bound_lower,
+            self.tau,
+            self.tau_cmd,
+            self.voltage,
+            self.r,
+            self.w_norm,
+            self.sigma_hat,
+        ];
+        let mut cols = cols.into_iter();
+        (self.t, std::array::from_fn(|k| (JOINT_COLUMNS[k], cols.next().unwrap_or_default())))
     }
 
     /// Number of logged instants.

@@ -103,41 +103,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TunerError> {
     fs::rename(&tmp, path).map_err(io)
 }
 
-/// The trajectory as CSV (SI units): t, q, q̇, q_d, q̇_d, e, the active spec bound F and both
-/// sides, applied and commanded torque, voltage (with a DC motor), r, ‖Ŵ‖, σ̂.
+/// The trajectory as CSV (SI units): `t`, then every per-joint column of
+/// [`Trajectory::joint_columns`] as `{name}1,{name}2` (q, q̇, q_d, q̇_d, e, the active spec bound
+/// and both sides, applied and commanded torque, voltage (with a DC motor only), r, ‖Ŵ‖, σ̂).
 pub fn trajectory_csv(tr: &Trajectory) -> String {
-    let has_v = !tr.voltage[0].is_empty();
-    let mut cols: Vec<(&str, &[f64])> = vec![("t", &tr.t)];
-    let pairs: [(&str, &[Vec<f64>; 2]); 14] = [
-        ("q", &tr.q),
-        ("dq", &tr.dq),
-        ("qd", &tr.qd),
-        ("dqd", &tr.dqd),
-        ("e", &tr.e),
-        ("F", &tr.bound),
-        ("Fp", &tr.bound_upper),
-        ("Fn", &tr.bound_lower),
-        ("tau", &tr.tau),
-        ("tau_cmd", &tr.tau_cmd),
-        ("V", &tr.voltage),
-        ("r", &tr.r),
-        ("w_norm", &tr.w_norm),
-        ("sigma_hat", &tr.sigma_hat),
-    ];
     let mut names = vec!["t".to_string()];
-    for (name, v) in pairs {
-        if name == "V" && !has_v {
-            continue;
+    let mut cols: Vec<&[f64]> = vec![&tr.t];
+    for (name, joints) in tr.joint_columns() {
+        if joints[0].len() != tr.len() {
+            continue; // not logged (voltage without a DC motor)
         }
-        for (j, col) in v.iter().enumerate() {
+        for (j, col) in joints.iter().enumerate() {
             names.push(format!("{name}{}", j + 1));
-            cols.push((name, col));
+            cols.push(col);
         }
     }
     let mut out = names.join(",");
     out.push('\n');
     for k in 0..tr.len() {
-        let row: Vec<String> = cols.iter().map(|(_, c)| format!("{}", c[k])).collect();
+        let row: Vec<String> = cols.iter().map(|c| format!("{}", c[k])).collect();
         out.push_str(&row.join(","));
         out.push('\n');
     }

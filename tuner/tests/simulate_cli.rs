@@ -38,9 +38,13 @@ fn prints_one_json_line_and_writes_the_csv() {
     assert!(m["breach"].is_null());
     let text = std::fs::read_to_string(&csv).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    for col in ["t", "q1", "q2", "dq1", "dq2", "qd1", "qd2", "e1", "e2", "F1", "F2", "tau1", "tau2", "V1", "V2"] {
-        assert!(header.contains(&col), "missing column {col}: {header:?}");
+    let mut expected = vec!["t".to_string()];
+    for name in funnelbot_env::metrics::JOINT_COLUMNS {
+        expected.extend([format!("{name}1"), format!("{name}2")]);
     }
+    // The preset has a DC motor, so every column is logged, in the order of `JOINT_COLUMNS`.
+    assert_eq!(header, expected);
+    assert!(header.contains(&"bound_upper1") && header.contains(&"voltage2"));
     // 0.5 s at the preset's 1 ms logging period, both ends included.
     assert_eq!(text.lines().count(), 1 + 501);
 }
