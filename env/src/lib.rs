@@ -25,6 +25,7 @@
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
+//! - [`uncertainty`]: the box of perturbations and how one point of it changes a config.
 //! - [`config`]: the TOML schema, layering and validation; [`presets`]: the built-in configs.
 
 pub mod actuator;
@@ -42,8 +43,10 @@ pub mod reference;
 pub mod sensor;
 pub mod sim;
 pub mod step;
+pub mod uncertainty;
 
 pub use config::{Config, Layers, Mode};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};
 pub use sim::{Rollout, SampledSim, Status, simulate};
+pub use uncertainty::{Deviation, Uncertainty};

@@ -2,6 +2,9 @@
 //! q_m = round((q + n)/Δ)·Δ (n optional seeded Gaussian noise) and velocity from a first-order
 //! low-pass-filtered backward difference, v_k = v_{k−1} + α ((q_m,k − q_m,k−1)/T_s − v_{k−1}),
 //! α = 1 − exp(−2π f_c T_s).
+//!
+//! [`DEFAULT_ENCODER`] is the one built-in encoder: the uncertainty box's default and what an
+//! exact sensor becomes when an episode asks for encoder noise.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -37,6 +40,27 @@ impl SensorConfig {
         Ok(())
     }
 }
+
+/// An encoder's fixed properties; the noise std is chosen per scenario ([`EncoderModel::with_noise`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EncoderModel {
+    /// Quantisation step Δ (rad/count).
+    pub resolution: f64,
+    /// Cut-off f_c of the velocity filter (Hz).
+    pub velocity_cutoff_hz: f64,
+}
+
+impl EncoderModel {
+    /// The sensor config of this encoder with Gaussian position noise `noise_std` (rad).
+    pub const fn with_noise(self, noise_std: f64) -> SensorConfig {
+        SensorConfig::Encoder { resolution: self.resolution, velocity_cutoff_hz: self.velocity_cutoff_hz, noise_std }
+    }
+}
+
+/// The Scorbot's encoder: (π/2)/10216 = 1.5376e-4 rad/count, rounded to 1.54e-4 as the tuning
+/// problem has always used it (so tuned results stay bit-identical), and a 200 Hz velocity
+/// filter (α ≈ 0.72 at 1 kHz).
+pub const DEFAULT_ENCODER: EncoderModel = EncoderModel { resolution: 1.54e-4, velocity_cutoff_hz: 200.0 };
 
 /// Measured position and velocity of both joints.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -14,7 +14,7 @@ use funnelbot_tuner::problem::{Problem, TuneConfig};
 fn bound(c: &mut Criterion) {
     let problem = Problem::new(TuneConfig::default()).unwrap();
     let mut cfg = problem.paper.clone();
-    problem.scenarios[0].apply(&mut cfg, &problem.config.scenarios);
+    problem.scenarios[0].apply(&mut cfg).unwrap();
     let settings = BoundSettings { dt: 0.01, margin: problem.config.margin, ..BoundSettings::default() };
     let b = minimum_torque(&cfg, None, &settings).unwrap();
     eprintln!(

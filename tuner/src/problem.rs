@@ -14,9 +14,8 @@
 use argmin::core::{CostFunction, Error as ArgminError};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::funnel::FunnelConfig;
-use funnelbot_env::sensor::SensorConfig;
-use funnelbot_env::{Config, Layers, Metrics, simulate};
-use rand::{Rng, SeedableRng};
+use funnelbot_env::{Config, Deviation, Layers, Metrics, Uncertainty, simulate};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
@@ -135,8 +134,9 @@ impl Param {
     }
 }
 
-/// Perturbation ranges of the scenario set (each scenario draws uniformly in each range; scale
-/// factors are drawn log-uniformly).
+/// The `[scenarios]` table: the uncertainty box (its keys sit beside `count` and `seed`) and how
+/// many training scenarios are drawn from it, from which seed. The held-out set is drawn from the
+/// same box (`[validation]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScenarioConfig {
@@ -144,41 +144,14 @@ pub struct ScenarioConfig {
     pub count: usize,
     /// Seed of the draws.
     pub seed: u64,
-    /// Tip payload (kg).
-    pub payload: [f64; 2],
-    /// Factor on both friction terms, per joint.
-    pub friction_scale: [f64; 2],
-    /// Factor on the link masses.
-    pub mass_scale: [f64; 2],
-    /// Factor on the link inertias.
-    pub inertia_scale: [f64; 2],
-    /// Factor on the disturbance amplitude.
-    pub disturbance_scale: [f64; 2],
-    /// Largest |initial error| per joint (rad); drawn uniformly in ±this.
-    pub initial_error: f64,
-    /// Encoder on every perturbed scenario: quantisation step (rad/count); 0 keeps exact sensors.
-    pub encoder_resolution: f64,
-    /// Cut-off of the encoder's velocity filter (Hz).
-    pub velocity_cutoff_hz: f64,
-    /// Range of the encoder's Gaussian position noise std (rad).
-    pub encoder_noise: [f64; 2],
+    /// The box every scenario is drawn from (see [`funnelbot_env::uncertainty`]).
+    #[serde(flatten)]
+    pub uncertainty: Uncertainty,
 }
 
 impl Default for ScenarioConfig {
     fn default() -> Self {
-        Self {
-            count: 7,
-            seed: 7,
-            payload: [0.0, 1.0],
-            friction_scale: [0.5, 2.0],
-            mass_scale: [0.8, 1.2],
-            inertia_scale: [0.8, 1.2],
-            disturbance_scale: [0.5, 2.0],
-            initial_error: 0.05,
-            encoder_resolution: 1.54e-4,
-            velocity_cutoff_hz: 200.0,
-            encoder_noise: [0.0, 1e-4],
-        }
+        Self { count: 7, seed: 7, uncertainty: Uncertainty::default() }
     }
 }
 
@@ -309,97 +282,42 @@ impl Default for TuneConfig {
     }
 }
 
-/// One scenario: a perturbation of the base config.
+/// One scenario: a named point of the uncertainty box.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scenario {
     pub name: String,
-    pub payload: f64,
-    pub friction_scale: [f64; 2],
-    pub mass_scale: [f64; 2],
-    pub inertia_scale: [f64; 2],
-    pub disturbance_scale: f64,
-    pub initial_error: [f64; 2],
-    /// Encoder noise std (rad); `None` = exact sensors.
-    pub encoder_noise: Option<f64>,
-    pub seed: u64,
-    /// RK4 substeps override.
-    pub substeps: Option<usize>,
+    #[serde(flatten)]
+    pub deviation: Deviation,
 }
 
 impl Scenario {
-    /// The unperturbed base config.
+    /// The unperturbed base config, started at `initial_error`.
     pub fn nominal(initial_error: [f64; 2]) -> Self {
         Self {
             name: "nominal".into(),
-            payload: 0.0,
-            friction_scale: [1.0; 2],
-            mass_scale: [1.0; 2],
-            inertia_scale: [1.0; 2],
-            disturbance_scale: 1.0,
-            initial_error,
-            encoder_noise: None,
-            seed: 0,
-            substeps: None,
+            deviation: Deviation { initial_error: Some(initial_error), ..Deviation::none() },
         }
     }
 
-    /// Apply to a config (metrics only: no trajectory unless `log`).
-    pub fn apply(&self, cfg: &mut Config, sc: &ScenarioConfig) {
-        cfg.plant.payload = self.payload;
-        cfg.plant.perturbation.friction = self.friction_scale;
-        cfg.plant.perturbation.mass = self.mass_scale;
-        cfg.plant.perturbation.inertia = self.inertia_scale;
-        cfg.disturbance.scale *= self.disturbance_scale;
-        cfg.initial.error = self.initial_error;
-        cfg.sim.seed = self.seed;
-        if let Some(std) = self.encoder_noise {
-            cfg.sensor = SensorConfig::Encoder {
-                resolution: sc.encoder_resolution,
-                velocity_cutoff_hz: sc.velocity_cutoff_hz,
-                noise_std: std,
-            };
-        }
-        if let Some(n) = self.substeps {
-            cfg.sim.substeps = n;
-        }
+    /// Apply to a config ([`Deviation::apply`]).
+    pub fn apply(&self, cfg: &mut Config) -> Result<(), funnelbot_env::Error> {
+        self.deviation.apply(cfg)
     }
 }
 
-/// Draw a scenario set: the nominal scenario and `count` seeded perturbations.
+/// Draw a scenario set: the nominal scenario and `count` seeded draws from the box.
 pub fn draw_scenarios(
-    sc: &ScenarioConfig,
+    uncertainty: &Uncertainty,
     count: usize,
     seed: u64,
     nominal_error: [f64; 2],
     prefix: &str,
 ) -> Vec<Scenario> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut uni = |r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..=r[1]) } else { r[0] };
     let mut out = vec![Scenario::nominal(nominal_error)];
-    for k in 0..count {
-        let log_uni = |u: &mut dyn FnMut([f64; 2]) -> f64, r: [f64; 2]| u([r[0].ln(), r[1].ln()]).exp();
-        let payload = uni(sc.payload);
-        let friction_scale = [log_uni(&mut uni, sc.friction_scale), log_uni(&mut uni, sc.friction_scale)];
-        let mass_scale = [log_uni(&mut uni, sc.mass_scale), log_uni(&mut uni, sc.mass_scale)];
-        let inertia_scale = [log_uni(&mut uni, sc.inertia_scale), log_uni(&mut uni, sc.inertia_scale)];
-        let disturbance_scale = log_uni(&mut uni, sc.disturbance_scale);
-        let e = sc.initial_error;
-        let initial_error = [uni([-e, e]), uni([-e, e])];
-        let encoder_noise = (sc.encoder_resolution > 0.0).then(|| uni(sc.encoder_noise));
-        let seed = (uni([0.0, 1.0]) * 1e9) as u64;
-        out.push(Scenario {
-            name: format!("{prefix}{}", k + 1),
-            payload,
-            friction_scale,
-            mass_scale,
-            inertia_scale,
-            disturbance_scale,
-            initial_error,
-            encoder_noise,
-            seed,
-            substeps: None,
-        });
-    }
+    out.extend(
+        (0..count).map(|k| Scenario { name: format!("{prefix}{}", k + 1), deviation: uncertainty.draw(&mut rng) }),
+    );
     out
 }
 
@@ -471,22 +389,7 @@ impl Problem {
         set_path(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
         set_path(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
         let sc = &c.scenarios;
-        for (name, r) in [
-            ("payload", sc.payload),
-            ("friction_scale", sc.friction_scale),
-            ("mass_scale", sc.mass_scale),
-            ("inertia_scale", sc.inertia_scale),
-            ("disturbance_scale", sc.disturbance_scale),
-            ("encoder_noise", sc.encoder_noise),
-        ] {
-            let positive = !matches!(name, "payload" | "encoder_noise");
-            if !(r[0] <= r[1] && r[0] >= 0.0 && (!positive || r[0] > 0.0) && r[1].is_finite()) {
-                return Err(TunerError::Usage(format!(
-                    "scenarios.{name} = {r:?}: expected [lo, hi] with lo ≤ hi{}",
-                    if positive { ", lo > 0" } else { ", lo ≥ 0" }
-                )));
-            }
-        }
+        sc.uncertainty.validate("scenarios")?;
         let e0 = paper.initial.error;
         let params = if c.search.params.is_empty() {
             default_params(c.controller, &paper, sc)?
@@ -507,10 +410,10 @@ impl Problem {
             set_path(&mut probe, &p.path, Value::Float(p.lo))
                 .map_err(|e| TunerError::Usage(format!("search.params `{}`: {e}", p.path)))?;
         }
-        let scenarios = draw_scenarios(sc, sc.count, sc.seed, e0, "train-");
-        let mut held_out = draw_scenarios(sc, c.validation.count, c.validation.seed, e0, "held-out-");
+        let scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
+        let mut held_out = draw_scenarios(&sc.uncertainty, c.validation.count, c.validation.seed, e0, "held-out-");
         for s in &mut held_out {
-            s.substeps = Some(c.validation.substeps.max(1));
+            s.deviation.substeps = Some(c.validation.substeps.max(1));
         }
         let problem = Self { config, params, base, paper, scenarios, held_out, spec };
         // The infeasible-spec check: the paper's own controller at the nominal point must be valid.
@@ -551,15 +454,14 @@ impl Problem {
     /// Run a config on one scenario (metrics only).
     pub fn run_scenario(&self, cfg: &Config, s: &Scenario) -> ScenarioResult {
         let mut c = cfg.clone();
-        s.apply(&mut c, &self.config.scenarios);
-        match simulate(&c) {
+        match s.apply(&mut c).and_then(|()| simulate(&c)) {
             Ok(r) => {
                 let feasible = self.feasible(&r.metrics);
                 ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }
             }
             Err(e) => {
                 // A scenario the config rejects (e.g. initial error outside a searched
-                // funnel) counts as an immediate breach.
+                // funnel, or a reference change the base cannot take) counts as an immediate breach.
                 let m = Metrics {
                     divergence: Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() }),
                     ..Metrics::default()
@@ -631,7 +533,7 @@ fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result
             }
             match &paper.funnel {
                 FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
-                    let e0 = paper.initial.error.iter().fold(sc.initial_error, |a, e| a.max(e.abs()));
+                    let e0 = paper.initial.error.iter().fold(sc.uncertainty.initial_error, |a, e| a.max(e.abs()));
                     for j in 1..=2 {
                         let i = j - 1;
                         if 1.1 * e0 < rho0[i] {
@@ -721,4 +623,52 @@ pub fn get_path(table: &Table, path: &str) -> Option<f64> {
         v = v.as_array()?.get(i - 1)?;
     }
     v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+#[cfg(test)]
+mod tests {
+    // Applied deviations are compared bit for bit.
+    #![allow(clippy::float_cmp)]
+    use super::*;
+    use funnelbot_env::step::{ActionMode, RewardWeights, StepSpec, Stepper};
+
+    /// A training scenario and a Python episode with the same deviation run the same plant,
+    /// sensor, disturbance, initial state, seed and substeps.
+    #[test]
+    fn a_deviation_applies_the_same_through_the_tuner_and_the_stepper() {
+        let problem = Problem::new(TuneConfig::default()).unwrap();
+        let scenario = &problem.held_out[3];
+        assert!(scenario.deviation.encoder_noise.is_some() && scenario.deviation.substeps.is_some());
+        let mut tuned = problem.paper.clone();
+        scenario.apply(&mut tuned).unwrap();
+        tuned.resolve().unwrap();
+        let spec = StepSpec {
+            mode: ActionMode::Residual,
+            agent_period: 0.01,
+            episode_duration: 1.0,
+            torque_scale: [1.0; 2],
+            c_bounds: None,
+            k_bounds: None,
+            weights: RewardWeights { track: 1.0, torque: 0.0, rate: 0.0, breach: 0.0 },
+        };
+        let stepper = Stepper::new(&problem.paper, spec).unwrap();
+        let episode = stepper.episode_config(&scenario.deviation).unwrap();
+        assert_eq!(tuned.plant, episode.plant);
+        assert_eq!(tuned.sensor, episode.sensor);
+        assert_eq!(tuned.disturbance, episode.disturbance);
+        assert_eq!(tuned.initial, episode.initial);
+        assert_eq!((tuned.sim.seed, tuned.sim.substeps), (episode.sim.seed, episode.sim.substeps));
+        assert_ne!(tuned.plant, problem.paper.plant, "the scenario perturbs the plant");
+    }
+
+    /// The `[scenarios]` keys of tune.toml still read, unknown ones are refused.
+    #[test]
+    fn scenario_table_keys() {
+        let t: TuneConfig =
+            toml::from_str("[scenarios]\ncount = 2\npayload = [0.0, 0.5]\nencoder_noise = [0.0, 0.0]\n").unwrap();
+        assert_eq!((t.scenarios.count, t.scenarios.uncertainty.payload), (2, [0.0, 0.5]));
+        assert_eq!(t.scenarios.uncertainty.friction_scale, Uncertainty::default().friction_scale);
+        let e = toml::from_str::<TuneConfig>("[scenarios]\npayloads = [0.0, 0.5]\n").unwrap_err();
+        assert!(e.to_string().contains("payloads"), "{e}");
+    }
 }

@@ -108,7 +108,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
     tuned.sim.log_period = tuned.sim.sample_period;
     let tuned_run = funnelbot_env::simulate(&tuned)?;
     let mut paper = problem.paper.clone();
-    problem.scenarios[0].apply(&mut paper, &problem.config.scenarios);
+    problem.scenarios[0].apply(&mut paper)?;
     paper.sim.log_period = 0.0;
     let paper_run = funnelbot_env::simulate(&paper)?;
     let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
@@ -210,7 +210,7 @@ pub fn best_point(solver: &CmaEs) -> (Vec<f64>, Fitness, bool) {
 /// `tuned.toml`: the tuned controller on the nominal scenario, with a trajectory logged.
 pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> {
     let mut cfg = problem.candidate_config(x)?;
-    problem.scenarios[0].apply(&mut cfg, &problem.config.scenarios);
+    problem.scenarios[0].apply(&mut cfg)?;
     cfg.sim.log_period = problem.paper.sim.log_period;
     cfg.sim.stop_on_breach = problem.paper.sim.stop_on_breach;
     Ok(cfg)
@@ -268,7 +268,7 @@ pub fn write_all(
 
     // Nominal rollouts with trajectories, for the figures.
     let mut paper = problem.paper.clone();
-    problem.scenarios[0].apply(&mut paper, &problem.config.scenarios);
+    problem.scenarios[0].apply(&mut paper)?;
     let log = |c: &Config| {
         let mut c = c.clone();
         c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);

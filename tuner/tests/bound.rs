@@ -18,7 +18,7 @@ use nalgebra::Vector2;
 fn nominal(duration: f64) -> Config {
     let problem = Problem::new(TuneConfig::default()).unwrap();
     let mut cfg = problem.paper.clone();
-    problem.scenarios[0].apply(&mut cfg, &problem.config.scenarios);
+    problem.scenarios[0].apply(&mut cfg).unwrap();
     cfg.sim.duration = duration;
     cfg
 }

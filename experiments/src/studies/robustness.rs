@@ -122,7 +122,7 @@ struct Cell {
     rms: f64,
 }
 
-fn grid(ctx: &Ctx, base: &Config, problem: &Problem, scen: &[Scenario]) -> Result<Vec<Vec<Cell>>, ExpError> {
+fn grid(ctx: &Ctx, base: &Config, scen: &[Scenario]) -> Result<Vec<Vec<Cell>>, ExpError> {
     let (ps, fs) = (payloads(ctx), frictions(ctx));
     let jobs: Vec<(usize, usize, &Scenario)> =
         (0..fs.len()).flat_map(|fi| (0..ps.len()).flat_map(move |pi| scen.iter().map(move |s| (fi, pi, s)))).collect();
@@ -130,10 +130,10 @@ fn grid(ctx: &Ctx, base: &Config, problem: &Problem, scen: &[Scenario]) -> Resul
         .par_iter()
         .map(|&(fi, pi, s)| {
             let mut s = s.clone();
-            s.payload = ps[pi];
-            s.friction_scale = [fs[fi]; 2];
+            s.deviation.payload = ps[pi];
+            s.deviation.friction_scale = [fs[fi]; 2];
             let mut cfg = base.clone();
-            s.apply(&mut cfg, &problem.config.scenarios);
+            s.apply(&mut cfg).map_err(|source| ExpError::Config { context: "robustness cell".into(), source })?;
             cfg.sim.log_period = 0.0;
             if ctx.quick {
                 cfg.sim.duration = cfg.sim.duration.min(QUICK_DURATION);
@@ -165,7 +165,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
     }
     let sc = &problem.config.scenarios;
     let n = scenarios_per_cell(ctx);
-    let scen = draw_scenarios(sc, n - 1, sc.seed ^ 0x5eed, problem.paper.initial.error, "robust-");
+    let scen = draw_scenarios(&sc.uncertainty, n - 1, sc.seed ^ 0x5eed, problem.paper.initial.error, "robust-");
     let (ps, fs) = (payloads(ctx), frictions(ctx));
     let mut out = Outputs::default();
     let mut md = String::from("## Study 4: robustness over payload × friction (PCC, §4.2 sine, 1 kHz)\n\n");
@@ -183,10 +183,10 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
     let exact = [Scenario::nominal(problem.paper.initial.error)];
     let mut exact_summaries = Vec::new();
     for (tag, cfg) in [("paper", &paper_cfg), ("tuned", &tuned_cfg)] {
-        let g = grid(ctx, cfg, &problem, &scen)?;
+        let g = grid(ctx, cfg, &scen)?;
         grids.push((tag, g));
         // The same grid with exact sensors and no other perturbation: what payload and friction alone do.
-        let e = grid(ctx, cfg, &problem, &exact)?;
+        let e = grid(ctx, cfg, &exact)?;
         let cells: Vec<&Cell> = e.iter().flatten().collect();
         let fails = cells.iter().filter(|c| c.breach_rate > 0.0).count();
         let finite: Vec<f64> = cells.iter().map(|c| c.rms).filter(|r| r.is_finite()).collect();
