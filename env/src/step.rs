@@ -1,6 +1,6 @@
 //! A stepping API around [`SampledSim`] for reinforcement learning: an agent acts every
 //! `agent_period` (a whole number of controller ticks), episodes restart with new randomised
-//! parameters, and each step reports a normalised observation, reward terms and the funnel
+//! parameters (a [`Deviation`] of the base config), and each step reports a normalised observation, reward terms and the funnel
 //! constraint. The physics is [`SampledSim`]'s; this module only chooses what the agent sees and
 //! what it may change.
 //!
@@ -32,10 +32,16 @@ use crate::controller::ControllerConfig;
 use crate::error::Error;
 use crate::funnel::Funnel;
 use crate::metrics::{Breach, Divergence, FunnelKind};
-use crate::plant::PlantConfig;
-use crate::reference::{Reference, ReferenceConfig};
-use crate::sensor::{Measurement, SensorConfig};
+use crate::reference::Reference;
+use crate::sensor::Measurement;
 use crate::sim::{SampledSim, Status};
+use crate::uncertainty::Deviation;
+
+mod record;
+pub use record::{
+    Column, INFO_DIM, MemberKind, RECORD_FIELDS, REWARD_COLUMN, RecordField, Returned, Show, StepRecord,
+    TERMINATED_COLUMN, TRUNCATED_COLUMN, columns, funnel_name, info_names,
+};
 
 /// What the agent's action does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,47 +89,6 @@ pub struct StepSpec {
     pub weights: RewardWeights,
 }
 
-/// Parameters of one episode (domain randomisation); [`Episode::default`] is the base config.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Episode {
-    /// Seed of the sensor and disturbance noise (`sim.seed`).
-    pub seed: u64,
-    /// q(0) − q_d(0) (rad); `None` keeps the config's `initial.error`.
-    pub initial_error: Option<[f64; 2]>,
-    /// Tip payload (kg), replaces `plant.payload` when set.
-    pub payload: Option<f64>,
-    /// Factors on the true friction, mass and inertia (multiplied into `plant.perturbation`).
-    pub friction_scale: [f64; 2],
-    pub mass_scale: [f64; 2],
-    pub inertia_scale: [f64; 2],
-    /// Multiplies `disturbance.scale`.
-    pub disturbance_scale: f64,
-    /// Multiplies the reference's amplitude (sine amplitude, circle radius, point-to-point travel).
-    pub reference_amplitude_scale: f64,
-    /// Multiplies the reference's frequency (sine and circle ω; point-to-point 1 / move time).
-    pub reference_frequency_scale: f64,
-    /// Gaussian position noise (rad) of the encoder; an exact sensor becomes the Scorbot encoder
-    /// (resolution (π/2)/10216 rad, 50 Hz velocity filter) when this is > 0. `None`: keep the sensor.
-    pub sensor_noise_std: Option<f64>,
-}
-
-impl Default for Episode {
-    fn default() -> Self {
-        Self {
-            seed: 0,
-            initial_error: None,
-            payload: None,
-            friction_scale: [1.0; 2],
-            mass_scale: [1.0; 2],
-            inertia_scale: [1.0; 2],
-            disturbance_scale: 1.0,
-            reference_amplitude_scale: 1.0,
-            reference_frequency_scale: 1.0,
-            sensor_noise_std: None,
-        }
-    }
-}
-
 /// Gains mode: default bounds are [g_0 / this, g_0 · this] around the config's gain g_0.
 pub const DEFAULT_GAIN_RANGE: f64 = 4.0;
 /// The largest action dimension (gains mode).
@@ -167,49 +132,6 @@ pub const VEL_SCALE: f64 = 10.0;
 /// Acceleration scale (rad/s²) of q̈_d.
 pub const ACC_SCALE: f64 = 100.0;
 
-/// Number of entries of the flat per-step record written by [`Stepper::step`].
-pub const INFO_DIM: usize = 37;
-/// Entries of the per-step record, in order.
-pub const INFO_NAMES: [&str; INFO_DIM] = [
-    "reward",
-    "reward_track",
-    "reward_torque",
-    "reward_rate",
-    "reward_breach",
-    "cost",
-    "constraint_violation",
-    "constraint_values_1",
-    "constraint_values_2",
-    "t",
-    "q_1",
-    "q_2",
-    "dq_1",
-    "dq_2",
-    "e_1",
-    "e_2",
-    "bound_1",
-    "bound_2",
-    "agent_torque_1",
-    "agent_torque_2",
-    "gain_k_1",
-    "gain_k_2",
-    "gain_c_1",
-    "gain_c_2",
-    "torque_rms_1",
-    "torque_rms_2",
-    "terminated",
-    "truncated",
-    "breach",
-    "breach_t",
-    "breach_joint",
-    "breach_error",
-    "breach_bound",
-    "breach_funnel",
-    "diverged",
-    "divergence_t",
-    "divergence_joint",
-];
-
 /// Build a config from layers, with an optional open-loop torque table (rows t, τ1, τ2), then
 /// resolve and validate it. The table is not part of the TOML schema (`samples` is set by
 /// callers), so it is attached between deserialisation and validation.
@@ -245,16 +167,6 @@ fn clip(x: f64) -> f32 {
     if x.is_nan() { 0.0 } else { x.clamp(-OBS_LIMIT, OBS_LIMIT) }
 }
 
-/// One flat per-step record (see [`INFO_NAMES`]).
-#[derive(Clone, Copy, Debug)]
-pub struct StepRecord(pub [f64; INFO_DIM]);
-
-impl Default for StepRecord {
-    fn default() -> Self {
-        Self([0.0; INFO_DIM])
-    }
-}
-
 /// `[lo, hi]` of one gain per joint.
 pub type Bounds2 = [[f64; 2]; 2];
 
@@ -283,12 +195,6 @@ fn bounds_of(field: &str, given: Option<[[f64; 2]; 2]>, g0: [f64; 2]) -> Result<
     }
     Ok(b)
 }
-
-// Columns of the step record that are written in more than one place.
-const COL_TERMINATED: usize = 26;
-const COL_TRUNCATED: usize = 27;
-const COL_BREACH: usize = 28;
-const COL_DIVERGED: usize = 34;
 
 /// One RL environment instance: a [`SampledSim`] restarted per episode.
 pub struct Stepper {
@@ -420,78 +326,19 @@ impl Stepper {
         self.bounds.map(|b| (b.c, b.k))
     }
 
-    /// The config of one episode: the base with `ep` applied.
-    pub fn episode_config(&self, ep: &Episode) -> Result<Config, Error> {
+    /// The config of one episode: the base with the deviation `dev` applied (see
+    /// [`crate::uncertainty`] for what it changes), resolved and validated.
+    pub fn episode_config(&self, dev: &Deviation) -> Result<Config, Error> {
         let mut cfg = self.base.clone();
-        cfg.sim.seed = ep.seed;
-        if let Some(e) = ep.initial_error {
-            cfg.initial.error = e;
-        }
-        let p: &mut PlantConfig = &mut cfg.plant;
-        if let Some(m) = ep.payload {
-            check_non_negative("payload", m)?;
-            p.payload = m;
-        }
-        check_positive2("friction_scale", ep.friction_scale)?;
-        check_positive2("mass_scale", ep.mass_scale)?;
-        check_positive2("inertia_scale", ep.inertia_scale)?;
-        for i in 0..2 {
-            p.perturbation.friction[i] *= ep.friction_scale[i];
-            p.perturbation.mass[i] *= ep.mass_scale[i];
-            p.perturbation.inertia[i] *= ep.inertia_scale[i];
-        }
-        check_non_negative("disturbance_scale", ep.disturbance_scale)?;
-        cfg.disturbance.scale *= ep.disturbance_scale;
-        let (sa, sf) = (ep.reference_amplitude_scale, ep.reference_frequency_scale);
-        check_positive("reference_amplitude_scale", sa)?;
-        check_positive("reference_frequency_scale", sf)?;
-        #[allow(clippy::float_cmp)] // exactly 1 means "unchanged": the resolved RBF layout stays valid
-        let reference_changed = sa != 1.0 || sf != 1.0;
-        if reference_changed {
-            match &mut cfg.reference {
-                ReferenceConfig::Sine { amplitude, omega, .. } => {
-                    amplitude.iter_mut().for_each(|a| *a *= sa);
-                    omega.iter_mut().for_each(|w| *w *= sf);
-                }
-                ReferenceConfig::Circle { radius, omega, .. } => {
-                    *radius *= sa;
-                    *omega *= sf;
-                }
-                ReferenceConfig::PointToPoint { start, end, move_time, .. } => {
-                    for i in 0..2 {
-                        end[i] = start[i] + sa * (end[i] - start[i]);
-                    }
-                    *move_time /= sf;
-                }
-            }
-            // Re-derive the RBF layout and M_n from the new reference.
-            if let Some((rbf, mn)) = cfg.controller.resolvable_mut() {
-                rbf.joints = None;
-                *mn = None;
-            }
-        }
-        if let Some(std) = ep.sensor_noise_std {
-            check_non_negative("sensor_noise_std", std)?;
-            cfg.sensor = match cfg.sensor {
-                SensorConfig::Encoder { resolution, velocity_cutoff_hz, .. } => {
-                    SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std: std }
-                }
-                SensorConfig::Exact if std > 0.0 => SensorConfig::Encoder {
-                    resolution: std::f64::consts::FRAC_PI_2 / 10216.0,
-                    velocity_cutoff_hz: 50.0,
-                    noise_std: std,
-                },
-                SensorConfig::Exact => SensorConfig::Exact,
-            };
-        }
+        dev.apply(&mut cfg)?;
         cfg.resolve()?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Start an episode; writes the first observation.
-    pub fn reset(&mut self, ep: &Episode, obs: &mut [f32]) -> Result<(), Error> {
-        let cfg = self.episode_config(ep)?;
+    pub fn reset(&mut self, dev: &Deviation, obs: &mut [f32]) -> Result<(), Error> {
+        let cfg = self.episode_config(dev)?;
         let mut sim = SampledSim::new(&cfg)?;
         self.reference = Reference::new(&cfg.reference, cfg.plant.length);
         // The first observation is the sensor's reading at t = 0, the one the first tick's
@@ -606,8 +453,7 @@ impl Stepper {
         let bound = [0, 1].map(|i| active_bound(&self.funnel[i], t, e[i]));
         let outside = (0..2).any(|i| !(e[i].abs() < bound[i]));
         let at_end = self.k >= self.total_ticks;
-        rec.0 = [0.0; INFO_DIM];
-        let r = &mut rec.0;
+        *rec = StepRecord::default();
         let (mut terminated, mut truncated) = (false, false);
         if outside || early || at_end {
             if !early {
@@ -618,13 +464,13 @@ impl Stepper {
             let metrics = self.sim.take().map(|sim| sim.finish().metrics).unwrap_or_default();
             if let Some(b) = metrics.breach {
                 terminated = true;
-                write_breach(r, &b);
+                rec.write_breach(&b);
             }
             if let Some(d) = metrics.divergence {
                 terminated = true;
-                r[COL_DIVERGED] = 1.0;
-                r[COL_DIVERGED + 1] = d.t;
-                r[COL_DIVERGED + 2] = d.joint as f64;
+                rec.diverged = true;
+                rec.divergence_t = d.t;
+                rec.divergence_joint = d.joint;
                 self.divergence = Some(d);
             }
             truncated = !terminated;
@@ -637,28 +483,26 @@ impl Stepper {
         let torque = -w.torque * (tau_ms[0] / (ts[0] * ts[0]) + tau_ms[1] / (ts[1] * ts[1]));
         let rate = -w.rate * (0..n_act).map(|j| (a[j] - self.prev_action[j]).powi(2)).sum::<f64>();
         let breach = if terminated { -w.breach } else { 0.0 };
-        r[0] = ((track + torque) + rate) + breach;
-        r[1] = track;
-        r[2] = torque;
-        r[3] = rate;
-        r[4] = breach;
-        let violation = if outside || r[COL_BREACH] > 0.5 { 1.0 } else { 0.0 };
-        r[5] = violation;
-        r[6] = violation;
-        r[9] = t;
-        for i in 0..2 {
-            r[7 + i] = if ratio[i].is_finite() { ratio[i].abs() - 1.0 } else { f64::MAX };
-            r[10 + i] = q[i];
-            r[12 + i] = dq[i];
-            r[14 + i] = e[i];
-            r[16 + i] = bound[i];
-            r[18 + i] = extra[i];
-            r[20 + i] = self.gains.1[i];
-            r[22 + i] = self.gains.0[i];
-            r[24 + i] = tau_ms[i].sqrt();
-        }
-        r[COL_TERMINATED] = f64::from(u8::from(terminated));
-        r[COL_TRUNCATED] = f64::from(u8::from(truncated));
+        rec.reward = ((track + torque) + rate) + breach;
+        rec.reward_track = track;
+        rec.reward_torque = torque;
+        rec.reward_rate = rate;
+        rec.reward_breach = breach;
+        let violation = outside || rec.breach;
+        rec.cost = f64::from(u8::from(violation));
+        rec.constraint_violation = violation;
+        rec.constraint_values = ratio.map(|r| if r.is_finite() { r.abs() - 1.0 } else { f64::MAX });
+        rec.t = t;
+        rec.q = q;
+        rec.dq = dq;
+        rec.e = e;
+        rec.bound = bound;
+        rec.agent_torque = extra;
+        rec.gain_k = self.gains.1;
+        rec.gain_c = self.gains.0;
+        rec.torque_rms = tau_ms.map(f64::sqrt);
+        rec.terminated = terminated;
+        rec.truncated = truncated;
         self.prev_action = a;
         self.done = terminated || truncated;
         self.observe(obs);
@@ -666,34 +510,23 @@ impl Stepper {
     }
 }
 
-fn write_breach(r: &mut [f64; INFO_DIM], b: &Breach) {
-    r[COL_BREACH] = 1.0;
-    r[COL_BREACH + 1] = b.t;
-    r[COL_BREACH + 2] = b.joint as f64;
-    r[COL_BREACH + 3] = b.error;
-    r[COL_BREACH + 4] = b.bound;
-    r[COL_BREACH + 5] = match b.funnel {
-        FunnelKind::Spec => 0.0,
-        FunnelKind::Controller => 1.0,
-    };
+impl StepRecord {
+    fn write_breach(&mut self, b: &Breach) {
+        self.breach = true;
+        self.breach_t = b.t;
+        self.breach_joint = b.joint;
+        self.breach_error = b.error;
+        self.breach_bound = b.bound;
+        self.breach_funnel = match b.funnel {
+            FunnelKind::Spec => 0.0,
+            FunnelKind::Controller => 1.0,
+        };
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn record_columns_match_names() {
-        assert_eq!(INFO_NAMES[COL_TERMINATED], "terminated");
-        assert_eq!(INFO_NAMES[COL_TRUNCATED], "truncated");
-        assert_eq!(INFO_NAMES[COL_BREACH], "breach");
-        assert_eq!(INFO_NAMES[COL_BREACH + 5], "breach_funnel");
-        assert_eq!(INFO_NAMES[COL_DIVERGED], "diverged");
-        assert_eq!(INFO_NAMES[COL_DIVERGED + 2], "divergence_joint");
-        assert_eq!(INFO_NAMES[20], "gain_k_1");
-        assert_eq!(INFO_NAMES[22], "gain_c_1");
-        assert_eq!(INFO_NAMES[24], "torque_rms_1");
-    }
 
     #[test]
     fn log_scale_hits_the_bounds() {

@@ -5,8 +5,9 @@
 // Every claim here is bit-for-bit: the same reading, not a close one.
 #![allow(clippy::float_cmp)]
 
+use funnelbot_env::Deviation;
 use funnelbot_env::sensor::Measurement;
-use funnelbot_env::step::{ActionMode, Episode, OBS_DIM, RewardWeights, StepSpec, Stepper};
+use funnelbot_env::step::{ActionMode, OBS_DIM, RewardWeights, StepSpec, Stepper};
 use funnelbot_env::{Config, Layers, SampledSim, Status};
 
 /// A coarse encoder (0.01 rad per count) so the quantisation of the initial angle is visible;
@@ -97,7 +98,7 @@ fn stepper(sensor: &str) -> Stepper {
 
 fn reset_obs(env: &mut Stepper) -> [f32; OBS_DIM] {
     let mut obs = [0.0f32; OBS_DIM];
-    env.reset(&Episode { seed: 5, ..Episode::default() }, &mut obs).unwrap();
+    env.reset(&Deviation { seed: 5, ..Deviation::none() }, &mut obs).unwrap();
     obs
 }
 
@@ -105,7 +106,7 @@ fn reset_obs(env: &mut Stepper) -> [f32; OBS_DIM] {
 fn reset_observation_is_the_sensor_reading() {
     let mut env = stepper(&encoder(0.0));
     let obs = reset_obs(&mut env);
-    let mut s = sim(&env.episode_config(&Episode { seed: 5, ..Episode::default() }).unwrap());
+    let mut s = sim(&env.episode_config(&Deviation { seed: 5, ..Deviation::none() }).unwrap());
     let m = s.measure_initial();
     // sin q_i and cos q_i of the quantised angles (entries 4-7).
     for i in 0..2 {

@@ -1,157 +1,103 @@
-//! The info dicts of a step, converted from the stepping core's flat records (`INFO_NAMES`):
-//! one dict per env (`ScorbotEnv`), or Gymnasium's vector layout (`ScorbotVecEnv`): arrays over
-//! the envs, each key `k` with its boolean mask `_k`. Keys are interned once per process.
+//! The info dicts of a step, built from the stepping core's record rows by the record's own
+//! layout (`funnelbot_env::step::RECORD_FIELDS`): one dict per env (`ScorbotEnv`), or Gymnasium's
+//! vector layout (`ScorbotVecEnv`): arrays over the envs, each key `k` with its boolean mask `_k`.
+//! Keys are interned once per process.
 
 use numpy::ndarray::{ArrayView2, s};
 use numpy::{PyArray1, PyArrayMethods, ToPyArray};
+use pyo3::IntoPyObjectExt;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyString};
-use pyo3::{IntoPyObjectExt, intern};
 
-use funnelbot_env::step::{INFO_DIM, INFO_NAMES};
-
-const fn same(a: &[u8], b: &[u8]) -> bool {
-    if a.len() != b.len() {
-        return false;
-    }
-    let mut i = 0;
-    while i < a.len() {
-        if a[i] != b[i] {
-            return false;
-        }
-        i += 1;
-    }
-    true
-}
-
-/// The column of `name` in a step record. Only used in constants, so a name that is not in
-/// `INFO_NAMES` fails the build instead of failing at run time.
-const fn col(name: &str) -> usize {
-    let mut i = 0;
-    while i < INFO_DIM {
-        if same(INFO_NAMES[i].as_bytes(), name.as_bytes()) {
-            return i;
-        }
-        i += 1;
-    }
-    panic!("not a column of INFO_NAMES")
-}
-
-pub const REWARD: usize = col("reward");
-pub const TERMINATED: usize = col("terminated");
-pub const TRUNCATED: usize = col("truncated");
-const BREACH: usize = col("breach");
-const BREACH_T: usize = col("breach_t");
-const BREACH_JOINT: usize = col("breach_joint");
-const BREACH_ERROR: usize = col("breach_error");
-const BREACH_BOUND: usize = col("breach_bound");
-const BREACH_FUNNEL: usize = col("breach_funnel");
-const DIVERGED: usize = col("diverged");
-const DIVERGENCE_T: usize = col("divergence_t");
-const DIVERGENCE_JOINT: usize = col("divergence_joint");
-
-/// Scalar entries: key, column, and whether the value is a 0/1 integer rather than a float.
-const SCALARS: [(&str, usize, bool); 7] = [
-    ("reward_track", col("reward_track"), false),
-    ("reward_torque", col("reward_torque"), false),
-    ("reward_rate", col("reward_rate"), false),
-    ("reward_breach", col("reward_breach"), false),
-    ("cost", col("cost"), false),
-    ("constraint_violation", col("constraint_violation"), true),
-    ("t", col("t"), false),
-];
-
-/// Per-joint entries (arrays of 2): key and the column of joint 1; joint 2's is the next one
-/// (checked at compile time below).
-const PAIRS: [(&str, usize); 9] = [
-    ("constraint_values", col("constraint_values_1")),
-    ("q", col("q_1")),
-    ("dq", col("dq_1")),
-    ("e", col("e_1")),
-    ("bound", col("bound_1")),
-    ("agent_torque", col("agent_torque_1")),
-    ("gain_c", col("gain_c_1")),
-    ("gain_k", col("gain_k_1")),
-    ("torque_rms", col("torque_rms_1")),
-];
-
-const fn is_pair(key: &str, c: usize) -> bool {
-    let (k, a, b) = (key.as_bytes(), INFO_NAMES[c].as_bytes(), INFO_NAMES[c + 1].as_bytes());
-    if a.len() != k.len() + 2 || b.len() != a.len() {
-        return false;
-    }
-    let mut i = 0;
-    while i < k.len() {
-        if a[i] != k[i] || b[i] != k[i] {
-            return false;
-        }
-        i += 1;
-    }
-    a[k.len()] == b'_' && a[k.len() + 1] == b'1' && b[k.len()] == b'_' && b[k.len() + 1] == b'2'
-}
-
-const _: () = {
-    let mut i = 0;
-    while i < PAIRS.len() {
-        assert!(is_pair(PAIRS[i].0, PAIRS[i].1), "PAIRS: joint 2 must follow joint 1");
-        i += 1;
-    }
-};
+use funnelbot_env::step::{MemberKind, RECORD_FIELDS, Show, columns, funnel_name};
 
 /// `[key, "_" + key]`, interned.
 type KeyPair = [Py<PyString>; 2];
 
-struct Keys {
-    scalars: Vec<KeyPair>,
-    pairs: Vec<KeyPair>,
+struct Member {
+    keys: KeyPair,
+    col: usize,
+    kind: MemberKind,
 }
 
-static KEYS: PyOnceLock<Keys> = PyOnceLock::new();
+struct Group {
+    keys: KeyPair,
+    flag: usize,
+    members: Vec<Member>,
+    reason: bool,
+}
 
-fn keys(py: Python<'_>) -> &Keys {
+/// Where each info entry is in a record row, in the order the dicts list them.
+struct Layout {
+    /// Scalars: keys, column, shown as an integer.
+    scalars: Vec<(KeyPair, usize, bool)>,
+    /// Per-joint pairs: keys and the column of joint 1.
+    pairs: Vec<(KeyPair, usize)>,
+    groups: Vec<Group>,
+    reason: KeyPair,
+}
+
+static LAYOUT: PyOnceLock<Layout> = PyOnceLock::new();
+
+fn layout(py: Python<'_>) -> &Layout {
     let pair = |k: &str| [PyString::intern(py, k).unbind(), PyString::intern(py, &format!("_{k}")).unbind()];
-    KEYS.get_or_init(py, || Keys {
-        scalars: SCALARS.iter().map(|(k, ..)| pair(k)).collect(),
-        pairs: PAIRS.iter().map(|(k, _)| pair(k)).collect(),
+    LAYOUT.get_or_init(py, || {
+        let mut l = Layout { scalars: Vec::new(), pairs: Vec::new(), groups: Vec::new(), reason: pair("reason") };
+        for (f, col) in RECORD_FIELDS.iter().zip(columns()) {
+            match f.show {
+                Show::Returned(_) => {}
+                Show::Float => l.scalars.push((pair(f.name), col, false)),
+                Show::Int => l.scalars.push((pair(f.name), col, true)),
+                Show::Pair => l.pairs.push((pair(f.name), col)),
+                Show::Group { key, reason } => {
+                    l.groups.push(Group { keys: pair(key), flag: col, members: Vec::new(), reason });
+                }
+                Show::Member { key, kind } => {
+                    // The env crate's tests check that every member follows a group.
+                    if let Some(g) = l.groups.last_mut() {
+                        g.members.push(Member { keys: pair(key), col, kind });
+                    }
+                }
+            }
+        }
+        l
     })
 }
 
-fn funnel_name(code: f64) -> &'static str {
-    if code < 0.5 { "spec" } else { "controller" }
-}
-
-/// The info dict of one step (`ScorbotEnv.step`): the reward terms, the constraint channel, the
-/// state, and `breach` / `divergence` dicts on the step that ends so.
-pub fn env_info<'py>(py: Python<'py>, rec: &[f64; INFO_DIM], reason: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
-    let k = keys(py);
+/// The info dict of one step (`ScorbotEnv.step`): the scalars, the per-joint pairs, and the
+/// `breach` / `divergence` dicts on the step that ends so.
+pub fn env_info<'py>(py: Python<'py>, rec: &[f64], reason: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
+    let l = layout(py);
     let d = PyDict::new(py);
-    for ((_, c, int), [key, _]) in SCALARS.iter().zip(&k.scalars) {
+    for ([key, _], c, int) in &l.scalars {
         if *int {
             d.set_item(key.bind(py), rec[*c] as i64)?;
         } else {
             d.set_item(key.bind(py), rec[*c])?;
         }
     }
-    for ((_, c), [key, _]) in PAIRS.iter().zip(&k.pairs) {
+    for ([key, _], c) in &l.pairs {
         d.set_item(key.bind(py), PyArray1::from_slice(py, &rec[*c..*c + 2]))?;
     }
-    if rec[BREACH] > 0.5 {
-        let b = PyDict::new(py);
-        b.set_item(intern!(py, "t"), rec[BREACH_T])?;
-        b.set_item(intern!(py, "joint"), rec[BREACH_JOINT] as i64)?;
-        b.set_item(intern!(py, "error"), rec[BREACH_ERROR])?;
-        b.set_item(intern!(py, "bound"), rec[BREACH_BOUND])?;
-        b.set_item(intern!(py, "funnel"), funnel_name(rec[BREACH_FUNNEL]))?;
-        d.set_item(intern!(py, "breach"), b)?;
-    }
-    if rec[DIVERGED] > 0.5 {
-        let v = PyDict::new(py);
-        v.set_item(intern!(py, "t"), rec[DIVERGENCE_T])?;
-        v.set_item(intern!(py, "joint"), rec[DIVERGENCE_JOINT] as i64)?;
-        v.set_item(intern!(py, "reason"), reason.unwrap_or(""))?;
-        d.set_item(intern!(py, "divergence"), v)?;
+    for g in &l.groups {
+        if rec[g.flag] > 0.5 {
+            let sub = PyDict::new(py);
+            for m in &g.members {
+                let key = m.keys[0].bind(py);
+                let x = rec[m.col];
+                match m.kind {
+                    MemberKind::Float => sub.set_item(key, x)?,
+                    MemberKind::Int => sub.set_item(key, x as i64)?,
+                    MemberKind::Funnel => sub.set_item(key, funnel_name(x))?,
+                }
+            }
+            if g.reason {
+                sub.set_item(l.reason[0].bind(py), reason.unwrap_or(""))?;
+            }
+            d.set_item(g.keys[0].bind(py), sub)?;
+        }
     }
     Ok(d)
 }
@@ -170,21 +116,21 @@ fn int_column<'py>(py: Python<'py>, recs: ArrayView2<'_, f64>, c: usize) -> PyRe
 }
 
 /// Gymnasium's vector info dict of one batch step. `recs` holds one record per env (zeros where
-/// the env did not step), `stepped` which envs stepped (the mask of every key); `breach` and
-/// `divergence` (dicts of arrays with their own masks) appear when a stepped env ended so, and
-/// `reason(i)` gives env i's divergence reason.
+/// the env did not step), `stepped` which envs stepped (the mask of every key); each group
+/// (`breach`, `divergence`: dicts of arrays with their own masks) appears when a stepped env
+/// ended so, and `reason(i)` gives env i's divergence reason.
 pub fn vector_info<'py>(
     py: Python<'py>,
     recs: ArrayView2<'_, f64>,
     stepped: &[bool],
     reason: impl Fn(usize) -> Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let k = keys(py);
+    let l = layout(py);
     let d = PyDict::new(py);
     let mask = || PyArray1::from_slice(py, stepped);
     // Floats first, then the integer flags (the order the vector env always had).
     for pass_int in [false, true] {
-        for ((_, c, int), [key, masked]) in SCALARS.iter().zip(&k.scalars).filter(|((_, _, int), _)| *int == pass_int) {
+        for ([key, masked], c, int) in l.scalars.iter().filter(|(_, _, int)| *int == pass_int) {
             if *int {
                 d.set_item(key.bind(py), int_column(py, recs, *c)?)?;
             } else {
@@ -193,47 +139,45 @@ pub fn vector_info<'py>(
             d.set_item(masked.bind(py), mask())?;
         }
     }
-    for ((_, c), [key, masked]) in PAIRS.iter().zip(&k.pairs) {
+    for ([key, masked], c) in &l.pairs {
         d.set_item(key.bind(py), recs.slice(s![.., *c..*c + 2]).to_pyarray(py))?;
         d.set_item(masked.bind(py), mask())?;
     }
-    let flagged = |c: usize| -> Vec<bool> { stepped.iter().zip(recs.column(c)).map(|(s, x)| *s && *x > 0.5).collect() };
-    let any = |c: usize| stepped.iter().zip(recs.column(c)).any(|(s, x)| *s && *x > 0.5);
-    if any(BREACH) {
-        let breach = flagged(BREACH);
-        let funnel = breach
-            .iter()
-            .zip(recs.column(BREACH_FUNNEL))
-            .map(|(b, x)| if *b { funnel_name(*x).into_py_any(py) } else { Ok(py.None()) })
-            .collect::<PyResult<Vec<_>>>()?;
-        let b = PyDict::new(py);
-        b.set_item(intern!(py, "t"), recs.column(BREACH_T).to_pyarray(py))?;
-        b.set_item(intern!(py, "joint"), int_column(py, recs, BREACH_JOINT)?)?;
-        b.set_item(intern!(py, "error"), recs.column(BREACH_ERROR).to_pyarray(py))?;
-        b.set_item(intern!(py, "bound"), recs.column(BREACH_BOUND).to_pyarray(py))?;
-        b.set_item(intern!(py, "funnel"), PyArray1::from_vec(py, funnel))?;
-        for key in ["t", "joint", "error", "bound", "funnel"] {
-            b.set_item(format!("_{key}"), PyArray1::from_slice(py, &breach))?;
+    for g in &l.groups {
+        let flagged: Vec<bool> = stepped.iter().zip(recs.column(g.flag)).map(|(s, x)| *s && *x > 0.5).collect();
+        if !flagged.iter().any(|f| *f) {
+            continue;
         }
-        d.set_item(intern!(py, "breach"), b)?;
-        d.set_item(intern!(py, "_breach"), PyArray1::from_slice(py, &breach))?;
-    }
-    if any(DIVERGED) {
-        let diverged = flagged(DIVERGED);
-        let reasons = diverged
-            .iter()
-            .enumerate()
-            .map(|(i, dv)| if *dv { reason(i).unwrap_or_default().into_py_any(py) } else { Ok(py.None()) })
-            .collect::<PyResult<Vec<_>>>()?;
-        let v = PyDict::new(py);
-        v.set_item(intern!(py, "t"), recs.column(DIVERGENCE_T).to_pyarray(py))?;
-        v.set_item(intern!(py, "joint"), int_column(py, recs, DIVERGENCE_JOINT)?)?;
-        v.set_item(intern!(py, "reason"), PyArray1::from_vec(py, reasons))?;
-        for key in ["t", "joint", "reason"] {
-            v.set_item(format!("_{key}"), PyArray1::from_slice(py, &diverged))?;
+        let sub = PyDict::new(py);
+        for m in &g.members {
+            let key = m.keys[0].bind(py);
+            match m.kind {
+                MemberKind::Float => sub.set_item(key, recs.column(m.col).to_pyarray(py))?,
+                MemberKind::Int => sub.set_item(key, int_column(py, recs, m.col)?)?,
+                MemberKind::Funnel => {
+                    let names = flagged
+                        .iter()
+                        .zip(recs.column(m.col))
+                        .map(|(f, x)| if *f { funnel_name(*x).into_py_any(py) } else { Ok(py.None()) })
+                        .collect::<PyResult<Vec<_>>>()?;
+                    sub.set_item(key, PyArray1::from_vec(py, names))?;
+                }
+            }
         }
-        d.set_item(intern!(py, "divergence"), v)?;
-        d.set_item(intern!(py, "_divergence"), PyArray1::from_slice(py, &diverged))?;
+        if g.reason {
+            let reasons = flagged
+                .iter()
+                .enumerate()
+                .map(|(i, f)| if *f { reason(i).unwrap_or_default().into_py_any(py) } else { Ok(py.None()) })
+                .collect::<PyResult<Vec<_>>>()?;
+            sub.set_item(l.reason[0].bind(py), PyArray1::from_vec(py, reasons))?;
+        }
+        let masks = g.members.iter().map(|m| &m.keys[1]).chain(g.reason.then_some(&l.reason[1]));
+        for masked in masks {
+            sub.set_item(masked.bind(py), PyArray1::from_slice(py, &flagged))?;
+        }
+        d.set_item(g.keys[0].bind(py), sub)?;
+        d.set_item(g.keys[1].bind(py), PyArray1::from_slice(py, &flagged))?;
     }
     Ok(d)
 }

@@ -17,10 +17,11 @@ use pyo3::types::PyDict;
 use rayon::prelude::*;
 
 use funnelbot_env::step::{
-    ActionMode, Bounds2, Episode, INFO_DIM, INFO_NAMES, OBS_DIM, OBS_LIMIT, OBS_NAMES, RewardWeights, StepRecord,
-    StepSpec, Stepper, build_config,
+    ActionMode, Bounds2, INFO_DIM, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord, StepSpec,
+    Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, build_config, info_names,
 };
-use funnelbot_env::{Config, Error, Layers, Trajectory};
+use funnelbot_env::uncertainty::{DEPRECATED_OPTIONS, DEVIATION_OPTIONS, OptionKind, OptionValue};
+use funnelbot_env::{Config, Deviation, Error, Layers, Trajectory};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
 type StepJob<'a> = (((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]), (&'a [f64], &'a bool));
@@ -99,21 +100,11 @@ fn joint_array<'py>(py: Python<'py>, cols: [Vec<f64>; 2]) -> PyResult<Bound<'py,
 
 fn trajectory_dict<'py>(py: Python<'py>, tr: Trajectory) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("t", tr.t.into_pyarray(py))?;
-    d.set_item("q", joint_array(py, tr.q)?)?;
-    d.set_item("dq", joint_array(py, tr.dq)?)?;
-    d.set_item("qd", joint_array(py, tr.qd)?)?;
-    d.set_item("dqd", joint_array(py, tr.dqd)?)?;
-    d.set_item("e", joint_array(py, tr.e)?)?;
-    d.set_item("bound", joint_array(py, tr.bound)?)?;
-    d.set_item("bound_upper", joint_array(py, tr.bound_upper)?)?;
-    d.set_item("bound_lower", joint_array(py, tr.bound_lower)?)?;
-    d.set_item("tau", joint_array(py, tr.tau)?)?;
-    d.set_item("tau_cmd", joint_array(py, tr.tau_cmd)?)?;
-    d.set_item("voltage", joint_array(py, tr.voltage)?)?;
-    d.set_item("r", joint_array(py, tr.r)?)?;
-    d.set_item("w_norm", joint_array(py, tr.w_norm)?)?;
-    d.set_item("sigma_hat", joint_array(py, tr.sigma_hat)?)?;
+    let (t, columns) = tr.into_columns();
+    d.set_item("t", t.into_pyarray(py))?;
+    for (name, joints) in columns {
+        d.set_item(name, joint_array(py, joints)?)?;
+    }
     Ok(d)
 }
 
@@ -171,36 +162,50 @@ fn number(field: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     v.extract::<f64>().map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number")))
 }
 
-/// An [`Episode`] from a dict with the field names of `Episode`; unknown keys are errors.
-fn episode(d: &Bound<'_, PyDict>) -> PyResult<Episode> {
-    let mut ep = Episode::default();
+/// A [`Deviation`] from an episode dict: `seed` and the options of [`DEVIATION_OPTIONS`] (the
+/// deprecated names too); unknown keys are errors naming the known ones.
+fn deviation(d: &Bound<'_, PyDict>) -> PyResult<Deviation> {
+    let mut dev = Deviation::none();
     for (k, v) in d.iter() {
         let key: String = k.extract()?;
-        match key.as_str() {
-            "seed" => {
-                ep.seed = v.extract::<u64>().map_err(|_| {
-                    PyValueError::new_err(format!("invalid `seed` = {v}: expected an integer in [0, 2^64)"))
-                })?;
-            }
-            "initial_error" => ep.initial_error = Some(pair(&key, &v)?),
-            "payload" => ep.payload = Some(number(&key, &v)?),
-            "friction_scale" => ep.friction_scale = pair(&key, &v)?,
-            "mass_scale" => ep.mass_scale = pair(&key, &v)?,
-            "inertia_scale" => ep.inertia_scale = pair(&key, &v)?,
-            "disturbance_scale" => ep.disturbance_scale = number(&key, &v)?,
-            "reference_amplitude_scale" => ep.reference_amplitude_scale = number(&key, &v)?,
-            "reference_frequency_scale" => ep.reference_frequency_scale = number(&key, &v)?,
-            "sensor_noise_std" => ep.sensor_noise_std = Some(number(&key, &v)?),
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "unknown episode option `{other}`; known: seed, initial_error, payload, friction_scale, \
-                     mass_scale, inertia_scale, disturbance_scale, reference_amplitude_scale, \
-                     reference_frequency_scale, sensor_noise_std"
-                )));
-            }
-        }
+        let kind = Deviation::option_kind(&key).map_err(|_| {
+            let known: Vec<&str> = DEVIATION_OPTIONS.iter().map(|(n, _)| *n).collect();
+            PyValueError::new_err(format!("unknown episode option `{key}`; known: seed, {}", known.join(", ")))
+        })?;
+        let value = match kind {
+            OptionKind::Integer => OptionValue::Integer(v.extract::<u64>().map_err(|_| {
+                PyValueError::new_err(format!("invalid `{key}` = {v}: expected an integer in [0, 2^64)"))
+            })?),
+            OptionKind::Number => OptionValue::Numbers([number(&key, &v)?; 2]),
+            OptionKind::PerJoint | OptionKind::Shared => OptionValue::Numbers(pair(&key, &v)?),
+        };
+        dev.set(&key, value).map_err(value_error)?;
     }
-    Ok(ep)
+    Ok(dev)
+}
+
+/// The episode options, in the order the envs draw them: (name, kind), kind one of `number`,
+/// `integer`, `per_joint` (two values, drawn per joint), `shared` (two values, drawn once).
+#[pyfunction]
+fn episode_options() -> Vec<(&'static str, &'static str)> {
+    DEVIATION_OPTIONS
+        .iter()
+        .map(|(name, kind)| {
+            let kind = match kind {
+                OptionKind::Number => "number",
+                OptionKind::Integer => "integer",
+                OptionKind::PerJoint => "per_joint",
+                OptionKind::Shared => "shared",
+            };
+            (*name, kind)
+        })
+        .collect()
+}
+
+/// Deprecated episode option names: (old, new).
+#[pyfunction]
+fn deprecated_episode_options() -> Vec<(&'static str, &'static str)> {
+    DEPRECATED_OPTIONS.to_vec()
 }
 
 fn check_shape(name: &str, shape: &[usize], expected: &[usize]) -> PyResult<()> {
@@ -414,8 +419,8 @@ impl Core {
     }
 
     #[staticmethod]
-    fn info_names() -> Vec<&'static str> {
-        INFO_NAMES.to_vec()
+    fn info_names() -> Vec<String> {
+        info_names()
     }
 
     #[staticmethod]
@@ -451,8 +456,8 @@ impl Core {
         if episodes.len() != count {
             return Err(PyValueError::new_err(format!("{} episode dicts for {count} envs to reset", episodes.len())));
         }
-        let mut eps = episodes.iter().map(episode).collect::<PyResult<Vec<_>>>()?.into_iter();
-        let jobs: Vec<Option<Episode>> = mask.iter().map(|m| if *m { eps.next() } else { None }).collect();
+        let mut eps = episodes.iter().map(deviation).collect::<PyResult<Vec<_>>>()?.into_iter();
+        let jobs: Vec<Option<Deviation>> = mask.iter().map(|m| if *m { eps.next() } else { None }).collect();
         let obs = obs.as_slice_mut()?;
         let envs = &mut self.envs;
         let results: Vec<Result<(), Error>> = py.detach(|| {
@@ -504,7 +509,7 @@ impl Core {
             }
             let mut out = StepRecord::default();
             env.step(a, o, &mut out)?;
-            r.copy_from_slice(&out.0);
+            out.write_row(r);
             Ok(())
         };
         // One sub-env or one thread: step inline; handing the work to the pool costs more than
@@ -531,13 +536,13 @@ impl Core {
         .map_err(value_error)?;
         for (i, r) in self.recs.chunks(INFO_DIM).enumerate() {
             self.stepped[i] = !skip[i];
-            self.terminated[i] = r[info::TERMINATED] > 0.5;
-            self.truncated[i] = r[info::TRUNCATED] > 0.5;
+            self.terminated[i] = r[TERMINATED_COLUMN] > 0.5;
+            self.truncated[i] = r[TRUNCATED_COLUMN] > 0.5;
         }
         let recs = self.record_view()?;
         let infos = info::vector_info(py, recs, &self.stepped, |i| self.reason(i))?;
         Ok((
-            recs.column(info::REWARD).to_pyarray(py),
+            recs.column(REWARD_COLUMN).to_pyarray(py),
             PyArray1::from_slice(py, &self.terminated),
             PyArray1::from_slice(py, &self.truncated),
             infos,
@@ -563,18 +568,16 @@ impl Core {
         let mut rec = StepRecord::default();
         let a = &self.acts[..dim];
         py.detach(|| env.step(a, &mut obs, &mut rec)).map_err(value_error)?;
-        self.recs.copy_from_slice(&rec.0);
-        let r = &rec.0;
-        let info = info::env_info(py, r, env.divergence().map(|d| d.reason.as_str()))?;
-        Ok((PyArray1::from_slice(py, &obs), r[info::REWARD], r[info::TERMINATED] > 0.5, r[info::TRUNCATED] > 0.5, info))
+        rec.write_row(&mut self.recs);
+        let info = info::env_info(py, &self.recs, env.divergence().map(|d| d.reason.as_str()))?;
+        Ok((PyArray1::from_slice(py, &obs), rec.reward, rec.terminated, rec.truncated, info))
     }
 
     /// The info dict of env `i`'s last step, in the single env's layout.
     fn info<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
-        let rec: &[f64; INFO_DIM] = self
+        let rec = self
             .recs
             .get(i * INFO_DIM..(i + 1) * INFO_DIM)
-            .and_then(|r| r.try_into().ok())
             .ok_or_else(|| PyValueError::new_err(format!("env index {i} out of range")))?;
         info::env_info(py, rec, self.reason(i).as_deref())
     }
@@ -600,6 +603,8 @@ impl Core {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(episode_options, m)?)?;
+    m.add_function(wrap_pyfunction!(deprecated_episode_options, m)?)?;
     m.add_class::<Core>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;

@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import funnelbot
+from funnelbot import _core
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -174,3 +175,20 @@ def test_specific_rejections() -> None:
         funnelbot.ScorbotEnv(mode="gains", preset="paper-exp-sine-smc")
     with pytest.raises(ValueError, match="sim.mode"):
         funnelbot.ScorbotEnv(preset="paper-sim-pcc-k5")
+
+
+def test_episode_options_come_from_the_core() -> None:
+    """The option list is the Rust `Deviation`'s; the old name `sensor_noise_std` still works,
+    with a DeprecationWarning, and gives the same episode as `encoder_noise`."""
+    from funnelbot import _common
+
+    assert _common.EPISODE_OPTIONS == tuple(name for name, _ in _core.episode_options())
+    assert _common.DEPRECATED_OPTIONS == {"sensor_noise_std": "encoder_noise"}
+    new, old = funnelbot.ScorbotEnv(), funnelbot.ScorbotEnv()
+    obs_new, _ = new.reset(seed=4, options={"encoder_noise": 1e-4, "reference_offset": [0.05, 0.0]})
+    with pytest.warns(DeprecationWarning, match="encoder_noise"):
+        obs_old, _ = old.reset(seed=4, options={"sensor_noise_std": 1e-4, "reference_offset": [0.05, 0.0]})
+    np.testing.assert_array_equal(obs_new, obs_old)
+    for _ in range(5):
+        a = np.zeros(2, np.float32)
+        assert new.step(a)[1] == old.step(a)[1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,16 +17,13 @@ MODES = ("residual", "gains", "torque")
 
 OBS_NAMES: list[str] = _core.Core.obs_names()
 
-#: Episode options drawn per joint (two values) and scalar ones, in the order they are drawn.
-PAIR_OPTIONS = ("initial_error", "friction_scale", "mass_scale", "inertia_scale")
-SCALAR_OPTIONS = (
-    "payload",
-    "disturbance_scale",
-    "reference_amplitude_scale",
-    "reference_frequency_scale",
-    "sensor_noise_std",
-)
-EPISODE_OPTIONS = PAIR_OPTIONS + SCALAR_OPTIONS
+#: Episode options (keys of `reset(options=...)` and `randomize`) as the Rust core defines them,
+#: in the order they are drawn: name -> kind. Kinds: "number", "integer", "per_joint" (two values,
+#: drawn per joint) and "shared" (two values, drawn once for both joints).
+EPISODE_OPTION_KINDS: dict[str, str] = dict(_core.episode_options())
+EPISODE_OPTIONS = tuple(EPISODE_OPTION_KINDS)
+#: Renamed options, still accepted with a DeprecationWarning: old name -> new name.
+DEPRECATED_OPTIONS: dict[str, str] = dict(_core.deprecated_episode_options())
 
 #: Default torque scale (N·m per unit action) per mode.
 DEFAULT_TORQUE_SCALE = {"residual": 2.0, "gains": 2.0, "torque": 15.0}
@@ -54,6 +52,15 @@ def _finite(name: str, x: Any) -> float:
     return v
 
 
+def _canonical(key: str, what: str) -> str:
+    """The current name of an option, warning once per call site for a deprecated one."""
+    new = DEPRECATED_OPTIONS.get(key)
+    if new is None:
+        return key
+    warnings.warn(f"{what} option `{key}` is deprecated; use `{new}`", DeprecationWarning, stacklevel=4)
+    return new
+
+
 def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
     """Ranges of domain randomisation: each option is a number (fixed) or (low, high) (uniform)."""
     out: dict[str, tuple[float, float]] = {}
@@ -62,6 +69,7 @@ def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[floa
     if not isinstance(randomize, Mapping):
         raise ValueError(f"invalid `randomize` = {randomize!r}: expected a dict of option -> (low, high)")
     for key, value in randomize.items():
+        key = _canonical(key, "randomize")
         if key not in EPISODE_OPTIONS:
             raise ValueError(f"unknown randomize option `{key}`; known: {', '.join(EPISODE_OPTIONS)}")
         if isinstance(value, (int, float, np.floating, np.integer)):
@@ -88,9 +96,15 @@ def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
     for key, value in options.items():
         if key == "reset_mask":
             continue
+        key = _canonical(key, "reset")
         if key not in EPISODE_OPTIONS:
             raise ValueError(f"unknown reset option `{key}`; known: {', '.join(EPISODE_OPTIONS)}, reset_mask")
-        if key in PAIR_OPTIONS:
+        kind = EPISODE_OPTION_KINDS[key]
+        if kind == "integer":
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"invalid `{key}` = {value!r}: expected an integer ≥ 0")
+            out[key] = int(value)
+        elif kind in ("per_joint", "shared"):
             arr = np.asarray(value, dtype=object).reshape(-1)
             if arr.size == 1:
                 arr = np.array([arr[0], arr[0]], dtype=object)
@@ -114,7 +128,11 @@ def draw_episode(
         if key not in ranges:
             continue
         lo, hi = ranges[key]
-        n = 2 if key in PAIR_OPTIONS else 1
+        kind = EPISODE_OPTION_KINDS[key]
+        if kind == "integer":
+            ep[key] = int(rng.integers(math.ceil(lo), math.floor(hi) + 1))
+            continue
+        n = 2 if kind == "per_joint" else 1
         v = rng.uniform(lo, hi, size=n)
         ep[key] = [float(v[0]), float(v[1])] if n == 2 else float(v[0])
     ep.update(options)

@@ -5,7 +5,15 @@ from typing import Any, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Core", "INFO_DIM", "OBS_DIM", "rollout_batch", "simulate"]
+__all__ = [
+    "Core",
+    "INFO_DIM",
+    "OBS_DIM",
+    "deprecated_episode_options",
+    "episode_options",
+    "rollout_batch",
+    "simulate",
+]
 
 OBS_DIM: int
 INFO_DIM: int
@@ -23,6 +31,12 @@ def rollout_batch(
     configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
 ) -> list[str]:
     """Many rollouts in parallel; one metrics JSON per config, in order."""
+
+def episode_options() -> list[tuple[str, str]]:
+    """The episode options in draw order: (name, kind), kind in number, integer, per_joint, shared."""
+
+def deprecated_episode_options() -> list[tuple[str, str]]:
+    """Deprecated episode option names: (old, new)."""
 
 @final
 class Core:

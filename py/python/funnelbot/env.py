@@ -95,11 +95,14 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     q(0) = q_d(0) + initial error (config `initial.error`, or drawn), q̇(0) from the config. The
     sim seed (sensor and disturbance noise) and every option of `randomize` are drawn from
     `self.np_random` at each reset; `reset(options=...)` sets exact values for one episode.
-    Options: `initial_error` (rad, per joint), `payload` (kg), `friction_scale`, `mass_scale`,
-    `inertia_scale` (factors per joint), `disturbance_scale`, `reference_amplitude_scale`,
-    `reference_frequency_scale` (factors), `sensor_noise_std` (rad; an exact sensor becomes the
-    Scorbot encoder when > 0). Invalid values (e.g. an initial error outside the funnel) raise
-    `ValueError` naming the field.
+    Options (`funnelbot._core.episode_options()`, the fields of the Rust `Deviation`; factors
+    multiply the config's, offsets add, the rest replace): `initial_error` (rad, per joint),
+    `payload` (kg, added), `friction_scale`, `mass_scale`, `inertia_scale` (factors per joint),
+    `disturbance_scale`, `reference_amplitude_scale`, `reference_frequency_scale` (factors),
+    `reference_offset` (rad, added to a sine's offset), `encoder_noise` (rad; the sensor becomes
+    the encoder `encoder_resolution` = 1.54e-4 rad, `velocity_cutoff_hz` = 200 Hz with this noise;
+    `sensor_noise_std` is its deprecated name), `substeps` (RK4 substeps). Invalid values (e.g. an
+    initial error outside the funnel) raise `ValueError` naming the field.
 
     ## Episode End
     - Termination: the true error leaves the spec funnel (`info["breach"]` = {t, joint, error,
