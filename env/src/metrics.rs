@@ -223,6 +223,9 @@ pub const JOINT_COLUMNS: [&str; 14] = [
     "sigma_hat",
 ];
 
+/// One per-joint trajectory signal by value: its column name and both joints' samples.
+pub type NamedColumn = (&'static str, [Vec<f64>; 2]);
+
 /// A logged trajectory, one entry per logging instant; per-joint columns are `[joint1, joint2]`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Trajectory {
@@ -325,7 +328,7 @@ impl Trajectory {
     }
 
     /// [`Trajectory::joint_columns`], by value: (t, the named per-joint columns).
-    pub fn into_columns(self) -> (Vec<f64>, [(&'static str, [Vec<f64>; 2]); 14]) {
+    pub fn into_columns(self) -> (Vec<f64>, [NamedColumn; 14]) {
         let cols = [
             self.q,
             self.dq,

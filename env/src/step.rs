@@ -133,7 +133,6 @@ pub const VEL_SCALE: f64 = 10.0;
 /// Acceleration scale (rad/s²) of q̈_d.
 pub const ACC_SCALE: f64 = 100.0;
 
-
 /// Sign-aware spec bounds, exactly as the rollout checks them.
 fn active_bound(f: &Funnel, t: f64, e: f64) -> f64 {
     let (upper, lower) = f.sides(t);

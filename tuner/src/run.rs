@@ -156,7 +156,7 @@ pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
     let expected_version = format!("{CHECKPOINT_VERSION} (written by this `tune`; start a new run)");
     match header.version {
         None => return Err(refuse("version", "missing (an unversioned, older checkpoint)".into(), expected_version)),
-        Some(v) if v != serde_json::Value::from(CHECKPOINT_VERSION) => {
+        Some(v) if v != CHECKPOINT_VERSION => {
             return Err(refuse("version", v.to_string(), expected_version));
         }
         Some(_) => {}
