@@ -1,12 +1,21 @@
-//! funnelbot-tuner: CMA-ES on argmin, tuning problems, reports and the thin binaries.
+//! funnelbot-tuner: the search for gains that use the least torque and never leave the funnel.
+//!
+//! - [`cmaes`]: CMA-ES as an argmin solver (bounded, IPOP, Deb ranking or augmented Lagrangian).
+//! - [`problem`]: the tuning problem: parameters, scenario sets drawn from env's uncertainty box,
+//!   feasibility; [`run`]: optimisation, checkpoints, held-out evaluation.
+//! - [`mintorque`]: the minimum-torque benchmark (sequential convex programming on clarabel).
+//! - [`report`]: `result.json`, `report.md`, `tuned.toml`; [`plot`]: a thin layer on plotters.
+//! - [`io`]: files in and out (layered configs, torque tables, CSVs, the atomic writer);
+//!   [`cli`]: what the binaries in `src/bin/` share.
 
-pub mod bound;
+pub mod cli;
 pub mod cmaes;
 mod error;
 pub mod io;
+pub mod mintorque;
 pub mod plot;
-
-pub use error::TunerError;
 pub mod problem;
 pub mod report;
 pub mod run;
+
+pub use error::TunerError;

@@ -248,8 +248,8 @@ impl Default for BenchmarkConfig {
 
 impl BenchmarkConfig {
     /// The benchmark's settings for a problem with margin `margin` (the tuner's own).
-    pub fn settings(&self, margin: f64) -> crate::bound::BoundSettings {
-        crate::bound::BoundSettings { dt: self.dt, margin, ..Default::default() }
+    pub fn settings(&self, margin: f64) -> crate::mintorque::MinTorqueSettings {
+        crate::mintorque::MinTorqueSettings { dt: self.dt, margin, ..Default::default() }
     }
 }
 
@@ -366,7 +366,7 @@ impl Problem {
         }
         let paper = layers.build()?.into_inner();
         if c.bound.enabled {
-            crate::bound::check(&paper, &c.bound.settings(c.margin))?;
+            crate::mintorque::check(&paper, &c.bound.settings(c.margin))?;
         }
         if paper.controller.name() != c.controller.name() {
             return Err(TunerError::Usage(format!(

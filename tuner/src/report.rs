@@ -8,10 +8,10 @@ use std::path::Path;
 use funnelbot_env::{Config, Resolved, Trajectory};
 use serde::Serialize;
 
-use crate::bound::{Bound, minimum_torque};
 use crate::cmaes::{CmaEs, Fitness, Generation};
 use crate::error::TunerError;
 use crate::io::write_atomic;
+use crate::mintorque::{MinTorque, minimum_torque};
 use crate::plot::{Figure, Panel, Series, write_png};
 use crate::problem::{Problem, TuneConfig};
 use crate::run::Evaluation;
@@ -90,7 +90,7 @@ pub struct BoundSummary {
 /// The benchmark solved for a tuning run, with what the report plots.
 pub struct Benchmark {
     pub summary: BoundSummary,
-    pub bound: Option<Bound>,
+    pub bound: Option<MinTorque>,
     /// Wall time of the solve (s), for report.md only (result.json stays deterministic).
     pub seconds: f64,
 }
@@ -131,8 +131,8 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
             summary.status = b.status.name().into();
             summary.cost = Some(b.cost);
             summary.rms_torque = Some(b.rms_torque);
-            summary.gap = tuned_cost.map(|c| crate::bound::gap(&b, c));
-            summary.paper_gap = paper_cost.map(|c| crate::bound::gap(&b, c));
+            summary.gap = tuned_cost.map(|c| crate::mintorque::gap(&b, c));
+            summary.paper_gap = paper_cost.map(|c| crate::mintorque::gap(&b, c));
             summary.iterations = b.iterations.len();
             Some(b)
         }
@@ -338,7 +338,7 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
 }
 
 /// `bound.png`: τ* against the tuned controller's torque, and both errors in the funnel.
-fn bound_plot(dir: &Path, b: &Bound, tuned: &Trajectory) -> Result<(), TunerError> {
+fn bound_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), TunerError> {
     let n = b.tau[0].len();
     let mut panels = Vec::new();
     for j in 0..2 {

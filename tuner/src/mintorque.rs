@@ -82,7 +82,7 @@ use crate::error::TunerError;
 /// Settings of [`minimum_torque`]; every default is written once, in [`Default`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct BoundSettings {
+pub struct MinTorqueSettings {
     /// Grid step Δt (s); in sampled mode a whole multiple of `sim.sample_period`, and the
     /// duration a whole multiple of Δt.
     pub dt: f64,
@@ -110,7 +110,7 @@ pub struct BoundSettings {
     pub verbose: bool,
 }
 
-impl Default for BoundSettings {
+impl Default for MinTorqueSettings {
     fn default() -> Self {
         Self {
             dt: 0.01,
@@ -128,7 +128,7 @@ impl Default for BoundSettings {
     }
 }
 
-impl BoundSettings {
+impl MinTorqueSettings {
     /// Check every field; errors name the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), TunerError> {
         let bad =
@@ -167,12 +167,12 @@ impl BoundSettings {
     }
 }
 
-/// How the iteration ended (infeasible problems are errors, never a `Bound`). In every case the
+/// How the iteration ended (infeasible problems are errors, never a `MinTorque`). In every case the
 /// result is a dynamically exact trajectory inside the funnel; only `Converged` claims it is a
 /// local optimum.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum BoundStatus {
+pub enum MinTorqueStatus {
     /// The predicted reduction fell below `tol`: a local optimum (to first order).
     Converged,
     /// The trust region collapsed below `min_trust_radius` before that: the cost is above the
@@ -182,12 +182,12 @@ pub enum BoundStatus {
     MaxIterations,
 }
 
-impl BoundStatus {
+impl MinTorqueStatus {
     pub fn name(self) -> &'static str {
         match self {
-            BoundStatus::Converged => "converged",
-            BoundStatus::Stalled => "stalled",
-            BoundStatus::MaxIterations => "max_iterations",
+            MinTorqueStatus::Converged => "converged",
+            MinTorqueStatus::Stalled => "stalled",
+            MinTorqueStatus::MaxIterations => "max_iterations",
         }
     }
 }
@@ -207,7 +207,7 @@ pub struct Iteration {
     pub trial_merit: f64,
     /// ∫‖τ‖²dt of the trial point (N²·m²·s).
     pub trial_cost: f64,
-    /// Largest constraint violation of the trial point (see [`BoundSettings::penalty`]).
+    /// Largest constraint violation of the trial point (see [`MinTorqueSettings::penalty`]).
     pub trial_violation: f64,
     /// Predicted reduction J − L.
     pub predicted: f64,
@@ -228,8 +228,8 @@ pub struct Iteration {
 /// The minimum-torque trajectory: grid `t` (N + 1 points), states at the grid points, torque
 /// `tau[i][k]` held on [t_k, t_{k+1}) (N values).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Bound {
-    pub status: BoundStatus,
+pub struct MinTorque {
+    pub status: MinTorqueStatus,
     /// ∫‖τ*‖²dt = Σ Δt ‖τ_k‖² (N²·m²·s).
     pub cost: f64,
     /// √(cost / T) (N·m), comparable to the tuner's RMS-torque objective.
@@ -251,7 +251,7 @@ pub struct Bound {
     pub bound_lower: [Vec<f64>; 2],
     /// Torques (N·m), zero-order hold.
     pub tau: [Vec<f64>; 2],
-    /// Largest remaining constraint violation (≤ `violation_tol`; see [`BoundSettings::penalty`]).
+    /// Largest remaining constraint violation (≤ `violation_tol`; see [`MinTorqueSettings::penalty`]).
     pub violation: f64,
     /// max_k |e_i,k| / F_i(t_k) over k ≥ 1 (≤ 1 − m + `violation_tol`).
     pub max_error_ratio: f64,
@@ -262,7 +262,7 @@ pub struct Bound {
     pub qp_seconds: f64,
 }
 
-impl Bound {
+impl MinTorque {
     /// Accepted SCP steps.
     pub fn accepted(&self) -> usize {
         self.iterations.iter().filter(|i| i.accepted).count()
@@ -315,7 +315,7 @@ impl Bound {
 /// Gap of a rollout to the benchmark: (rollout − bound) / bound, with both costs ∫‖τ‖²dt over
 /// the same horizon. 0 means the rollout spends the benchmark's torque; 1.0 means twice as
 /// much. A negative gap is possible (the benchmark is a local optimum on a grid) and worth a look.
-pub fn gap(bound: &Bound, rollout_cost: f64) -> f64 {
+pub fn gap(bound: &MinTorque, rollout_cost: f64) -> f64 {
     (rollout_cost - bound.cost) / bound.cost
 }
 
@@ -456,7 +456,7 @@ fn backed_off(limit: f64, size: f64, v: f64) -> f64 {
 }
 
 /// The whole problem on its grid.
-struct Problem {
+struct Transcription {
     model: Model,
     n: usize,
     dt: f64,
@@ -478,8 +478,8 @@ struct Problem {
     margin: f64,
 }
 
-impl Problem {
-    fn new(cfg: &Config, settings: &BoundSettings) -> Result<Self, TunerError> {
+impl Transcription {
+    fn new(cfg: &Config, settings: &MinTorqueSettings) -> Result<Self, TunerError> {
         settings.validate()?;
         let duration = cfg.sim.duration;
         let dt = settings.dt;
@@ -903,7 +903,7 @@ impl Problem {
         Ok(Step { model: self.cost(&plan) + mu * slack, plan, qp_iterations: sol.iterations, solved })
     }
 
-    fn finish(&self, it: &Iterate, status: BoundStatus, iterations: Vec<Iteration>, started: Instant) -> Bound {
+    fn finish(&self, it: &Iterate, status: MinTorqueStatus, iterations: Vec<Iteration>, started: Instant) -> MinTorque {
         let n = self.n;
         let cost = self.cost(it);
         let col = |j: usize| it.x.iter().map(|x| x[j]).collect::<Vec<f64>>();
@@ -921,7 +921,7 @@ impl Problem {
             }
         }
         let qp_seconds = iterations.iter().map(|i| i.qp_seconds).sum();
-        Bound {
+        MinTorque {
             status,
             cost,
             rms_torque: (cost / (n as f64 * self.dt)).sqrt(),
@@ -961,15 +961,15 @@ fn smoothing_schedule(eps: f64) -> Vec<f64> {
 }
 
 /// The SCP state carried from stage to stage.
-struct Solver<'a> {
-    settings: &'a BoundSettings,
+struct Scp<'a> {
+    settings: &'a MinTorqueSettings,
     mu: f64,
     /// The trust radius a stage ended with, the next one's start.
     radius: Option<f64>,
     iterations: Vec<Iteration>,
 }
 
-impl Solver<'_> {
+impl Scp<'_> {
     /// Iterate on one stage from the plan `guess` until `tol` or the remaining budget; returns
     /// the last exact iterate and how the stage ended.
     ///
@@ -977,11 +977,11 @@ impl Solver<'_> {
     /// a stall or after `max_iterations / 8` iterations, whatever its violation.
     fn stage(
         &mut self,
-        problem: &Problem,
+        problem: &Transcription,
         guess: &Iterate,
         smoothing: f64,
         last: bool,
-    ) -> Result<(Iterate, BoundStatus), TunerError> {
+    ) -> Result<(Iterate, MinTorqueStatus), TunerError> {
         let tol = self.settings.tol;
         let budget = if last {
             self.settings.max_iterations
@@ -1063,7 +1063,7 @@ impl Solver<'_> {
             if converged || stalled {
                 if violation <= settings.violation_tol || !last {
                     self.radius = Some((2.0 * rho).clamp(1e-3 * settings.trust_radius, settings.trust_radius));
-                    return Ok((it, if converged { BoundStatus::Converged } else { BoundStatus::Stalled }));
+                    return Ok((it, if converged { MinTorqueStatus::Converged } else { MinTorqueStatus::Stalled }));
                 }
                 if self.mu >= settings.max_penalty {
                     return Err(TunerError::Infeasible(format!(
@@ -1087,14 +1087,14 @@ impl Solver<'_> {
             )));
         }
         self.radius = Some((2.0 * rho).clamp(1e-3 * settings.trust_radius, settings.trust_radius));
-        Ok((it, BoundStatus::MaxIterations))
+        Ok((it, MinTorqueStatus::MaxIterations))
     }
 }
 
 /// Check `settings` against the scenario `cfg` (grid, ranges) without solving: usage errors
 /// only, so that a tuning run fails before it starts rather than after.
-pub fn check(cfg: &Config, settings: &BoundSettings) -> Result<(), TunerError> {
-    match Problem::new(cfg, settings) {
+pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerError> {
+    match Transcription::new(cfg, settings) {
         Err(e @ TunerError::Usage(_)) => Err(e),
         _ => Ok(()),
     }
@@ -1118,22 +1118,22 @@ pub fn check(cfg: &Config, settings: &BoundSettings) -> Result<(), TunerError> {
 pub fn minimum_torque(
     cfg: &Config,
     warm_start: Option<&Trajectory>,
-    settings: &BoundSettings,
-) -> Result<Bound, TunerError> {
+    settings: &MinTorqueSettings,
+) -> Result<MinTorque, TunerError> {
     let started = Instant::now();
-    let problem = Problem::new(cfg, settings)?;
+    let problem = Transcription::new(cfg, settings)?;
     let mut plan = match warm_start {
         Some(tr) => problem.rollout_guess(tr),
         None => problem.reference_guess(),
     };
-    let mut solver = Solver { settings, mu: settings.penalty, radius: None, iterations: Vec::new() };
+    let mut solver = Scp { settings, mu: settings.penalty, radius: None, iterations: Vec::new() };
     let schedule = smoothing_schedule(cfg.plant.coulomb_smoothing);
-    let mut previous: Option<Problem> = None;
+    let mut previous: Option<Transcription> = None;
     for (s, &eps) in schedule.iter().enumerate() {
         let last = s + 1 == schedule.len();
         let mut smooth = cfg.clone();
         smooth.plant.coulomb_smoothing = eps;
-        let stage = Problem::new(&smooth, settings)?;
+        let stage = Transcription::new(&smooth, settings)?;
         if let Some(p) = &previous {
             stage.adopt_friction(&mut plan, p);
         }
@@ -1147,11 +1147,11 @@ pub fn minimum_torque(
     unreachable!("the schedule ends with the plant's own smoothing")
 }
 
-impl Problem {
+impl Transcription {
     /// Carry a plan made for `from`'s friction over to this one: the same motion needs the
     /// torque plus the change of friction torque along it (Simpson's rule over each interval,
     /// the velocity taken linear), so the first rollout of a stage starts close to its plan.
-    fn adopt_friction(&self, plan: &mut Iterate, from: &Problem) {
+    fn adopt_friction(&self, plan: &mut Iterate, from: &Transcription) {
         let change = |dq: Vector2<f64>| self.model.plant.friction(dq) - from.model.plant.friction(dq);
         for k in 0..self.n {
             let (a, b) = (Vector2::new(plan.x[k][2], plan.x[k][3]), Vector2::new(plan.x[k + 1][2], plan.x[k + 1][3]));

@@ -1,7 +1,7 @@
 //! The minimum-torque benchmark (`funnelbot_tuner::bound`): the narrow-funnel limit, open-loop
 //! replay, monotone SCP, infeasibility, bad input, the gap on the default problem, and the CLI.
 //! Short horizons and coarse grids keep the file fast in debug builds; the 10 s problem is in
-//! `benches/bound.rs`.
+//! `benches/mintorque.rs`.
 
 use std::process::Command;
 
@@ -10,7 +10,7 @@ use funnelbot_env::plant::Plant;
 use funnelbot_env::reference::Reference;
 use funnelbot_env::{Config, Resolved, simulate};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::bound::{Bound, BoundSettings, gap, minimum_torque};
+use funnelbot_tuner::mintorque::{MinTorque, MinTorqueSettings, gap, minimum_torque};
 use funnelbot_tuner::problem::{Problem, TuneConfig};
 use nalgebra::Vector2;
 
@@ -23,12 +23,12 @@ fn nominal(duration: f64) -> Config {
     cfg
 }
 
-fn settings(dt: f64, margin: f64) -> BoundSettings {
-    BoundSettings { dt, margin, ..BoundSettings::default() }
+fn settings(dt: f64, margin: f64) -> MinTorqueSettings {
+    MinTorqueSettings { dt, margin, ..MinTorqueSettings::default() }
 }
 
 /// Inverse dynamics of the reference plus the known disturbance, at each interval's midpoint.
-fn reference_torque(cfg: &Config, b: &Bound) -> [Vec<f64>; 2] {
+fn reference_torque(cfg: &Config, b: &MinTorque) -> [Vec<f64>; 2] {
     let plant = Plant::actual(&cfg.plant);
     let reference = Reference::new(&cfg.reference, cfg.plant.length);
     let dist = funnelbot_env::disturbance::Disturbance::new(&cfg.disturbance, cfg.sim.seed);
@@ -94,7 +94,7 @@ fn narrow_funnel_tends_to_the_inverse_dynamics_torque() {
 fn open_loop_replay_reproduces_the_plan_inside_the_funnel() {
     let cfg = nominal(1.0);
     let b = minimum_torque(&cfg, None, &settings(0.02, 0.02)).unwrap();
-    let tol = BoundSettings::default().violation_tol;
+    let tol = MinTorqueSettings::default().violation_tol;
     assert!(b.violation <= tol, "violation {:.3e}", b.violation);
     assert!(b.max_error_ratio <= 0.98 + tol, "plan outside the margin: {}", b.max_error_ratio);
     let mut replay = b.replay_config(&cfg);
@@ -159,7 +159,7 @@ fn limits_too_tight_are_infeasible() {
     } else {
         panic!("the default problem drives DC motors");
     }
-    let s = BoundSettings { max_iterations: 200, ..settings(0.02, 0.02) };
+    let s = MinTorqueSettings { max_iterations: 200, ..settings(0.02, 0.02) };
     match minimum_torque(&cfg, None, &s) {
         Err(TunerError::Infeasible(_)) => {}
         other => panic!("expected Infeasible, got {other:?}"),
@@ -174,8 +174,8 @@ fn bad_settings_are_usage_errors() {
         (settings(0.0015, 0.02), "dt"),
         (settings(0.03, 0.02), "dt"),
         (settings(0.02, 1.0), "margin"),
-        (BoundSettings { max_iterations: 0, ..settings(0.02, 0.02) }, "max_iterations"),
-        (BoundSettings { accept_ratio: 0.5, ..settings(0.02, 0.02) }, "accept_ratio"),
+        (MinTorqueSettings { max_iterations: 0, ..settings(0.02, 0.02) }, "max_iterations"),
+        (MinTorqueSettings { accept_ratio: 0.5, ..settings(0.02, 0.02) }, "accept_ratio"),
     ] {
         match minimum_torque(&cfg, None, &s) {
             Err(e @ TunerError::Usage(_)) => {
@@ -207,7 +207,7 @@ fn bound_is_below_the_controller_on_the_default_problem() {
 #[test]
 fn cli_prints_one_json_line_and_writes_files() {
     let dir = std::env::temp_dir().join(format!("funnelbot-bound-{}", std::process::id()));
-    let bin = env!("CARGO_BIN_EXE_bound");
+    let bin = env!("CARGO_BIN_EXE_mintorque");
     let out = Command::new(bin)
         .args(["--preset", "paper-exp-sine-pcc", "--set", "sim.duration=0.5", "--dt", "0.02", "--out"])
         .arg(&dir)

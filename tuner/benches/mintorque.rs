@@ -8,14 +8,14 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use funnelbot_tuner::bound::{BoundSettings, minimum_torque};
+use funnelbot_tuner::mintorque::{MinTorqueSettings, minimum_torque};
 use funnelbot_tuner::problem::{Problem, TuneConfig};
 
 fn bound(c: &mut Criterion) {
     let problem = Problem::new(TuneConfig::default()).unwrap();
     let mut cfg = problem.paper.clone();
     problem.scenarios[0].apply(&mut cfg).unwrap();
-    let settings = BoundSettings { dt: 0.01, margin: problem.config.margin, ..BoundSettings::default() };
+    let settings = MinTorqueSettings { dt: 0.01, margin: problem.config.margin, ..MinTorqueSettings::default() };
     let b = minimum_torque(&cfg, None, &settings).unwrap();
     eprintln!(
         "bound: status {:?}, cost {:.6} N²·m²·s, rms {:.4} N·m, {} iterations ({} accepted), {:.2} s (clarabel {:.2} s), violation {:.2e}",
