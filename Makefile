@@ -40,16 +40,21 @@ fmt: ## Format the code
 
 PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib
 
-$(VENV)/.installed: Makefile
+# The stamp is named by the package list, so a venv kept between runs (CI passes one outside the
+# checkout: installing PyTorch for stable-baselines3 is most of a cold run) is refreshed exactly
+# when the list changes.
+VENV_STAMP := $(VENV)/.installed-$(shell echo '$(PIP_PACKAGES)' | sha1sum | cut -c1-12)
+
+$(VENV_STAMP):
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q $(PIP_PACKAGES)
 	touch $@
 
-py-dev: $(VENV)/.installed ## Python venv (.venv) with funnelbot built from the dev-profile artifacts (maturin develop)
-	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop -q -m py/Cargo.toml
+py-dev: $(VENV_STAMP) ## Python venv (.venv) with funnelbot built from the dev-profile artifacts (maturin develop)
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop -q -m py/Cargo.toml
 
-py-release: $(VENV)/.installed ## The same, with the release profile (fat LTO: for benchmarks and training)
-	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop -q --release -m py/Cargo.toml
+py-release: $(VENV_STAMP) ## The same, with the release profile (fat LTO: for benchmarks and training)
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop -q --release -m py/Cargo.toml
 
 test-py: py-dev ## Python tests (tests/python) and the stub check, in the venv of py-dev
 	$(CARGO) build --bin simulate

@@ -8,7 +8,8 @@ use clap::{Parser, ValueEnum};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::simulate;
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::io::{load_config, write_atomic};
+use funnelbot_tuner::cli::{self, ConfigArgs};
+use funnelbot_tuner::io::write_atomic;
 use funnelbot_tuner::mintorque::{MinTorqueSettings, gap, minimum_torque};
 use funnelbot_tuner::plot::{Figure, Panel, Series, write_png};
 use serde_json::json;
@@ -26,17 +27,10 @@ enum WarmStart {
 /// while keeping |e| ≤ (1 − m) F: a local optimum of a non-convex problem — a benchmark, not a
 /// certified lower bound. Also reports the gap of the config's own controller to it.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version, allow_negative_numbers = true)]
 struct Args {
-    /// Built-in preset to start from.
-    #[arg(long)]
-    preset: Option<String>,
-    /// TOML config file(s) merged over the preset, in order.
-    #[arg(long = "config", value_name = "FILE.toml")]
-    config: Vec<PathBuf>,
-    /// Override one value, e.g. `--set sim.duration=2`.
-    #[arg(long = "set", value_name = "KEY.PATH=VALUE")]
-    set: Vec<String>,
+    #[command(flatten)]
+    config: ConfigArgs,
     /// Grid step Δt (s), a multiple of sim.sample_period.
     #[arg(long, default_value_t = MinTorqueSettings::default().dt)]
     dt: f64,
@@ -59,7 +53,7 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<bool, TunerError> {
-    let cfg = load_config(args.preset.as_deref(), &args.config, &args.set)?;
+    let cfg = args.config.load()?;
     let settings = MinTorqueSettings {
         dt: args.dt,
         margin: args.margin,
@@ -111,7 +105,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         write_atomic(&dir.join("tau_star.csv"), bound.torque_csv().as_bytes())?;
         write_atomic(&dir.join("q_star.csv"), bound.state_csv().as_bytes())?;
         let iters =
-            serde_json::to_string_pretty(&bound.iterations).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+            serde_json::to_string_pretty(&bound.iterations).map_err(|e| TunerError::serialize("iterations.json", e))?;
         write_atomic(&dir.join("iterations.json"), iters.as_bytes())?;
         let panels = (0..2)
             .map(|i| {
@@ -134,11 +128,5 @@ fn run(args: Args) -> Result<bool, TunerError> {
 }
 
 pub fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(e.exit_code() as u8)
-        }
-    }
+    cli::exit(run(Args::parse()).map(|_| ()))
 }

@@ -6,21 +6,15 @@ use std::process::ExitCode;
 use clap::Parser;
 use funnelbot_env::{presets, simulate};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::io::{load_config, trajectory_csv, write_atomic};
+use funnelbot_tuner::cli::{self, ConfigArgs};
+use funnelbot_tuner::io::{trajectory_csv, write_atomic};
 
 /// Simulate the Scorbot arm under PCC / SMC / FSMC (or a torque table) and print its metrics.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version)]
 struct Args {
-    /// Built-in preset to start from (see --list-presets).
-    #[arg(long)]
-    preset: Option<String>,
-    /// TOML config file(s) merged over the preset, in order.
-    #[arg(long = "config", value_name = "FILE.toml")]
-    config: Vec<PathBuf>,
-    /// Override one value, e.g. `--set sim.duration=5 --set controller.k=[20,20]`.
-    #[arg(long = "set", value_name = "KEY.PATH=VALUE")]
-    set: Vec<String>,
+    #[command(flatten)]
+    config: ConfigArgs,
     /// Write the trajectory (at sim.log_period) to this CSV file.
     #[arg(long, value_name = "traj.csv")]
     out: Option<PathBuf>,
@@ -39,7 +33,7 @@ fn run(args: Args) -> Result<(), TunerError> {
         }
         return Ok(());
     }
-    let cfg = load_config(args.preset.as_deref(), &args.config, &args.set)?;
+    let cfg = args.config.load()?;
     if args.dump_config {
         print!("{}", cfg.to_toml());
         return Ok(());
@@ -53,17 +47,11 @@ fn run(args: Args) -> Result<(), TunerError> {
     if let (Some(path), Some(tr)) = (&args.out, &rollout.trajectory) {
         write_atomic(path, trajectory_csv(tr).as_bytes())?;
     }
-    let line = serde_json::to_string(&rollout.metrics).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    let line = serde_json::to_string(&rollout.metrics).map_err(|e| TunerError::serialize("the metrics", e))?;
     println!("{line}");
     Ok(())
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(e.exit_code() as u8)
-        }
-    }
+    cli::exit(run(Args::parse()))
 }

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use funnelbot_tuner::TunerError;
+use funnelbot_tuner::cli::ThreadArgs;
 use funnelbot_tuner::problem::{Family, Problem, TuneConfig};
 use funnelbot_tuner::report::{Assessment, assemble, benchmark, best_point, fair_comparison, write_all};
 use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
@@ -14,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(version)]
 struct Args {
     /// Tuning config (TOML; every key optional; `tune --dump-config` prints the defaults).
     #[arg(long, value_name = "tune.toml")]
@@ -28,9 +29,8 @@ struct Args {
     /// CMA-ES seed (overrides search.seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// Worker threads for the rollouts (default: all cores). The result does not depend on it.
-    #[arg(long)]
-    threads: Option<usize>,
+    #[command(flatten)]
+    threads: ThreadArgs,
     /// Output directory (default out/tune, or out/compare with --compare).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
@@ -169,16 +169,14 @@ fn tune_one(
 }
 
 fn run(args: Args) -> Result<bool, TunerError> {
-    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if threads == 0 {
-        return Err(TunerError::Usage("--threads 0: expected at least 1".into()));
-    }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    let pool = args.threads.pool()?;
+    let threads = pool.current_num_threads();
     if let Some(dir) = &args.resume {
         let config = load_checkpoint(dir)?.config;
+        if args.dump_config {
+            print!("{}", toml::to_string(&config).map_err(|e| TunerError::serialize("the tuning config", e))?);
+            return Ok(true);
+        }
         let out = args.out.clone().unwrap_or_else(|| dir.clone());
         if out != *dir {
             return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
@@ -192,7 +190,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         let problem = Problem::new(config)?;
         let mut c = problem.config.clone();
         c.search.params = problem.params.clone();
-        print!("{}", toml::to_string(&c).map_err(|e| TunerError::Optimiser(e.to_string()))?);
+        print!("{}", toml::to_string(&c).map_err(|e| TunerError::serialize("the tuning config", e))?);
         return Ok(true);
     }
     if !args.compare {
