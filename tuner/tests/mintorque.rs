@@ -235,3 +235,17 @@ fn cli_prints_one_json_line_and_writes_files() {
     assert_eq!(infeasible.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&infeasible.stdout).contains("infeasible"));
 }
+
+/// `bound`, the benchmark's old name, still runs it (same flags) and says it is deprecated; a
+/// negative value is read as a value, and refused by name.
+#[test]
+fn the_old_binary_name_still_works_and_says_so() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bound"))
+        .args(["--preset", "paper-exp-sine-pcc", "--dt", "-0.01"])
+        .output()
+        .expect("run bound");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("deprecated") && stderr.contains("mintorque"), "{stderr}");
+    assert!(stderr.contains("dt") && stderr.contains("-0.01"), "{stderr}");
+}

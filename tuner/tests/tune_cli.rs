@@ -137,5 +137,6 @@ fn bad_input_is_exit_code_2_with_a_clear_message() {
     let cfg = write_config(&d, "[[search.params]]\npath = \"controller.nope[1]\"\nlo = 1.0\nhi = 2.0\n");
     expect_input_error(&["--config", &cfg], "controller.nope[1]");
     expect_input_error(&["--controller", "lqr"], "invalid value 'lqr'");
-    expect_input_error(&["--threads", "0"], "--threads 0");
+    expect_input_error(&["--threads", "0"], "invalid `--threads` = 0: expected 1..=1024");
+    expect_input_error(&["--threads", "100000"], "invalid `--threads` = 100000");
 }
