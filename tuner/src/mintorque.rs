@@ -131,8 +131,7 @@ impl Default for MinTorqueSettings {
 impl MinTorqueSettings {
     /// Check every field; errors name the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), TunerError> {
-        let bad =
-            |name: &str, v: f64, range: &str| Err(TunerError::Usage(format!("bound.{name} = {v}: expected {range}")));
+        let bad = |name: &str, v: f64, range: &str| Err(TunerError::invalid(format!("bound.{name}"), v, range));
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return bad("dt", self.dt, "> 0 (s)");
         }
@@ -488,9 +487,11 @@ impl Transcription {
                 let ts = cfg.sim.sample_period;
                 let ns = (dt / ts).round();
                 if ns < 1.0 || (ns * ts - dt).abs() > 1e-9 * dt {
-                    return Err(TunerError::Usage(format!(
-                        "bound.dt = {dt}: expected a whole multiple of sim.sample_period = {ts} (the replay holds τ per period)"
-                    )));
+                    return Err(TunerError::invalid(
+                        "bound.dt",
+                        dt,
+                        format!("a whole multiple of sim.sample_period = {ts} (the replay holds τ per period)"),
+                    ));
                 }
                 (ns as usize, ts, cfg.sim.substeps, matches!(cfg.actuator, ActuatorConfig::DcMotor { .. }))
             }
@@ -502,11 +503,11 @@ impl Transcription {
         let step = samples as f64 * period;
         let n = (duration / step).round();
         if n < 1.0 || (n * step - duration).abs() > 1e-9 * duration {
-            return Err(TunerError::Usage(format!("bound.dt = {dt}: expected a divisor of sim.duration = {duration}")));
+            return Err(TunerError::invalid("bound.dt", dt, format!("a divisor of sim.duration = {duration}")));
         }
         let n = n as usize;
         if n > 200_000 {
-            return Err(TunerError::Usage(format!("bound.dt = {dt}: {n} intervals, expected at most 200000")));
+            return Err(TunerError::invalid("bound.dt", dt, format!("at most 200000 intervals (this is {n})")));
         }
         let reference = Reference::new(&cfg.reference, cfg.plant.length);
         let funnels: [Funnel; 2] = cfg.funnel.joints();
@@ -1095,7 +1096,7 @@ impl Scp<'_> {
 /// only, so that a tuning run fails before it starts rather than after.
 pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerError> {
     match Transcription::new(cfg, settings) {
-        Err(e @ TunerError::Usage(_)) => Err(e),
+        Err(e @ TunerError::InvalidField { .. }) => Err(e),
         _ => Ok(()),
     }
 }
@@ -1111,7 +1112,7 @@ pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerErro
 ///
 /// `warm_start`: a logged rollout of `cfg` (e.g. the tuned controller's, `sim.log_period > 0`)
 /// or `None` for a guess built from the reference; either is only the plan of the first
-/// closed-loop rollout. Errors: [`TunerError::Usage`] for bad settings,
+/// closed-loop rollout. Errors: [`TunerError::InvalidField`] for bad settings,
 /// [`TunerError::Infeasible`] when the initial error is outside the funnel with margin or the
 /// constraint violation cannot be removed with the largest penalty; [`TunerError::Optimiser`]
 /// for numerical failures.

@@ -348,16 +348,17 @@ impl Problem {
     pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
         let c = &config;
         if !(c.margin >= 0.0 && c.margin < 0.5) {
-            return Err(TunerError::Usage(format!("margin = {}: expected 0 ≤ margin < 0.5", c.margin)));
+            return Err(TunerError::invalid("margin", c.margin, "0 ≤ margin < 0.5"));
         }
         if c.search.budget == 0 {
-            return Err(TunerError::Usage("search.budget = 0: expected at least 1 evaluation".into()));
+            return Err(TunerError::invalid("search.budget", 0, "at least 1 evaluation"));
         }
         if c.validation.seed == c.scenarios.seed {
-            return Err(TunerError::Usage(format!(
-                "validation.seed = {} equals scenarios.seed: held-out scenarios must use another seed",
-                c.validation.seed
-            )));
+            return Err(TunerError::invalid(
+                "validation.seed",
+                c.validation.seed,
+                "a seed other than scenarios.seed (held-out scenarios must be other draws)",
+            ));
         }
         let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
         let mut layers = Layers::preset(&base_name)?;
@@ -369,11 +370,11 @@ impl Problem {
             crate::mintorque::check(&paper, &c.bound.settings(c.margin))?;
         }
         if paper.controller.name() != c.controller.name() {
-            return Err(TunerError::Usage(format!(
-                "base `{base_name}` has controller.kind = \"{}\" but controller = \"{}\" is being tuned",
-                paper.controller.name(),
-                c.controller.name()
-            )));
+            return Err(TunerError::invalid(
+                "controller",
+                format!("\"{}\"", c.controller.name()),
+                format!("\"{}\", the controller.kind of base `{base_name}`", paper.controller.name()),
+            ));
         }
         let mut base = layers.table().clone();
         let spec = paper.funnel.clone();
@@ -381,7 +382,7 @@ impl Problem {
             && let Some(Value::Table(ctrl)) = base.get_mut("controller")
             && !ctrl.contains_key("funnel")
         {
-            let f = Table::try_from(&spec).map_err(|e| TunerError::Usage(e.to_string()))?;
+            let f = Table::try_from(&spec).map_err(|e| TunerError::serialize("the spec funnel", e))?;
             ctrl.insert("funnel".into(), Value::Table(f));
         }
         // Metrics only, with the constraint margin in the graded violation.
@@ -398,17 +399,14 @@ impl Problem {
         };
         for p in &params {
             if !(p.lo < p.hi) || !p.lo.is_finite() || !p.hi.is_finite() || (p.log && !(p.lo > 0.0)) {
-                return Err(TunerError::Usage(format!(
-                    "search.params `{}`: bounds [{}, {}] inverted or invalid (need lo < hi, finite{})",
-                    p.path,
-                    p.lo,
-                    p.hi,
-                    if p.log { ", lo > 0 for log = true" } else { "" }
-                )));
+                return Err(TunerError::invalid(
+                    format!("search.params[path = \"{}\"].lo, hi", p.path),
+                    format!("[{}, {}]", p.lo, p.hi),
+                    format!("lo < hi, both finite{}", if p.log { ", lo > 0 for log = true" } else { "" }),
+                ));
             }
             let mut probe = base.clone();
-            set_path(&mut probe, &p.path, Value::Float(p.lo))
-                .map_err(|e| TunerError::Usage(format!("search.params `{}`: {e}", p.path)))?;
+            set_path(&mut probe, &p.path, Value::Float(p.lo))?;
         }
         let scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
         let mut held_out = draw_scenarios(&sc.uncertainty, c.validation.count, c.validation.seed, e0, "held-out-");
@@ -442,10 +440,11 @@ impl Problem {
         if let ControllerConfig::Pcc { funnel: Some(f), .. } = &cfg.controller {
             let (fc, fs) = (f.joints(), self.spec.joints());
             if let Some(j) = (0..2).find(|&j| !fc[j].inside(&fs[j])) {
-                return Err(TunerError::Usage(format!(
-                    "the controller funnel of joint {} is not inside the spec funnel for all t ≥ 0",
-                    j + 1
-                )));
+                return Err(TunerError::invalid(
+                    "controller.funnel",
+                    format!("joint {}'s funnel", j + 1),
+                    "a funnel inside the spec funnel for all t ≥ 0",
+                ));
             }
         }
         Ok(cfg)
@@ -567,7 +566,9 @@ fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result
 
 /// Split `a.b.c[2]` into keys and an optional 1-based index.
 fn parse_path(path: &str) -> Result<(Vec<&str>, Option<usize>), TunerError> {
-    let bad = || TunerError::Usage(format!("`{path}` is not a config path like controller.k[1]"));
+    let bad = || {
+        TunerError::invalid("config path", path, "a dotted path with an optional 1-based index, like controller.k[1]")
+    };
     let (keys, index) = match path.split_once('[') {
         None => (path, None),
         Some((k, rest)) => {
@@ -592,20 +593,22 @@ pub fn set_path(table: &mut Table, path: &str, value: Value) -> Result<(), Tuner
     let mut t = table;
     for k in parents {
         let entry = t.entry(k.to_string()).or_insert_with(|| Value::Table(Table::new()));
-        t = entry.as_table_mut().ok_or_else(|| TunerError::Usage(format!("`{path}`: `{k}` is not a table")))?;
+        t = entry.as_table_mut().ok_or_else(|| {
+            TunerError::invalid("config path", path, format!("a path through tables (`{k}` is a value)"))
+        })?;
     }
     match index {
         None => {
             t.insert(last.to_string(), value);
         }
         Some(i) => {
-            let arr = t
-                .get_mut(*last)
-                .and_then(Value::as_array_mut)
-                .ok_or_else(|| TunerError::Usage(format!("`{path}`: `{last}` is not an array in the base config")))?;
+            let arr = t.get_mut(*last).and_then(Value::as_array_mut).ok_or_else(|| {
+                TunerError::invalid("config path", path, format!("`{last}` to be an array in the base config"))
+            })?;
             let n = arr.len();
-            let slot =
-                arr.get_mut(i - 1).ok_or_else(|| TunerError::Usage(format!("`{path}`: index {i} outside 1..={n}")))?;
+            let slot = arr
+                .get_mut(i - 1)
+                .ok_or_else(|| TunerError::invalid("config path", path, format!("an index in 1..={n}")))?;
             *slot = value;
         }
     }

@@ -136,7 +136,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
             summary.iterations = b.iterations.len();
             Some(b)
         }
-        Err(e @ TunerError::Usage(_)) => return Err(e),
+        Err(e @ TunerError::InvalidField { .. }) => return Err(e),
         Err(e) => {
             summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
             summary.message = Some(e.to_string());
@@ -251,7 +251,7 @@ pub fn write_all(
     wall_seconds: f64,
     threads: usize,
 ) -> Result<(), TunerError> {
-    let json = serde_json::to_vec_pretty(result).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    let json = serde_json::to_vec_pretty(result).map_err(|e| TunerError::serialize("result.json", e))?;
     write_atomic(&dir.join("result.json"), &json)?;
     let tuned = tuned_config(problem, x)?;
     let header = format!(

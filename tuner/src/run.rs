@@ -52,7 +52,7 @@ pub struct Checkpoint {
 /// order, floats in shortest round-trip form), as 16 hex digits. It detects edits of the saved
 /// config; it is not a cryptographic seal.
 pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
-    let bytes = serde_json::to_vec(config).map_err(|e| TunerError::Optimiser(format!("config to JSON: {e}")))?;
+    let bytes = serde_json::to_vec(config).map_err(|e| TunerError::serialize("the tuning config", e))?;
     let mut h = fnv::FnvHasher::default();
     h.write(&bytes);
     Ok(format!("{:016x}", h.finish()))
@@ -117,7 +117,7 @@ pub fn optimise(
             config: problem.config.clone(),
             solver: solver.clone(),
         };
-        let json = serde_json::to_vec(&ck).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+        let json = serde_json::to_vec(&ck).map_err(|e| TunerError::serialize("checkpoint.json", e))?;
         write_atomic(&dir.join("checkpoint.json"), &json)?;
         progress(&solver);
         if stalled {

@@ -178,11 +178,11 @@ fn bad_settings_are_usage_errors() {
         (MinTorqueSettings { accept_ratio: 0.5, ..settings(0.02, 0.02) }, "accept_ratio"),
     ] {
         match minimum_torque(&cfg, None, &s) {
-            Err(e @ TunerError::Usage(_)) => {
+            Err(e @ TunerError::InvalidField { .. }) => {
                 assert!(e.to_string().contains(field), "{e}");
                 assert_eq!(e.exit_code(), 2);
             }
-            other => panic!("{field}: expected Usage, got {other:?}"),
+            other => panic!("{field}: expected InvalidField, got {other:?}"),
         }
     }
 }

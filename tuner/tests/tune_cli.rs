@@ -131,7 +131,7 @@ fn bad_input_is_exit_code_2_with_a_clear_message() {
     let cfg = write_config(&d, "set = [\"initial.error=[0.3, 0.05]\"]\n");
     expect_input_error(&["--config", &cfg, "--out", d.to_str().unwrap()], "initial error of joint 1 is 0.3 rad");
     let cfg = write_config(&d, "[[search.params]]\npath = \"controller.k[1]\"\nlo = 10.0\nhi = 1.0\n");
-    expect_input_error(&["--config", &cfg], "bounds [10, 1] inverted");
+    expect_input_error(&["--config", &cfg], "[10, 1]: expected lo < hi");
     let cfg = write_config(&d, "[search]\nbudgett = 10\n");
     expect_input_error(&["--config", &cfg], "unknown field `budgett`");
     let cfg = write_config(&d, "[[search.params]]\npath = \"controller.nope[1]\"\nlo = 1.0\nhi = 2.0\n");
