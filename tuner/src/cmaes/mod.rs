@@ -6,10 +6,10 @@
 //!
 //! | step     | what                                                        | module             |
 //! |----------|-------------------------------------------------------------|--------------------|
-//! | sample   | λ points m + σ B D z in genotype space, mapped into the box | [`distribution`], [`bounds`] |
+//! | sample   | λ points m + σ B D z in genotype space, mapped into the box | `distribution.rs`, [`bounds`] |
 //! | evaluate | the problem's `bulk_cost` (parallel, order preserving)      | [`fitness`]        |
 //! | rank     | Deb's feasibility rules or f + P(g) (augmented Lagrangian)  | [`rank`], [`lagrangian`] |
-//! | update   | mean, evolution paths, C, σ; eigendecomposition of C        | [`distribution`], [`strategy`] |
+//! | update   | mean, evolution paths, C, σ; eigendecomposition of C        | `distribution.rs`, `strategy.rs` |
 //! | record   | telemetry ([`Generation`]), argmin's state and log line     | [`record`]         |
 //! | stop     | stop rules, then an IPOP restart or the end                 | [`stop`], [`restart`] |
 //!
@@ -44,7 +44,7 @@
 //! `resume_state` sets `iter` to the number of generations done, so argmin skips `init` and
 //! `max_iters` keeps counting generations of the whole run. The continuation is bit-identical to
 //! an uninterrupted run (tested). Non-finite floats are written as the strings `"inf"`, `"-inf"`,
-//! `"NaN"` ([`real`]). With argmin's own `FileCheckpoint` (bincode), `run()` loads an existing
+//! `"NaN"` (`real.rs`). With argmin's own `FileCheckpoint` (bincode), `run()` loads an existing
 //! file first, replacing the configured state and solver: delete stale files before a fresh run.
 
 pub mod bounds;

@@ -8,8 +8,8 @@
 //! * clipping lines to the axis box ([`line`]): plotters maps off-range points to pixels
 //!   outside the plotting area and draws them over the labels;
 //! * choosing the legend corner that covers the fewest data points ([`line`]);
-//! * the heat map's colour bar, cell marks and "no data" key ([`heatmap`]);
-//! * tick labels ([`tick_label`]) short enough for the label areas, and whole-decade log
+//! * the heat map's colour bar, cell marks and "no data" key (`heatmap.rs`);
+//! * tick labels (`tick_label`) short enough for the label areas, and whole-decade log
 //!   ranges, because plotters' log axis puts no tick on a range that holds no power of ten.
 //!
 //! The two entry points, [`write_png`] and [`write_heatmap_png`], register the bundled
