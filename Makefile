@@ -57,7 +57,9 @@ py-release: $(VENV_STAMP) ## The same, with the release profile (fat LTO: for be
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop -q --release -m py/Cargo.toml
 
 test-py: py-dev ## Python tests (tests/python) and the stub check, in the venv of py-dev
-	$(CARGO) build --bin simulate
+	# The same target set as test-rust, so after it this builds nothing (`--bin simulate` alone
+	# would resolve other dependency features and rebuild half the workspace).
+	$(CARGO) build --workspace --all-targets
 	FUNNELBOT_SIMULATE=$(CURDIR)/target/debug/simulate $(VENV)/bin/python -m pytest tests/python -q
 	$(VENV)/bin/python -m mypy.stubtest funnelbot._core
 
