@@ -38,6 +38,9 @@ pub enum TunerError {
     /// An output could not be serialised (a bug, not bad input).
     #[error("could not serialise {what}: {message}")]
     Serialize { what: &'static str, message: String },
+    /// A figure could not be drawn or encoded (the error names the file).
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     /// The optimiser or the benchmark's QP solver failed numerically.
     #[error("optimiser: {0}")]
     Optimiser(String),

@@ -226,10 +226,13 @@ pub struct TuneConfig {
     pub search: SearchConfig,
     pub scenarios: ScenarioConfig,
     pub validation: ValidationConfig,
-    pub bound: BenchmarkConfig,
+    /// The minimum-torque benchmark; `[bound]`, its old name, is read with a deprecation
+    /// warning ([`TuneConfig::from_toml`]).
+    #[serde(alias = "bound")]
+    pub benchmark: BenchmarkConfig,
 }
 
-/// The minimum-torque benchmark (`crate::bound`) on the nominal scenario, solved after tuning
+/// The minimum-torque benchmark ([`crate::mintorque`]) on the nominal scenario, solved after tuning
 /// and reported beside the tuned and the paper's gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -254,6 +257,28 @@ impl BenchmarkConfig {
 }
 
 impl TuneConfig {
+    /// Parse `tune.toml` text. Deprecated keys are read under their new name, each with a
+    /// warning in the returned list: `[bound]` is now `[benchmark]` (giving both is an error).
+    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<(Self, Vec<String>), TunerError> {
+        let parse =
+            |message: String| TunerError::Parse { path: path.to_path_buf(), message: message.trim().to_string() };
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse(e.to_string()))?;
+        let mut warnings = Vec::new();
+        if let Some(old) = table.remove("bound") {
+            if table.contains_key("benchmark") {
+                return Err(TunerError::invalid(
+                    "bound",
+                    "a [bound] table beside [benchmark]",
+                    "only [benchmark] ([bound] is its deprecated name)",
+                ));
+            }
+            warnings.push("`[bound]` in tune.toml is deprecated: rename it to `[benchmark]` (same keys)".to_string());
+            table.insert("benchmark".into(), old);
+        }
+        let config = Self::deserialize(table).map_err(|e| parse(e.to_string()))?;
+        Ok((config, warnings))
+    }
+
     /// The same problem for another controller family: that family's base preset and default
     /// parameters unless it is the family already configured.
     pub fn for_family(mut self, family: Family) -> Self {
@@ -277,7 +302,7 @@ impl Default for TuneConfig {
             search: SearchConfig::default(),
             scenarios: ScenarioConfig::default(),
             validation: ValidationConfig::default(),
-            bound: BenchmarkConfig::default(),
+            benchmark: BenchmarkConfig::default(),
         }
     }
 }
@@ -366,8 +391,8 @@ impl Problem {
             layers.set(s)?;
         }
         let paper = layers.build()?.into_inner();
-        if c.bound.enabled {
-            crate::mintorque::check(&paper, &c.bound.settings(c.margin))?;
+        if c.benchmark.enabled {
+            crate::mintorque::check(&paper, &c.benchmark.settings(c.margin))?;
         }
         if paper.controller.name() != c.controller.name() {
             return Err(TunerError::invalid(
@@ -662,6 +687,22 @@ mod tests {
         assert_eq!(tuned.initial, episode.initial);
         assert_eq!((tuned.sim.seed, tuned.sim.substeps), (episode.sim.seed, episode.sim.substeps));
         assert_ne!(tuned.plant, problem.paper.plant, "the scenario perturbs the plant");
+    }
+
+    /// `[bound]`, the benchmark table's old name, reads as `[benchmark]` with a warning; both at
+    /// once is an error naming the new name.
+    #[test]
+    fn the_deprecated_bound_table_reads_as_benchmark() {
+        let path = std::path::Path::new("tune.toml");
+        let (old, warnings) = TuneConfig::from_toml("[bound]\nenabled = false\ndt = 0.02\n", path).unwrap();
+        let (new, none) = TuneConfig::from_toml("[benchmark]\nenabled = false\ndt = 0.02\n", path).unwrap();
+        assert_eq!(old, new);
+        assert!(!old.benchmark.enabled && none.is_empty());
+        assert!(warnings.len() == 1 && warnings[0].contains("[benchmark]"), "{warnings:?}");
+        let e = TuneConfig::from_toml("[bound]\nenabled = false\n[benchmark]\nenabled = true\n", path).unwrap_err();
+        assert!(e.to_string().contains("[benchmark]"), "{e}");
+        let e = TuneConfig::from_toml("[benchmark]\nenable = false\n", path).unwrap_err();
+        assert!(e.to_string().contains("tune.toml") && e.to_string().contains("enable"), "{e}");
     }
 
     /// The `[scenarios]` keys of tune.toml still read, unknown ones are refused.

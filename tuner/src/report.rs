@@ -59,15 +59,19 @@ pub struct TuneResult {
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
     pub scenarios: Vec<crate::problem::Scenario>,
     pub held_out_scenarios: Vec<crate::problem::Scenario>,
-    /// The minimum-torque benchmark on the nominal scenario (`None` when `bound.enabled = false`).
-    pub bound: Option<BoundSummary>,
+    /// The minimum-torque benchmark on the nominal scenario (`None` when `benchmark.enabled = false`).
+    pub benchmark: Option<BenchmarkSummary>,
+    /// Deprecated copy of `benchmark` under its old name (the benchmark is not a certified lower
+    /// bound); kept for scripts written against earlier versions, to be removed.
+    #[serde(rename = "bound")]
+    pub deprecated_bound: Option<BenchmarkSummary>,
 }
 
 /// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
 /// (N²·m²·s), gaps (controller − benchmark) / benchmark. A local optimum with the plant and the
-/// disturbance known: a yardstick, not a certified lower bound (see `crate::bound`).
+/// disturbance known: a yardstick, not a certified lower bound (see [`crate::mintorque`]).
 #[derive(Clone, Debug, Serialize)]
-pub struct BoundSummary {
+pub struct BenchmarkSummary {
     /// `converged`, `stalled`, `max_iterations`, or `infeasible` / `failed` (then `message`
     /// says why and there is no cost).
     pub status: String,
@@ -89,8 +93,8 @@ pub struct BoundSummary {
 
 /// The benchmark solved for a tuning run, with what the report plots.
 pub struct Benchmark {
-    pub summary: BoundSummary,
-    pub bound: Option<MinTorque>,
+    pub summary: BenchmarkSummary,
+    pub solution: Option<MinTorque>,
     /// Wall time of the solve (s), for report.md only (result.json stays deterministic).
     pub seconds: f64,
 }
@@ -98,7 +102,7 @@ pub struct Benchmark {
 /// Solve the benchmark on the nominal scenario, warm-started from the tuned controller's
 /// rollout, and compare both controllers with it. A failed solve is reported, not fatal.
 pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, TunerError> {
-    let bc = &problem.config.bound;
+    let bc = &problem.config.benchmark;
     if !bc.enabled {
         return Ok(None);
     }
@@ -113,7 +117,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
     let paper_run = funnelbot_env::simulate(&Resolved::new(paper)?)?;
     let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
     let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
-    let mut summary = BoundSummary {
+    let mut summary = BenchmarkSummary {
         status: String::new(),
         message: None,
         cost: None,
@@ -126,7 +130,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
         dt: settings.dt,
         margin: settings.margin,
     };
-    let bound = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings) {
+    let solution = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings) {
         Ok(b) => {
             summary.status = b.status.name().into();
             summary.cost = Some(b.cost);
@@ -143,7 +147,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
             None
         }
     };
-    Ok(Some(Benchmark { summary, bound, seconds: started.elapsed().as_secs_f64() }))
+    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
 }
 
 /// Assemble the result from a finished solver.
@@ -152,7 +156,7 @@ pub fn assemble(
     solver: &CmaEs,
     tuned: Assessment,
     paper: Assessment,
-    bound: Option<BoundSummary>,
+    benchmark: Option<BenchmarkSummary>,
 ) -> TuneResult {
     let (x, fitness, feasible) = best_point(solver);
     let values = problem.decode(&x);
@@ -192,7 +196,8 @@ pub fn assemble(
         history: solver.history().to_vec(),
         scenarios: problem.scenarios.clone(),
         held_out_scenarios: problem.held_out.clone(),
-        bound,
+        deprecated_bound: benchmark.clone(),
+        benchmark,
     }
 }
 
@@ -272,15 +277,14 @@ pub fn write_all(
     };
     let (tt, tp) = (log(&tuned), log(&paper));
     plots(dir, result, tt.as_ref(), tp.as_ref())?;
-    if let (Some(b), Some(t)) = (benchmark.and_then(|b| b.bound.as_ref()), tt.as_ref()) {
-        bound_plot(dir, b, t)?;
+    if let (Some(b), Some(t)) = (benchmark.and_then(|b| b.solution.as_ref()), tt.as_ref()) {
+        benchmark_plot(dir, b, t)?;
     }
     let md = markdown(problem, result, benchmark, wall_seconds, threads);
     write_atomic(&dir.join("report.md"), md.as_bytes())
 }
 
 fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&Trajectory>) -> Result<(), TunerError> {
-    let perr = |e: crate::plot::PlotError| TunerError::Optimiser(e.to_string());
     let evals: Vec<f64> = r.history.iter().map(|g| g.evaluations as f64).collect();
     let best: Vec<f64> = r.history.iter().map(|g| g.best_feasible_objective.unwrap_or(f64::NAN)).collect();
     let gen_best: Vec<f64> = r.history.iter().map(|g| g.generation_best_objective.unwrap_or(f64::NAN)).collect();
@@ -298,7 +302,7 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
     ])
     .with_columns(2)
     .with_title("CMA-ES convergence");
-    write_png(&dir.join("convergence.png"), &fig).map_err(perr)?;
+    write_png(&dir.join("convergence.png"), &fig)?;
 
     let (Some(t), Some(p)) = (tuned, paper) else { return Ok(()) };
     let joint_panels = |title: &str, unit: &str, pick: &dyn Fn(&Trajectory, usize) -> Vec<f64>, funnel: bool| {
@@ -315,7 +319,7 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
             .collect::<Vec<_>>()
     };
     let write = |name: &str, title: &str, panels: Vec<Panel>| {
-        write_png(&dir.join(name), &Figure::new(panels).with_columns(2).with_title(title)).map_err(perr)
+        write_png(&dir.join(name), &Figure::new(panels).with_columns(2).with_title(title))
     };
     write(
         "errors.png",
@@ -337,8 +341,8 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
     Ok(())
 }
 
-/// `bound.png`: τ* against the tuned controller's torque, and both errors in the funnel.
-fn bound_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), TunerError> {
+/// `benchmark.png`: τ* against the tuned controller's torque, and both errors in the funnel.
+fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), TunerError> {
     let n = b.tau[0].len();
     let mut panels = Vec::new();
     for j in 0..2 {
@@ -364,12 +368,12 @@ fn bound_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), Tuner
         "Minimum-torque benchmark vs tuned controller (nominal): ∫‖τ*‖²dt = {:.3} N²·m²·s",
         b.cost
     ));
-    write_png(&dir.join("bound.png"), &fig).map_err(|e| TunerError::Optimiser(e.to_string()))
+    Ok(write_png(&dir.join("benchmark.png"), &fig)?)
 }
 
 /// The benchmark section of report.md.
-fn bound_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
-    let Some(b) = &r.bound else { return };
+fn benchmark_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
+    let Some(b) = &r.benchmark else { return };
     let _ = writeln!(s, "\n## Minimum-torque benchmark\n");
     let Some(cost) = b.cost else {
         let _ = writeln!(s, "The benchmark did not solve ({}): {}\n", b.status, b.message.as_deref().unwrap_or(""));
@@ -401,7 +405,7 @@ fn bound_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) 
             }
         }
     }
-    let _ = writeln!(s, "\n![benchmark](bound.png)\n");
+    let _ = writeln!(s, "\n![benchmark](benchmark.png)\n");
 }
 
 fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wall: f64, threads: usize) -> String {
@@ -505,7 +509,7 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         s,
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
-    bound_section(&mut s, r, benchmark);
+    benchmark_section(&mut s, r, benchmark);
     let _ = writeln!(
         s,
         "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n"

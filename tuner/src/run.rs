@@ -29,8 +29,9 @@ use crate::problem::{Problem, ScenarioResult, TuneConfig, fitness_of};
 
 /// Format version of `checkpoint.json`; a checkpoint of any other version is refused.
 /// 1 (unversioned): hand-written RNG form, no config hash. 2: rand_chacha's RNG form, the solver's
-/// `settings`, `run.distribution` / `run.keys`, and `version` / `config_hash`.
-pub const CHECKPOINT_VERSION: u32 = 2;
+/// `settings`, `run.distribution` / `run.keys`, and `version` / `config_hash`. 3: the config's
+/// `bound` table is named `benchmark`.
+pub const CHECKPOINT_VERSION: u32 = 3;
 
 /// Largest `checkpoint.json` read. A long run's checkpoint is dominated by its history (about
 /// 0.5 kB per generation) and key windows (at most 3 × 20 000 keys): tens of MB at most.
@@ -85,7 +86,13 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
         ipop_restarts: s.restarts,
         ..Settings::default()
     };
-    let opt = |e: CmaesError| TunerError::Usage(format!("search: {e}"));
+    // The settings come from `[search]`; anything else CMA-ES refuses here is a bug, not input.
+    let opt = |e: CmaesError| match e {
+        CmaesError::InvalidSetting { setting, value, requirement } => {
+            TunerError::invalid(format!("search (CMA-ES `{setting}`)"), value, requirement)
+        }
+        other => TunerError::Optimiser(other.to_string()),
+    };
     let x0: Vec<f64> = problem.paper_point().iter().map(|x| x.clamp(0.5, 9.5)).collect();
     let bounds = Bounds::new(vec![0.0; n], vec![10.0; n]).map_err(opt)?;
     CmaEs::new(x0, Some(bounds), settings).map_err(opt)

@@ -26,7 +26,7 @@ count = 2
 [validation]
 count = 1
 substeps = 2
-[bound]
+[benchmark]
 enabled = false
 "#;
 

@@ -56,14 +56,15 @@ fn interrupted_and_resumed_run_matches_uninterrupted_run() {
         "errors.png",
         "torques.png",
         "voltages.png",
-        "bound.png",
+        "benchmark.png",
         "checkpoint.json",
     ] {
         assert!(a.join(f).is_file(), "missing {f}");
     }
     // The minimum-torque benchmark: below the tuned controller, with the gap that says by how much.
     let r: serde_json::Value = serde_json::from_str(&reference).unwrap();
-    let b = &r["bound"];
+    let b = &r["benchmark"];
+    assert_eq!(r["bound"], *b, "the deprecated `bound` field is a copy of `benchmark`");
     let (cost, tuned, gap) =
         (b["cost"].as_f64().unwrap(), b["tuned_cost"].as_f64().unwrap(), b["gap"].as_f64().unwrap());
     assert!(cost > 0.0 && cost < tuned, "benchmark {cost} vs tuned {tuned}");

@@ -53,8 +53,11 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
         None => TuneConfig::default(),
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
-            toml::from_str(&text)
-                .map_err(|e| TunerError::Usage(format!("{}: {}", path.display(), e.to_string().trim())))?
+            let (cfg, warnings) = TuneConfig::from_toml(&text, path)?;
+            for w in warnings {
+                eprintln!("warning: {}: {w}", path.display());
+            }
+            cfg
         }
     };
     if let Some(c) = args.controller {
@@ -122,7 +125,7 @@ fn tune_one(
     let (x, _, feasible) = best_point(&solver);
     let tuned = Assessment { training: evaluate(&problem, &x, false)?, held_out: evaluate(&problem, &x, true)? };
     let paper = Assessment { training: evaluate_paper(&problem, false), held_out: evaluate_paper(&problem, true) };
-    if problem.config.bound.enabled {
+    if problem.config.benchmark.enabled {
         eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
     }
     let bench = benchmark(&problem, &x)?;
@@ -146,7 +149,7 @@ fn tune_one(
         } else {
             String::new()
         },
-        match result.bound.as_ref() {
+        match result.benchmark.as_ref() {
             Some(b) => match (b.cost, b.gap) {
                 (Some(c), Some(g)) => format!("; benchmark ∫‖τ‖²dt {c:.3}, tuned gap {:+.1} %", 100.0 * g),
                 (Some(c), None) => format!("; benchmark ∫‖τ‖²dt {c:.3}"),
@@ -164,7 +167,7 @@ fn tune_one(
         held_out_breaches: result.tuned.held_out.breaches(),
         held_out: result.tuned.held_out.scenarios.len(),
         paper_breaches: result.paper.held_out.breaches(),
-        gap: result.bound.as_ref().and_then(|b| b.gap),
+        gap: result.benchmark.as_ref().and_then(|b| b.gap),
     }))
 }
 
