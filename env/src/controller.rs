@@ -227,6 +227,17 @@ impl ControllerConfig {
     }
 
     /// Mutable access to the RBF layouts and nominal inertia (filled in by resolution).
+    /// Forget the parts derived from the reference (the RBF layout and M_n), so that resolving
+    /// the config derives them again from its (possibly changed) reference. A changed reference
+    /// of the uncertainty set does this ([`crate::Deviation::apply`]), and the tuner writes its
+    /// `tuned.toml` this way: the layout follows whatever reference the config is run with.
+    pub fn follow_reference(&mut self) {
+        if let Some((rbf, mn)) = self.resolvable_mut() {
+            rbf.joints = None;
+            *mn = None;
+        }
+    }
+
     pub(crate) fn resolvable_mut(&mut self) -> Option<(&mut RbfConfig, &mut Option<[f64; 2]>)> {
         match self {
             ControllerConfig::Pcc { rbf, nominal_inertia, .. }

@@ -41,7 +41,9 @@ use crate::sensor::{DEFAULT_ENCODER, SensorConfig};
 
 /// A box of perturbations (the `[scenarios]` table of `tune.toml`). `Default` is the default
 /// problem's box: a Scorbot-class arm with unknown payload, friction, masses, inertias and
-/// disturbance, a small initial error and an encoder; the reference does not change.
+/// disturbance, a small initial error and an encoder, doing sine motions of a family around the
+/// base reference: amplitude ×0.5–2, offset ±0.2 rad, frequency ×0.5–1.5 per joint (for the
+/// paper's §4.2 sine, 0.1 rad at 0.4 Hz: amplitudes 0.05–0.2 rad, 0.2–0.6 Hz).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Uncertainty {
@@ -64,13 +66,10 @@ pub struct Uncertainty {
     /// Range of the encoder's Gaussian position noise std (rad).
     pub encoder_noise: [f64; 2],
     /// Factor on the sine reference's amplitude, per joint.
-    #[serde(skip_serializing_if = "is_unit")]
     pub reference_amplitude_scale: [f64; 2],
     /// Added to the sine reference's offset (operating point), per joint (rad).
-    #[serde(skip_serializing_if = "is_zero")]
     pub reference_offset: [f64; 2],
     /// Factor on the sine reference's frequency, per joint.
-    #[serde(skip_serializing_if = "is_unit")]
     pub reference_frequency_scale: [f64; 2],
     /// RK4 substeps per sample period; `None` keeps the base config's.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -97,9 +96,9 @@ impl Default for Uncertainty {
             encoder_resolution: DEFAULT_ENCODER.resolution,
             velocity_cutoff_hz: DEFAULT_ENCODER.velocity_cutoff_hz,
             encoder_noise: [0.0, 1e-4],
-            reference_amplitude_scale: [1.0; 2],
-            reference_offset: [0.0; 2],
-            reference_frequency_scale: [1.0; 2],
+            reference_amplitude_scale: [0.5, 2.0],
+            reference_offset: [-0.2, 0.2],
+            reference_frequency_scale: [0.5, 1.5],
             substeps: None,
         }
     }
@@ -181,6 +180,9 @@ impl Uncertainty {
             initial_error: 0.0,
             encoder_resolution: 0.0,
             encoder_noise: [0.0; 2],
+            reference_amplitude_scale: [1.0; 2],
+            reference_offset: [0.0; 2],
+            reference_frequency_scale: [1.0; 2],
             ..Self::default()
         }
     }
@@ -578,10 +580,7 @@ impl Deviation {
         // `cfg` is left unchanged when it does.
         if self.changes_reference() {
             self.apply_reference(&mut cfg.reference)?;
-            if let Some((rbf, mn)) = cfg.controller.resolvable_mut() {
-                rbf.joints = None;
-                *mn = None;
-            }
+            cfg.controller.follow_reference();
         }
         let p = &mut cfg.plant;
         p.payload += self.payload;
@@ -708,7 +707,7 @@ mod tests {
     fn every_varying_field_is_a_dimension() {
         let names: Vec<String> = wide().dimensions().into_iter().map(|d| d.name).collect();
         assert_eq!(names.len(), 19, "{names:?}");
-        assert_eq!(Uncertainty::default().dimensions().len(), 12, "11 perturbations and the seed");
+        assert_eq!(Uncertainty::default().dimensions().len(), 18, "11 perturbations, the seed, 6 of the reference");
         assert_eq!(Uncertainty::none().dimensions().len(), 1, "only the seed varies");
         assert!(names.iter().any(|n| n == "reference_offset[2]"));
     }

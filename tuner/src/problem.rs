@@ -307,6 +307,27 @@ impl Default for TuneConfig {
     }
 }
 
+/// A controller funnel must admit this multiple of the largest initial error of the uncertainty
+/// set: room for the encoder's quantisation and noise on the first measurement (the measured
+/// error, not the true one, must be inside the PCC's funnel). The default search box starts
+/// ρ0 at the same multiple.
+pub const INITIAL_ERROR_ROOM: f64 = 1.1;
+
+/// The open interval (lo, hi) of initial errors e(0) a config admits, per joint: inside the spec
+/// funnel at t = 0 and, for PCC, inside its own funnel (where the error variable is defined).
+pub fn admissible_initial_error(cfg: &Config) -> [[f64; 2]; 2] {
+    let spec = cfg.funnel.joints();
+    let own = match &cfg.controller {
+        ControllerConfig::Pcc { funnel: Some(f), .. } => Some(f.joints()),
+        _ => None,
+    };
+    std::array::from_fn(|j| {
+        let (p, n) = spec[j].sides(0.0);
+        let (cp, cn) = own.map_or((p, n), |f| f[j].sides(0.0));
+        [-n.min(cn), p.min(cp)]
+    })
+}
+
 /// One scenario: a named point of the uncertainty box.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scenario {
@@ -416,6 +437,17 @@ impl Problem {
         set_path(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
         let sc = &c.scenarios;
         sc.uncertainty.validate("scenarios")?;
+        // The box must fit the base: e.g. a circle reference takes one amplitude and frequency
+        // factor for both joints. A probe point with a different coordinate in every dimension
+        // (so the joints differ wherever the box lets them) finds such a misfit before any run.
+        let d = sc.uncertainty.dimensions().len();
+        let probe: Vec<f64> = (0..d).map(|k| (k + 1) as f64 / (d + 1) as f64).collect();
+        sc.uncertainty.at(&probe)?.apply(&mut paper.clone()).map_err(|e| match e {
+            funnelbot_env::Error::InvalidField { field, value, expected } => {
+                TunerError::invalid(format!("scenarios.{field}"), value, format!("{expected} (base `{base_name}`)"))
+            }
+            other => TunerError::Config(other),
+        })?;
         let e0 = paper.initial.error;
         let params = if c.search.params.is_empty() {
             default_params(c.controller, &paper, sc)?
@@ -472,7 +504,32 @@ impl Problem {
                 ));
             }
         }
+        // The controller must admit every initial error the uncertainty set allows: a constraint
+        // of the search, not a rejection at `simulate` time. The PCC's own funnel needs
+        // INITIAL_ERROR_ROOM (it sees the measured error); the spec funnel the true error.
+        let e = self.max_initial_error();
+        let room = if matches!(cfg.controller, ControllerConfig::Pcc { .. }) { INITIAL_ERROR_ROOM } else { 1.0 };
+        let admissible = admissible_initial_error(&cfg);
+        if let Some(j) = (0..2).find(|&j| !(admissible[j][0] < -room * e[j] && room * e[j] < admissible[j][1])) {
+            return Err(TunerError::invalid(
+                format!("controller.funnel (joint {})", j + 1),
+                format!("admissible initial errors ({:.4}, {:.4}) rad", admissible[j][0], admissible[j][1]),
+                format!(
+                    "a funnel admitting every initial error of the uncertainty set: |e(0)| ≤ {:.4} rad, with room \
+                     ×{room} for the first measurement",
+                    e[j]
+                ),
+            ));
+        }
         Ok(cfg)
+    }
+
+    /// Largest |initial error| per joint over the scenarios: the box's `initial_error` and the
+    /// base config's own (the nominal scenario's) initial error.
+    pub fn max_initial_error(&self) -> [f64; 2] {
+        let e0 = self.paper.initial.error;
+        let e = self.config.scenarios.uncertainty.initial_error;
+        [e.max(e0[0].abs()), e.max(e0[1].abs())]
     }
 
     /// Run a config on one scenario (metrics only).
@@ -560,8 +617,8 @@ fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result
                     let e0 = paper.initial.error.iter().fold(sc.uncertainty.initial_error, |a, e| a.max(e.abs()));
                     for j in 1..=2 {
                         let i = j - 1;
-                        if 1.1 * e0 < rho0[i] {
-                            out.push(p(format!("controller.funnel.rho0[{j}]"), 1.1 * e0, rho0[i]));
+                        if INITIAL_ERROR_ROOM * e0 < rho0[i] {
+                            out.push(p(format!("controller.funnel.rho0[{j}]"), INITIAL_ERROR_ROOM * e0, rho0[i]));
                         }
                         out.push(p(format!("controller.funnel.rho_inf[{j}]"), rho_inf[i] / 20.0, rho_inf[i]));
                         out.push(p(format!("controller.funnel.decay[{j}]"), decay[i], 10.0 * decay[i]));

@@ -59,12 +59,25 @@ pub struct TuneResult {
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
     pub scenarios: Vec<crate::problem::Scenario>,
     pub held_out_scenarios: Vec<crate::problem::Scenario>,
+    /// Initial errors e(0) (rad) each controller admits, per joint, as open intervals (lo, hi):
+    /// inside the spec funnel at t = 0 and, for PCC, inside its own funnel.
+    pub admissible_initial_error: Admissible,
     /// The minimum-torque benchmark on the nominal scenario (`None` when `benchmark.enabled = false`).
     pub benchmark: Option<BenchmarkSummary>,
     /// Deprecated copy of `benchmark` under its old name (the benchmark is not a certified lower
     /// bound); kept for scripts written against earlier versions, to be removed.
     #[serde(rename = "bound")]
     pub deprecated_bound: Option<BenchmarkSummary>,
+}
+
+/// Admissible initial errors of the tuned and the paper's controller, and the largest |e(0)| the
+/// uncertainty set draws (the tuner requires the tuned controller to admit it).
+#[derive(Clone, Debug, Serialize)]
+pub struct Admissible {
+    /// `None` when the reported point is not a valid candidate (no feasible point found).
+    pub tuned: Option<[[f64; 2]; 2]>,
+    pub paper: [[f64; 2]; 2],
+    pub uncertainty: [f64; 2],
 }
 
 /// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
@@ -196,6 +209,11 @@ pub fn assemble(
         history: solver.history().to_vec(),
         scenarios: problem.scenarios.clone(),
         held_out_scenarios: problem.held_out.clone(),
+        admissible_initial_error: Admissible {
+            tuned: problem.candidate_config(&x).ok().map(|c| crate::problem::admissible_initial_error(&c)),
+            paper: crate::problem::admissible_initial_error(&problem.paper),
+            uncertainty: problem.max_initial_error(),
+        },
         deprecated_bound: benchmark.clone(),
         benchmark,
     }
@@ -218,6 +236,9 @@ pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> 
     problem.scenarios[0].apply(&mut cfg)?;
     cfg.sim.log_period = problem.paper.sim.log_period;
     cfg.sim.stop_on_breach = problem.paper.sim.stop_on_breach;
+    // The RBF layout and M_n follow the reference (as they do for every drawn scenario), so a
+    // user who changes the reference of tuned.toml gets the controller the tuner evaluated.
+    cfg.controller.follow_reference();
     Ok(cfg)
 }
 
@@ -260,7 +281,7 @@ pub fn write_all(
     write_atomic(&dir.join("result.json"), &json)?;
     let tuned = tuned_config(problem, x)?;
     let header = format!(
-        "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate --config tuned.toml` reproduces its nominal rollout.\n\n",
+        "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate --config tuned.toml` reproduces its nominal rollout. The RBF layout and M_n are\n# not written: they follow the config's reference (derived when it is loaded), as in tuning.\n\n",
         problem.config.controller.name(),
         problem.config.base.clone().unwrap_or_else(|| problem.config.controller.default_base().into()),
         problem.config.search.seed
@@ -463,6 +484,18 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
             if p.log { " log" } else { "" }
         );
     }
+    let a = &r.admissible_initial_error;
+    let range = |v: &[[f64; 2]; 2]| {
+        (0..2).map(|j| format!("e_{}(0) ∈ ({:.4}, {:.4})", j + 1, v[j][0], v[j][1])).collect::<Vec<_>>().join(", ")
+    };
+    let _ = writeln!(
+        s,
+        "\n**Admissible initial errors** (rad): tuned {}; paper {}. The uncertainty set draws |e_i(0)| up to {:.4}, {:.4}.",
+        a.tuned.as_ref().map_or("— (no valid point)".into(), range),
+        range(&a.paper),
+        a.uncertainty[0],
+        a.uncertainty[1]
+    );
     let (n, t_rms, p_rms) = fair_comparison(r);
     let _ = writeln!(s, "\n## Held-out scenarios\n");
     let _ = writeln!(

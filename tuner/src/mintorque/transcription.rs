@@ -206,11 +206,19 @@ impl Transcription {
         let step = samples as f64 * period;
         let n = (duration / step).round();
         if n < 1.0 || (n * step - duration).abs() > 1e-9 * duration {
-            return Err(TunerError::invalid("benchmark.dt (mintorque --dt)", dt, format!("a divisor of sim.duration = {duration}")));
+            return Err(TunerError::invalid(
+                "benchmark.dt (mintorque --dt)",
+                dt,
+                format!("a divisor of sim.duration = {duration}"),
+            ));
         }
         let n = n as usize;
         if n > 200_000 {
-            return Err(TunerError::invalid("benchmark.dt (mintorque --dt)", dt, format!("at most 200000 intervals (this is {n})")));
+            return Err(TunerError::invalid(
+                "benchmark.dt (mintorque --dt)",
+                dt,
+                format!("at most 200000 intervals (this is {n})"),
+            ));
         }
         let reference = Reference::new(&cfg.reference, cfg.plant.length);
         let funnels: [Funnel; 2] = cfg.funnel.joints();
