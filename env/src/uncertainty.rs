@@ -166,6 +166,10 @@ impl Dimension {
     }
 }
 
+/// Largest `initial_error` of a box (rad): half a turn; a larger error of a revolute joint is
+/// the same pose as a smaller one.
+const MAX_INITIAL_ERROR: f64 = std::f64::consts::PI;
+
 /// Noise seeds are drawn from [0, this).
 const SEED_RANGE: f64 = 1e9;
 
@@ -193,14 +197,15 @@ impl Uncertainty {
                 "≥ 0" => r[0] >= 0.0,
                 _ => true,
             };
-            if ok_lo && r[0] <= r[1] && r[0].is_finite() && r[1].is_finite() {
+            // The width too: a draw is lo + (hi − lo)·u, and an infinite width has no draws.
+            if ok_lo && r[0] <= r[1] && (r[1] - r[0]).is_finite() {
                 Ok(())
             } else {
                 let rule = if lo_rule.is_empty() { String::new() } else { format!(", lo {lo_rule}") };
                 Err(Error::invalid(
                     format!("{path}.{name}"),
                     format!("[{}, {}]", r[0], r[1]),
-                    format!("[lo, hi] with lo ≤ hi, finite{rule}"),
+                    format!("[lo, hi] with lo ≤ hi, finite, hi − lo finite{rule}"),
                 ))
             }
         };
@@ -209,7 +214,14 @@ impl Uncertainty {
         range("mass_scale", self.mass_scale, "> 0")?;
         range("inertia_scale", self.inertia_scale, "> 0")?;
         range("disturbance_scale", self.disturbance_scale, "> 0")?;
-        check::non_negative(&format!("{path}.initial_error"), self.initial_error)?;
+        if !(0.0..=MAX_INITIAL_ERROR).contains(&self.initial_error) {
+            return Err(Error::invalid(
+                format!("{path}.initial_error"),
+                // Debug: 1e308, not its 309 digits.
+                format!("{:?}", self.initial_error),
+                "in [0, π] rad (the largest |initial error| per joint)",
+            ));
+        }
         check::non_negative(&format!("{path}.encoder_resolution"), self.encoder_resolution)?;
         check::positive(&format!("{path}.velocity_cutoff_hz"), self.velocity_cutoff_hz)?;
         range("encoder_noise", self.encoder_noise, "≥ 0")?;

@@ -227,6 +227,53 @@ pub struct TuneConfig {
     pub scenarios: ScenarioConfig,
     pub validation: ValidationConfig,
     pub bound: BenchmarkConfig,
+    /// Ceilings on the job's size; written out only when raised, so a default config (and its
+    /// checkpoint's hash) reads as before the table existed.
+    #[serde(skip_serializing_if = "Limits::is_default")]
+    pub limits: Limits,
+}
+
+/// `[limits]`: ceilings on the size of a tuning job, checked by [`Problem::new`] before anything
+/// is allocated or run. Each one turns a slip (`count = 1e11`, `duration = 1e6`) into an error
+/// naming the setting instead of an out-of-memory kill or a run of years; a large job that is
+/// intended raises the ceiling it hits, e.g. `[limits] scenarios = 1000000`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Most scenarios in one set: `scenarios.count` and `validation.count` (each scenario is
+    /// one rollout per candidate).
+    pub scenarios: usize,
+    /// Most evaluations, `search.budget` (the checkpoint keeps about 0.5 kB per generation).
+    pub budget: u64,
+    /// Largest λ: `search.population`, and λ after the IPOP restarts (it doubles at each).
+    pub population: usize,
+    /// Most RK4 steps in one rollout: `sim.duration / sim.sample_period` × substeps (the
+    /// largest of the base's, `validation.substeps` and `scenarios.substeps`).
+    pub rollout_steps: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { scenarios: 100_000, budget: 1_000_000, population: 100_000, rollout_steps: 100_000_000 }
+    }
+}
+
+impl Limits {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// `value` (of `field`) is at most `limit` (the `limits.{key}` ceiling).
+    fn check(field: &str, value: u64, key: &str, limit: u64) -> Result<(), TunerError> {
+        if value <= limit {
+            return Ok(());
+        }
+        Err(TunerError::invalid(
+            field,
+            value,
+            format!("at most {limit} (`limits.{key}`; raise it in the [limits] table if so large a job is meant)"),
+        ))
+    }
 }
 
 /// The minimum-torque benchmark (`crate::bound`) on the nominal scenario, solved after tuning
@@ -278,6 +325,7 @@ impl Default for TuneConfig {
             scenarios: ScenarioConfig::default(),
             validation: ValidationConfig::default(),
             bound: BenchmarkConfig::default(),
+            limits: Limits::default(),
         }
     }
 }
@@ -344,28 +392,88 @@ pub struct Problem {
     spec: FunnelConfig,
 }
 
-impl Problem {
-    pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
-        let c = &config;
-        if !(c.margin >= 0.0 && c.margin < 0.5) {
-            return Err(TunerError::invalid("margin", c.margin, "0 ≤ margin < 0.5"));
+/// Most RK4 substeps per sample period anywhere in a tuning run (the simulation's own ceiling).
+const MAX_SUBSTEPS: usize = 10_000;
+
+impl TuneConfig {
+    /// Check every field that does not need the base config; errors name the `tune.toml` key,
+    /// the value and what is allowed. [`Problem::new`] calls it, then checks what depends on
+    /// the base (parameter paths, the scenario box against the base, rollout length).
+    pub fn validate(&self) -> Result<(), TunerError> {
+        let (s, lim) = (&self.search, &self.limits);
+        if !(self.margin >= 0.0 && self.margin < 0.5) {
+            return Err(TunerError::invalid("margin", self.margin, "0 ≤ margin < 0.5"));
         }
-        if c.search.budget == 0 {
+        if s.budget == 0 {
             return Err(TunerError::invalid("search.budget", 0, "at least 1 evaluation"));
         }
-        if c.validation.seed == c.scenarios.seed {
+        Limits::check("search.budget", s.budget, "budget", lim.budget)?;
+        if !(s.sigma0 > 0.0 && s.sigma0 <= 10.0) {
+            return Err(TunerError::invalid("search.sigma0", s.sigma0, "in (0, 10], the width of the search box"));
+        }
+        if let Some(l) = s.population {
+            if l < 2 {
+                return Err(TunerError::invalid("search.population", l, "at least 2 (CMA-ES ranks a population)"));
+            }
+            Limits::check("search.population", l as u64, "population", lim.population as u64)?;
+        }
+        if s.restarts > crate::cmaes::MAX_IPOP_RESTARTS {
+            let expected = format!("at most {} (λ doubles at each restart)", crate::cmaes::MAX_IPOP_RESTARTS);
+            return Err(TunerError::invalid("search.restarts", s.restarts, expected));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for p in &s.params {
+            let field = format!("search.params[path = \"{}\"]", p.path);
+            let key = parse_path(&p.path).map_err(|_| {
+                TunerError::invalid(
+                    &field,
+                    &p.path,
+                    "a dotted path with an optional 1-based index, like controller.k[1]",
+                )
+            })?;
+            if !seen.insert(key) {
+                return Err(TunerError::invalid(field, "given twice", "each parameter path once"));
+            }
+            if !(p.lo < p.hi) || !p.lo.is_finite() || !p.hi.is_finite() || (p.log && !(p.lo > 0.0)) {
+                return Err(TunerError::invalid(
+                    format!("{field}.lo, hi"),
+                    format!("[{}, {}]", p.lo, p.hi),
+                    format!("lo < hi, both finite{}", if p.log { ", lo > 0 for log = true" } else { "" }),
+                ));
+            }
+        }
+        Limits::check("scenarios.count", self.scenarios.count as u64, "scenarios", lim.scenarios as u64)?;
+        self.scenarios.uncertainty.validate("scenarios")?;
+        Limits::check("validation.count", self.validation.count as u64, "scenarios", lim.scenarios as u64)?;
+        if self.validation.seed == self.scenarios.seed {
             return Err(TunerError::invalid(
                 "validation.seed",
-                c.validation.seed,
+                self.validation.seed,
                 "a seed other than scenarios.seed (held-out scenarios must be other draws)",
             ));
         }
+        if !(1..=MAX_SUBSTEPS).contains(&self.validation.substeps) {
+            return Err(TunerError::invalid(
+                "validation.substeps",
+                self.validation.substeps,
+                format!("1..={MAX_SUBSTEPS} RK4 substeps per sample period"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Problem {
+    pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
+        config.validate()?;
+        let c = &config;
         let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
         let mut layers = Layers::preset(&base_name)?;
         for s in &c.set {
             layers.set(s)?;
         }
         let paper = layers.build()?.into_inner();
+        check_rollout_steps(c, &paper)?;
         if c.bound.enabled {
             crate::mintorque::check(&paper, &c.bound.settings(c.margin))?;
         }
@@ -376,6 +484,7 @@ impl Problem {
                 format!("\"{}\", the controller.kind of base `{base_name}`", paper.controller.name()),
             ));
         }
+        check_box_corners(c, &paper, &base_name)?;
         let mut base = layers.table().clone();
         let spec = paper.funnel.clone();
         if c.controller == Family::Pcc
@@ -390,7 +499,6 @@ impl Problem {
         set_path(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
         set_path(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
         let sc = &c.scenarios;
-        sc.uncertainty.validate("scenarios")?;
         let e0 = paper.initial.error;
         let params = if c.search.params.is_empty() {
             default_params(c.controller, &paper, sc)?
@@ -398,20 +506,25 @@ impl Problem {
             c.search.params.clone()
         };
         for p in &params {
-            if !(p.lo < p.hi) || !p.lo.is_finite() || !p.hi.is_finite() || (p.log && !(p.lo > 0.0)) {
-                return Err(TunerError::invalid(
-                    format!("search.params[path = \"{}\"].lo, hi", p.path),
-                    format!("[{}, {}]", p.lo, p.hi),
-                    format!("lo < hi, both finite{}", if p.log { ", lo > 0 for log = true" } else { "" }),
-                ));
-            }
             let mut probe = base.clone();
             set_path(&mut probe, &p.path, Value::Float(p.lo))?;
+        }
+        let lambda = c.search.population.unwrap_or_else(|| crate::cmaes::default_population_size(params.len(), 4));
+        let largest = (lambda as u64).saturating_mul(1 << c.search.restarts);
+        let limit = c.limits.population as u64;
+        if largest > limit {
+            return Err(TunerError::invalid(
+                "search.restarts",
+                c.search.restarts,
+                format!(
+                    "λ·2^restarts ≤ {limit} (λ = {lambda}: {largest}; `limits.population`, raise it in the [limits] table if so large a population is meant)"
+                ),
+            ));
         }
         let scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
         let mut held_out = draw_scenarios(&sc.uncertainty, c.validation.count, c.validation.seed, e0, "held-out-");
         for s in &mut held_out {
-            s.deviation.substeps = Some(c.validation.substeps.max(1));
+            s.deviation.substeps = Some(c.validation.substeps);
         }
         let problem = Self { config, params, base, paper, scenarios, held_out, spec };
         // The infeasible-spec check: the paper's own controller at the nominal point must be valid.
@@ -520,6 +633,54 @@ impl CostFunction for Problem {
     }
 }
 
+/// One rollout's RK4 steps (duration / sample period × the most substeps any scenario uses)
+/// within `limits.rollout_steps`.
+fn check_rollout_steps(c: &TuneConfig, paper: &Config) -> Result<(), TunerError> {
+    let sim = &paper.sim;
+    let substeps = [sim.substeps, c.validation.substeps, c.scenarios.uncertainty.substeps.map_or(1, |s| s[1])]
+        .into_iter()
+        .max()
+        .unwrap_or(1);
+    let steps = (sim.duration / sim.sample_period).ceil() * substeps as f64;
+    let limit = c.limits.rollout_steps;
+    if steps <= limit as f64 {
+        return Ok(());
+    }
+    Err(TunerError::invalid(
+        "sim.duration",
+        sim.duration,
+        format!(
+            "at most {limit} RK4 steps per rollout (sim.duration / sim.sample_period × {substeps} substeps = {steps:.3e}; `limits.rollout_steps`, raise it in the [limits] table if so long a run is meant)"
+        ),
+    ))
+}
+
+/// Every scenario the box can draw must be a valid config of the base: checked at the box's
+/// two corners (every range at its low end, every range at its high end; initial errors −e and
+/// +e), with the training and with the validation substeps, so that an initial error outside
+/// the spec funnel or a perturbation the plant refuses is an input error now rather than a
+/// per-scenario failure after the whole run. Each check the config makes is monotone in
+/// these ranges, so the corners stand for the box.
+fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<(), TunerError> {
+    let u = &c.scenarios.uncertainty;
+    let n = u.dimensions().len();
+    for (corner, at) in [("low", 0.0), ("high", 1.0)] {
+        let mut d = u.at(&vec![at; n])?;
+        for substeps in [d.substeps, Some(c.validation.substeps)] {
+            d.substeps = substeps;
+            let mut cfg = paper.clone();
+            if let Err(e) = d.apply(&mut cfg).and_then(|()| Resolved::new(cfg).map(drop)) {
+                return Err(TunerError::invalid(
+                    "scenarios",
+                    format!("the box's {corner} corner on base `{base_name}`"),
+                    format!("every scenario a valid config of the base; there: {e}"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The family's default search space (see the module docs for the funnel bounds).
 fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result<Vec<Param>, TunerError> {
     let p = |path: String, lo: f64, hi: f64| Param { path, lo, hi, log: true };
@@ -586,22 +747,40 @@ fn parse_path(path: &str) -> Result<(Vec<&str>, Option<usize>), TunerError> {
     Ok((keys, index))
 }
 
-/// Set a value at a config path, creating tables on the way; array elements must exist.
+/// Set a value at a config path, creating tables on the way; array elements must exist. An
+/// indexed path names an element of the base, so a key missing on the way is reported as
+/// unknown (with the keys there are), not as "not an array".
 pub fn set_path(table: &mut Table, path: &str, value: Value) -> Result<(), TunerError> {
     let (keys, index) = parse_path(path)?;
     let (last, parents) = keys.split_last().expect("non-empty");
+    let unknown = |key: &str, within: &str, t: &Table| {
+        let known: Vec<&str> = t.keys().map(String::as_str).collect();
+        TunerError::invalid(
+            "config path",
+            path,
+            format!("a path of the base config: it has no `{key}`{within} (there: {})", known.join(", ")),
+        )
+    };
     let mut t = table;
-    for k in parents {
+    let mut within = String::new();
+    for (depth, k) in parents.iter().enumerate() {
+        if index.is_some() && !t.contains_key(*k) {
+            return Err(unknown(k, &within, t));
+        }
         let entry = t.entry(k.to_string()).or_insert_with(|| Value::Table(Table::new()));
         t = entry.as_table_mut().ok_or_else(|| {
             TunerError::invalid("config path", path, format!("a path through tables (`{k}` is a value)"))
         })?;
+        within = format!(" in `{}`", keys[..=depth].join("."));
     }
     match index {
         None => {
             t.insert(last.to_string(), value);
         }
         Some(i) => {
+            if !t.contains_key(*last) {
+                return Err(unknown(last, &within, t));
+            }
             let arr = t.get_mut(*last).and_then(Value::as_array_mut).ok_or_else(|| {
                 TunerError::invalid("config path", path, format!("`{last}` to be an array in the base config"))
             })?;
