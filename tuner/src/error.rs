@@ -26,9 +26,16 @@ pub enum TunerError {
     /// A malformed torque table.
     #[error("{}:{line}: {message}", path.display())]
     Table { path: PathBuf, line: usize, message: String },
+    /// An input file (`--config`, `tune.toml`, `--resume DIR`'s checkpoint) that cannot be read:
+    /// missing, a directory, unreadable, not text.
+    #[error("cannot read {}: {problem}; expected {expected}", path.display())]
+    Input { path: PathBuf, problem: String, expected: String },
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    /// An output directory another run is using, or holding another run's files.
+    #[error("output directory {}: {message}", path.display())]
+    OutputDir { path: PathBuf, message: String },
     /// A checkpoint that cannot be resumed: the field, the value found and what was expected.
     #[error("{}: cannot resume: `{field}` = {value}; expected {expected}", path.display())]
     Checkpoint { path: PathBuf, field: String, value: String, expected: String },
@@ -52,6 +59,18 @@ impl TunerError {
         TunerError::InvalidField { field: field.into(), value: value.to_string(), expected: expected.into() }
     }
 
+    /// An input file that could not be read (`e`), with what it should have been.
+    pub fn input(path: &std::path::Path, e: &std::io::Error, expected: impl Into<String>) -> Self {
+        let problem = match e.kind() {
+            std::io::ErrorKind::NotFound => "no such file".to_string(),
+            std::io::ErrorKind::PermissionDenied => "permission denied".to_string(),
+            std::io::ErrorKind::IsADirectory => "it is a directory".to_string(),
+            std::io::ErrorKind::InvalidData => "not UTF-8 text".to_string(),
+            _ => e.to_string(),
+        };
+        TunerError::Input { path: path.to_path_buf(), problem, expected: expected.into() }
+    }
+
     /// A serde (or other) failure while writing `what`.
     pub fn serialize(what: &'static str, e: impl Display) -> Self {
         TunerError::Serialize { what, message: e.to_string() }
@@ -66,6 +85,8 @@ impl TunerError {
             | TunerError::Parse { .. }
             | TunerError::Usage(_)
             | TunerError::Table { .. }
+            | TunerError::Input { .. }
+            | TunerError::OutputDir { .. }
             | TunerError::Checkpoint { .. } => 2,
             _ => 1,
         }

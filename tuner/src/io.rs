@@ -23,7 +23,7 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
     };
     let mut table_dir = PathBuf::from(".");
     for f in files {
-        let text = fs::read_to_string(f).map_err(|source| TunerError::Io { path: f.clone(), source })?;
+        let text = read_input(f, "a TOML config file (--config)")?;
         layers.push_toml(&text).map_err(|e| TunerError::InFile { path: f.clone(), source: e })?;
         table_dir = f.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     }
@@ -45,6 +45,19 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
     let full = if Path::new(path).is_absolute() { PathBuf::from(path) } else { table_dir.join(path) };
     let samples = read_torque_table(&full)?;
     Ok(layers.build_with_torque_table(Some(samples))?)
+}
+
+/// Read an input text file; a missing, unreadable or non-text file, or a directory, is
+/// [`TunerError::Input`] (exit code 2) naming the path and `expected`, what it should be.
+pub fn read_input(path: &Path, expected: &str) -> Result<String, TunerError> {
+    if path.is_dir() {
+        return Err(TunerError::Input {
+            path: path.to_path_buf(),
+            problem: "it is a directory".into(),
+            expected: expected.into(),
+        });
+    }
+    fs::read_to_string(path).map_err(|e| TunerError::input(path, &e, expected))
 }
 
 /// Read a CSV with a header row and columns t,tau1,tau2 (s, N·m, N·m).
@@ -81,6 +94,12 @@ pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
 /// device, a FIFO, a socket or a symbolic link is refused (a rename would replace it). The
 /// temporary file is removed on every error path.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TunerError> {
+    write_atomic_with(path, |file| std::io::Write::write_all(file, bytes))
+}
+
+/// [`write_atomic`] with the writing of the temporary file given as `write` (the seam the
+/// fault-injection tests use).
+fn write_atomic_with(path: &Path, write: impl FnOnce(&mut fs::File) -> std::io::Result<()>) -> Result<(), TunerError> {
     let io = |source| TunerError::Io { path: path.to_path_buf(), source };
     let Some(name) = path.file_name().filter(|_| !path.as_os_str().to_string_lossy().ends_with('/')) else {
         return Err(TunerError::invalid("output path", path.display(), "a file path (it names a directory)"));
@@ -103,7 +122,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TunerError> {
     let tmp = dir.join(format!(".{}.{}-{n}.tmp", name.to_string_lossy(), std::process::id()));
     let written = (|| {
         let mut file = fs::File::create_new(&tmp)?;
-        std::io::Write::write_all(&mut file, bytes)?;
+        write(&mut file)?;
         file.sync_all()?;
         fs::rename(&tmp, path)
     })();
@@ -193,6 +212,26 @@ mod tests {
         write_atomic(&path, b"old").unwrap();
         write_atomic(&path, b"new contents").unwrap();
         assert_eq!(fs::read(&path).unwrap(), b"new contents");
+        assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A write that fails half-way (the disk fills up) leaves the old file as it was, no
+    /// temporary file beside it, and an error naming the path and the cause.
+    #[test]
+    fn a_failed_write_leaves_the_old_file_and_no_temporary_file() {
+        let dir = scratch("enospc");
+        let path = dir.join("checkpoint.json");
+        write_atomic(&path, b"old").unwrap();
+        let e = write_atomic_with(&path, |f| {
+            std::io::Write::write_all(f, b"half of the new")?;
+            Err(std::io::Error::from_raw_os_error(28))
+        })
+        .unwrap_err();
+        assert!(matches!(e, TunerError::Io { .. }), "{e:?}");
+        let msg = e.to_string();
+        assert!(msg.contains("checkpoint.json") && msg.contains("No space left on device"), "{msg}");
+        assert_eq!(fs::read(&path).unwrap(), b"old");
         assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
         fs::remove_dir_all(&dir).unwrap();
     }

@@ -15,9 +15,25 @@
 //! [`resume_solver`] then checks the solver against a fresh one built from that config
 //! ([`CmaEs::check_resumable`]: settings, x0, bounds, dimensions, σ, C, λ, counters). Every
 //! refusal is [`TunerError::Checkpoint`] (field, value, expected; exit code 2).
+//!
+//! # One run per output directory ([`claim_dir`])
+//! A run holds `DIR/lock` (an advisory `flock`, with its pid written in it) from before its
+//! first write to its exit, so a second `tune` on the same `--out` is refused while the first
+//! runs. The kernel drops the lock when its holder dies, so a lock file left by a killed run is
+//! stale by construction: the next run names the dead pid and takes it over.
+//!
+//! A directory's run is identified by the [`config_hash`] of its tuning config (which holds
+//! the seed): `checkpoint.json` records it, `result.json` holds the config it hashes. A new run
+//! into a directory holding another run's files is refused (continue that run with `--resume`,
+//! write elsewhere, or start afresh with `--fresh`, which first deletes that run's files,
+//! [`RUN_FILES`], and nothing else); `--resume` refuses a directory whose `checkpoint.json`
+//! and `result.json` belong to different runs. The same config started again from scratch
+//! overwrites its own files with the same bits.
 
+use std::fs;
 use std::hash::Hasher;
-use std::path::Path;
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor};
 use serde::{Deserialize, Serialize};
@@ -139,12 +155,12 @@ pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
         value,
         expected,
     };
-    let io = |source| TunerError::Io { path: path.clone(), source };
-    let size = std::fs::metadata(&path).map_err(io)?.len();
+    let expected = "the checkpoint.json of a `tune --out DIR` run (--resume DIR)";
+    let size = fs::metadata(&path).map_err(|e| TunerError::input(&path, &e, expected))?.len();
     if size > MAX_CHECKPOINT_BYTES {
         return Err(refuse("(file size)", format!("{size} bytes"), format!("at most {MAX_CHECKPOINT_BYTES} bytes")));
     }
-    let text = std::fs::read_to_string(&path).map_err(io)?;
+    let text = crate::io::read_input(&path, expected)?;
     // The version first, so that an old or future file gets that message rather than a list
     // of fields that do not match.
     #[derive(Deserialize)]
@@ -246,4 +262,191 @@ fn run_parallel(
 ) -> Vec<ScenarioResult> {
     use rayon::prelude::*;
     set.par_iter().map(|s| problem.run_scenario(cfg, s)).collect()
+}
+
+/// The files a `tune` run writes into its directory (what `--fresh` deletes).
+pub const RUN_FILES: [&str; 9] = [
+    "checkpoint.json",
+    "result.json",
+    "report.md",
+    "tuned.toml",
+    "convergence.png",
+    "errors.png",
+    "torques.png",
+    "voltages.png",
+    "bound.png",
+];
+
+/// How a run treats the files already in its directory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Claim {
+    /// A new run: refuse a directory holding another run's files.
+    New,
+    /// A new run that first deletes another run's files ([`RUN_FILES`]).
+    Fresh,
+    /// `--resume`: the directory's files must all belong to the run being resumed.
+    Resume,
+}
+
+/// `DIR/lock`, held for as long as this value lives; dropping it deletes the file and releases
+/// the lock.
+#[derive(Debug)]
+pub struct DirLock {
+    path: PathBuf,
+    _file: fs::File,
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Deleted while still locked, so no other run can lock this file after we let it go.
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+/// Take `dir` for the run of `problem` (see the module docs): create it, hold its lock, and
+/// check (or, with [`Claim::Fresh`], delete) the files of any other run in it.
+pub fn claim_dir(dir: &Path, problem: &Problem, claim: Claim) -> Result<DirLock, TunerError> {
+    fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
+    let lock = lock_dir(dir)?;
+    let ours = config_hash(&problem.config)?;
+    let found = run_identities(dir)?;
+    let foreign: Vec<(&str, &str)> =
+        found.iter().filter(|(_, hash, _)| *hash != ours).map(|(f, _, id)| (f.as_str(), id.as_str())).collect();
+    let refuse = |message: String| TunerError::OutputDir { path: dir.to_path_buf(), message };
+    match claim {
+        Claim::Resume => {
+            if let Some((file, id)) = foreign.first() {
+                return Err(refuse(format!(
+                    "its {file} belongs to another run ({id}) than its checkpoint.json ({}): the directory mixes two runs; resume refused (move {file} away to continue the checkpoint's run)",
+                    describe(&problem.config, &ours)
+                )));
+            }
+        }
+        Claim::New => {
+            if let Some((file, id)) = foreign.first() {
+                return Err(refuse(format!(
+                    "it holds {file} of another run ({id}; this one is {}): continue that run with `--resume {}`, write elsewhere with --out, or pass --fresh to delete its files first",
+                    describe(&problem.config, &ours),
+                    dir.display()
+                )));
+            }
+        }
+        Claim::Fresh => {
+            for name in RUN_FILES {
+                match fs::remove_file(dir.join(name)) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(TunerError::Io { path: dir.join(name), source: e });
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    Ok(lock)
+}
+
+/// `controller pcc, seed 1, config hash …`: how a run is named in messages.
+fn describe(config: &TuneConfig, hash: &str) -> String {
+    format!("controller {}, seed {}, config hash {hash}", config.controller.name(), config.search.seed)
+}
+
+/// (file, config hash, description) of each run file in `dir` that records its run:
+/// `checkpoint.json` and `result.json`, by the hash of the config they hold; a file that
+/// cannot be read as either is an unidentified run's (hash empty).
+fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerError> {
+    #[derive(Deserialize)]
+    struct Saved {
+        config: TuneConfig,
+    }
+    let mut out = Vec::new();
+    for name in ["checkpoint.json", "result.json"] {
+        let path = dir.join(name);
+        let text = match fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(source) => return Err(TunerError::Io { path, source }),
+        };
+        let (hash, id) = match serde_json::from_str::<Saved>(&text) {
+            Ok(saved) => {
+                let hash = config_hash(&saved.config)?;
+                let id = describe(&saved.config, &hash);
+                (hash, id)
+            }
+            Err(_) => (String::new(), "unidentified: not a file this `tune` can read".into()),
+        };
+        out.push((name.to_string(), hash, id));
+    }
+    Ok(out)
+}
+
+/// Lock `DIR/lock` (non-blocking) and write our pid into it.
+fn lock_dir(dir: &Path) -> Result<DirLock, TunerError> {
+    let path = dir.join("lock");
+    let io = |source| TunerError::Io { path: path.clone(), source };
+    // A file deleted by its holder between our open and our lock is not the lock any more:
+    // try again on the path's current file.
+    for _ in 0..8 {
+        let mut file =
+            fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+        let mut previous = String::new();
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let _ = file.read_to_string(&mut previous);
+                return Err(TunerError::OutputDir {
+                    path: dir.to_path_buf(),
+                    message: format!(
+                        "another `tune` is writing into it ({}, {}); wait for it to finish or choose another --out",
+                        holder(&previous),
+                        path.display()
+                    ),
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io(e)),
+        }
+        if !same_file(&file, &path) {
+            continue;
+        }
+        file.read_to_string(&mut previous).map_err(io)?;
+        if !previous.trim().is_empty() {
+            eprintln!(
+                "note: {} was left by a run that no longer holds it ({}, killed?); taking it over",
+                path.display(),
+                holder(&previous)
+            );
+        }
+        file.set_len(0).map_err(io)?;
+        file.rewind().map_err(io)?;
+        writeln!(file, "pid {}", std::process::id()).map_err(io)?;
+        return Ok(DirLock { path, _file: file });
+    }
+    Err(TunerError::OutputDir {
+        path: dir.to_path_buf(),
+        message: format!("{} keeps being replaced by other runs; choose another --out", path.display()),
+    })
+}
+
+/// What a lock file says about its holder.
+fn holder(text: &str) -> String {
+    match text.trim() {
+        "" => "pid unknown".into(),
+        t => t.to_string(),
+    }
+}
+
+/// Whether the open `file` is still the file at `path` (not deleted or replaced since).
+fn same_file(file: &fs::File, path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (file.metadata(), fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (file, path);
+        true
+    }
 }

@@ -10,7 +10,9 @@ use funnelbot_tuner::TunerError;
 use funnelbot_tuner::cli::ThreadArgs;
 use funnelbot_tuner::problem::{Family, Problem, TuneConfig};
 use funnelbot_tuner::report::{Assessment, assemble, benchmark, best_point, fair_comparison, write_all};
-use funnelbot_tuner::run::{evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
+use funnelbot_tuner::run::{
+    Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
@@ -35,8 +37,12 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Continue an interrupted run from DIR/checkpoint.json (its config is used as saved).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "budget", "seed", "compare"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "budget", "seed", "compare", "fresh"])]
     resume: Option<PathBuf>,
+    /// Delete the files of another run found in the output directory before starting (without
+    /// it, such a directory is refused).
+    #[arg(long)]
+    fresh: bool,
     /// Tune all three families on the same problem and table the least feasible torque of each.
     #[arg(long)]
     compare: bool,
@@ -52,7 +58,7 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
     let mut cfg = match &args.config {
         None => TuneConfig::default(),
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
+            let text = funnelbot_tuner::io::read_input(path, "a tune.toml (TOML tuning config)")?;
             toml::from_str(&text)
                 .map_err(|e| TunerError::Usage(format!("{}: {}", path.display(), e.to_string().trim())))?
         }
@@ -84,14 +90,14 @@ struct Summary {
 fn tune_one(
     config: TuneConfig,
     dir: &std::path::Path,
-    resume: bool,
+    claim: Claim,
     threads: usize,
     stop_after: Option<u64>,
 ) -> Result<Option<Summary>, TunerError> {
     let start = Instant::now();
     let problem = Problem::new(config)?;
-    let solver = if resume { resume_solver(&problem, dir)? } else { new_solver(&problem)? };
-    std::fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
+    let _lock = claim_dir(dir, &problem, claim)?;
+    let solver = if claim == Claim::Resume { resume_solver(&problem, dir)? } else { new_solver(&problem)? };
     let budget = problem.config.search.budget;
     let bar = ProgressBar::new(budget).with_style(
         ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} evals  {msg}  ETA {eta}")
@@ -182,7 +188,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
             return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
         }
         return pool
-            .install(|| tune_one(config, dir, true, threads, args.stop_after_generations))
+            .install(|| tune_one(config, dir, Claim::Resume, threads, args.stop_after_generations))
             .map(|s| s.is_none_or(|s| s.feasible));
     }
     let config = load(&args)?;
@@ -193,17 +199,18 @@ fn run(args: Args) -> Result<bool, TunerError> {
         print!("{}", toml::to_string(&c).map_err(|e| TunerError::serialize("the tuning config", e))?);
         return Ok(true);
     }
+    let claim = if args.fresh { Claim::Fresh } else { Claim::New };
     if !args.compare {
         let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/tune"));
         return pool
-            .install(|| tune_one(config, &dir, false, threads, args.stop_after_generations))
+            .install(|| tune_one(config, &dir, claim, threads, args.stop_after_generations))
             .map(|s| s.is_none_or(|s| s.feasible));
     }
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
     let mut rows = Vec::new();
     for family in [Family::Pcc, Family::Smc, Family::Fsmc] {
         let c = config.clone().for_family(family);
-        if let Some(row) = pool.install(|| tune_one(c, &dir.join(family.name()), false, threads, None))? {
+        if let Some(row) = pool.install(|| tune_one(c, &dir.join(family.name()), claim, threads, None))? {
             rows.push(row);
         }
     }
