@@ -711,7 +711,17 @@ impl Transcription {
             let gain = s
                 .cholesky()
                 .ok_or_else(|| {
-                    TunerError::Optimiser(format!("LQR: R + BᵀPB is not positive definite at interval {k}"))
+                    // Non-finite dynamics are the plant's fault (an absurd mass, payload or
+                    // friction overflows), not the solver's.
+                    if l.a.iter().chain(l.b.iter()).chain(p.iter()).any(|v| !v.is_finite()) {
+                        TunerError::invalid(
+                            "plant",
+                            format!("a plant whose linearised dynamics overflow at interval {k}"),
+                            "masses, inertias, payload and friction of a physical arm (finite dynamics)",
+                        )
+                    } else {
+                        TunerError::Optimiser(format!("LQR: R + BᵀPB is not positive definite at interval {k}"))
+                    }
                 })?
                 .solve(&(bt_p * l.a));
             p = q + l.a.transpose() * p * (l.a - l.b * gain);
