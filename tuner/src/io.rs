@@ -116,6 +116,13 @@ fn write_atomic_with(path: &Path, write: impl FnOnce(&mut fs::File) -> std::io::
         _ => {}
     }
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if let Some(file) = dir.ancestors().find(|a| a.is_file()) {
+        return Err(TunerError::invalid(
+            "output path",
+            path.display(),
+            format!("a path through directories (`{}` is a file)", file.display()),
+        ));
+    }
     fs::create_dir_all(dir).map_err(io)?;
     static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -244,6 +251,9 @@ mod tests {
         let e = write_atomic(&sub, b"x").unwrap_err().to_string();
         assert!(e.contains("a directory"), "{e}");
         assert!(sub.is_dir());
+        fs::write(dir.join("file"), b"x").unwrap();
+        let e = write_atomic(&dir.join("file").join("sub").join("out.csv"), b"x").unwrap_err().to_string();
+        assert!(e.contains("a path through directories") && e.contains("file` is a file"), "{e}");
         let e = write_atomic(Path::new("newdir/"), b"x").unwrap_err().to_string();
         assert!(e.contains("directory"), "{e}");
         let fifo = dir.join("pipe");

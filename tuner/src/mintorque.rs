@@ -548,8 +548,21 @@ impl Transcription {
             }
         };
         let x0 = [qd[0][0] + e0[0], qd[1][0] + e0[1], cfg.initial.velocity[0], cfg.initial.velocity[1]];
+        // A plant whose dynamics overflow on the reference (a payload of 1e300 kg makes det M
+        // infinite) is invalid input; caught here, it is not mistaken for a solver failure later.
+        let plant = Plant::actual(&cfg.plant);
+        for k in 0..=n {
+            let (q, dq) = (Vector2::new(qd[0][k], qd[1][k]), Vector2::new(dqd[0][k], dqd[1][k]));
+            if plant.acceleration(q, dq, Vector2::zeros()).iter().any(|a| !a.is_finite()) {
+                return Err(TunerError::invalid(
+                    "plant",
+                    format!("a plant whose dynamics are not finite on the reference at t = {} s", t[k]),
+                    "masses, inertias, payload and friction of a physical arm",
+                ));
+            }
+        }
         let model = Model {
-            plant: Plant::actual(&cfg.plant),
+            plant,
             actuator,
             disturbance: Disturbance::new(&cfg.disturbance, cfg.sim.seed)
                 .with_grid_step(0.5 * (period / substeps as f64)),

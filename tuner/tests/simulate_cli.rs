@@ -109,8 +109,7 @@ fn bad_input_is_exit_code_2() {
     ] {
         let out = simulate(&args);
         let err = String::from_utf8_lossy(&out.stderr);
-        let code = if needle.starts_with("/nonexistent") { 1 } else { 2 };
-        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
     }
 }
