@@ -126,7 +126,7 @@ impl Default for MinTorqueSettings {
 impl MinTorqueSettings {
     /// Check every field; errors name the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), TunerError> {
-        let bad = |name: &str, v: f64, range: &str| Err(TunerError::invalid(format!("bound.{name}"), v, range));
+        let bad = |name: &str, v: f64, range: &str| Err(TunerError::invalid(format!("benchmark.{name}"), v, range));
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return bad("dt", self.dt, "> 0 (s)");
         }

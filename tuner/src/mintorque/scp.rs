@@ -108,7 +108,7 @@ impl Scp<'_> {
             record.seconds = t0.elapsed().as_secs_f64();
             if settings.verbose {
                 eprintln!(
-                    "bound {:>3}: ε {:.3} μ {:.0e} ρ {:.2e} J {:.6} → {:.6} (viol {:.2e}) pred {:.2e} ratio {:>7.3} {} qp {} it {:.3} s",
+                    "mintorque {:>3}: ε {:.3} μ {:.0e} ρ {:.2e} J {:.6} → {:.6} (viol {:.2e}) pred {:.2e} ratio {:>7.3} {} qp {} it {:.3} s",
                     self.iterations.len(),
                     smoothing,
                     mu,
