@@ -7,6 +7,12 @@
 //! *resolved* (derived defaults made explicit: the controller's funnel, M_n, RBF centres) and
 //! validated, once, by [`Resolved::new`]: the rollouts take only a [`Resolved`].
 //! [`Config::to_toml`] prints the resolved config, which reloads to the same config.
+//!
+//! Hostile input: every table entering the layers (a file, a JSON dict, a `--set` path) is at
+//! most [`MAX_PATH_DEPTH`] keys deep, checked without recursion before anything recursive (the
+//! merge, serde, even dropping the table) touches it; a `--set` value is one line; and a serde
+//! error inside an internally tagged table (`controller`, `funnel`, …), which serde reports
+//! without the key ("invalid length 3 … in `controller`"), is located to its full path.
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -23,6 +29,17 @@ use crate::presets;
 use crate::rbf::RbfLayout;
 use crate::reference::{Reference, ReferenceConfig};
 use crate::sensor::SensorConfig;
+
+/// The most keys a config path may have, in a `--set` path, a file or a dict (array levels count
+/// as keys): far above the schema's own nesting, at most 6 levels as in
+/// `controller.rbf.joints[1].centres_q[1]`. Deeper input is refused before it is merged:
+/// the merge and serde recurse once per level, so a path of 50 000 keys would overflow the stack.
+pub const MAX_PATH_DEPTH: usize = 32;
+
+/// The most worker threads a front end accepts (the CLIs' `--threads`, Python's `threads=`): more
+/// only adds contention on any machine this tool runs on, and an unbounded count can exhaust the
+/// process table. Defined here, the one crate every front end depends on.
+pub const MAX_THREADS: usize = 1024;
 
 /// Time semantics of a rollout.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -162,6 +179,7 @@ impl Config {
     fn resolve(&mut self) -> Result<(), Error> {
         self.plant.validate("plant")?;
         Reference::validate(&self.reference, self.plant.length, "reference")?;
+        check_reference_is_finite(&Reference::new(&self.reference, self.plant.length))?;
         self.funnel.validate("funnel")?;
         check::positive("sim.duration", self.sim.duration)?;
         if let ControllerConfig::Pcc { funnel, .. } = &mut self.controller
@@ -326,12 +344,127 @@ impl std::ops::Deref for Resolved {
     }
 }
 
-fn deserialize(table: Table) -> Result<Config, Error> {
-    Value::Table(table).try_into().map_err(|e: toml::de::Error| parse_error(e))
+/// A reference whose q_d, q̇_d or q̈_d overflows at t = 0 (a sine's A ω² above f64::MAX, e.g.
+/// `reference.omega = [1e200, 1e200]`) is refused: the first control command would be infinite
+/// and the run would diverge before its first row. Large but finite references are run, and
+/// end in a divergence when they blow up.
+fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
+    for (i, r) in reference.eval(0.0).iter().enumerate() {
+        if !(r.q.is_finite() && r.dq.is_finite() && r.ddq.is_finite()) {
+            return Err(Error::invalid(
+                "reference",
+                format!("q_d = {}, q̇_d = {}, q̈_d = {} at t = 0 for joint {}", r.q, r.dq, r.ddq, i + 1),
+                "finite values (lower the amplitude or the frequency)",
+            ));
+        }
+    }
+    Ok(())
 }
 
+fn deserialize(table: Table) -> Result<Config, Error> {
+    try_deserialize(table.clone()).map_err(|message| Error::Parse { message: locate(&table, message) })
+}
+
+fn try_deserialize(table: Table) -> Result<Config, String> {
+    Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string().trim().to_string())
+}
+
+/// The error `message` of deserialising `table`, with the full path of the key it is about.
+///
+/// serde reads an internally tagged table (`kind = "pcc"`) through a buffer that forgets the
+/// keys, so the error names only the outer table. The key is found by removing one key at a
+/// time (the tag `kind` aside): the culprit is the key whose removal makes the table read, or
+/// turns the error into "missing field" for that key (serde reports a bad value before a missing
+/// field). The search descends into the culprit while it is a table. Only error paths pay for it.
+fn locate(table: &Table, message: String) -> String {
+    let first_line = |m: &str| m.lines().next().unwrap_or_default().to_string();
+    let original = first_line(&message);
+    let missing = original.starts_with("missing field");
+    let mut path: Vec<String> = Vec::new();
+    'descend: while let Some(here) = table_at(table, &path) {
+        for key in here.keys().filter(|k| *k != "kind") {
+            let mut trial = table.clone();
+            if let Some(t) = table_at_mut(&mut trial, &path) {
+                t.remove(key);
+            }
+            let culprit = match try_deserialize(trial) {
+                Ok(_) => true,
+                // A missing field of this very table would also be reported when a required
+                // key declared before it is removed: then only a table can hold the culprit.
+                Err(e) => {
+                    first_line(&e).starts_with(&format!("missing field `{key}`"))
+                        && (!missing || here.get(key).is_some_and(Value::is_table))
+                }
+            };
+            if culprit {
+                path.push(key.clone());
+                continue 'descend;
+            }
+        }
+        break;
+    }
+    if path.len() < 2 {
+        return message;
+    }
+    // toml appends "in `outer`" (on the same line or the next): the located path replaces it.
+    let detail = original.split(" in `").next().unwrap_or(&original).trim_end().to_string();
+    format!("`{}`: {detail}", path.join("."))
+}
+
+fn table_at<'a>(table: &'a Table, path: &[String]) -> Option<&'a Table> {
+    path.iter().try_fold(table, |t, k| t.get(k)?.as_table())
+}
+
+fn table_at_mut<'a>(table: &'a mut Table, path: &[String]) -> Option<&'a mut Table> {
+    path.iter().try_fold(table, |t, k| t.get_mut(k)?.as_table_mut())
+}
+
+/// Refuse a table nested deeper than [`MAX_PATH_DEPTH`] (tables and arrays both count), naming
+/// the start of the deep path. Iterative: the input may be deep enough to overflow any recursion.
+fn check_depth(table: &Table) -> Result<(), Error> {
+    let mut path: Vec<&str> = Vec::new();
+    let mut stack: Vec<(usize, &str, &Value)> = table.iter().rev().map(|(k, v)| (0, k.as_str(), v)).collect();
+    while let Some((depth, key, value)) = stack.pop() {
+        path.truncate(depth);
+        path.push(key);
+        if depth >= MAX_PATH_DEPTH {
+            return Err(too_deep(&path));
+        }
+        match value {
+            Value::Table(t) => stack.extend(t.iter().rev().map(|(k, v)| (depth + 1, k.as_str(), v))),
+            Value::Array(a) => stack.extend(a.iter().rev().map(|v| (depth + 1, "[]", v))),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// The error of a path (or nesting) deeper than [`MAX_PATH_DEPTH`], showing its first keys.
+fn too_deep(keys: &[&str]) -> Error {
+    let shown: Vec<&str> = keys.iter().take(4).copied().collect();
+    Error::invalid(
+        "config path",
+        format!("`{}.…` ({} or more keys)", shown.join("."), keys.len()),
+        format!("at most {MAX_PATH_DEPTH} keys (MAX_PATH_DEPTH; the config schema nests at most 6)"),
+    )
+}
+
+/// The most characters of a parse error shown: toml quotes the offending line, which in hostile
+/// input (a 50 000-key dotted path) is itself 100 kB.
+const MAX_MESSAGE: usize = 600;
+
 fn parse_error(e: impl std::fmt::Display) -> Error {
-    Error::Parse { message: e.to_string().trim().to_string() }
+    let message = e.to_string().trim().to_string();
+    let message = if message.chars().count() > MAX_MESSAGE {
+        // Keep the first line (where) and the last (what).
+        let first = message.lines().next().unwrap_or_default();
+        let last = message.lines().last().unwrap_or_default();
+        let cut = |s: &str| s.chars().take(MAX_MESSAGE / 2).collect::<String>();
+        format!("{} … {}", cut(first), cut(last))
+    } else {
+        message
+    };
+    Error::Parse { message }
 }
 
 /// A config under construction: TOML tables merged in order.
@@ -344,35 +477,44 @@ impl Layers {
     /// Start from a built-in preset.
     pub fn preset(name: &str) -> Result<Self, Error> {
         let mut l = Self::default();
-        l.push_table(expand(preset_table(name)?, 0)?);
+        l.push_table(expand(preset_table(name)?, 0)?)?;
         Ok(l)
     }
 
     /// Merge TOML text over what is there (its `extends` is expanded first).
     pub fn push_toml(&mut self, text: &str) -> Result<&mut Self, Error> {
         let t: Table = text.parse().map_err(parse_error)?;
-        self.push_table(expand(t, 0)?);
-        Ok(self)
+        check_depth(&t)?;
+        self.push_table(expand(t, 0)?)
     }
 
-    /// Merge a table over what is there.
-    pub fn push_table(&mut self, t: Table) -> &mut Self {
+    /// Merge a table over what is there; refused when it is nested deeper than [`MAX_PATH_DEPTH`].
+    pub fn push_table(&mut self, t: Table) -> Result<&mut Self, Error> {
+        check_depth(&t)?;
         merge(&mut self.table, t);
-        self
+        Ok(self)
     }
 
     /// Apply one `key.path=value` override; the value is read as TOML (`5`, `[1, 2]`, `true`,
     /// `"text"`), and as a bare string when it is not valid TOML (`--set controller.kind=smc`).
+    /// The path has at most [`MAX_PATH_DEPTH`] keys; the value is one line (after a newline TOML
+    /// would read another key, which would be dropped or, worse, set).
     pub fn set(&mut self, assignment: &str) -> Result<&mut Self, Error> {
         let (path, raw) = assignment.split_once('=').ok_or_else(|| Error::Parse {
             message: format!("override `{assignment}` is not of the form key.path=value"),
         })?;
         let (path, raw) = (path.trim(), raw.trim());
+        let keys: Vec<&str> = path.split('.').collect();
+        if keys.len() > MAX_PATH_DEPTH {
+            return Err(too_deep(&keys));
+        }
+        if raw.contains(['\n', '\r']) {
+            return Err(Error::invalid(path, format!("{raw:?}"), "a value on one line (no newline)"));
+        }
         let value = match format!("v = {raw}").parse::<Table>() {
             Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
             Err(_) => Value::String(raw.into()),
         };
-        let keys: Vec<&str> = path.split('.').collect();
         if keys.iter().any(|k| k.is_empty()) {
             return Err(Error::Parse { message: format!("override path `{path}` has an empty key") });
         }

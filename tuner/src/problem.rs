@@ -583,6 +583,10 @@ fn parse_path(path: &str) -> Result<(Vec<&str>, Option<usize>), TunerError> {
     if keys.iter().any(|k| k.is_empty()) {
         return Err(bad());
     }
+    if keys.len() > funnelbot_env::config::MAX_PATH_DEPTH {
+        let max = funnelbot_env::config::MAX_PATH_DEPTH;
+        return Err(TunerError::invalid("config path", format!("{} keys", keys.len()), format!("at most {max} keys")));
+    }
     Ok((keys, index))
 }
 
