@@ -10,6 +10,13 @@
 //! the adaptive weights are part of the state, and Dormand–Prince 5(4) integrates the whole loop
 //! with error control. A spec breach is located between steps on the dense output; PCC refusing
 //! a state (|e| ≥ F) shrinks the step until the crossing is bracketed to `sim.min_step`.
+//!
+//! **A divergence ends the record.** The metrics report it ([`Divergence`]: when and why); no
+//! output holds a NaN or an infinity. The trajectory ends at its last row whose every value is
+//! finite (a blow-up usually shows first in the commanded torque, one tick before the state), and
+//! a sampled run whose state became non-finite keeps the last finite state and clock, so
+//! [`SampledSim::state`] and [`SampledSim::time`] (what the Gymnasium envs report) stay finite.
+//! None of this changes the metrics or a run that stays finite.
 
 use nalgebra::Vector2;
 
@@ -210,6 +217,32 @@ fn norm(w: &[f64]) -> f64 {
     w.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// Every value of the row, and the error it implies, is finite: the row may be recorded.
+fn finite_row(row: &Row) -> bool {
+    let pairs = [row.q, row.dq, row.qd, row.dqd, row.bound, row.upper, row.lower, row.tau, row.tau_cmd, row.r];
+    let more =
+        [row.w_norm, row.sigma_hat, row.voltage.unwrap_or_default(), [row.q[0] - row.qd[0], row.q[1] - row.qd[1]]];
+    row.t.is_finite() && pairs.iter().chain(&more).flatten().all(|x| x.is_finite())
+}
+
+/// A trajectory being recorded: rows are pushed until the first one that is not finite, which
+/// ends the record (see the module docs).
+#[derive(Debug, Default)]
+struct Recorder {
+    traj: Trajectory,
+    ended: bool,
+}
+
+impl Recorder {
+    fn push(&mut self, row: &Row) {
+        if !self.ended && finite_row(row) {
+            self.traj.push(row);
+        } else {
+            self.ended = true;
+        }
+    }
+}
+
 fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
     (0..2).find(|&i| !(e[i].abs() < bound[i])).map(|i| Breach {
         t,
@@ -258,7 +291,7 @@ pub struct SampledSim {
     dw: [Vec<f64>; 2],
     sigma: [f64; 2],
     acc: Accumulator,
-    traj: Option<Trajectory>,
+    traj: Option<Recorder>,
     log_every: u64,
     last: Row,
     measured: Option<Measurement>,
@@ -285,10 +318,10 @@ impl SampledSim {
         let ticks = (cfg.sim.duration / dt).round() as u64;
         let log_every = if cfg.sim.log_period > 0.0 { (cfg.sim.log_period / dt).round().max(1.0) as u64 } else { 0 };
         let traj = (log_every > 0).then(|| {
-            let mut t = Trajectory::default();
+            let mut r = Recorder::default();
             let n = (ticks / log_every + 2) as usize;
-            t.t.reserve(n);
-            t
+            r.traj.t.reserve(n);
+            r
         });
         Ok(Self {
             sensor: Sensor::new(&cfg.sensor, dt, cfg.sim.seed),
@@ -370,7 +403,7 @@ impl SampledSim {
 
     /// Metrics and trajectory so far.
     pub fn finish(self) -> Rollout {
-        Rollout { metrics: self.acc.finish(), trajectory: self.traj }
+        Rollout { metrics: self.acc.finish(), trajectory: self.traj.map(|r| r.traj) }
     }
 
     fn log(&mut self, row: Row) {
@@ -455,6 +488,7 @@ impl SampledSim {
         if self.log_every > 0 && self.k.is_multiple_of(self.log_every) {
             self.log(row);
         }
+        let before = (self.q, self.dq);
         self.integrate(t, &drive, cmd);
         self.acc.steps += 1;
         self.k += 1;
@@ -465,6 +499,11 @@ impl SampledSim {
             let e = [self.q[0] - r[0].q, self.q[1] - r[1].q];
             if self.acc.breach.is_none() && e.iter().all(|x| x.is_finite()) {
                 self.acc.breach = breach_of(t1, e, self.parts.bounds(t1, e).0);
+            }
+            if !(self.q.iter().chain(self.dq.iter()).all(|x| x.is_finite())) {
+                // Keep the last finite state, at its own time: the divergence records t1.
+                (self.q, self.dq) = before;
+                self.k -= 1;
             }
             self.acc.divergence = Some(d);
             self.finished = true;
@@ -636,7 +675,7 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
     let mut sys = Continuous { parts, n };
     let mut dp = Dopri5::new(len, s.rtol, s.atol, s.max_step, s.min_step);
     let mut acc = Accumulator::new(duration, s.violation_margin);
-    let mut traj = (s.log_period > 0.0).then(Trajectory::default);
+    let mut traj = (s.log_period > 0.0).then(Recorder::default);
     let mut scratch = vec![0.0; len];
     let mut ylog = vec![0.0; len];
     let spec_is_controller = sys.parts.pcc_funnel_is_spec;
@@ -745,5 +784,5 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
             break;
         }
     }
-    Ok(Rollout { metrics: acc.finish(), trajectory: traj })
+    Ok(Rollout { metrics: acc.finish(), trajectory: traj.map(|r| r.traj) })
 }

@@ -26,6 +26,17 @@
 //! reward_breach = −w_breach  on the step that ends in a funnel breach or divergence
 //! reward = ((reward_track + reward_torque) + reward_rate) + reward_breach
 //! ```
+//!
+//! Hostile settings, decided per case (no output ever holds a NaN or an infinity):
+//! - refused up front, with the bound in the message: more than [`MAX_TICKS_PER_STEP`] ticks per
+//!   step or [`MAX_EPISODE_TICKS`] per episode (a step cannot be interrupted; an absurd episode
+//!   is a typo), `torque_scale` above [`MAX_TORQUE_SCALE`], gains-mode bounds whose ratio
+//!   hi / lo overflows (the log interpolation would give an infinite gain mid-episode);
+//! - ended as a divergence (Gymnasium's `terminated`, with `info["divergence"]` saying when and
+//!   why): physically absurd episodes (a payload of 1e300 kg, a disturbance scaled by 1e12, gains
+//!   of 1e200) are legal inputs whose rollout blows up; the record then holds the last finite
+//!   state ([`SampledSim`] keeps it), and a reward term that overflows is reported as
+//!   ∓`f64::MAX` (the convention of [`crate::Metrics`]), never as an infinity or a NaN.
 
 use crate::check;
 use crate::config::{Mode, Resolved};
@@ -94,6 +105,14 @@ pub struct StepSpec {
 pub const DEFAULT_GAIN_RANGE: f64 = 4.0;
 /// The largest action dimension (gains mode).
 pub const ACTION_MAX: usize = 4;
+/// The most controller ticks in one agent step (`agent_period / sim.sample_period`): 10⁶ ticks,
+/// 1000 s at 1 kHz, about a second of compute that cannot be interrupted.
+pub const MAX_TICKS_PER_STEP: u64 = 1_000_000;
+/// The most controller ticks in one episode (`episode_duration / sim.sample_period`): 10⁹ ticks,
+/// 11.6 days of simulated time at 1 kHz.
+pub const MAX_EPISODE_TICKS: u64 = 1_000_000_000;
+/// The largest `torque_scale` (N·m per unit action); the Scorbot's joints give a few N·m.
+pub const MAX_TORQUE_SCALE: f64 = 1e6;
 /// Number of observation entries.
 pub const OBS_DIM: usize = 24;
 /// Every observation entry is clipped to ±this.
@@ -159,18 +178,47 @@ fn log_scale(b: [f64; 2], a: f64) -> f64 {
     b[0] * (b[1] / b[0]).powf(0.5 * (a + 1.0))
 }
 
+/// The bounds of one gain: given, or the config's gain ÷/× [`DEFAULT_GAIN_RANGE`]. Refused
+/// unless 0 < lo ≤ hi and hi / lo is finite, so [`log_scale`] is finite for every action.
 fn bounds_of(field: &str, given: Option<[[f64; 2]; 2]>, g0: [f64; 2]) -> Result<[[f64; 2]; 2], Error> {
     let b = given.unwrap_or(g0.map(|g| [g / DEFAULT_GAIN_RANGE, g * DEFAULT_GAIN_RANGE]));
     for (i, [lo, hi]) in b.iter().enumerate() {
-        if !(*lo > 0.0 && lo.is_finite() && hi.is_finite() && lo <= hi) {
+        if !(*lo > 0.0 && lo.is_finite() && hi.is_finite() && lo <= hi && (hi / lo).is_finite()) {
             return Err(Error::invalid(
                 format!("{field}[{}]", i + 1),
                 format!("[{lo}, {hi}]"),
-                "0 < low ≤ high, finite",
+                "0 < low ≤ high, finite, with high / low finite",
             ));
         }
     }
     Ok(b)
+}
+
+/// A ticks count of `duration` at `dt`, refused above `max` with the settings that make it.
+fn ticks_within(field: &str, duration: f64, dt: f64, max: u64, how: &str) -> Result<u64, Error> {
+    let ticks = (duration / dt).round();
+    if ticks > max as f64 {
+        return Err(Error::invalid(
+            field,
+            duration,
+            format!(
+                "at most {max} ticks of sim.sample_period = {dt} s (this is {ticks:.3e} ticks); {how}, or raise sim.sample_period"
+            ),
+        ));
+    }
+    Ok(ticks as u64)
+}
+
+/// A reward term or RMS that overflowed is reported as ∓`f64::MAX` (a NaN, from ∞/∞ or ∞ − ∞,
+/// as the worst value), never as a non-finite number.
+fn finite_or_max(x: f64, worst: f64) -> f64 {
+    if x.is_finite() {
+        x
+    } else if x.is_nan() {
+        worst
+    } else {
+        x.signum() * f64::MAX
+    }
 }
 
 /// One RL environment instance: a [`SampledSim`] restarted per episode.
@@ -212,15 +260,28 @@ impl Stepper {
         check::positive("agent_period", spec.agent_period)?;
         check::positive("episode_duration", spec.episode_duration)?;
         check::positive2("torque_scale", spec.torque_scale)?;
+        for (i, x) in spec.torque_scale.iter().enumerate() {
+            if *x > MAX_TORQUE_SCALE {
+                return Err(Error::invalid(format!("torque_scale[{}]", i + 1), x, format!("≤ {MAX_TORQUE_SCALE} N·m")));
+            }
+        }
         let w = spec.weights;
         for (name, x) in [("track", w.track), ("torque", w.torque), ("rate", w.rate), ("breach", w.breach)] {
-            check::non_negative(&format!("reward_weights.{name}"), x)?;
+            // Named as the env arguments are (`w_track`, ...), the only place a user sets them.
+            check::non_negative(&format!("w_{name}"), x)?;
         }
         let dt = base.sim.sample_period;
+        ticks_within("agent_period", spec.agent_period, dt, MAX_TICKS_PER_STEP, "use a shorter agent_period")?;
         let ticks_per_step = check::whole_multiple(spec.agent_period, dt).ok_or_else(|| {
             Error::invalid("agent_period", spec.agent_period, format!("a whole multiple of sim.sample_period = {dt}"))
         })?;
-        let total_ticks = (spec.episode_duration / dt).round() as u64;
+        let total_ticks = ticks_within(
+            "episode_duration",
+            spec.episode_duration,
+            dt,
+            MAX_EPISODE_TICKS,
+            "split it into shorter episodes",
+        )?;
         if spec.mode == ActionMode::Torque {
             base.controller = ControllerConfig::OpenLoop { torque_table: String::new(), samples: vec![[0.0; 3]] };
         }
@@ -434,7 +495,8 @@ impl Stepper {
         let torque = -w.torque * (tau_ms[0] / (ts[0] * ts[0]) + tau_ms[1] / (ts[1] * ts[1]));
         let rate = -w.rate * (0..n_act).map(|j| (a[j] - self.prev_action[j]).powi(2)).sum::<f64>();
         let breach = if terminated { -w.breach } else { 0.0 };
-        rec.reward = ((track + torque) + rate) + breach;
+        let [track, torque, rate, breach] = [track, torque, rate, breach].map(|x| finite_or_max(x, -f64::MAX));
+        rec.reward = finite_or_max(((track + torque) + rate) + breach, -f64::MAX);
         rec.reward_track = track;
         rec.reward_torque = torque;
         rec.reward_rate = rate;
@@ -451,7 +513,7 @@ impl Stepper {
         rec.agent_torque = extra;
         rec.gain_k = self.gains.1;
         rec.gain_c = self.gains.0;
-        rec.torque_rms = tau_ms.map(f64::sqrt);
+        rec.torque_rms = tau_ms.map(|x| finite_or_max(x.sqrt(), f64::MAX));
         rec.terminated = terminated;
         rec.truncated = truncated;
         self.prev_action = a;
