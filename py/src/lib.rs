@@ -16,6 +16,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 
+use funnelbot_env::config::MAX_THREADS;
 use funnelbot_env::step::{
     ActionMode, Bounds2, INFO_DIM, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord, StepSpec,
     Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names,
@@ -83,7 +84,14 @@ fn config_of(
     layers(preset, config_toml, config_json, overrides)?.build_with_torque_table(torque_table)
 }
 
+/// A rayon pool of `threads` threads (0: rayon's default, one per core); more than
+/// [`MAX_THREADS`] is refused, as by the CLIs' `--threads`.
 fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
+    if threads > MAX_THREADS {
+        return Err(PyValueError::new_err(format!(
+            "invalid `threads` = {threads}: expected 1..={MAX_THREADS} (0: one per core)"
+        )));
+    }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -208,12 +216,24 @@ fn deprecated_episode_options() -> Vec<(&'static str, &'static str)> {
     DEPRECATED_OPTIONS.to_vec()
 }
 
-fn check_shape(name: &str, shape: &[usize], expected: &[usize]) -> PyResult<()> {
-    if shape == expected {
-        Ok(())
-    } else {
-        Err(PyValueError::new_err(format!("`{name}` has shape {}, expected {}", tuple(shape), tuple(expected))))
+/// `a` has shape `expected` and is C-contiguous: the buffer is read or written as flat rows, and
+/// numpy's `as_slice` accepts a Fortran-ordered array too, whose flat order is by column (its rows
+/// would be scrambled). A buffer is not copied: `obs` is written in place.
+fn check_buffer<'py>(name: &str, a: &impl PyUntypedArrayMethods<'py>, expected: &[usize]) -> PyResult<()> {
+    let shape = a.shape();
+    if shape != expected {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` has shape {}, expected {}",
+            tuple(shape),
+            tuple(expected)
+        )));
     }
+    if !a.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` is not C-contiguous (a Fortran-ordered or strided view): pass numpy.ascontiguousarray({name})"
+        )));
+    }
+    Ok(())
 }
 
 /// A shape as Python prints it: `(2,)`, `(4, 2)`.
@@ -340,8 +360,8 @@ impl Core {
         if num_envs == 0 {
             return Err(PyValueError::new_err("invalid `num_envs` = 0: expected ≥ 1"));
         }
-        if threads == 0 {
-            return Err(PyValueError::new_err("invalid `threads` = 0: expected ≥ 1"));
+        if !(1..=MAX_THREADS).contains(&threads) {
+            return Err(PyValueError::new_err(format!("invalid `threads` = {threads}: expected 1..={MAX_THREADS}")));
         }
         let mode = ActionMode::parse(mode).map_err(value_error)?;
         let cfg = config_of(preset, config_toml, config_json, &overrides, None).map_err(value_error)?;
@@ -385,8 +405,8 @@ impl Core {
 
     /// Rebuild the thread pool with `threads` threads.
     fn set_threads(&mut self, threads: usize) -> PyResult<()> {
-        if threads == 0 {
-            return Err(PyValueError::new_err("invalid `threads` = 0: expected ≥ 1"));
+        if !(1..=MAX_THREADS).contains(&threads) {
+            return Err(PyValueError::new_err(format!("invalid `threads` = {threads}: expected 1..={MAX_THREADS}")));
         }
         self.pool = pool(threads)?;
         self.threads = threads;
@@ -450,8 +470,8 @@ impl Core {
         mut obs: PyReadwriteArray2<'_, f32>,
     ) -> PyResult<()> {
         let n = self.envs.len();
-        check_shape("mask", mask.shape(), &[n])?;
-        check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
+        check_buffer("mask", &*mask, &[n])?;
+        check_buffer("obs", &**obs, &[n, OBS_DIM])?;
         let mask = mask.as_slice()?;
         let count = mask.iter().filter(|m| **m).count();
         if episodes.len() != count {
@@ -492,8 +512,8 @@ impl Core {
     ) -> PyResult<BatchOut<'py>> {
         let n = self.envs.len();
         let dim = self.envs[0].action_dim();
-        check_shape("skip", skip.shape(), &[n])?;
-        check_shape("obs", obs.shape(), &[n, OBS_DIM])?;
+        check_buffer("skip", &*skip, &[n])?;
+        check_buffer("obs", &**obs, &[n, OBS_DIM])?;
         read_actions(actions, &[n, dim], &mut self.acts)?;
         let skip = skip.as_slice()?;
         if let Some(i) = (0..n).find(|&i| !skip[i] && self.envs[i].is_done()) {

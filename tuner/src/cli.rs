@@ -10,9 +10,8 @@ use funnelbot_env::Resolved;
 use crate::error::TunerError;
 use crate::io::load_config;
 
-/// The most worker threads a command accepts; more only adds contention on any machine this
-/// tool runs on, and an unbounded count can exhaust the process table.
-pub const MAX_THREADS: usize = 1024;
+/// The most worker threads a command accepts (the env's bound, shared with the Python binding).
+pub use funnelbot_env::config::MAX_THREADS;
 
 /// `--preset`, `--config` and `--set`: a simulation config built from layers.
 #[derive(clap::Args, Clone, Debug, Default)]

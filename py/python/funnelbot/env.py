@@ -109,7 +109,10 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Episode End
     - Termination: the true error leaves the spec funnel (`info["breach"]` = {t, joint, error,
       bound, funnel}), the PCC refuses a measured state outside its own funnel (funnel
-      "controller"), or the state diverges (`info["divergence"]`).
+      "controller"), or the state diverges (`info["divergence"]`: {t, joint, reason}). A
+      physically absurd episode (a payload of 1e300 kg, a disturbance scaled by 1e12) is legal
+      and ends this way; the info then holds the last finite state, and a reward term that
+      overflowed is −1.8e308 (float max), so no output is ever NaN or infinite.
     - Truncation: `max_episode_steps` of the registration (500 steps = 5 s); the env itself also
       truncates when the simulated time reaches `episode_duration`.
 
@@ -120,15 +123,15 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     | preset | str | "paper-exp-sine-pcc" | funnelbot preset (see `simulate --list-presets`) |
     | config | dict / path / None | None | config layer over the preset (same schema as TOML) |
     | overrides | list[str] | () | "key.path=value" overrides, as `simulate --set` |
-    | agent_period | float | 0.01 | agent period (s), a multiple of sim.sample_period |
-    | episode_duration | float | 5.0 | simulated seconds per episode |
-    | torque_scale | float or (2,) | 2.0 (15.0 torque mode) | N·m per unit action |
-    | c_bounds | (lo, hi), per joint ((lo, hi), (lo, hi)), or None | None | gains mode: c ∈ [lo, hi] (0 < lo ≤ hi); None: [c_0/4, 4 c_0] |
+    | agent_period | float | 0.01 | agent period (s), a multiple of sim.sample_period; at most 10⁶ ticks per step |
+    | episode_duration | float | 5.0 | simulated seconds per episode; at most 10⁹ ticks (longer: split it, or raise sim.sample_period) |
+    | torque_scale | float or (2,) | 2.0 (15.0 torque mode) | N·m per unit action, in (0, 1e6] |
+    | c_bounds | (lo, hi), per joint ((lo, hi), (lo, hi)), or None | None | gains mode: c ∈ [lo, hi] (0 < lo ≤ hi, hi/lo finite); None: [c_0/4, 4 c_0] |
     | k_bounds | (lo, hi), per joint, or None | None | gains mode: k ∈ [lo, hi]; None: [k_0/4, 4 k_0] |
     | w_track, w_torque, w_rate, w_breach | float | 1.0, 0.01, 0.01, 10.0 | reward weights (≥ 0) |
     | randomize | dict | None | option → number or (low, high), drawn uniformly per episode |
     | render_mode | str | None | "rgb_array" |
-    | threads | int | 1 | rayon threads of the core |
+    | threads | int | 1 | rayon threads of the core, 1..=1024 |
 
     The defaults are those of `funnelbot.EnvSettings` (written once there); the instance keeps the
     settings it was built with as `env.settings`.
