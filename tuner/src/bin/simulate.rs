@@ -33,6 +33,7 @@ fn run(args: Args) -> Result<(), TunerError> {
         }
         return Ok(());
     }
+    check_files(&args.config.config)?;
     let cfg = args.config.load()?;
     if args.dump_config {
         print!("{}", cfg.to_toml());
@@ -49,6 +50,23 @@ fn run(args: Args) -> Result<(), TunerError> {
     }
     let line = serde_json::to_string(&rollout.metrics).map_err(|e| TunerError::serialize("the metrics", e))?;
     println!("{line}");
+    Ok(())
+}
+
+/// A `--config` that is missing, a directory or unreadable is bad input (exit 2), named with what
+/// was expected, before any layer is read.
+fn check_files(files: &[PathBuf]) -> Result<(), TunerError> {
+    for f in files {
+        let problem = match std::fs::metadata(f) {
+            Err(e) => Some(e.to_string()),
+            Ok(m) if m.is_dir() => Some("is a directory".into()),
+            Ok(m) if !m.is_file() => Some("is not a regular file".into()),
+            Ok(_) => std::fs::File::open(f).err().map(|e| e.to_string()),
+        };
+        if let Some(p) = problem {
+            return Err(TunerError::Usage(format!("--config {}: {p}; expected a readable TOML file", f.display())));
+        }
+    }
     Ok(())
 }
 
