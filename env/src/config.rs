@@ -344,17 +344,23 @@ impl std::ops::Deref for Resolved {
     }
 }
 
+/// The largest |q_d(0)| (rad) of a reference. Far beyond any arm; above it the default RBF grid
+/// around q_d (spacing ~ the funnel width) is lost in rounding (a width of 0 at 2e15 rad).
+pub const MAX_REFERENCE_ANGLE: f64 = 1e9;
+
 /// A reference whose q_d, q̇_d or q̈_d overflows at t = 0 (a sine's A ω² above f64::MAX, e.g.
 /// `reference.omega = [1e200, 1e200]`) is refused: the first control command would be infinite
-/// and the run would diverge before its first row. Large but finite references are run, and
-/// end in a divergence when they blow up.
+/// and the run would diverge before its first row. So is |q_d(0)| > [`MAX_REFERENCE_ANGLE`].
+/// Large but finite references are run, and end in a divergence when they blow up.
 fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
     for (i, r) in reference.eval(0.0).iter().enumerate() {
-        if !(r.q.is_finite() && r.dq.is_finite() && r.ddq.is_finite()) {
+        if !(r.q.is_finite() && r.dq.is_finite() && r.ddq.is_finite() && r.q.abs() <= MAX_REFERENCE_ANGLE) {
             return Err(Error::invalid(
                 "reference",
                 format!("q_d = {}, q̇_d = {}, q̈_d = {} at t = 0 for joint {}", r.q, r.dq, r.ddq, i + 1),
-                "finite values (lower the amplitude or the frequency)",
+                format!(
+                    "finite values, |q_d| ≤ {MAX_REFERENCE_ANGLE:e} rad (lower the amplitude, frequency or offset)"
+                ),
             ));
         }
     }

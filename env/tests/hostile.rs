@@ -135,7 +135,7 @@ fn assert_diverges_with_a_finite_trajectory(sets: &[&str]) {
 fn a_reference_that_overflows_is_refused() {
     let err = build(&["reference.omega=[1e200,1e200]"]).expect_err("A ω² = inf");
     assert_eq!(err.field(), Some("reference"), "{err}");
-    assert!(err.to_string().contains("lower the amplitude or the frequency"), "{err}");
+    assert!(err.to_string().contains("lower the amplitude, frequency or offset"), "{err}");
 }
 
 #[test]
