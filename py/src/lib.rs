@@ -629,5 +629,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Core>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
+    m.add("MAX_THREADS", MAX_THREADS)?;
     Ok(())
 }

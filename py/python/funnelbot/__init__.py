@@ -19,7 +19,7 @@ import gymnasium
 import numpy as np
 
 from funnelbot import _core
-from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, config_sources
+from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, check_threads, config_sources
 from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
 from funnelbot.vector import ScorbotVecEnv
 
@@ -141,7 +141,7 @@ def rollout_batch(
         if isinstance(extra, str):
             raise ValueError(f"config {i}: `overrides` must be a list of strings")
         batch.append((item.get("preset", preset), toml_text, json_text, [*map(str, overrides), *map(str, extra)]))
-    rows = [json.loads(m) for m in _core.rollout_batch(batch, int(threads))]
+    rows = [json.loads(m) for m in _core.rollout_batch(batch, check_threads(threads, zero_ok=True))]
     return MetricsTable(rows, _columns(rows))
 
 

@@ -57,6 +57,17 @@ def _finite(name: str, x: Any) -> float:
     return v
 
 
+def check_threads(x: Any, zero_ok: bool = False) -> int:
+    """A thread count in 1..=MAX_THREADS (0 too when `zero_ok`: one per core), as an int; the
+    check is here so a negative or huge count is a ValueError naming `threads`, not an
+    OverflowError of the conversion."""
+    lo = 0 if zero_ok else 1
+    whole = isinstance(x, (int, np.integer)) or (isinstance(x, float) and x.is_integer())
+    if isinstance(x, bool) or not whole or not lo <= x <= _core.MAX_THREADS:
+        raise ValueError(f"invalid `threads` = {x!r}: expected an integer in {lo}..={_core.MAX_THREADS}")
+    return int(x)
+
+
 def _canonical(key: str, what: str) -> str:
     """The current name of an option, warning once per call site for a deprecated one."""
     new = DEPRECATED_OPTIONS.get(key)
@@ -217,7 +228,7 @@ def build_core(num_envs: int, settings: EnvSettings) -> _core.Core:
         c_bounds=parse_bounds("c_bounds", s.c_bounds),
         k_bounds=parse_bounds("k_bounds", s.k_bounds),
         weights=weights,  # type: ignore[arg-type]
-        threads=int(s.threads),
+        threads=check_threads(s.threads),
     )
 
 

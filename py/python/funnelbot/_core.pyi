@@ -8,6 +8,7 @@ import numpy.typing as npt
 __all__ = [
     "Core",
     "INFO_DIM",
+    "MAX_THREADS",
     "OBS_DIM",
     "deprecated_episode_options",
     "episode_options",
@@ -17,6 +18,8 @@ __all__ = [
 
 OBS_DIM: int
 INFO_DIM: int
+#: The most worker threads of `rollout_batch` and `Core` (the CLIs' `--threads` bound too).
+MAX_THREADS: int
 
 def simulate(
     preset: str | None = None,

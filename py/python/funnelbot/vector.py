@@ -18,6 +18,7 @@ from funnelbot._common import (
     EnvSettings,
     build_core,
     check_actions,
+    check_threads,
     draw_episode,
     parse_options,
     parse_randomize,
@@ -110,7 +111,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def set_threads(self, threads: int) -> None:
         """Change the number of rayon threads (results are identical for any count)."""
-        self._core.set_threads(int(threads))
+        self._core.set_threads(check_threads(threads))
 
     def _reset_envs(self, mask: np.ndarray, options: Mapping[str, Any]) -> dict[str, Any]:
         idx = np.flatnonzero(mask)
