@@ -3,6 +3,8 @@
 //! - [`cmaes`]: CMA-ES as an argmin solver (bounded, IPOP, Deb ranking or augmented Lagrangian).
 //! - [`problem`]: the tuning problem: parameters, scenario sets drawn from env's uncertainty box,
 //!   feasibility; [`run`]: optimisation, checkpoints, held-out evaluation.
+//! - [`falsify`]: the worst-case search of an uncertainty box for funnel breaches (robustness,
+//!   corners, covering designs, local and broad CMA-ES).
 //! - [`mintorque`]: the minimum-torque benchmark (sequential convex programming on clarabel).
 //! - [`report`]: `result.json`, `report.md`, `tuned.toml`; [`plot`]: a thin layer on plotters.
 //! - [`io`]: files in and out (layered configs, torque tables, CSVs, the atomic writer);
@@ -11,6 +13,7 @@
 pub mod cli;
 pub mod cmaes;
 mod error;
+pub mod falsify;
 pub mod io;
 pub mod mintorque;
 pub mod plot;

@@ -1,0 +1,98 @@
+//! One point of the box: its config, its rollout, its kind and its score (the table of the
+//! module docs of [`super`]).
+
+use funnelbot_env::uncertainty::Dimension;
+use funnelbot_env::{Config, Deviation, Error as EnvError, FunnelKind, Metrics, Resolved, Uncertainty, simulate};
+
+use super::{BreachKind, Evaluation, Method};
+use crate::error::TunerError;
+
+/// The name [`Uncertainty::dimensions`] gives the noise seed: not a corner dimension.
+pub(super) const SEED_DIMENSION: &str = "seed";
+
+/// What every evaluation shares: the base config and the box.
+pub(super) struct Context<'a> {
+    config: &'a Config,
+    uncertainty: &'a Uncertainty,
+    dimensions: Vec<Dimension>,
+}
+
+impl<'a> Context<'a> {
+    pub fn new(config: &'a Config, uncertainty: &'a Uncertainty) -> Result<Self, TunerError> {
+        // A base that does not resolve is bad input, not a counterexample.
+        Resolved::new(evaluation_config(config, &Deviation::none())?)?;
+        Ok(Self { config, uncertainty, dimensions: uncertainty.dimensions() })
+    }
+
+    /// d, the number of varying dimensions.
+    pub fn dimension(&self) -> usize {
+        self.dimensions.len()
+    }
+
+    pub fn dimension_names(&self) -> Vec<String> {
+        self.dimensions.iter().map(|d| d.name.clone()).collect()
+    }
+
+    /// Indices of the dimensions a corner sets (all but the noise seed).
+    pub fn corner_dimensions(&self) -> Vec<usize> {
+        (0..self.dimensions.len()).filter(|&k| self.dimensions[k].name != SEED_DIMENSION).collect()
+    }
+
+    /// Simulate the point `u` of the unit cube.
+    pub fn evaluate(&self, method: Method, u: Vec<f64>) -> Result<Evaluation, TunerError> {
+        let deviation = self.uncertainty.at(&u)?;
+        let cfg = evaluation_config(self.config, &deviation)?;
+        let outcome = Resolved::new(cfg).and_then(|c| simulate(&c));
+        let (robustness, kind, metrics, score) = match outcome {
+            Ok(run) => {
+                let (rho, kind, score) = classify(&run.metrics);
+                (rho, kind, run.metrics, score)
+            }
+            Err(EnvError::InitialErrorOutsideFunnel { error, bound, .. }) => {
+                let margin = margin(error, bound).min(0.0);
+                (margin, Some(BreachKind::RejectedInitial), Metrics::default(), margin)
+            }
+            // Any other refusal is the same for every point of a box (a reference change the
+            // base cannot take, an invalid combination): bad input, said once.
+            Err(e) => return Err(e.into()),
+        };
+        Ok(Evaluation { method, u, deviation, robustness, kind, metrics, score })
+    }
+}
+
+/// The config a point is simulated with: the deviation applied, stop at the first breach, no
+/// trajectory; substeps and `sim.violation_margin` are the base config's (or the deviation's).
+pub(super) fn evaluation_config(config: &Config, deviation: &Deviation) -> Result<Config, TunerError> {
+    let mut cfg = config.clone();
+    deviation.apply(&mut cfg)?;
+    cfg.sim.stop_on_breach = true;
+    cfg.sim.log_period = 0.0;
+    Ok(cfg)
+}
+
+/// (1 − |e|/F), the relative margin of an error e to its bound F > 0; −1 for a degenerate bound.
+fn margin(error: f64, bound: f64) -> f64 {
+    let m = 1.0 - error.abs() / bound;
+    if bound > 0.0 && m.is_finite() { m } else { -1.0 }
+}
+
+/// (ρ, kind, score) of a finished rollout.
+fn classify(m: &Metrics) -> (f64, Option<BreachKind>, f64) {
+    let rho = m.min_margin[0].min(m.min_margin[1]);
+    if m.divergence.is_some() {
+        return (rho, Some(BreachKind::Divergence), rho.min(0.0) - 1.0);
+    }
+    match m.breach {
+        Some(b) => {
+            let kind = match b.funnel {
+                FunnelKind::Spec => BreachKind::Spec,
+                FunnelKind::Controller => BreachKind::ControllerFunnel,
+            };
+            (rho, Some(kind), rho.min(margin(b.error, b.bound)).min(0.0))
+        }
+        // No breach recorded means |e| < F at every sample, so ρ > 0; the test keeps a spec
+        // breach a counterexample should that ever not hold.
+        None if rho <= 0.0 => (rho, Some(BreachKind::Spec), rho),
+        None => (rho, None, rho),
+    }
+}

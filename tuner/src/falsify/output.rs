@@ -1,0 +1,216 @@
+//! What the `falsify` binary writes: `falsify.json`, `counterexamples/NNN.toml` (complete
+//! configs that `simulate --config` reproduces) and `falsify.md` with `worst.png`, the worst
+//! case re-simulated with a trajectory.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use funnelbot_env::controller::ControllerConfig;
+use funnelbot_env::{Config, Resolved, Uncertainty, simulate};
+
+use super::evaluate::SEED_DIMENSION;
+use super::{BreachKind, Evaluation, Falsification, FalsifySettings, counterexample_config};
+use crate::error::TunerError;
+use crate::io::write_atomic;
+use crate::plot::{Figure, Panel, Series, write_png};
+
+/// Log period of the worst case's re-simulation when the config logs nothing (s).
+const PLOT_LOG_PERIOD: f64 = 0.005;
+
+/// `falsify.json`.
+#[derive(Serialize)]
+struct Json<'a> {
+    settings: &'a FalsifySettings,
+    uncertainty: &'a Uncertainty,
+    dimensions: &'a [String],
+    evaluations: u64,
+    worst_robustness: f64,
+    counterexample_count: usize,
+    worst: &'a Evaluation,
+    methods: &'a [super::MethodSummary],
+    counterexamples: &'a [Evaluation],
+}
+
+/// The files written.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WrittenOutputs {
+    pub json: PathBuf,
+    pub markdown: PathBuf,
+    /// `None` when the worst case has no run to plot (a rejected initial condition).
+    pub plot: Option<PathBuf>,
+    pub counterexamples: Vec<PathBuf>,
+}
+
+/// Write the outputs of `f` into `dir`: the JSON, the `keep` worst counterexamples as configs
+/// (older `counterexamples/*.toml` are removed first), the plot and the note.
+pub fn write_outputs(
+    dir: &Path,
+    config: &Config,
+    uncertainty: &Uncertainty,
+    settings: &FalsifySettings,
+    f: &Falsification,
+    keep: usize,
+) -> Result<WrittenOutputs, TunerError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| TunerError::Io { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let json = dir.join("falsify.json");
+    let doc = Json {
+        settings,
+        uncertainty,
+        dimensions: &f.dimensions,
+        evaluations: f.evaluations,
+        worst_robustness: f.worst.robustness,
+        counterexample_count: f.counterexamples.len(),
+        worst: &f.worst,
+        methods: &f.methods,
+        counterexamples: &f.counterexamples,
+    };
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| TunerError::serialize("falsify.json", e))?;
+    write_atomic(&json, text.as_bytes())?;
+
+    let cx_dir = dir.join("counterexamples");
+    if cx_dir.is_dir() {
+        for entry in std::fs::read_dir(&cx_dir).map_err(io(&cx_dir))? {
+            let path = entry.map_err(io(&cx_dir))?.path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                std::fs::remove_file(&path).map_err(io(&path))?;
+            }
+        }
+    }
+    let mut written = Vec::new();
+    for (i, e) in f.counterexamples.iter().take(keep).enumerate() {
+        std::fs::create_dir_all(&cx_dir).map_err(io(&cx_dir))?;
+        let path = cx_dir.join(format!("{:03}.toml", i + 1));
+        let cfg = counterexample_config(config, e)?;
+        // Resolved where it can be (every derived value explicit); a rejected initial condition
+        // cannot be, and `simulate --config` reproduces its refusal.
+        let body = match Resolved::new(cfg.clone()) {
+            Ok(r) => r.to_toml(),
+            Err(_) => cfg.to_toml(),
+        };
+        let header = format!(
+            "# funnelbot falsify: counterexample {} of {} ({}, found by {}), robustness {:.6}.\n# `simulate --config {}` reproduces it.\n\n",
+            i + 1,
+            f.counterexamples.len(),
+            kind_name(e),
+            e.method.name(),
+            e.robustness,
+            path.file_name().map_or_else(String::new, |n| format!("counterexamples/{}", n.to_string_lossy())),
+        );
+        write_atomic(&path, format!("{header}{body}").as_bytes())?;
+        written.push(path);
+    }
+
+    let plot = plot_worst(dir, config, &f.worst)?;
+    let markdown = dir.join("falsify.md");
+    write_atomic(&markdown, note(f, settings, uncertainty, plot.is_some(), written.len()).as_bytes())?;
+    Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
+}
+
+fn kind_name(e: &Evaluation) -> &'static str {
+    e.kind.map_or("none", BreachKind::name)
+}
+
+/// `worst.png`: |e_j(t)| of the worst case against the spec funnel F_j(t) on the error's side (and
+/// the PCC's own funnel where it differs from the spec).
+fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
+    let mut cfg = counterexample_config(config, worst)?;
+    cfg.sim.log_period = if config.sim.log_period > 0.0 { config.sim.log_period } else { PLOT_LOG_PERIOD };
+    let Ok(resolved) = Resolved::new(cfg) else { return Ok(None) };
+    let Some(tr) = simulate(&resolved)?.trajectory else { return Ok(None) };
+    let controller = match &resolved.controller {
+        ControllerConfig::Pcc { funnel: Some(f), .. } if f != &resolved.funnel => Some(f.joints()),
+        _ => None,
+    };
+    // |e| against the bound on its side, on a log axis: the funnels close by two decades, and
+    // a late breach is invisible on a linear one.
+    let panels = (0..2)
+        .map(|j| {
+            let abs: Vec<f64> = tr.e[j].iter().map(|e| e.abs()).collect();
+            let mut p = Panel::new(format!("Joint {}", j + 1), "t (s)", "|e| (rad)")
+                .with_series(Series::line("|e|", tr.t.clone(), abs).with_color(0))
+                .with_series(Series::dashed("spec funnel F", tr.t.clone(), tr.bound[j].clone()).with_color(6))
+                .with_log_y();
+            if let Some(c) = &controller {
+                let side = tr.t.iter().zip(&tr.e[j]).map(|(&t, &e)| {
+                    let (up, lo) = c[j].sides(t);
+                    if e >= 0.0 { up } else { lo }
+                });
+                p = p.with_series(
+                    Series::dashed("controller funnel", tr.t.clone(), side.collect::<Vec<f64>>()).with_color(1),
+                );
+            }
+            p
+        })
+        .collect();
+    let path = dir.join("worst.png");
+    let title = format!("Worst case found: robustness {:.4}", worst.robustness);
+    write_png(&path, &Figure::new(panels).with_columns(2).with_title(title))
+        .map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    Ok(Some(path))
+}
+
+/// `falsify.md`.
+fn note(f: &Falsification, s: &FalsifySettings, uncertainty: &Uncertainty, plotted: bool, saved: usize) -> String {
+    let mut md = String::new();
+    let verdict = if f.counterexamples.is_empty() {
+        format!("No counterexample in {} simulations.", f.evaluations)
+    } else {
+        format!("**{} counterexamples** in {} simulations.", f.counterexamples.len(), f.evaluations)
+    };
+    let _ = writeln!(
+        md,
+        "# funnelbot falsify\n\n{verdict} Worst robustness ρ = {:.6} ({}, found by {}).\n",
+        f.worst.robustness,
+        kind_name(&f.worst),
+        f.worst.method.name()
+    );
+    let _ = writeln!(
+        md,
+        "ρ = min over t and joints of (F − |e|)/F of the spec funnel; ρ ≤ 0 is a spec breach. \
+         Budget {} (seed {}): random {:.0} %, corners up to {:.0} %, broad CMA-ES {:.0} % (σ {}), \
+         local CMA-ES the rest ({} restarts, σ {}).\n",
+        s.budget,
+        s.seed,
+        100.0 * s.random_share,
+        100.0 * s.corner_share,
+        100.0 * s.broad_share,
+        s.broad_sigma,
+        s.local_restarts,
+        s.local_sigma,
+    );
+    let _ = writeln!(md, "| method | evaluations | worst ρ | counterexamples |\n|---|---:|---:|---:|");
+    for m in &f.methods {
+        let worst = m.worst_robustness.map_or("—".into(), |r| format!("{r:.6}"));
+        let _ = writeln!(md, "| {} | {} | {worst} | {} |", m.method.name(), m.evaluations, m.counterexamples);
+    }
+    let _ = writeln!(md, "\n## Worst case\n");
+    for (dim, u) in uncertainty.dimensions().iter().zip(&f.worst.u) {
+        // The noise seed is the integer part of its value.
+        let value = if dim.name == SEED_DIMENSION { dim.at(*u).floor() } else { dim.at(*u) };
+        let _ = writeln!(md, "- `{}` = {value} (u = {u:.4})", dim.name);
+    }
+    if plotted {
+        let _ = writeln!(md, "\n![worst case](worst.png)\n");
+    } else {
+        let _ = writeln!(md, "\nNo plot: the worst case's initial error is refused, nothing ran.\n");
+    }
+    if !f.counterexamples.is_empty() {
+        let _ = writeln!(
+            md,
+            "## Counterexamples\n\nThe {saved} worst are in `counterexamples/NNN.toml` (in this order); \
+             `simulate --config counterexamples/001.toml` reproduces the first. Every one is in `falsify.json`.\n"
+        );
+        let _ = writeln!(md, "| # | kind | method | ρ | breach |\n|---:|---|---|---:|---|");
+        for (i, e) in f.counterexamples.iter().take(20).enumerate() {
+            let at = e.metrics.breach.map_or("—".into(), |b| format!("joint {} at {:.3} s", b.joint, b.t));
+            let _ = writeln!(md, "| {} | {} | {} | {:.6} | {at} |", i + 1, kind_name(e), e.method.name(), e.robustness);
+        }
+    }
+    md
+}

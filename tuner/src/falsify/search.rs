@@ -1,0 +1,235 @@
+//! The four methods over one shared, ordered log of evaluations. Every batch is evaluated with
+//! rayon and collected in order before anything is decided from it.
+
+use std::collections::HashSet;
+use std::sync::Mutex;
+
+use argmin::core::{CostFunction, Error as ArgminError, Executor};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::evaluate::Context;
+use super::{Evaluation, Falsification, Method, MethodSummary};
+use crate::cmaes::{CmaEs, Fitness, Settings as CmaesSettings};
+use crate::error::TunerError;
+
+/// Points per batch of the sampling methods (a generation is the CMA-ES batch).
+const BATCH: usize = 64;
+
+/// Every evaluation so far, in the order the search made them.
+#[derive(Default)]
+pub(super) struct Log {
+    evaluations: Vec<Evaluation>,
+}
+
+/// The bits of a point, to recognise one evaluated twice.
+fn key(u: &[f64]) -> Vec<u64> {
+    u.iter().map(|x| x.to_bits()).collect()
+}
+
+/// Lower score first; ties keep the search order (the sort is stable).
+fn by_score(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
+    a.score.total_cmp(&b.score)
+}
+
+/// The order of the report: counterexamples before clean runs, then lower robustness, then
+/// lower score. (The search descends the score; a user reads ρ.)
+fn by_severity(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
+    (!a.is_counterexample())
+        .cmp(&!b.is_counterexample())
+        .then(a.robustness.total_cmp(&b.robustness))
+        .then(by_score(a, b))
+}
+
+impl Log {
+    pub fn len(&self) -> u64 {
+        self.evaluations.len() as u64
+    }
+
+    /// Evaluate `points` in parallel, append them in order.
+    fn run(&mut self, ctx: &Context, method: Method, points: Vec<Vec<f64>>) -> Result<&[Evaluation], TunerError> {
+        let done: Vec<Evaluation> =
+            points.into_par_iter().map(|u| ctx.evaluate(method, u)).collect::<Result<_, _>>()?;
+        let from = self.evaluations.len();
+        self.evaluations.extend(done);
+        Ok(&self.evaluations[from..])
+    }
+
+    /// The points of the `n` lowest-scoring distinct evaluations, worst first.
+    pub fn worst_distinct(&self, n: usize) -> Vec<Vec<f64>> {
+        let mut sorted: Vec<&Evaluation> = self.evaluations.iter().collect();
+        sorted.sort_by(|a, b| by_score(a, b));
+        let mut seen = HashSet::new();
+        sorted.into_iter().filter(|e| seen.insert(key(&e.u))).take(n).map(|e| e.u.clone()).collect()
+    }
+
+    /// The result: the worst evaluation and the distinct counterexamples worst first (by
+    /// [`by_severity`]), per-method sums.
+    pub fn finish(self, dimensions: Vec<String>) -> Result<Falsification, TunerError> {
+        let worst = self
+            .evaluations
+            .iter()
+            .min_by(|a, b| by_severity(a, b))
+            .cloned()
+            .ok_or_else(|| TunerError::invalid("falsify.budget", 0, "at least one simulation"))?;
+        let mut seen = HashSet::new();
+        let mut counterexamples: Vec<Evaluation> =
+            self.evaluations.iter().filter(|e| e.is_counterexample() && seen.insert(key(&e.u))).cloned().collect();
+        counterexamples.sort_by(by_severity);
+        let methods = Method::ALL
+            .iter()
+            .map(|&method| {
+                let mine = self.evaluations.iter().filter(|e| e.method == method);
+                MethodSummary {
+                    method,
+                    evaluations: mine.clone().count() as u64,
+                    worst_robustness: mine.map(|e| e.robustness).min_by(f64::total_cmp),
+                    counterexamples: counterexamples.iter().filter(|e| e.method == method).count() as u64,
+                }
+            })
+            .collect();
+        Ok(Falsification { evaluations: self.len(), dimensions, worst, counterexamples, methods })
+    }
+}
+
+/// `n` uniform points of the cube.
+pub(super) fn random(
+    ctx: &Context,
+    log: &mut Log,
+    n: u64,
+    rng: &mut ChaCha8Rng,
+    progress: &mut dyn FnMut(u64),
+) -> Result<(), TunerError> {
+    let d = ctx.dimension();
+    let mut left = n as usize;
+    while left > 0 {
+        let k = left.min(BATCH);
+        let points = (0..k).map(|_| (0..d).map(|_| rng.random_range(0.0..=1.0)).collect()).collect();
+        log.run(ctx, Method::Random, points)?;
+        left -= k;
+        progress(log.len());
+    }
+    Ok(())
+}
+
+/// The planned corners (one bit per corner dimension), each with a drawn coordinate for the
+/// other dimensions (the noise seed).
+pub(super) fn corners(
+    ctx: &Context,
+    log: &mut Log,
+    plan: &[Vec<bool>],
+    rng: &mut ChaCha8Rng,
+    progress: &mut dyn FnMut(u64),
+) -> Result<(), TunerError> {
+    let dims = ctx.corner_dimensions();
+    for chunk in plan.chunks(BATCH) {
+        let points = chunk
+            .iter()
+            .map(|bits| {
+                let mut u: Vec<f64> = (0..ctx.dimension()).map(|_| rng.random_range(0.0..=1.0)).collect();
+                for (&k, &hi) in dims.iter().zip(bits) {
+                    u[k] = if hi { 1.0 } else { 0.0 };
+                }
+                u
+            })
+            .collect();
+        log.run(ctx, Method::Corners, points)?;
+        progress(log.len());
+    }
+    Ok(())
+}
+
+/// The CMA-ES objective: the score of the point clipped to the cube plus its squared distance
+/// to the cube; every evaluation is appended to the log in the solver's order.
+#[derive(Clone, Copy)]
+struct Clipped<'a> {
+    ctx: &'a Context<'a>,
+    method: Method,
+    log: &'a Mutex<Log>,
+    error: &'a Mutex<Option<TunerError>>,
+}
+
+impl CostFunction for Clipped<'_> {
+    type Param = Vec<f64>;
+    type Output = Fitness;
+
+    fn cost(&self, x: &Vec<f64>) -> Result<Fitness, ArgminError> {
+        self.bulk_cost(std::slice::from_ref(x)).map(|mut v| v.remove(0))
+    }
+
+    fn bulk_cost<P>(&self, xs: &[P]) -> Result<Vec<Fitness>, ArgminError>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
+        Self::Output: argmin::core::SendAlias,
+        Self: argmin::core::SyncAlias,
+    {
+        let clipped: Vec<Vec<f64>> =
+            xs.iter().map(|x| x.borrow().iter().map(|v| v.clamp(0.0, 1.0)).collect()).collect();
+        let penalty: Vec<f64> = xs
+            .iter()
+            .zip(&clipped)
+            .map(|(x, c)| x.borrow().iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum())
+            .collect();
+        let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
+        match log.run(self.ctx, self.method, clipped) {
+            Ok(done) => Ok(done.iter().zip(penalty).map(|(e, p)| Fitness::feasible(e.score + p)).collect()),
+            Err(e) => {
+                let message = e.to_string();
+                *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                Err(ArgminError::msg(message))
+            }
+        }
+    }
+}
+
+/// One CMA-ES run from `x0` with step size `sigma` and at most `budget` evaluations, one
+/// generation per executor run (so `progress` sees every generation). Skipped when the budget
+/// does not hold one generation.
+#[allow(clippy::too_many_arguments)] // the method's own knobs, each used once
+pub(super) fn cmaes(
+    ctx: &Context,
+    log: &mut Log,
+    method: Method,
+    x0: Vec<f64>,
+    sigma: f64,
+    budget: u64,
+    seed: u64,
+    progress: &mut dyn FnMut(u64),
+) -> Result<(), TunerError> {
+    let settings =
+        CmaesSettings { sigma0: sigma, seed, max_evaluations: Some(budget.max(1)), ..CmaesSettings::default() };
+    let mut solver = CmaEs::new(x0, None, settings).map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    if (solver.population_size() as u64) > budget {
+        return Ok(());
+    }
+    let shared = Mutex::new(std::mem::take(log));
+    let error = Mutex::new(None);
+    let problem = Clipped { ctx, method, log: &shared, error: &error };
+    let outcome = loop {
+        if solver.stop_reason().is_some() {
+            break Ok(());
+        }
+        let state = solver.resume_state();
+        let next = solver.generations() + 1;
+        match Executor::new(problem, solver).configure(|_| state.max_iters(next)).run() {
+            Ok(res) => {
+                let stalled = res.solver.generations() < next && res.solver.stop_reason().is_none();
+                solver = res.solver;
+                progress(shared.lock().unwrap_or_else(|p| p.into_inner()).len());
+                if stalled {
+                    break Ok(());
+                }
+            }
+            Err(e) => {
+                break Err(error
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .take()
+                    .unwrap_or(TunerError::Optimiser(e.to_string())));
+            }
+        }
+    };
+    *log = shared.into_inner().unwrap_or_else(|p| p.into_inner());
+    outcome
+}

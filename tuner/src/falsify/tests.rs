@@ -1,0 +1,198 @@
+//! The falsifier's claims: the corner designs cover what they say, every counterexample
+//! reproduces, the result does not depend on the thread count, a planted weakness is found and a
+//! wide margin is not reported as one.
+
+use std::collections::HashSet;
+
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use funnelbot_env::{Config, Layers, Resolved, Uncertainty, simulate};
+
+use super::*;
+
+/// The §4.2 sine experiment with the paper's PCC gains, `seconds` long.
+fn paper_pcc(seconds: f64) -> Config {
+    layers(seconds).build().unwrap().into_inner()
+}
+
+fn layers(seconds: f64) -> Layers {
+    let mut l = Layers::preset("paper-exp-sine-pcc").unwrap();
+    l.set(&format!("sim.duration={seconds}")).unwrap();
+    l
+}
+
+/// A planted weakness: the same with a funnel (the spec's and so the PCC's own) that closes at
+/// 2.6 /s instead of 1 /s, which a few corners of the default box breach within 2 s.
+fn planted(seconds: f64) -> Config {
+    let mut l = layers(seconds);
+    l.set("funnel.decay=[2.6, 2.6]").unwrap();
+    l.build().unwrap().into_inner()
+}
+
+fn small(budget: u64) -> FalsifySettings {
+    FalsifySettings { budget, seed: 5, local_restarts: 2, ..FalsifySettings::default() }
+}
+
+fn run(config: &Config, box_: &Uncertainty, settings: &FalsifySettings) -> Falsification {
+    falsify(config, box_, settings, &mut |_| {}).unwrap()
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+}
+
+/// A box of only the payload, in [0, `hi`] kg (and the noise seed, always a dimension).
+fn payload_box(hi: f64) -> Uncertainty {
+    Uncertainty { payload: [0.0, hi], ..Uncertainty::none() }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn corner_enumeration_visits_every_corner_once(d in 0usize..=12) {
+        let corners: Vec<Vec<bool>> = all_corners(d).collect();
+        let distinct: HashSet<&Vec<bool>> = corners.iter().collect();
+        prop_assert_eq!(corners.len(), 1 << d);
+        prop_assert_eq!(distinct.len(), 1 << d);
+        prop_assert!(corners.iter().all(|c| c.len() == d));
+    }
+
+    #[test]
+    fn the_covering_design_shows_every_sign_pattern_of_every_three_dimensions(d in 3usize..=40) {
+        let rows = covering_design(d);
+        prop_assert!(rows.len() <= 4 * d, "{} rows for d = {d}", rows.len());
+        for a in 0..d {
+            for b in a + 1..d {
+                for c in b + 1..d {
+                    let seen: HashSet<[bool; 3]> = rows.iter().map(|r| [r[a], r[b], r[c]]).collect();
+                    prop_assert_eq!(seen.len(), 8, "dimensions {}, {}, {}", a, b, c);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_partial_corner_plan_is_distinct_and_within_budget(d in 13usize..=20, budget in 1u64..400) {
+        let dims: Vec<usize> = (0..d).collect();
+        let plan = corners::plan(&dims, budget, 12, &mut ChaCha8Rng::seed_from_u64(1));
+        let distinct: HashSet<&Vec<bool>> = plan.iter().collect();
+        prop_assert_eq!(plan.len() as u64, budget);
+        prop_assert_eq!(distinct.len(), plan.len());
+    }
+}
+
+#[test]
+fn every_corner_is_planned_when_the_budget_allows() {
+    let dims: Vec<usize> = (0..11).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    assert_eq!(corners::plan(&dims, 2100, 12, &mut rng).len(), 2048);
+    // Too few for all: the design first, then random corners up to the budget.
+    let plan = corners::plan(&dims, 100, 12, &mut rng);
+    assert_eq!(plan.len(), 100);
+    assert_eq!(plan[..32], covering_design(11)[..]);
+}
+
+#[test]
+fn a_planted_weakness_is_found_and_every_counterexample_reproduces() {
+    let config = planted(2.0);
+    let box_ = Uncertainty::default();
+    let f = run(&config, &box_, &small(60));
+    assert_eq!(f.evaluations, f.methods.iter().map(|m| m.evaluations).sum::<u64>());
+    assert!(f.evaluations <= 60);
+    assert!(!f.counterexamples.is_empty(), "worst {:?}", f.worst.robustness);
+    assert!(f.worst.score <= 0.0 && f.worst.kind.is_some());
+    for e in &f.counterexamples {
+        let cfg = counterexample_config(&config, e).unwrap();
+        // Through the TOML `simulate --config` reads, too.
+        let text = Resolved::new(cfg.clone()).map(|r| r.to_toml());
+        match e.kind {
+            Some(BreachKind::RejectedInitial) => assert!(text.is_err()),
+            _ => {
+                let again = simulate(&Resolved::new(cfg).unwrap()).unwrap().metrics;
+                assert_eq!(again, e.metrics, "{:?}", e.u);
+                let reloaded = simulate(&Config::from_toml(&text.unwrap()).unwrap()).unwrap().metrics;
+                assert_eq!(reloaded, e.metrics, "{:?}", e.u);
+            }
+        }
+    }
+    let rho: Vec<f64> = f.counterexamples.iter().map(|e| e.robustness).collect();
+    assert!(rho.windows(2).all(|w| w[0] <= w[1]), "worst first: {rho:?}");
+    assert_eq!(f.worst, f.counterexamples[0]);
+}
+
+#[test]
+fn a_wide_margin_is_not_reported() {
+    let f = run(&paper_pcc(2.0), &payload_box(0.01), &small(24));
+    assert!(f.counterexamples.is_empty(), "{:?}", f.counterexamples.first().map(|e| (&e.kind, e.robustness)));
+    assert!(f.worst.robustness > 0.0);
+}
+
+#[test]
+fn the_result_does_not_depend_on_the_thread_count() {
+    let config = planted(1.5);
+    let box_ = Uncertainty::default();
+    let settings = small(64);
+    let one = pool(1).install(|| run(&config, &box_, &settings));
+    let two = pool(2).install(|| run(&config, &box_, &settings));
+    assert_eq!(one, two);
+}
+
+#[test]
+fn clean_runs_rank_above_counterexamples() {
+    let f = run(&planted(2.0), &Uncertainty::default(), &small(60));
+    let clean = f.evaluations - f.counterexamples.len() as u64;
+    assert!(clean > 0, "most of the default box is clean for the planted weakness");
+    for e in &f.counterexamples {
+        assert!(e.score <= 0.0, "{:?} scores {}", e.kind, e.score);
+    }
+    assert!(f.worst.score.is_finite() && f.worst.robustness.is_finite());
+}
+
+#[test]
+fn a_refused_initial_error_is_a_counterexample() {
+    // A controller funnel narrower than the initial errors the box allows.
+    let config = Config::preset("paper-exp-sine-pcc")
+        .unwrap()
+        .edit(|c| {
+            c.sim.duration = 0.5;
+            c.initial.error = [0.0; 2];
+            if let funnelbot_env::controller::ControllerConfig::Pcc { funnel, .. } = &mut c.controller {
+                *funnel = Some(funnelbot_env::funnel::FunnelConfig::Symmetric {
+                    rho0: [0.02; 2],
+                    rho_inf: [0.01; 2],
+                    decay: [1.0; 2],
+                });
+            }
+        })
+        .unwrap()
+        .into_inner();
+    let box_ = Uncertainty { initial_error: 0.05, ..Uncertainty::none() };
+    let f = run(&config, &box_, &small(16));
+    let rejected = f.counterexamples.iter().find(|e| e.kind == Some(BreachKind::RejectedInitial)).unwrap();
+    assert!(rejected.robustness <= 0.0 && rejected.score <= 0.0);
+    assert_eq!(rejected.metrics, funnelbot_env::Metrics::default());
+}
+
+#[test]
+fn bad_settings_name_their_field() {
+    for (s, field) in [
+        (FalsifySettings { budget: 0, ..FalsifySettings::default() }, "falsify.budget"),
+        (FalsifySettings { random_share: 1.5, ..FalsifySettings::default() }, "falsify.random_share"),
+        (FalsifySettings { local_sigma: 0.0, ..FalsifySettings::default() }, "falsify.local_sigma"),
+        (FalsifySettings { local_restarts: 0, ..FalsifySettings::default() }, "falsify.local_restarts"),
+        (FalsifySettings { corner_limit: 99, ..FalsifySettings::default() }, "falsify.corner_limit"),
+    ] {
+        match s.validate() {
+            Err(TunerError::InvalidField { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    let over = FalsifySettings { random_share: 0.5, corner_share: 0.5, broad_share: 0.5, ..FalsifySettings::default() };
+    assert!(over.validate().unwrap_err().to_string().contains("at most 1"));
+    let text = toml::to_string(&FalsifySettings::default()).unwrap();
+    assert_eq!(toml::from_str::<FalsifySettings>(&text).unwrap(), FalsifySettings::default());
+    assert!(toml::from_str::<FalsifySettings>("budgett = 3").is_err());
+}
