@@ -1,0 +1,124 @@
+//! The `falsify` binary: exit code 3 and reproducible counterexample configs on a planted
+//! weakness, 0 on a wide margin, 2 on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn falsify(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_falsify")).args(args).output().expect("run falsify")
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("funnelbot-falsify-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn code(out: &Output) -> Option<i32> {
+    out.status.code()
+}
+
+fn text(out: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// A planted weakness (the paper's gains with a funnel that closes at 2.6 /s instead of 1 /s,
+/// which a few corners of the default box breach within 2 s): exit 3, and the first saved counterexample
+/// reproduces its metrics under `simulate --config`, bit for bit.
+#[test]
+fn a_counterexample_exits_3_and_reproduces() {
+    let out_dir = dir("planted");
+    let out = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=2",
+        "--set",
+        "funnel.decay=[2.6, 2.6]",
+        "--budget",
+        "40",
+        "--threads",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&out), Some(3), "{}", text(&out));
+    let report = json(&out_dir.join("falsify.json"));
+    assert!(report["evaluations"].as_u64().unwrap() <= 40);
+    assert!(report["counterexample_count"].as_u64().unwrap() >= 1);
+    let first = &report["counterexamples"][0];
+    assert!(first["kind"].is_string(), "{first}");
+    assert!(out_dir.join("falsify.md").is_file());
+    let saved = out_dir.join("counterexamples/001.toml");
+    let sim = Command::new(env!("CARGO_BIN_EXE_simulate"))
+        .args(["--config", saved.to_str().unwrap()])
+        .output()
+        .expect("run simulate");
+    if first["kind"] == "rejected_initial" {
+        assert_eq!(code(&sim), Some(2), "{}", text(&sim));
+    } else {
+        assert!(sim.status.success(), "{}", text(&sim));
+        let metrics: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+        assert_eq!(metrics, first["metrics"]);
+        assert!(out_dir.join("worst.png").is_file());
+    }
+}
+
+/// A box too small to matter: nothing found, exit 0.
+#[test]
+fn a_wide_margin_exits_0() {
+    let out_dir = dir("wide");
+    let box_file = out_dir.join("box.toml");
+    std::fs::write(
+        &box_file,
+        "payload = [0.0, 0.01]\nfriction_scale = [1.0, 1.0]\nmass_scale = [1.0, 1.0]\ninertia_scale = [1.0, 1.0]\n\
+         disturbance_scale = [1.0, 1.0]\ninitial_error = 0.0\nencoder_resolution = 0.0\nencoder_noise = [0.0, 0.0]\n",
+    )
+    .unwrap();
+    let out = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=2",
+        "--uncertainty",
+        box_file.to_str().unwrap(),
+        "--budget",
+        "12",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&out), Some(0), "{}", text(&out));
+    let report = json(&out_dir.join("falsify.json"));
+    assert_eq!(report["counterexample_count"].as_u64(), Some(0));
+    assert!(report["worst_robustness"].as_f64().unwrap() > 0.0);
+    assert!(!out_dir.join("counterexamples/001.toml").exists());
+}
+
+/// Bad input exits 2 and names what is wrong.
+#[test]
+fn bad_input_exits_2() {
+    let out_dir = dir("bad");
+    let base = ["--preset", "paper-exp-sine-pcc", "--set", "sim.duration=0.2", "--out", out_dir.to_str().unwrap()];
+    let zero = falsify(&[&base[..], &["--budget", "0"]].concat());
+    assert_eq!(code(&zero), Some(2), "{}", text(&zero));
+    assert!(text(&zero).contains("falsify.budget"), "{}", text(&zero));
+
+    let box_file = out_dir.join("box.toml");
+    std::fs::write(&box_file, "count = 3\n").unwrap();
+    let unknown = falsify(&[&base[..], &["--uncertainty", box_file.to_str().unwrap()]].concat());
+    assert_eq!(code(&unknown), Some(2), "{}", text(&unknown));
+    assert!(text(&unknown).contains("count"), "{}", text(&unknown));
+
+    std::fs::write(&box_file, "friction_scale = [2.0, 1.0]\n").unwrap();
+    let reversed = falsify(&[&base[..], &["--uncertainty", box_file.to_str().unwrap()]].concat());
+    assert_eq!(code(&reversed), Some(2), "{}", text(&reversed));
+    assert!(text(&reversed).contains("uncertainty.friction_scale"), "{}", text(&reversed));
+
+    let preset = falsify(&["--preset", "no-such-preset", "--budget", "3"]);
+    assert_eq!(code(&preset), Some(2), "{}", text(&preset));
+}
