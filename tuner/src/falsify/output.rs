@@ -133,9 +133,15 @@ fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<
         .map(|j| {
             let abs: Vec<f64> = tr.e[j].iter().map(|e| e.abs()).collect();
             let mut p = Panel::new(format!("Joint {}", j + 1), "t (s)", "|e| (rad)")
-                .with_series(Series::line("|e|", tr.t.clone(), abs).with_color(0))
+                .with_series(Series::line("|e|", tr.t.clone(), abs.clone()).with_color(0))
                 .with_series(Series::dashed("spec funnel F", tr.t.clone(), tr.bound[j].clone()).with_color(6))
                 .with_log_y();
+            // Two decades below the narrowest bound: the zero crossings of e need no more.
+            let lo = tr.bound[j].iter().copied().fold(f64::INFINITY, f64::min) / 100.0;
+            let hi = abs.iter().chain(&tr.bound[j]).copied().fold(0.0, f64::max) * 1.5;
+            if lo > 0.0 && lo.is_finite() && hi > lo {
+                p = p.with_y_range(lo, hi);
+            }
             if let Some(c) = &controller {
                 let side = tr.t.iter().zip(&tr.e[j]).map(|(&t, &e)| {
                     let (up, lo) = c[j].sides(t);
