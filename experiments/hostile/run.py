@@ -268,7 +268,8 @@ def tune_toml_cases(r: Runner) -> None:
         ("velocity_cutoff_hz 0", "[scenarios]\nvelocity_cutoff_hz = 0.0", ["velocity_cutoff_hz"]),
         ("encoder_resolution -1", "[scenarios]\nencoder_resolution = -1.0", ["encoder_resolution"]),
         ("reference_offset ±1e308", "[scenarios]\nreference_offset = [-1e308, 1e308]", ["reference_offset"]),
-        ("payload 1e300 (valid config, absurd arm)", TINY.replace("count = 1\n[v", "count = 1\npayload = [0.0, 1e300]\n[v"), []),
+        ("payload 1e300", TINY.replace("count = 1\n[v", "count = 1\npayload = [0.0, 1e300]\n[v"),
+         ["scenarios", "not finite"]),
         ("validation.substeps 20000", "[validation]\nsubsteps = 20000", ["validation.substeps"]),
         ("duplicate params", "[[search.params]]\npath = \"controller.k[1]\"\nlo = 1.0\nhi = 2.0\n"
          "[[search.params]]\npath = \"controller.k[1]\"\nlo = 1.0\nhi = 3.0", ["given twice"]),

@@ -553,7 +553,9 @@ impl Transcription {
         let plant = Plant::actual(&cfg.plant);
         for k in 0..=n {
             let (q, dq) = (Vector2::new(qd[0][k], qd[1][k]), Vector2::new(dqd[0][k], dqd[1][k]));
-            if plant.acceleration(q, dq, Vector2::zeros()).iter().any(|a| !a.is_finite()) {
+            let det = plant.mass_matrix(q).determinant();
+            let ddq = plant.acceleration(q, dq, Vector2::zeros());
+            if !(det.is_finite() && det > 0.0) || ddq.iter().any(|a| !a.is_finite()) {
                 return Err(TunerError::invalid(
                     "plant",
                     format!("a plant whose dynamics are not finite on the reference at t = {} s", t[k]),

@@ -669,7 +669,8 @@ fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<
         for substeps in [d.substeps, Some(c.validation.substeps)] {
             d.substeps = substeps;
             let mut cfg = paper.clone();
-            if let Err(e) = d.apply(&mut cfg).and_then(|()| Resolved::new(cfg).map(drop)) {
+            let checked = d.apply(&mut cfg).and_then(|()| Resolved::new(cfg)).map_err(|e| e.to_string());
+            if let Err(e) = checked.and_then(|r| finite_dynamics(&r)) {
                 return Err(TunerError::invalid(
                     "scenarios",
                     format!("the box's {corner} corner on base `{base_name}`"),
@@ -679,6 +680,24 @@ fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<
         }
     }
     Ok(())
+}
+
+/// The plant's dynamics are finite at the start of the reference: a valid but absurd arm (a
+/// payload of 1e300 kg makes det M infinite) diverges on its first step, in every candidate.
+fn finite_dynamics(cfg: &Config) -> Result<(), String> {
+    use funnelbot_env::plant::Plant;
+    use nalgebra::Vector2;
+    let r = funnelbot_env::reference::Reference::new(&cfg.reference, cfg.plant.length).eval(0.0);
+    let (q, dq) = (Vector2::new(r[0].q, r[1].q), Vector2::new(r[0].dq, r[1].dq));
+    let plant = Plant::actual(&cfg.plant);
+    let det = plant.mass_matrix(q).determinant();
+    let ddq = plant.acceleration(q, dq, Vector2::zeros());
+    if det.is_finite() && det > 0.0 && ddq.iter().all(|a| a.is_finite()) {
+        Ok(())
+    } else {
+        Err("the plant's dynamics are not finite at t = 0 (masses, inertias, payload and friction of a physical arm)"
+            .into())
+    }
 }
 
 /// The family's default search space (see the module docs for the funnel bounds).
