@@ -165,7 +165,7 @@ def test_config_file_errors_exit_2_with_the_path(tmp_path: Path, make_path):
     path = make_path(tmp_path)
     run = subprocess.run([simulate_cli(), "--config", str(path)], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2, (run.returncode, run.stderr)
-    assert str(path) in run.stderr and "expected a readable TOML file" in run.stderr, run.stderr
+    assert str(path) in run.stderr and "expected a TOML config file" in run.stderr, run.stderr
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,6 +22,9 @@ count = 1
 substeps = 2
 [benchmark]
 enabled = false
+# One CMA-ES run: the counterexample rounds have their own tests (rounds_cli.rs).
+[rounds]
+max = 0
 "#;
 
 fn dir(name: &str) -> PathBuf {

@@ -56,15 +56,19 @@ fn run(args: Args) -> Result<(), TunerError> {
 /// A `--config` that is missing, a directory or unreadable is bad input (exit 2), named with what
 /// was expected, before any layer is read.
 fn check_files(files: &[PathBuf]) -> Result<(), TunerError> {
+    const EXPECTED: &str = "a TOML config file (a readable regular file)";
     for f in files {
         let problem = match std::fs::metadata(f) {
-            Err(e) => Some(e.to_string()),
-            Ok(m) if m.is_dir() => Some("is a directory".into()),
-            Ok(m) if !m.is_file() => Some("is not a regular file".into()),
-            Ok(_) => std::fs::File::open(f).err().map(|e| e.to_string()),
+            Err(e) => return Err(TunerError::input(f, &e, EXPECTED)),
+            Ok(m) if m.is_dir() => Some("it is a directory"),
+            Ok(m) if !m.is_file() => Some("it is not a regular file"),
+            Ok(_) => match std::fs::File::open(f) {
+                Err(e) => return Err(TunerError::input(f, &e, EXPECTED)),
+                Ok(_) => None,
+            },
         };
-        if let Some(p) = problem {
-            return Err(TunerError::Usage(format!("--config {}: {p}; expected a readable TOML file", f.display())));
+        if let Some(problem) = problem {
+            return Err(TunerError::Input { path: f.clone(), problem: problem.into(), expected: EXPECTED.into() });
         }
     }
     Ok(())
