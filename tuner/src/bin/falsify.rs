@@ -26,12 +26,16 @@ struct Args {
     /// `count` and `seed` (default: the default problem's box).
     #[arg(long, value_name = "FILE.toml")]
     uncertainty: Option<PathBuf>,
-    /// Simulations in all.
-    #[arg(long, default_value_t = FalsifySettings::default().budget)]
-    budget: u64,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// The search's settings: a TOML file with the keys of tune.toml's `[falsify]` table (method
+    /// shares, restarts, step sizes; `--budget` and `--seed` override its budget and seed).
+    #[arg(long, value_name = "FILE.toml")]
+    settings: Option<PathBuf>,
+    /// Simulations in all (default 3000).
+    #[arg(long)]
+    budget: Option<u64>,
+    /// Seed of every random choice (default 0).
+    #[arg(long)]
+    seed: Option<u64>,
     #[command(flatten)]
     threads: ThreadArgs,
     /// Output directory.
@@ -55,7 +59,15 @@ fn run(args: Args) -> Result<bool, TunerError> {
         Some(path) => read_uncertainty(path)?,
         None => Uncertainty::default(),
     };
-    let settings = FalsifySettings { budget: args.budget, seed: args.seed, ..FalsifySettings::default() };
+    let mut settings = match &args.settings {
+        Some(path) => {
+            let text = funnelbot_tuner::io::read_input(path, "falsifier settings (the keys of tune.toml's [falsify])")?;
+            toml::from_str(&text).map_err(|e| TunerError::Parse { path: path.clone(), message: e.to_string() })?
+        }
+        None => FalsifySettings::default(),
+    };
+    settings.budget = args.budget.unwrap_or(settings.budget);
+    settings.seed = args.seed.unwrap_or(settings.seed);
     settings.validate()?;
     let pool = args.threads.pool()?;
     let start = Instant::now();
