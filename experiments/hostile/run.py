@@ -49,6 +49,8 @@ count = 1
 substeps = 2
 [benchmark]
 enabled = false
+[rounds]
+max = 0
 """
 
 
@@ -286,6 +288,15 @@ def tune_toml_cases(r: Runner) -> None:
         ("margin nan", "margin = nan", ["margin"]),
         ("validation.seed = scenarios.seed", "[validation]\nseed = 7", ["validation.seed"]),
         ("benchmark.dt negative", "[benchmark]\ndt = -0.01", ["benchmark.dt"]),
+        ("falsify.budget 0", "[falsify]\nbudget = 0", ["falsify.budget"]),
+        ("falsify.budget 1e12", "[falsify]\nbudget = 1000000000000", ["falsify.budget"]),
+        ("falsify.corner_limit 1000", "[falsify]\ncorner_limit = 1000", ["falsify.corner_limit"]),
+        ("rounds.max 1e6", "[rounds]\nmax = 1000000", ["rounds.max"]),
+        ("rounds.sigma0 nan", "[rounds]\nsigma0 = nan", ["rounds.sigma0"]),
+        ("search.x0 wrong length", "[search]\nx0 = [1.0]", ["search.x0"]),
+        ("search.x0 nan", "[search]\nx0 = [nan]", ["search.x0"]),
+        ("counterexample payload nan", "[[counterexamples]]\nname = \"c\"\ndeviation = { payload = nan }",
+         ["counterexamples[1]"]),
         ("unknown key", "[search]\nbudgett = 10", ["budgett"]),
         ("unknown table", "[limit]\nbudget = 10", ["limit"]),
         ("100k-deep TOML", "a = " + "[" * 100000 + "]" * 100000, ["tune.toml"]),

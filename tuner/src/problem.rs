@@ -192,20 +192,47 @@ pub struct SearchConfig {
     pub ranking: crate::cmaes::Ranking,
     /// Parameters; empty = the family's default set.
     pub params: Vec<Param>,
+    /// PCC's default set: whether its own funnel is searched too (`searched`: ρ0, ρ∞ and the
+    /// decay of each joint, inside the spec funnel) or is the spec funnel (`spec`, the default:
+    /// the gains c and k only). Ignored when `params` is given.
+    pub funnel: FunnelSearch,
+    /// Start point in box coordinates (one per parameter, each in [0, 10]); default: the
+    /// paper's gains. The counterexample rounds set it to warm-start a round from the last.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x0: Option<Vec<f64>>,
 }
 
 impl Default for SearchConfig {
     fn default() -> Self {
         Self {
-            budget: 2400,
+            budget: 600,
             seed: 1,
             population: None,
             sigma0: 2.5,
             restarts: 2,
             ranking: crate::cmaes::Ranking::Deb,
             params: Vec::new(),
+            funnel: FunnelSearch::Spec,
+            x0: None,
         }
     }
+}
+
+/// `search.funnel`: whether PCC's default parameter set includes its own funnel.
+///
+/// Why the default is `spec`: on the default problem the torque is nearly flat in the PCC's own
+/// funnel, while a funnel tighter than the spec adds a failure mode (the measured error
+/// reaching it stops PCC): with it searched, that exit was 95 % of the first round's
+/// counterexamples and the counterexample rounds did not converge within 6 rounds; with the
+/// gains alone they converge in 4 (docs/tuning.md, "Counterexample rounds").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FunnelSearch {
+    /// The PCC's own funnel is the spec funnel; the gains are searched.
+    #[default]
+    Spec,
+    /// ρ0, ρ∞ and the decay of each joint are searched too, inside the spec funnel.
+    Searched,
 }
 
 /// `tune.toml`: everything about one tuning run. Every field has a default; the defaults are
@@ -234,6 +261,15 @@ pub struct TuneConfig {
     /// checkpoint's hash) reads as before the table existed.
     #[serde(skip_serializing_if = "Limits::is_default")]
     pub limits: Limits,
+    /// The falsification of each round's best point (`[falsify]`, see [`crate::falsify`]).
+    pub falsify: crate::falsify::FalsifySettings,
+    /// Counterexample-guided rounds (`[rounds]`, see [`crate::rounds`]).
+    pub rounds: crate::rounds::RoundsConfig,
+    /// Training scenarios beyond the drawn ones: the counterexamples earlier rounds added (a
+    /// user may list scenarios of their own too). Each is a named deviation, like `[scenarios]`
+    /// draws.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub counterexamples: Vec<Counterexample>,
 }
 
 /// `[limits]`: ceilings on the size of a tuning job, checked by [`Problem::new`] before anything
@@ -351,6 +387,9 @@ impl Default for TuneConfig {
             validation: ValidationConfig::default(),
             benchmark: BenchmarkConfig::default(),
             limits: Limits::default(),
+            falsify: crate::falsify::FalsifySettings::default(),
+            rounds: crate::rounds::RoundsConfig::default(),
+            counterexamples: Vec::new(),
         }
     }
 }
@@ -374,6 +413,16 @@ pub fn admissible_initial_error(cfg: &Config) -> [[f64; 2]; 2] {
         let (cp, cn) = own.map_or((p, n), |f| f[j].sides(0.0));
         [-n.min(cn), p.min(cp)]
     })
+}
+
+/// A counterexample a round added to the training set (`[[counterexamples]]` of `tune.toml`):
+/// its name and its deviation as a table of its own, so an unknown key in it is refused (the
+/// flattened [`Scenario`] could not refuse one).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Counterexample {
+    pub name: String,
+    pub deviation: Deviation,
 }
 
 /// One scenario: a named point of the uncertainty box.
@@ -433,7 +482,13 @@ pub struct Problem {
     base: Table,
     /// The base config's controller: the paper's gains.
     pub paper: Config,
+    /// The training scenarios: nominal, drawn, then the counterexamples of earlier rounds.
     pub scenarios: Vec<Scenario>,
+    /// How many of `scenarios` the objective averages over: the nominal and drawn ones. The
+    /// counterexamples constrain (the candidate must not breach on them) but do not weigh the
+    /// torque: they are worst cases, not typical operation, and with them in the average each
+    /// round's objective would measure another mix and the rounds' torques would not compare.
+    pub objective_scenarios: usize,
     pub held_out: Vec<Scenario>,
     spec: FunnelConfig,
 }
@@ -447,6 +502,22 @@ impl TuneConfig {
     /// the base (parameter paths, the scenario box against the base, rollout length).
     pub fn validate(&self) -> Result<(), TunerError> {
         let (s, lim) = (&self.search, &self.limits);
+        self.falsify.validate()?;
+        self.rounds.validate()?;
+        for (k, c) in self.counterexamples.iter().enumerate() {
+            c.deviation.validate().map_err(|e| match e {
+                funnelbot_env::Error::InvalidField { field, value, expected } => {
+                    TunerError::invalid(format!("counterexamples[{}].{field}", k + 1), value, expected)
+                }
+                other => TunerError::Config(other),
+            })?;
+        }
+        Limits::check("counterexamples", self.counterexamples.len() as u64, "scenarios", lim.scenarios as u64)?;
+        if let Some(x0) = &s.x0
+            && let Some((k, v)) = x0.iter().enumerate().find(|(_, v)| !(0.0..=10.0).contains(*v))
+        {
+            return Err(TunerError::invalid(format!("search.x0[{}]", k + 1), v, "in [0, 10] (box coordinates)"));
+        }
         if !(self.margin >= 0.0 && self.margin < 0.5) {
             return Err(TunerError::invalid("margin", self.margin, "0 ≤ margin < 0.5"));
         }
@@ -558,13 +629,20 @@ impl Problem {
         })?;
         let e0 = paper.initial.error;
         let params = if c.search.params.is_empty() {
-            default_params(c.controller, &paper, sc)?
+            default_params(c.controller, &paper, sc, c.search.funnel)?
         } else {
             c.search.params.clone()
         };
         for p in &params {
             let mut probe = base.clone();
             set_path(&mut probe, &p.path, Value::Float(p.lo))?;
+        }
+        if let Some(x0) = c.search.x0.as_ref().filter(|x0| x0.len() != params.len()) {
+            return Err(TunerError::invalid(
+                "search.x0",
+                format!("{} coordinates", x0.len()),
+                format!("one per search parameter ({})", params.len()),
+            ));
         }
         let lambda = c.search.population.unwrap_or_else(|| crate::cmaes::default_population_size(params.len(), 4));
         let largest = (lambda as u64).saturating_mul(1 << c.search.restarts);
@@ -578,12 +656,16 @@ impl Problem {
                 ),
             ));
         }
-        let scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
+        let mut scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
+        let objective_scenarios = scenarios.len();
+        scenarios.extend(
+            c.counterexamples.iter().map(|c| Scenario { name: c.name.clone(), deviation: c.deviation.clone() }),
+        );
         let mut held_out = draw_scenarios(&sc.uncertainty, c.validation.count, c.validation.seed, e0, "held-out-");
         for s in &mut held_out {
             s.deviation.substeps = Some(c.validation.substeps);
         }
-        let problem = Self { config, params, base, paper, scenarios, held_out, spec };
+        let problem = Self { config, params, base, paper, scenarios, objective_scenarios, held_out, spec };
         // The infeasible-spec check: the paper's own controller at the nominal point must be valid.
         problem.candidate_config(&problem.paper_point())?;
         Ok(problem)
@@ -680,16 +762,17 @@ impl Problem {
             Err(_) => return Fitness::new(f64::INFINITY, 1e6, 1e6),
         };
         let runs: Vec<_> = self.scenarios.iter().map(|s| self.run_scenario(&cfg, s)).collect();
-        fitness_of(&runs, self.config.objective, self.config.margin)
+        fitness_of(&runs, self.objective_scenarios, self.config.objective, self.config.margin)
     }
 }
 
-/// Deb-compatible fitness: objective over completed rollouts, violation = Σ (graded funnel
-/// violation + the fraction of the run lost to a stop), +∞ for divergence; g = max ratio − (1 − m).
-pub fn fitness_of(runs: &[ScenarioResult], objective: Objective, margin: f64) -> Fitness {
+/// Deb-compatible fitness: objective over the first `objective_runs` rollouts, violation over all
+/// = Σ (graded funnel violation + the fraction of the run lost to a stop), +∞ for divergence;
+/// g = max ratio − (1 − m) over all.
+pub fn fitness_of(runs: &[ScenarioResult], objective_runs: usize, objective: Objective, margin: f64) -> Fitness {
     let mut violation = 0.0;
     let mut g = f64::NEG_INFINITY;
-    let metrics: Vec<Metrics> = runs.iter().map(|r| r.metrics.clone()).collect();
+    let metrics: Vec<Metrics> = runs.iter().take(objective_runs).map(|r| r.metrics.clone()).collect();
     for r in runs {
         let m = &r.metrics;
         if m.divergence.is_some() {
@@ -783,7 +866,12 @@ fn finite_dynamics(cfg: &Config) -> Result<(), String> {
 }
 
 /// The family's default search space (see the module docs for the funnel bounds).
-fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result<Vec<Param>, TunerError> {
+fn default_params(
+    family: Family,
+    paper: &Config,
+    sc: &ScenarioConfig,
+    funnel: FunnelSearch,
+) -> Result<Vec<Param>, TunerError> {
     let p = |path: String, lo: f64, hi: f64| Param { path, lo, hi, log: true };
     let mut out = Vec::new();
     match family {
@@ -793,6 +881,7 @@ fn default_params(family: Family, paper: &Config, sc: &ScenarioConfig) -> Result
                 out.push(p(format!("controller.k[{j}]"), 0.1, 100.0));
             }
             match &paper.funnel {
+                _ if funnel == FunnelSearch::Spec => {}
                 FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
                     let e0 = paper.initial.error.iter().fold(sc.uncertainty.initial_error, |a, e| a.max(e.abs()));
                     for j in 1..=2 {

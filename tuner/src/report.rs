@@ -59,6 +59,11 @@ pub struct TuneResult {
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
     pub scenarios: Vec<crate::problem::Scenario>,
     pub held_out_scenarios: Vec<crate::problem::Scenario>,
+    /// The counterexample rounds, in order (empty with `rounds.max = 0`). `config` is the last
+    /// round's (with the counterexamples it added); `rounds.json` keeps the one the run began with.
+    pub rounds: Vec<crate::rounds::Round>,
+    /// How the rounds ended and the falsifications of the tuned and the paper's gains.
+    pub robustness: Robustness,
     /// Initial errors e(0) (rad) each controller admits, per joint, as open intervals (lo, hi):
     /// inside the spec funnel at t = 0 and, for PCC, inside its own funnel.
     pub admissible_initial_error: Admissible,
@@ -68,6 +73,18 @@ pub struct TuneResult {
     /// bound); kept for scripts written against earlier versions, to be removed.
     #[serde(rename = "bound")]
     pub deprecated_bound: Option<BenchmarkSummary>,
+}
+
+/// The robustness section of `result.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Robustness {
+    pub outcome: crate::rounds::Outcome,
+    /// The box the falsifier searched ([`crate::rounds::falsification_box`]).
+    pub falsification_box: funnelbot_env::Uncertainty,
+    /// The last round's falsification of the tuned point.
+    pub tuned: Option<crate::rounds::FalsifySummary>,
+    /// The same falsification of the paper's gains.
+    pub paper: Option<crate::rounds::FalsifySummary>,
 }
 
 /// Admissible initial errors of the tuned and the paper's controller, and the largest |e(0)| the
@@ -170,6 +187,8 @@ pub fn assemble(
     tuned: Assessment,
     paper: Assessment,
     benchmark: Option<BenchmarkSummary>,
+    rounds: Vec<crate::rounds::Round>,
+    robustness: Robustness,
 ) -> TuneResult {
     let (x, fitness, feasible) = best_point(solver);
     let values = problem.decode(&x);
@@ -209,6 +228,8 @@ pub fn assemble(
         history: solver.history().to_vec(),
         scenarios: problem.scenarios.clone(),
         held_out_scenarios: problem.held_out.clone(),
+        rounds,
+        robustness,
         admissible_initial_error: Admissible {
             tuned: problem.candidate_config(&x).ok().map(|c| crate::problem::admissible_initial_error(&c)),
             paper: crate::problem::admissible_initial_error(&problem.paper),
@@ -287,6 +308,12 @@ pub fn write_all(
         problem.config.search.seed
     );
     write_atomic(&dir.join("tuned.toml"), format!("{header}{}", tuned.to_toml()).as_bytes())?;
+    let boxed = toml::to_string(&result.robustness.falsification_box)
+        .map_err(|e| TunerError::serialize("falsification_box.toml", e))?;
+    write_atomic(
+        &dir.join("falsification_box.toml"),
+        format!("# The uncertainty box the falsifier searched (`falsify --uncertainty`).\n{boxed}").as_bytes(),
+    )?;
 
     // Nominal rollouts with trajectories, for the figures.
     let mut paper = problem.paper.clone();
@@ -393,6 +420,85 @@ fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), T
 }
 
 /// The benchmark section of report.md.
+/// The counterexample rounds and the final falsifications.
+/// ", 12.3 s" for a falsification this process ran, nothing for one before a `--resume`.
+fn took(seconds: f64) -> String {
+    if seconds > 0.0 { format!(", {seconds:.1} s") } else { String::new() }
+}
+
+fn robustness_section(s: &mut String, r: &TuneResult) {
+    let rb = &r.robustness;
+    let _ = writeln!(s, "## Robustness: worst-case search and counterexample rounds\n");
+    let _ = writeln!(s, "**Outcome: {}.**\n", rb.outcome.describe());
+    if r.rounds.is_empty() {
+        return;
+    }
+    let dims: Vec<String> = rb.falsification_box.dimensions().into_iter().map(|d| d.name).collect();
+    let _ = writeln!(
+        s,
+        "After each CMA-ES round the falsifier searches the box below for the lowest spec robustness \
+         ρ = min over t and joints of (F − |e|)/F (random points, the corners or a strength-3 covering design of \
+         them, a broad and local CMA-ES restarts), and the worst counterexamples join the training set. \
+         The box ({} dimensions): {}.\n",
+        dims.len(),
+        dims.join(", ")
+    );
+    let _ = writeln!(
+        s,
+        "The objective averages over the nominal and drawn scenarios only: the counterexamples constrain (no \
+         breach on them) but do not weigh, so every round's torque is measured on the same scenarios and the \
+         rounds compare.\n\n\
+         | round | training scenarios | CMA-ES evaluations | best feasible {} ({}) | vs round 1 | falsification | added |\n|---|---|---|---|---|---|---|",
+        r.objective, r.objective_unit
+    );
+    let first = r.rounds.first().filter(|a| a.feasible).map(|a| a.objective);
+    for round in &r.rounds {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            round.round,
+            round.training_scenarios,
+            round.evaluations,
+            if round.feasible { format!("{:.4}", round.objective) } else { "none feasible".into() },
+            match first {
+                Some(a) if round.feasible => format!("{:+.1} %", 100.0 * (round.objective / a - 1.0)),
+                _ => "—".into(),
+            },
+            round.falsification.as_ref().map_or("—".into(), |f| f.line()),
+            round.added.len()
+        );
+    }
+    let price = match (r.rounds.first(), r.rounds.last()) {
+        (Some(a), Some(b)) if a.feasible && b.feasible && r.rounds.len() > 1 => {
+            format!(
+                " Removing the counterexamples cost {:+.4} {} ({:+.1} %) over the first round's point.",
+                b.objective - a.objective,
+                r.objective_unit,
+                100.0 * (b.objective / a.objective - 1.0)
+            )
+        }
+        _ => String::new(),
+    };
+    let _ = writeln!(s, "{price}\n");
+    if let Some(t) = &rb.tuned {
+        let _ =
+            writeln!(s, "- Final falsification of the tuned gains (seed {}{}): {}.", t.seed, took(t.seconds), t.line());
+    }
+    if let Some(p) = &rb.paper {
+        let _ = writeln!(
+            s,
+            "- The same falsification of the paper's gains (seed {}{}): {}.",
+            p.seed,
+            took(p.seconds),
+            p.line()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nReproduce or extend the search: `cargo run --release --bin falsify -- --config tuned.toml --uncertainty falsification_box.toml --seed S --budget N`.\n"
+    );
+}
+
 fn benchmark_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
     let Some(b) = &r.benchmark else { return };
     let _ = writeln!(s, "\n## Minimum-torque benchmark\n");
@@ -437,17 +543,20 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
     let _ = writeln!(
         s,
         "Minimise {} ({}) subject to |e_i(t)|/F_i(t) < 1 − {} on every scenario, F the spec funnel of `{base}`. \
-         {} training scenarios (nominal + {} seeded perturbations), {} held-out scenarios (seed {}, {} RK4 substeps). \
-         CMA-ES seed {}, budget {} evaluations, λ {:?}; {} evaluations in {} generations ({} restarts), stop: {}. \
+         {} training scenarios (nominal + {} seeded perturbations + {} counterexamples of the rounds), {} held-out scenarios (seed {}, {} RK4 substeps). \
+         {} CMA-ES evaluations in {} round(s); the last round: CMA-ES seed {}, budget {} evaluations, λ {:?}; {} evaluations in {} generations ({} restarts), stop: {}. \
          Wall time {:.1} s on {} thread(s).\n",
         r.objective,
         r.objective_unit,
         c.margin,
         problem.scenarios.len(),
-        problem.scenarios.len() - 1,
+        problem.objective_scenarios - 1,
+        problem.scenarios.len() - problem.objective_scenarios,
         problem.held_out.len(),
         c.validation.seed,
         c.validation.substeps,
+        r.rounds.iter().map(|x| x.evaluations).sum::<u64>().max(r.evaluations),
+        r.rounds.len().max(1),
         c.search.seed,
         c.search.budget,
         r.history.first().map(|g| g.population_size),
@@ -542,6 +651,7 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         s,
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
+    robustness_section(&mut s, r);
     benchmark_section(&mut s, r, benchmark);
     let _ = writeln!(
         s,

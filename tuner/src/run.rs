@@ -109,7 +109,17 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
         }
         other => TunerError::Optimiser(other.to_string()),
     };
-    let x0: Vec<f64> = problem.paper_point().iter().map(|x| x.clamp(0.5, 9.5)).collect();
+    let x0: Vec<f64> = match &s.x0 {
+        Some(x0) if x0.len() == n => x0.clone(),
+        Some(x0) => {
+            return Err(TunerError::invalid(
+                "search.x0",
+                format!("{} coordinates", x0.len()),
+                format!("{n}, one per search parameter"),
+            ));
+        }
+        None => problem.paper_point().iter().map(|x| x.clamp(0.5, 9.5)).collect(),
+    };
     let bounds = Bounds::new(vec![0.0; n], vec![10.0; n]).map_err(opt)?;
     CmaEs::new(x0, Some(bounds), settings).map_err(opt)
 }
@@ -250,7 +260,7 @@ pub fn evaluate(problem: &Problem, x: &[f64], held_out: bool) -> Result<Evaluati
     let cfg = problem.candidate_config(x)?;
     let set = if held_out { &problem.held_out } else { &problem.scenarios };
     let runs = run_parallel(problem, &cfg, set);
-    let fitness = fitness_of(&runs, problem.config.objective, problem.config.margin);
+    let fitness = fitness_of(&runs, objective_runs(problem, held_out), problem.config.objective, problem.config.margin);
     Ok(Evaluation { fitness, scenarios: runs })
 }
 
@@ -258,8 +268,14 @@ pub fn evaluate(problem: &Problem, x: &[f64], held_out: bool) -> Result<Evaluati
 pub fn evaluate_paper(problem: &Problem, held_out: bool) -> Evaluation {
     let set = if held_out { &problem.held_out } else { &problem.scenarios };
     let runs = run_parallel(problem, &problem.paper, set);
-    let fitness = fitness_of(&runs, problem.config.objective, problem.config.margin);
+    let fitness = fitness_of(&runs, objective_runs(problem, held_out), problem.config.objective, problem.config.margin);
     Evaluation { fitness, scenarios: runs }
+}
+
+/// The objective averages over every held-out scenario and over the training set's nominal and
+/// drawn ones (not its counterexamples: [`Problem::objective_scenarios`]).
+fn objective_runs(problem: &Problem, held_out: bool) -> usize {
+    if held_out { problem.held_out.len() } else { problem.objective_scenarios }
 }
 
 fn run_parallel(
@@ -272,8 +288,10 @@ fn run_parallel(
 }
 
 /// The files a `tune` run writes into its directory (what `--fresh` deletes).
-pub const RUN_FILES: [&str; 9] = [
+pub const RUN_FILES: [&str; 11] = [
     "checkpoint.json",
+    "rounds.json",
+    "falsification_box.toml",
     "result.json",
     "report.md",
     "tuned.toml",
@@ -316,7 +334,13 @@ pub fn claim_dir(dir: &Path, problem: &Problem, claim: Claim) -> Result<DirLock,
     fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
     let lock = lock_dir(dir)?;
     let ours = config_hash(&problem.config)?;
-    let found = run_identities(dir)?;
+    let mut found = run_identities(dir)?;
+    // A run with counterexample rounds changes its config each round (the counterexamples
+    // join it); its rounds.json names the config it started from. The same config started
+    // again is the same run (it overwrites its own files with the same bits).
+    if claim == Claim::New && started_from(dir).is_some_and(|h| h == ours) {
+        found.clear();
+    }
     let foreign: Vec<(&str, &str)> =
         found.iter().filter(|(_, hash, _)| *hash != ours).map(|(f, _, id)| (f.as_str(), id.as_str())).collect();
     let refuse = |message: String| TunerError::OutputDir { path: dir.to_path_buf(), message };
@@ -384,6 +408,13 @@ fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerErro
         out.push((name.to_string(), hash, id));
     }
     Ok(out)
+}
+
+/// The config hash a run with rounds started from (its `rounds.json`), if there is one.
+fn started_from(dir: &Path) -> Option<String> {
+    let text = fs::read_to_string(dir.join(crate::rounds::ROUNDS_FILE)).ok()?;
+    let state: crate::rounds::RoundsState = serde_json::from_str(&text).ok()?;
+    config_hash(&state.original).ok()
 }
 
 /// Lock `DIR/lock` (non-blocking) and write our pid into it.

@@ -17,6 +17,9 @@ count = 2
 [validation]
 count = 2
 substeps = 2
+# One CMA-ES run: the counterexample rounds have their own tests (rounds_cli.rs).
+[rounds]
+max = 0
 "#;
 
 fn dir(name: &str) -> PathBuf {

@@ -8,7 +8,7 @@ use super::{BreachKind, Evaluation, Method};
 use crate::error::TunerError;
 
 /// The name [`Uncertainty::dimensions`] gives the noise seed: not a corner dimension.
-pub(super) const SEED_DIMENSION: &str = "seed";
+pub(crate) const SEED_DIMENSION: &str = "seed";
 
 /// What every evaluation shares: the base config and the box.
 pub(super) struct Context<'a> {

@@ -66,6 +66,7 @@ use serde::{Deserialize, Serialize};
 use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use corners::{all_corners, covering_design};
+pub(crate) use evaluate::SEED_DIMENSION;
 pub use output::{WrittenOutputs, write_outputs};
 
 use crate::cmaes::default_population_size;

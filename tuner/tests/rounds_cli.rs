@@ -1,0 +1,131 @@
+//! Counterexample rounds end to end on a small problem (1 s runs, small budgets): what the
+//! falsifier finds joins the training set and the next round's point holds on it, a round limit
+//! with counterexamples left is exit code 3 and a stated failure, and a run killed inside a later
+//! round, or between two rounds, resumes to the uninterrupted run's result.json.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+/// Two rounds of at most two counterexamples each. The default box (with its reference family)
+/// is far wider than 3 training scenarios cover, so round 1's point has counterexamples.
+fn small(max_rounds: usize) -> String {
+    format!(
+        r#"
+set = ["sim.duration=1.0"]
+[search]
+budget = 96
+population = 8
+seed = 3
+[scenarios]
+count = 2
+[validation]
+count = 2
+substeps = 2
+[falsify]
+budget = 80
+local_restarts = 2
+[rounds]
+max = {max_rounds}
+add = 2
+budget = 48
+"#
+    )
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("funnelbot-rounds-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn tune(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tune")).args(args).output().expect("run tune")
+}
+
+/// Run tune with `config` into a fresh `name` dir; returns the dir and the output.
+fn run(name: &str, config: &str, extra: &[&str]) -> (PathBuf, Output) {
+    let d = dir(name);
+    let cfg = d.with_extension("toml");
+    std::fs::write(&cfg, config).unwrap();
+    let mut args = vec!["--config", cfg.to_str().unwrap(), "--out", d.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let out = tune(&args);
+    (d, out)
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn counterexamples_join_the_training_set_and_the_next_round_holds_on_them() {
+    let (d, out) = run("two", &small(2), &["--threads", "2"]);
+    let code = out.status.code();
+    assert!(matches!(code, Some(0 | 3)), "exit {code:?}: {}", stderr(&out));
+    let rounds = json(&d.join("rounds.json"));
+    let first = &rounds["rounds"][0];
+    let found = first["falsification"]["counterexamples"].as_u64().unwrap();
+    assert!(found > 0, "round 1 must find counterexamples for this test to mean anything: {first}");
+    let added: Vec<&str> = first["added"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(added, ["counterexample-1-1", "counterexample-1-2"]);
+
+    // The final point is feasible on every training scenario, the added ones included.
+    let result = json(&d.join("result.json"));
+    let training = result["tuned"]["training"]["scenarios"].as_array().unwrap();
+    for name in &added {
+        let s = training.iter().find(|s| s["scenario"] == *name).unwrap_or_else(|| panic!("{name} not trained on"));
+        assert_eq!(s["feasible"], true, "{name}: {s}");
+    }
+    assert_eq!(rounds["rounds"][1]["training_scenarios"], training.len());
+    // The outcome, the exit code and the last round's falsification agree.
+    let last = rounds["rounds"][1]["falsification"]["counterexamples"].as_u64().unwrap();
+    let outcome = result["robustness"]["outcome"].as_str().unwrap();
+    assert_eq!((outcome, code), if last == 0 { ("robust", Some(0)) } else { ("round_limit", Some(3)) });
+    let report = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(report.contains("## Robustness"), "{report}");
+    assert!(report.contains("falsification of the paper's gains"), "{report}");
+}
+
+#[test]
+fn a_round_limit_with_counterexamples_left_is_exit_code_3_and_a_stated_failure() {
+    let (d, out) = run("one", &small(1), &[]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(stderr(&out).contains("counterexamples remain"), "{}", stderr(&out));
+    let result = json(&d.join("result.json"));
+    assert_eq!(result["robustness"]["outcome"], "round_limit");
+    assert!(result["robustness"]["tuned"]["counterexamples"].as_u64().unwrap() > 0);
+    let report = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(report.contains("FAILED: counterexamples remain"), "{report}");
+    // Switched off, the same problem is one CMA-ES run and says it was not falsified.
+    let (d, out) = run("off", &small(1), &["--rounds", "0"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(json(&d.join("result.json"))["robustness"]["outcome"], "not_falsified");
+}
+
+#[test]
+fn a_run_killed_inside_or_between_rounds_resumes_to_the_same_result() {
+    let config = small(2);
+    let (reference, out) = run("whole", &config, &["--threads", "1"]);
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
+    let expected = std::fs::read_to_string(reference.join("result.json")).unwrap();
+    assert_eq!(json(&reference.join("rounds.json"))["rounds"].as_array().unwrap().len(), 2, "needs a second round");
+
+    for (name, stop) in [
+        ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "2"]),
+        ("between", vec!["--stop-after-round", "1"]),
+    ] {
+        let (d, out) = run(name, &config, &stop);
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        assert!(!d.join("result.json").exists(), "{name}: an interrupted run must not write a result");
+        let out = tune(&["--resume", d.to_str().unwrap(), "--threads", "2"]);
+        assert!(matches!(out.status.code(), Some(0 | 3)), "{name}: {}", stderr(&out));
+        assert_eq!(std::fs::read_to_string(d.join("result.json")).unwrap(), expected, "{name}: resumed result differs");
+    }
+}
