@@ -1,8 +1,9 @@
 //! funnelbot-tuner: the search for gains that use the least torque and never leave the funnel.
 //!
 //! - [`cmaes`]: CMA-ES as an argmin solver (bounded, IPOP, Deb ranking or augmented Lagrangian).
-//! - [`problem`]: the tuning problem: parameters, scenario sets drawn from env's uncertainty box,
-//!   feasibility; [`run`]: optimisation, checkpoints, held-out evaluation.
+//! - [`tune_config`]: `tune.toml`, its tables, defaults and checks; [`problem`]: the tuning
+//!   problem: parameters, scenario sets drawn from env's uncertainty box, feasibility; [`run`]:
+//!   optimisation, checkpoints, held-out evaluation.
 //! - [`falsify`]: the worst-case search of an uncertainty box for funnel breaches (robustness,
 //!   corners, covering designs, local and broad CMA-ES); [`rounds`]: counterexample-guided
 //!   tuning, CMA-ES and falsification in turn until the falsifier finds nothing.
@@ -22,5 +23,6 @@ pub mod problem;
 pub mod report;
 pub mod rounds;
 pub mod run;
+pub mod tune_config;
 
 pub use error::TunerError;

@@ -1,0 +1,478 @@
+//! `tune.toml`: the tuning config ([`TuneConfig`]) and its tables, with their defaults and the
+//! checks that need no base config ([`TuneConfig::validate`]; [`crate::problem::Problem::new`]
+//! does the rest). Every field has a default; the defaults are the built-in problem.
+
+use funnelbot_env::{Deviation, Metrics, Uncertainty};
+use serde::{Deserialize, Serialize};
+
+use crate::error::TunerError;
+use crate::problem::parse_path;
+/// Controller family to tune.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Family {
+    Pcc,
+    Smc,
+    Fsmc,
+}
+
+impl Family {
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Pcc => "pcc",
+            Family::Smc => "smc",
+            Family::Fsmc => "fsmc",
+        }
+    }
+
+    /// The §4.2 sine-experiment preset with this family's paper gains.
+    pub fn default_base(self) -> &'static str {
+        match self {
+            Family::Pcc => "paper-exp-sine-pcc",
+            Family::Smc => "paper-exp-sine-smc",
+            Family::Fsmc => "paper-exp-sine-fsmc",
+        }
+    }
+}
+
+/// What is minimised over the scenario set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// √(mean over scenarios of ∫‖τ‖²dt / T) (N·m): the RMS of the applied torque vector.
+    #[default]
+    RmsTorque,
+    /// Largest |τ_i| over all scenarios and joints (N·m).
+    PeakTorque,
+    /// Mean over scenarios of ∫‖τ‖² dt (N²·m²·s).
+    TorqueSqIntegral,
+    /// Mean over scenarios of the electrical energy drawn, ∫ΣV·I dt (J).
+    ElectricalEnergy,
+}
+
+impl Objective {
+    /// Name for reports and plots.
+    pub fn label(self) -> &'static str {
+        match self {
+            Objective::RmsTorque => "RMS torque ‖τ‖",
+            Objective::PeakTorque => "peak torque",
+            Objective::TorqueSqIntegral => "∫‖τ‖² dt",
+            Objective::ElectricalEnergy => "electrical energy",
+        }
+    }
+
+    /// Unit for reports.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Objective::RmsTorque | Objective::PeakTorque => "N·m",
+            Objective::TorqueSqIntegral => "N²·m²·s",
+            Objective::ElectricalEnergy => "J",
+        }
+    }
+
+    /// The objective over a set of completed rollouts.
+    pub fn of(self, runs: &[Metrics]) -> f64 {
+        let n = runs.len().max(1) as f64;
+        match self {
+            Objective::RmsTorque => {
+                (runs.iter().map(|m| m.torque_sq_integral / m.duration.max(f64::MIN_POSITIVE)).sum::<f64>() / n).sqrt()
+            }
+            Objective::PeakTorque => runs.iter().map(|m| m.peak_torque[0].max(m.peak_torque[1])).fold(0.0, f64::max),
+            Objective::TorqueSqIntegral => runs.iter().map(|m| m.torque_sq_integral).sum::<f64>() / n,
+            Objective::ElectricalEnergy => runs.iter().map(|m| m.electrical_energy).sum::<f64>() / n,
+        }
+    }
+}
+
+/// One searched parameter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Param {
+    /// Config path, with 1-based indices for per-joint arrays: `controller.k[2]`.
+    pub path: String,
+    /// Lower bound (physical units).
+    pub lo: f64,
+    /// Upper bound (physical units).
+    pub hi: f64,
+    /// Search in log space (for positive scale parameters).
+    #[serde(default = "yes")]
+    pub log: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Param {
+    /// Physical value of box coordinate x ∈ [0, 10].
+    pub fn decode(&self, x: f64) -> f64 {
+        let u = (x / 10.0).clamp(0.0, 1.0);
+        if self.log { self.lo * (self.hi / self.lo).powf(u) } else { self.lo + (self.hi - self.lo) * u }
+    }
+
+    /// Box coordinate of a physical value (clamped into the box).
+    pub fn encode(&self, v: f64) -> f64 {
+        let u =
+            if self.log { (v / self.lo).ln() / (self.hi / self.lo).ln() } else { (v - self.lo) / (self.hi - self.lo) };
+        10.0 * if u.is_finite() { u.clamp(0.0, 1.0) } else { 0.5 }
+    }
+}
+
+/// The `[scenarios]` table: the uncertainty box (its keys sit beside `count` and `seed`) and how
+/// many training scenarios are drawn from it, from which seed. The held-out set is drawn from the
+/// same box (`[validation]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioConfig {
+    /// Perturbed scenarios besides the nominal one.
+    pub count: usize,
+    /// Seed of the draws.
+    pub seed: u64,
+    /// The box every scenario is drawn from (see [`funnelbot_env::uncertainty`]).
+    #[serde(flatten)]
+    pub uncertainty: Uncertainty,
+}
+
+impl Default for ScenarioConfig {
+    fn default() -> Self {
+        Self { count: 7, seed: 7, uncertainty: Uncertainty::default() }
+    }
+}
+
+/// Held-out validation: other seeds, a finer integration step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationConfig {
+    /// Held-out perturbed scenarios (plus the nominal one).
+    pub count: usize,
+    /// Seed of the held-out draws (must differ from `scenarios.seed`).
+    pub seed: u64,
+    /// RK4 substeps per sample period in validation (training uses the base config's).
+    pub substeps: usize,
+}
+
+impl Default for ValidationConfig {
+    fn default() -> Self {
+        Self { count: 16, seed: 1001, substeps: 4 }
+    }
+}
+
+/// Search settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchConfig {
+    /// Evaluation budget (candidates; each runs every scenario).
+    pub budget: u64,
+    /// Seed of CMA-ES.
+    pub seed: u64,
+    /// λ; default 4 + ⌊3 ln n⌋ rounded up to a multiple of 4, independent of --threads so the
+    /// result is too.
+    pub population: Option<usize>,
+    /// σ0 in the [0, 10] box.
+    pub sigma0: f64,
+    /// IPOP restarts (λ doubles each).
+    pub restarts: usize,
+    /// `deb` (feasibility rules) or `augmented_lagrangian`.
+    pub ranking: crate::cmaes::Ranking,
+    /// Parameters; empty = the family's default set.
+    pub params: Vec<Param>,
+    /// PCC's default set: whether its own funnel is searched too (`searched`: ρ0, ρ∞ and the
+    /// decay of each joint, inside the spec funnel) or is the spec funnel (`spec`, the default:
+    /// the gains c and k only). Ignored when `params` is given.
+    pub funnel: FunnelSearch,
+    /// Start point in box coordinates (one per parameter, each in [0, 10]); default: the
+    /// paper's gains. The counterexample rounds set it to warm-start a round from the last.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x0: Option<Vec<f64>>,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self {
+            budget: 600,
+            seed: 1,
+            population: None,
+            sigma0: 2.5,
+            restarts: 2,
+            ranking: crate::cmaes::Ranking::Deb,
+            params: Vec::new(),
+            funnel: FunnelSearch::Spec,
+            x0: None,
+        }
+    }
+}
+
+/// `search.funnel`: whether PCC's default parameter set includes its own funnel.
+///
+/// Why the default is `spec`: on the default problem the torque is nearly flat in the PCC's own
+/// funnel, while a funnel tighter than the spec adds a failure mode (the measured error
+/// reaching it stops PCC): with it searched, that exit was 95 % of the first round's
+/// counterexamples and the counterexample rounds did not converge within 6 rounds; with the
+/// gains alone they converge in 4 (docs/tuning.md, "Counterexample rounds").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FunnelSearch {
+    /// The PCC's own funnel is the spec funnel; the gains are searched.
+    #[default]
+    Spec,
+    /// ρ0, ρ∞ and the decay of each joint are searched too, inside the spec funnel.
+    Searched,
+}
+
+/// `tune.toml`: everything about one tuning run. Every field has a default; the defaults are
+/// the built-in problem (PCC on the §4.2 sine experiment).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TuneConfig {
+    /// Controller family.
+    pub controller: Family,
+    /// Preset giving plant, actuator, reference, spec funnel, timing and the paper's gains;
+    /// default: the family's §4.2 preset.
+    pub base: Option<String>,
+    /// `key.path=value` overrides of the base config (same syntax as `simulate --set`).
+    pub set: Vec<String>,
+    pub objective: Objective,
+    /// Safety margin m: a candidate is feasible only if |e|/F < 1 − m everywhere, on every scenario.
+    pub margin: f64,
+    pub search: SearchConfig,
+    pub scenarios: ScenarioConfig,
+    pub validation: ValidationConfig,
+    /// The minimum-torque benchmark; `[bound]`, its old name, is read with a deprecation
+    /// warning ([`TuneConfig::from_toml`]).
+    #[serde(alias = "bound")]
+    pub benchmark: BenchmarkConfig,
+    /// Ceilings on the job's size; written out only when raised, so a default config (and its
+    /// checkpoint's hash) reads as before the table existed.
+    #[serde(skip_serializing_if = "Limits::is_default")]
+    pub limits: Limits,
+    /// The falsification of each round's best point (`[falsify]`, see [`crate::falsify`]).
+    pub falsify: crate::falsify::FalsifySettings,
+    /// Counterexample-guided rounds (`[rounds]`, see [`crate::rounds`]).
+    pub rounds: crate::rounds::RoundsConfig,
+    /// Training scenarios beyond the drawn ones: the counterexamples earlier rounds added (a
+    /// user may list scenarios of their own too). Each is a named deviation, like `[scenarios]`
+    /// draws.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub counterexamples: Vec<Counterexample>,
+}
+
+/// `[limits]`: ceilings on the size of a tuning job, checked by [`Problem::new`] before anything
+/// is allocated or run. Each one turns a slip (`count = 1e11`, `duration = 1e6`) into an error
+/// naming the setting instead of an out-of-memory kill or a run of years; a large job that is
+/// intended raises the ceiling it hits, e.g. `[limits] scenarios = 1000000`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Most scenarios in one set: `scenarios.count` and `validation.count` (each scenario is
+    /// one rollout per candidate).
+    pub scenarios: usize,
+    /// Most evaluations, `search.budget` (the checkpoint keeps about 0.5 kB per generation).
+    pub budget: u64,
+    /// Largest λ: `search.population`, and λ after the IPOP restarts (it doubles at each).
+    pub population: usize,
+    /// Most RK4 steps in one rollout: `sim.duration / sim.sample_period` × substeps (the
+    /// largest of the base's, `validation.substeps` and `scenarios.substeps`).
+    pub rollout_steps: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { scenarios: 100_000, budget: 1_000_000, population: 100_000, rollout_steps: 100_000_000 }
+    }
+}
+
+impl Limits {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// `value` (of `field`) is at most `limit` (the `limits.{key}` ceiling).
+    fn check(field: &str, value: u64, key: &str, limit: u64) -> Result<(), TunerError> {
+        if value <= limit {
+            return Ok(());
+        }
+        Err(TunerError::invalid(
+            field,
+            value,
+            format!("at most {limit} (`limits.{key}`; raise it in the [limits] table if so large a job is meant)"),
+        ))
+    }
+}
+
+/// The minimum-torque benchmark ([`crate::mintorque`]) on the nominal scenario, solved after tuning
+/// and reported beside the tuned and the paper's gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchmarkConfig {
+    /// Solve it (about 15 s for the default 10 s problem at 10 ms).
+    pub enabled: bool,
+    /// Grid step Δt (s), a whole multiple of `sim.sample_period` dividing `sim.duration`.
+    pub dt: f64,
+}
+
+impl Default for BenchmarkConfig {
+    fn default() -> Self {
+        Self { enabled: true, dt: 0.01 }
+    }
+}
+
+impl BenchmarkConfig {
+    /// The benchmark's settings for a problem with margin `margin` (the tuner's own).
+    pub fn settings(&self, margin: f64) -> crate::mintorque::MinTorqueSettings {
+        crate::mintorque::MinTorqueSettings { dt: self.dt, margin, ..Default::default() }
+    }
+}
+
+impl TuneConfig {
+    /// Parse `tune.toml` text. Deprecated keys are read under their new name, each with a
+    /// warning in the returned list: `[bound]` is now `[benchmark]` (giving both is an error).
+    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<(Self, Vec<String>), TunerError> {
+        let parse =
+            |message: String| TunerError::Parse { path: path.to_path_buf(), message: message.trim().to_string() };
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse(e.to_string()))?;
+        let mut warnings = Vec::new();
+        if let Some(old) = table.remove("bound") {
+            if table.contains_key("benchmark") {
+                return Err(TunerError::invalid(
+                    "bound",
+                    "a [bound] table beside [benchmark]",
+                    "only [benchmark] ([bound] is its deprecated name)",
+                ));
+            }
+            warnings.push("`[bound]` in tune.toml is deprecated: rename it to `[benchmark]` (same keys)".to_string());
+            table.insert("benchmark".into(), old);
+        }
+        let config = Self::deserialize(table).map_err(|e| parse(e.to_string()))?;
+        Ok((config, warnings))
+    }
+
+    /// The same problem for another controller family: that family's base preset and default
+    /// parameters unless it is the family already configured.
+    pub fn for_family(mut self, family: Family) -> Self {
+        if family != self.controller {
+            self.base = None;
+            self.search.params.clear();
+        }
+        self.controller = family;
+        self
+    }
+}
+
+impl Default for TuneConfig {
+    fn default() -> Self {
+        Self {
+            controller: Family::Pcc,
+            base: None,
+            set: Vec::new(),
+            objective: Objective::RmsTorque,
+            margin: 0.02,
+            search: SearchConfig::default(),
+            scenarios: ScenarioConfig::default(),
+            validation: ValidationConfig::default(),
+            benchmark: BenchmarkConfig::default(),
+            limits: Limits::default(),
+            falsify: crate::falsify::FalsifySettings::default(),
+            rounds: crate::rounds::RoundsConfig::default(),
+            counterexamples: Vec::new(),
+        }
+    }
+}
+
+/// A counterexample a round added to the training set (`[[counterexamples]]` of `tune.toml`):
+/// its name and its deviation as a table of its own, so an unknown key in it is refused (the
+/// flattened [`Scenario`] could not refuse one).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Counterexample {
+    pub name: String,
+    pub deviation: Deviation,
+}
+
+/// One scenario: a named point of the uncertainty box.
+
+/// Most RK4 substeps per sample period anywhere in a tuning run (the simulation's own ceiling).
+const MAX_SUBSTEPS: usize = 10_000;
+
+impl TuneConfig {
+    /// Check every field that does not need the base config; errors name the `tune.toml` key,
+    /// the value and what is allowed. [`Problem::new`] calls it, then checks what depends on
+    /// the base (parameter paths, the scenario box against the base, rollout length).
+    pub fn validate(&self) -> Result<(), TunerError> {
+        let (s, lim) = (&self.search, &self.limits);
+        self.falsify.validate()?;
+        self.rounds.validate()?;
+        for (k, c) in self.counterexamples.iter().enumerate() {
+            c.deviation.validate().map_err(|e| match e {
+                funnelbot_env::Error::InvalidField { field, value, expected } => {
+                    TunerError::invalid(format!("counterexamples[{}].{field}", k + 1), value, expected)
+                }
+                other => TunerError::Config(other),
+            })?;
+        }
+        Limits::check("counterexamples", self.counterexamples.len() as u64, "scenarios", lim.scenarios as u64)?;
+        if let Some(x0) = &s.x0
+            && let Some((k, v)) = x0.iter().enumerate().find(|(_, v)| !(0.0..=10.0).contains(*v))
+        {
+            return Err(TunerError::invalid(format!("search.x0[{}]", k + 1), v, "in [0, 10] (box coordinates)"));
+        }
+        if !(self.margin >= 0.0 && self.margin < 0.5) {
+            return Err(TunerError::invalid("margin", self.margin, "0 ≤ margin < 0.5"));
+        }
+        if s.budget == 0 {
+            return Err(TunerError::invalid("search.budget", 0, "at least 1 evaluation"));
+        }
+        Limits::check("search.budget", s.budget, "budget", lim.budget)?;
+        if !(s.sigma0 > 0.0 && s.sigma0 <= 10.0) {
+            return Err(TunerError::invalid("search.sigma0", s.sigma0, "in (0, 10], the width of the search box"));
+        }
+        if let Some(l) = s.population {
+            if l < 2 {
+                return Err(TunerError::invalid("search.population", l, "at least 2 (CMA-ES ranks a population)"));
+            }
+            Limits::check("search.population", l as u64, "population", lim.population as u64)?;
+        }
+        if s.restarts > crate::cmaes::MAX_IPOP_RESTARTS {
+            let expected = format!("at most {} (λ doubles at each restart)", crate::cmaes::MAX_IPOP_RESTARTS);
+            return Err(TunerError::invalid("search.restarts", s.restarts, expected));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for p in &s.params {
+            let field = format!("search.params[path = \"{}\"]", p.path);
+            let key = parse_path(&p.path).map_err(|_| {
+                TunerError::invalid(
+                    &field,
+                    &p.path,
+                    "a dotted path with an optional 1-based index, like controller.k[1]",
+                )
+            })?;
+            if !seen.insert(key) {
+                return Err(TunerError::invalid(field, "given twice", "each parameter path once"));
+            }
+            if !(p.lo < p.hi) || !p.lo.is_finite() || !p.hi.is_finite() || (p.log && !(p.lo > 0.0)) {
+                return Err(TunerError::invalid(
+                    format!("{field}.lo, hi"),
+                    format!("[{}, {}]", p.lo, p.hi),
+                    format!("lo < hi, both finite{}", if p.log { ", lo > 0 for log = true" } else { "" }),
+                ));
+            }
+        }
+        Limits::check("scenarios.count", self.scenarios.count as u64, "scenarios", lim.scenarios as u64)?;
+        self.scenarios.uncertainty.validate("scenarios")?;
+        Limits::check("validation.count", self.validation.count as u64, "scenarios", lim.scenarios as u64)?;
+        if self.validation.seed == self.scenarios.seed {
+            return Err(TunerError::invalid(
+                "validation.seed",
+                self.validation.seed,
+                "a seed other than scenarios.seed (held-out scenarios must be other draws)",
+            ));
+        }
+        if !(1..=MAX_SUBSTEPS).contains(&self.validation.substeps) {
+            return Err(TunerError::invalid(
+                "validation.substeps",
+                self.validation.substeps,
+                format!("1..={MAX_SUBSTEPS} RK4 substeps per sample period"),
+            ));
+        }
+        Ok(())
+    }
+}
