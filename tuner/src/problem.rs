@@ -45,6 +45,7 @@ pub fn admissible_initial_error(cfg: &Config) -> [[f64; 2]; 2] {
     })
 }
 
+/// One scenario: a named point of the uncertainty box.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scenario {
     pub name: String,

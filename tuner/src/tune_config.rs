@@ -256,7 +256,7 @@ pub struct TuneConfig {
     pub counterexamples: Vec<Counterexample>,
 }
 
-/// `[limits]`: ceilings on the size of a tuning job, checked by [`Problem::new`] before anything
+/// `[limits]`: ceilings on the size of a tuning job, checked by [`Problem::new`](crate::problem::Problem::new) before anything
 /// is allocated or run. Each one turns a slip (`count = 1e11`, `duration = 1e6`) into an error
 /// naming the setting instead of an out-of-memory kill or a run of years; a large job that is
 /// intended raises the ceiling it hits, e.g. `[limits] scenarios = 1000000`.
@@ -380,7 +380,7 @@ impl Default for TuneConfig {
 
 /// A counterexample a round added to the training set (`[[counterexamples]]` of `tune.toml`):
 /// its name and its deviation as a table of its own, so an unknown key in it is refused (the
-/// flattened [`Scenario`] could not refuse one).
+/// flattened [`Scenario`](crate::problem::Scenario) could not refuse one).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Counterexample {
@@ -388,14 +388,12 @@ pub struct Counterexample {
     pub deviation: Deviation,
 }
 
-/// One scenario: a named point of the uncertainty box.
-
 /// Most RK4 substeps per sample period anywhere in a tuning run (the simulation's own ceiling).
 const MAX_SUBSTEPS: usize = 10_000;
 
 impl TuneConfig {
     /// Check every field that does not need the base config; errors name the `tune.toml` key,
-    /// the value and what is allowed. [`Problem::new`] calls it, then checks what depends on
+    /// the value and what is allowed. [`Problem::new`](crate::problem::Problem::new) calls it, then checks what depends on
     /// the base (parameter paths, the scenario box against the base, rollout length).
     pub fn validate(&self) -> Result<(), TunerError> {
         let (s, lim) = (&self.search, &self.limits);

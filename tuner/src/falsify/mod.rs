@@ -33,7 +33,7 @@
 //! 1. [`Method::Random`] (`random_share`, default 5 %): uniform points of the cube (log-uniform
 //!    on log-scaled dimensions, as the scenario draws), seeded ChaCha8: the interior.
 //! 2. [`Method::Corners`] (up to `corner_share`, default 70 %): the corners of the box, where
-//!    the worst case of a monotone effect sits ([`corners`]). The noise seed is not a corner
+//!    the worst case of a monotone effect sits ([`all_corners`], [`covering_design`]). The noise seed is not a corner
 //!    dimension (its ends are not extremes of anything); each corner gets a drawn seed.
 //! 3. [`Method::Broad`] (`broad_share`, default 10 %): one CMA-ES from the centre with a large σ.
 //! 4. [`Method::Local`] (the rest, including what the corners left): `local_restarts` CMA-ES runs
