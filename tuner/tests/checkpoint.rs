@@ -3,6 +3,8 @@
 //! expected (exit code 2), and random mutations of a valid checkpoint never panic the loader or
 //! a run resumed from what it accepts.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -15,20 +17,9 @@ use proptest::prelude::*;
 use serde_json::{Value, json};
 
 /// A small problem (1 s runs, two perturbed scenarios, λ = 8) stopped after two generations.
-const SMALL: &str = r#"
-set = ["sim.duration=1.0"]
-[search]
-budget = 96
-population = 8
-seed = 3
-[scenarios]
-count = 2
-[validation]
-count = 1
-substeps = 2
-[benchmark]
-enabled = false
-"#;
+fn small() -> String {
+    common::small_problem(1, "[benchmark]\nenabled = false\n")
+}
 
 struct Fixture {
     problem: Problem,
@@ -47,7 +38,7 @@ fn fresh_dir() -> PathBuf {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let config: TuneConfig = toml::from_str(SMALL).unwrap();
+        let config: TuneConfig = toml::from_str(&small()).unwrap();
         let problem = Problem::new(config).unwrap();
         let dir = fresh_dir();
         let solver = optimise(&problem, new_solver(&problem).unwrap(), &dir, Some(2), &mut |_| {}).unwrap();

@@ -3,6 +3,8 @@
 //! with counterexamples left is exit code 3 and a stated failure, and a run killed inside a later
 //! round, or between two rounds, resumes to the uninterrupted run's result.json.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -11,26 +13,9 @@ use serde_json::Value;
 /// Two rounds of at most two counterexamples each. The default box (with its reference family)
 /// is far wider than 3 training scenarios cover, so round 1's point has counterexamples.
 fn small(max_rounds: usize) -> String {
-    format!(
-        r#"
-set = ["sim.duration=1.0"]
-[search]
-budget = 96
-population = 8
-seed = 3
-[scenarios]
-count = 2
-[validation]
-count = 2
-substeps = 2
-[falsify]
-budget = 80
-local_restarts = 2
-[rounds]
-max = {max_rounds}
-add = 2
-budget = 48
-"#
+    common::small_problem(
+        2,
+        &format!("[falsify]\nbudget = 80\nlocal_restarts = 2\n[rounds]\nmax = {max_rounds}\nadd = 2\nbudget = 48\n"),
     )
 }
 

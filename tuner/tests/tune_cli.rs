@@ -2,25 +2,16 @@
 //! kill-and-resume gives the same result, outputs are complete and reproducible, bad input is
 //! exit code 2.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-const SMALL: &str = r#"
-set = ["sim.duration=1.0"]
-[search]
-budget = 96
-population = 8
-seed = 3
-[scenarios]
-count = 2
-[validation]
-count = 2
-substeps = 2
-# One CMA-ES run: the counterexample rounds have their own tests (rounds_cli.rs).
-[rounds]
-max = 0
-"#;
+/// One CMA-ES run: the counterexample rounds have their own tests (rounds_cli.rs).
+fn small() -> String {
+    common::small_problem(2, "[rounds]\nmax = 0\n")
+}
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("funnelbot-tune-{}-{name}", std::process::id()));
@@ -48,7 +39,7 @@ fn result(d: &Path) -> String {
 #[test]
 fn interrupted_and_resumed_run_matches_uninterrupted_run() {
     let a = dir("a");
-    let cfg = write_config(&a, SMALL);
+    let cfg = write_config(&a, &small());
     let out = tune(&["--config", &cfg, "--out", a.to_str().unwrap(), "--threads", "2"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let reference = result(&a);
@@ -104,7 +95,7 @@ fn interrupted_and_resumed_run_matches_uninterrupted_run() {
 #[test]
 fn tuned_toml_reproduces_the_nominal_rollout() {
     let d = dir("tuned");
-    let cfg = write_config(&d, SMALL);
+    let cfg = write_config(&d, &small());
     let out = tune(&["--config", &cfg, "--out", d.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let r: serde_json::Value = serde_json::from_str(&result(&d)).unwrap();
