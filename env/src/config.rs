@@ -53,6 +53,12 @@ pub enum Mode {
     Continuous,
 }
 
+/// Most control ticks of one sampled rollout (10⁶ s at 1 kHz; about 11 minutes of CPU at
+/// today's speed): a larger `sim.duration / sim.sample_period` is refused up front.
+pub const MAX_SIM_TICKS: u64 = 1_000_000_000;
+/// Most rows of a logged trajectory (each row is about 30 numbers: 2.4 GB at this bound).
+pub const MAX_LOG_ROWS: u64 = 10_000_000;
+
 /// `[sim]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -250,6 +256,28 @@ impl Config {
         check::positive("sim.max_velocity", s.max_velocity)?;
         if !(s.violation_margin >= 0.0 && s.violation_margin < 1.0) {
             return Err(Error::invalid("sim.violation_margin", s.violation_margin, "in [0, 1)"));
+        }
+        // Bounds that keep an absurd duration a clear error, not an abort on a failed
+        // allocation of the trajectory or a run that never ends.
+        if s.mode == Mode::Sampled && s.duration / s.sample_period > MAX_SIM_TICKS as f64 {
+            return Err(Error::invalid(
+                "sim.duration",
+                s.duration,
+                format!(
+                    "at most {MAX_SIM_TICKS} sample periods (sim.duration / sim.sample_period, sim.sample_period = {})",
+                    s.sample_period
+                ),
+            ));
+        }
+        if s.log_period > 0.0 && s.duration / s.log_period > MAX_LOG_ROWS as f64 {
+            return Err(Error::invalid(
+                "sim.log_period",
+                s.log_period,
+                format!(
+                    "at most {MAX_LOG_ROWS} logged rows (sim.duration / sim.log_period; sim.duration = {}): a longer log period, or 0 for metrics only",
+                    s.duration
+                ),
+            ));
         }
         if s.mode == Mode::Sampled {
             if s.sample_period > s.duration {
@@ -507,7 +535,7 @@ impl Layers {
     /// would read another key, which would be dropped or, worse, set).
     pub fn set(&mut self, assignment: &str) -> Result<&mut Self, Error> {
         let (path, raw) = assignment.split_once('=').ok_or_else(|| Error::Parse {
-            message: format!("override `{assignment}` is not of the form key.path=value"),
+            message: format!("override `{}` is not of the form key.path=value", clipped(assignment)),
         })?;
         let (path, raw) = (path.trim(), raw.trim());
         let keys: Vec<&str> = path.split('.').collect();
@@ -629,4 +657,14 @@ pub fn merge(base: &mut Table, over: Table) {
             }
         }
     }
+}
+
+/// `text` for an error message: whole up to 80 characters, else its first 60 and its length, so a
+/// hostile 100 kB input does not become a 100 kB message.
+fn clipped(text: &str) -> String {
+    if text.chars().count() <= 80 {
+        return text.to_string();
+    }
+    let head: String = text.chars().take(60).collect();
+    format!("{head}… ({} characters)", text.chars().count())
 }

@@ -12,7 +12,7 @@ pub enum Error {
     InvalidField { field: String, value: String, expected: String },
     /// The initial error is outside the funnel, where the error variable is undefined.
     #[error(
-        "initial error of joint {joint} is {error} rad, outside its funnel `{funnel}` (bound {bound} rad at t = 0): \
+        "initial error of joint {joint} is {error:?} rad, outside its funnel `{funnel}` (bound {bound:?} rad at t = 0): \
          choose |initial.error| < F(0) or widen the funnel"
     )]
     InitialErrorOutsideFunnel { joint: usize, error: f64, bound: f64, funnel: String },

@@ -347,3 +347,26 @@ proptest! {
         }
     }
 }
+
+/// A duration the machine cannot hold or finish is refused up front with the bound, not an abort
+/// on a failed allocation (found by experiments/hostile/run.py: `--set sim.duration=1e12`).
+#[test]
+fn an_absurd_duration_or_log_is_refused_with_the_bound() {
+    use funnelbot_env::config::{MAX_LOG_ROWS, MAX_SIM_TICKS};
+    let e = build(&["sim.duration=1e12"]).unwrap_err().to_string();
+    assert!(e.contains("sim.duration") && e.contains(&MAX_SIM_TICKS.to_string()), "{e}");
+    // Within the tick bound but with a log of 10⁸ rows: the log period is named.
+    let e = build(&["sim.duration=1e5", "sim.log_period=0.001"]).unwrap_err().to_string();
+    assert!(e.contains("sim.log_period") && e.contains(&MAX_LOG_ROWS.to_string()), "{e}");
+    // At the bounds themselves both are accepted.
+    build(&["sim.duration=1e4", "sim.log_period=0.001"]).unwrap();
+    build(&["sim.duration=1e6", "sim.log_period=0"]).unwrap();
+}
+
+/// A 100 kB hostile input is named in a short message (its head and its length), not echoed.
+#[test]
+fn a_huge_malformed_override_gives_a_short_message() {
+    let huge = "a.".repeat(50_000);
+    let e = Layers::preset(SAMPLED).unwrap().set(&huge).map(|_| ()).expect_err("refused").to_string();
+    assert!(e.len() < 300 && e.contains("100000 characters") && e.contains("key.path=value"), "{e}");
+}

@@ -172,7 +172,7 @@ def cli_cases(r: Runner) -> None:
         ("zero sample period", "sim.sample_period=0", ["sim.sample_period"]),
         ("substeps 1e9", "sim.substeps=1000000000", ["sim.substeps"]),
         ("k of length 3", "controller.k=[1,2,3]", ["controller.k"]),
-        ("funnel without kind", "controller.funnel.rho0=[1,1]", ["rho0"]),
+        ("funnel without kind", "controller.funnel.rho0=[1,1]", ["controller.funnel", "kind"]),
         ("unknown controller kind", "controller.kind=\"lqr\"", ["lqr"]),
         ("value with a newline", "sim.duration=1\nsim.seed=2", ["sim.duration"]),
         ("empty key", "sim..duration=1", ["empty key"]),
@@ -181,9 +181,11 @@ def cli_cases(r: Runner) -> None:
         ("negative mass", "plant.mass=[-1,1]", ["plant.mass"]),
     ]:
         r.add(cat, name, [sim, *pre, "--set", s], needles)
+    # A reference whose speed overflows is refused up front (its derivatives are not finite).
+    r.add(cat, "omega 1e200", [sim, *pre, "--set", "reference.omega=[1e200,1e200]"], ["reference"])
     cat = "simulate divergence"
     for name, s in [
-        ("omega 1e200", "reference.omega=[1e200,1e200]"),
+        ("omega 1e150", "reference.omega=[1e150,1e150]"),
         ("gamma 1e300", "controller.adaptation.gamma=1e300"),
         ("disturbance 1e300", "disturbance.scale=1e300"),
     ]:
@@ -405,20 +407,28 @@ def outdir_cases(r: Runner) -> None:
           None, outputs=[conc])
 
 
+# (name, code, needles): needles None = the code must succeed (exit 0); else a Python exception
+# (exit 1) whose message holds every needle. Legal but absurd episodes must run with finite outputs.
 PY_CASES = [
-    ("deep override path", "funnelbot.simulate(preset='paper-exp-sine-pcc', overrides={'.'.join(['a']*50000): 1})"),
-    ("reset disturbance 1e12", "import gymnasium as gym; e=gym.make('funnelbot/Scorbot-v0'); e.reset(options={'disturbance_scale':1e12}); "
-     "import math; o,rw,*_ ,info=e.step(e.action_space.sample()); assert all(math.isfinite(x) for x in [rw, *info['q'], *info['e']])"),
-    ("reset payload 1e300", "import gymnasium as gym; e=gym.make('funnelbot/Scorbot-v0'); e.reset(options={'payload':1e300})"),
-    ("randomize initial_error 1e308", "import gymnasium as gym; e=gym.make('funnelbot/Scorbot-v0', randomize={'initial_error': 1e308}); e.reset()"),
+    ("deep override path", "funnelbot.simulate(preset='paper-exp-sine-pcc', overrides={'.'.join(['a']*50000): 1})",
+     ["ValueError", "key.path=value", "characters)"]),
+    ("reset disturbance 1e12", "import gymnasium as gym; e=gym.make('funnelbot/ScorbotResidual-v0'); "
+     "e.reset(options={'disturbance_scale':1e12}); import math; o,rw,*_ ,info=e.step(e.action_space.sample()); "
+     "assert all(math.isfinite(x) for x in [rw, *info['q'], *info['e']])", None),
+    ("reset payload 1e300", "import gymnasium as gym; e=gym.make('funnelbot/ScorbotResidual-v0'); "
+     "e.reset(options={'payload':1e300}); import math; o,rw,*_ ,info=e.step(e.action_space.sample()); "
+     "assert all(math.isfinite(x) for x in [rw, *info['q'], *info['e']])", None),
+    ("randomize initial_error 1e308", "import gymnasium as gym; "
+     "e=gym.make('funnelbot/ScorbotResidual-v0', randomize={'initial_error': 1e308}); e.reset()",
+     ["ValueError", "initial error", "1e308"]),
 ]
 
 
 def python_cases(r: Runner) -> None:
     if not r.python:
         return
-    for name, code in PY_CASES:
-        r.add("python API", name, [r.python, "-c", f"import funnelbot\n{code}"], ["Error"])
+    for name, code, needles in PY_CASES:
+        r.add("python API", name, [r.python, "-c", f"import funnelbot\n{code}"], needles, code=1)
 
 
 def main() -> int:
