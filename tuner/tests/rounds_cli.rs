@@ -1,7 +1,7 @@
 //! Counterexample rounds end to end on a small problem (1 s runs, small budgets): what the
 //! falsifier finds joins the training set and the next round's point holds on it, a round limit
 //! with counterexamples left is exit code 3 and a stated failure, and a run killed inside a later
-//! round, or between two rounds, resumes to the uninterrupted run's result.json.
+//! round, between two rounds or after the last one resumes to the uninterrupted run's result.json.
 
 mod common;
 
@@ -95,7 +95,7 @@ fn a_round_limit_with_counterexamples_left_is_exit_code_3_and_a_stated_failure()
 }
 
 #[test]
-fn a_run_killed_inside_or_between_rounds_resumes_to_the_same_result() {
+fn a_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result() {
     let config = small(2);
     let (reference, out) = run("whole", &config, &["--threads", "1"]);
     assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
@@ -105,6 +105,7 @@ fn a_run_killed_inside_or_between_rounds_resumes_to_the_same_result() {
     for (name, stop) in [
         ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "2"]),
         ("between", vec!["--stop-after-round", "1"]),
+        ("after-last", vec!["--stop-after-round", "2"]),
     ] {
         let (d, out) = run(name, &config, &stop);
         assert!(out.status.success(), "{name}: {}", stderr(&out));

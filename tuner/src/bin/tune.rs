@@ -67,8 +67,8 @@ struct Args {
     /// The counterexample round `--stop-after-generations` counts in (for testing resume).
     #[arg(long, hide = true, default_value_t = 1)]
     stop_in_round: usize,
-    /// Stop once this round is recorded, before the next round's first checkpoint, as if killed
-    /// there (for testing resume).
+    /// Stop once this round is recorded, as if killed there: before the next round's first
+    /// checkpoint, or before the report when it was the last round (for testing resume).
     #[arg(long, hide = true)]
     stop_after_round: Option<usize>,
 }
@@ -268,6 +268,10 @@ fn tune_one(
             if done {
                 state.rounds.push(record);
                 state.save(dir)?;
+                if stop.after_round == Some(round) {
+                    eprintln!("stopped after the last round {round}; continue with --resume {}", dir.display());
+                    return Ok(None);
+                }
                 let outcome = if f.counterexamples.is_empty() { Outcome::Robust } else { Outcome::RoundLimit };
                 break (solver, x, outcome, Some(summary));
             }
