@@ -30,7 +30,8 @@ struct Args {
     /// Controller family (overrides the config).
     #[arg(long, value_enum)]
     controller: Option<Family>,
-    /// Evaluation budget (overrides search.budget).
+    /// CMA-ES evaluations of the first round (overrides search.budget; later rounds use
+    /// rounds.budget).
     #[arg(long)]
     budget: Option<u64>,
     /// CMA-ES seed (overrides search.seed).
