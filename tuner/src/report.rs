@@ -419,13 +419,12 @@ fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), T
     Ok(write_png(&dir.join("benchmark.png"), &fig)?)
 }
 
-/// The benchmark section of report.md.
-/// The counterexample rounds and the final falsifications.
 /// ", 12.3 s" for a falsification this process ran, nothing for one before a `--resume`.
 fn took(seconds: f64) -> String {
     if seconds > 0.0 { format!(", {seconds:.1} s") } else { String::new() }
 }
 
+/// The robustness section of report.md: the counterexample rounds and the final falsifications.
 fn robustness_section(s: &mut String, r: &TuneResult) {
     let rb = &r.robustness;
     let _ = writeln!(s, "## Robustness: worst-case search and counterexample rounds\n");
@@ -451,7 +450,10 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
          | round | training scenarios | CMA-ES evaluations | best feasible {} ({}) | vs round 1 | falsification | added |\n|---|---|---|---|---|---|---|",
         r.objective, r.objective_unit
     );
+    // Each round's torque against round 1's, in percent (both feasible).
     let first = r.rounds.first().filter(|a| a.feasible).map(|a| a.objective);
+    let change =
+        |round: &crate::rounds::Round| first.filter(|_| round.feasible).map(|a| 100.0 * (round.objective / a - 1.0));
     for round in &r.rounds {
         let _ = writeln!(
             s,
@@ -460,23 +462,18 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
             round.training_scenarios,
             round.evaluations,
             if round.feasible { format!("{:.4}", round.objective) } else { "none feasible".into() },
-            match first {
-                Some(a) if round.feasible => format!("{:+.1} %", 100.0 * (round.objective / a - 1.0)),
-                _ => "—".into(),
-            },
+            change(round).map_or("—".into(), |c| format!("{c:+.1} %")),
             round.falsification.as_ref().map_or("—".into(), |f| f.line()),
             round.added.len()
         );
     }
-    let price = match (r.rounds.first(), r.rounds.last()) {
-        (Some(a), Some(b)) if a.feasible && b.feasible && r.rounds.len() > 1 => {
-            format!(
-                " Removing the counterexamples cost {:+.4} {} ({:+.1} %) over the first round's point.",
-                b.objective - a.objective,
-                r.objective_unit,
-                100.0 * (b.objective / a.objective - 1.0)
-            )
-        }
+    let last = r.rounds.last().filter(|_| r.rounds.len() > 1);
+    let price = match (first, last.and_then(|l| change(l).map(|c| (l, c)))) {
+        (Some(a), Some((last, c))) => format!(
+            " Removing the counterexamples cost {:+.4} {} ({c:+.1} %) over the first round's point.",
+            last.objective - a,
+            r.objective_unit
+        ),
         _ => String::new(),
     };
     let _ = writeln!(s, "{price}\n");
@@ -499,6 +496,7 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
     );
 }
 
+/// The benchmark section of report.md.
 fn benchmark_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
     let Some(b) = &r.benchmark else { return };
     let _ = writeln!(s, "\n## Minimum-torque benchmark\n");

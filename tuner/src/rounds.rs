@@ -150,14 +150,12 @@ pub struct FalsifySummary {
 
 impl FalsifySummary {
     pub fn of(f: &Falsification, seed: u64, seconds: f64) -> Self {
-        let kinds =
-            [BreachKind::Spec, BreachKind::ControllerFunnel, BreachKind::RejectedInitial, BreachKind::Divergence];
         Self {
             evaluations: f.evaluations,
             worst_robustness: f.worst.robustness,
             worst_kind: f.worst.kind,
             counterexamples: f.counterexamples.len(),
-            by_kind: kinds
+            by_kind: BreachKind::ALL
                 .into_iter()
                 .map(|k| (k, f.counterexamples.iter().filter(|e| e.kind == Some(k)).count()))
                 .filter(|(_, n)| *n > 0)
@@ -303,9 +301,10 @@ pub fn distinct_worst(worst_first: &[&[f64]], n: usize) -> Vec<usize> {
 /// Indices of `worst_first` taken one kind at a time, in turn (spec, controller funnel, refused
 /// initial error, divergence; each kind worst first), so the first picks cover every kind found.
 pub fn interleave_by_kind(worst_first: &[Evaluation]) -> Vec<usize> {
-    let kinds = [BreachKind::Spec, BreachKind::ControllerFunnel, BreachKind::RejectedInitial, BreachKind::Divergence];
-    let mut queues: Vec<std::collections::VecDeque<usize>> =
-        kinds.iter().map(|&k| (0..worst_first.len()).filter(|&i| worst_first[i].kind == Some(k)).collect()).collect();
+    let mut queues: Vec<std::collections::VecDeque<usize>> = BreachKind::ALL
+        .iter()
+        .map(|&k| (0..worst_first.len()).filter(|&i| worst_first[i].kind == Some(k)).collect())
+        .collect();
     let mut order = Vec::with_capacity(worst_first.len());
     while queues.iter().any(|q| !q.is_empty()) {
         order.extend(queues.iter_mut().filter_map(|q| q.pop_front()));

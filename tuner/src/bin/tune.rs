@@ -198,6 +198,19 @@ fn falsify_with_bar(
     Ok((f, summary))
 }
 
+/// A round's falsification of its best point `x`: a screening search first, and the full one
+/// when the screening finds nothing (only a full search may call a point robust; see `rounds`).
+fn falsify_round(problem: &Problem, x: &[f64], round: usize) -> Result<(Falsification, FalsifySummary), TunerError> {
+    let candidate = problem.candidate_config(x)?;
+    if let Some(screen) = screen_settings(&problem.config, round) {
+        let found = falsify_with_bar(&candidate, problem, &screen, &format!("screen round {round}"))?;
+        if !found.0.counterexamples.is_empty() {
+            return Ok(found);
+        }
+    }
+    falsify_with_bar(&candidate, problem, &round_settings(&problem.config, round), &format!("falsify round {round}"))
+}
+
 fn tune_one(
     config: TuneConfig,
     dir: &std::path::Path,
@@ -244,38 +257,24 @@ fn tune_one(
                 falsification: None,
                 added: Vec::new(),
             };
-            let rounds = &problem.config.rounds;
-            if rounds.max == 0 || !feasible {
-                state.rounds.push(record);
-                state.save(dir)?;
-                let outcome = if feasible { Outcome::NotFalsified } else { Outcome::Infeasible };
-                break (solver, x, outcome, None);
-            }
-            // A screening search first; only a full search may find nothing (module docs of rounds).
-            let candidate = problem.candidate_config(&x)?;
-            let settings = round_settings(&problem.config, round);
-            let screened = match screen_settings(&problem.config, round) {
-                Some(screen) => {
-                    Some(falsify_with_bar(&candidate, &problem, &screen, &format!("screen round {round}"))?)
+            let max_rounds = problem.config.rounds.max;
+            let falsified = if max_rounds > 0 && feasible { Some(falsify_round(&problem, &x, round)?) } else { None };
+            record.falsification = falsified.as_ref().map(|(_, summary)| summary.clone());
+            // The last round (Round::outcome decides, as it does on --resume): record it and report.
+            let (f, summary) = match (record.outcome(max_rounds), falsified) {
+                (None, Some(found)) => found,
+                (Some(outcome), _) => {
+                    let summary = record.falsification.clone();
+                    state.rounds.push(record);
+                    state.save(dir)?;
+                    if stop.after_round == Some(round) {
+                        eprintln!("stopped after the last round {round}; continue with --resume {}", dir.display());
+                        return Ok(None);
+                    }
+                    break (solver, x, outcome, summary);
                 }
-                None => None,
+                (None, None) => unreachable!("Round::outcome is Some for a round without a falsification"),
             };
-            let (f, summary) = match screened {
-                Some(found) if !found.0.counterexamples.is_empty() => found,
-                _ => falsify_with_bar(&candidate, &problem, &settings, &format!("falsify round {round}"))?,
-            };
-            record.falsification = Some(summary.clone());
-            let done = f.counterexamples.is_empty() || round >= rounds.max;
-            if done {
-                state.rounds.push(record);
-                state.save(dir)?;
-                if stop.after_round == Some(round) {
-                    eprintln!("stopped after the last round {round}; continue with --resume {}", dir.display());
-                    return Ok(None);
-                }
-                let outcome = if f.counterexamples.is_empty() { Outcome::Robust } else { Outcome::RoundLimit };
-                break (solver, x, outcome, Some(summary));
-            }
             let (next, added) = next_round(&problem.config, round, &x, &f);
             eprintln!(
                 "round {round}: {} {:.4} {}; falsification: {}; adding {} counterexample(s)",

@@ -206,6 +206,10 @@ pub enum BreachKind {
 }
 
 impl BreachKind {
+    /// Every kind, in the order reports list them.
+    pub const ALL: [BreachKind; 4] =
+        [BreachKind::Spec, BreachKind::ControllerFunnel, BreachKind::RejectedInitial, BreachKind::Divergence];
+
     /// The snake_case name (as in the JSON).
     pub fn name(self) -> &'static str {
         match self {
