@@ -45,7 +45,7 @@ struct Args {
 
 fn read_uncertainty(path: &Path) -> Result<Uncertainty, TunerError> {
     let path = path.to_path_buf();
-    let text = std::fs::read_to_string(&path).map_err(|source| TunerError::Io { path: path.clone(), source })?;
+    let text = funnelbot_tuner::io::read_input(&path, "an uncertainty box (the keys of tune.toml's [scenarios])")?;
     let u: Uncertainty =
         toml::from_str(&text).map_err(|e| TunerError::Parse { path: path.clone(), message: e.to_string() })?;
     u.validate("uncertainty").map_err(|source| TunerError::InFile { path: path.clone(), source })?;
