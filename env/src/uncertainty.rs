@@ -44,10 +44,9 @@ use crate::sensor::{DEFAULT_ENCODER, SensorConfig};
 /// disturbance, a small initial error and an encoder, doing sine motions of a family around the
 /// base reference: amplitude ×0.75–1.25, offset ±0.1 rad, frequency ×0.8–1.2 per joint (for
 /// the paper's §4.2 sine, 0.1 rad at 0.4 Hz: amplitudes 0.075–0.125 rad, 0.32–0.48 Hz, around
-/// operating points within ±0.1 rad). Why not wider: with payloads up to 1 kg the arm works near
-/// its 12 V limit, and over ×0.5–2 / ±0.2 rad / ×0.5–1.5 no tuning the default `tune` ran
-/// (6 rounds) nor the paper's PCC, SMC or FSMC gains survived the worst-case search
-/// (docs/tuning.md); wider families are a `[scenarios]` setting away.
+/// operating points within ±0.1 rad). Wider families are a `[scenarios]` setting away: over
+/// ×0.5–2 / ±0.2 rad / ×0.5–1.5 the default `tune` also ends robust, at 87 % more torque
+/// (docs/tuning.md, "Scenarios").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Uncertainty {

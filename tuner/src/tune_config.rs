@@ -207,8 +207,8 @@ impl Default for SearchConfig {
 /// Why the default is `spec`: on the default problem the torque is nearly flat in the PCC's own
 /// funnel, while a funnel tighter than the spec adds a failure mode (the measured error
 /// reaching it stops PCC): with it searched, that exit was 95 % of the first round's
-/// counterexamples and the counterexample rounds did not converge within 6 rounds; with the
-/// gains alone they converge in 4 (docs/tuning.md, "Counterexample rounds").
+/// counterexamples and 296 counterexamples were left after 3 rounds (the run was stopped there);
+/// with the gains alone the rounds converge in 4 (docs/tuning.md, "Counterexample rounds").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FunnelSearch {
