@@ -207,7 +207,7 @@ impl Default for SearchConfig {
 /// Why the default is `spec`: on the default problem searching the PCC's own funnel bought no
 /// torque (round 1: 2.0074 N·m searched, 1000 evaluations; 1.9057 N·m with the gains alone, 600),
 /// while a funnel tighter than the spec adds a failure mode (the measured error
-/// reaching it stops PCC): with it searched, that exit was 95 % of the first round's
+/// reaching it stops PCC): with it searched, that exit was 96 % (793 of 823) of the first round's
 /// counterexamples and 296 counterexamples were left after 3 rounds (the run was stopped there);
 /// with the gains alone the rounds converge in 4 (docs/tuning.md, "Counterexample rounds").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
