@@ -54,6 +54,10 @@ pub enum TunerError {
     /// No candidate satisfied the funnel constraint.
     #[error("no feasible point found: {0}")]
     Infeasible(String),
+    /// An evaluator (a cluster's workers) failed or returned results that do not fit the cells
+    /// it was given.
+    #[error("evaluator: {0}")]
+    Evaluator(String),
 }
 
 impl TunerError {

@@ -4,17 +4,22 @@
 //! - [`tune_config`]: `tune.toml`, its tables, defaults and checks; [`problem`]: the tuning
 //!   problem: parameters, scenario sets drawn from env's uncertainty box, feasibility; [`run`]:
 //!   optimisation, checkpoints, held-out evaluation.
+//! - [`evaluator`]: where the rollouts run: cells of a job, evaluated locally with rayon or
+//!   by the workers of a cluster (`funnelbot.distributed`), with the same results.
 //! - [`falsify`]: the worst-case search of an uncertainty box for funnel breaches (robustness,
 //!   corners, covering designs, local and broad CMA-ES); [`rounds`]: counterexample-guided
 //!   tuning, CMA-ES and falsification in turn until the falsifier finds nothing.
 //! - [`mintorque`]: the minimum-torque benchmark (sequential convex programming on clarabel).
 //! - [`report`]: `result.json`, `report.md`, `tuned.toml`; [`plot`]: a thin layer on plotters.
 //! - [`io`]: files in and out (layered configs, torque tables, CSVs, the atomic writer);
-//!   [`cli`]: what the binaries in `src/bin/` share.
+//!   [`cli`]: what the binaries in `src/bin/` share; [`commands`]: `tune` and `falsify` as
+//!   library functions (the binaries and the Python cluster entry points call them).
 
 pub mod cli;
 pub mod cmaes;
+pub mod commands;
 mod error;
+pub mod evaluator;
 pub mod falsify;
 pub mod io;
 pub mod mintorque;

@@ -22,6 +22,7 @@ use toml::{Table, Value};
 
 use crate::cmaes::Fitness;
 use crate::error::TunerError;
+use crate::evaluator::{Candidate, Cell, Evaluator, Local, ScenarioSet, scenario_results};
 pub use crate::tune_config::*;
 
 /// A controller funnel must admit this multiple of the largest initial error of the uncertainty
@@ -287,16 +288,46 @@ impl Problem {
             && m.max_error_ratio.iter().all(|r| *r < 1.0 - self.config.margin)
     }
 
-    /// Fitness of a candidate over the training scenarios.
+    /// Fitness of a candidate over the training scenarios, its rollouts on this machine.
     pub fn fitness(&self, x: &[f64]) -> Fitness {
-        let cfg = match self.candidate_config(x) {
-            Ok(c) => c,
-            // Outside the spec funnel or an invalid combination: infeasible, ranked last.
-            Err(_) => return Fitness::new(f64::INFINITY, 1e6, 1e6),
-        };
-        let runs: Vec<_> = self.scenarios.iter().map(|s| self.run_scenario(&cfg, s)).collect();
-        fitness_of(&runs, self.objective_scenarios, self.config.objective, self.config.margin)
+        // Local evaluation of valid candidates' cells cannot fail; were it to, rank it last.
+        self.fitness_batch(&[x], &Local).ok().and_then(|mut f| f.pop()).unwrap_or_else(ranked_last)
     }
+
+    /// Fitness of candidates over the training scenarios: every (candidate, scenario) rollout
+    /// in one batch of the evaluator, reduced per candidate in scenario order.
+    pub fn fitness_batch(&self, xs: &[&[f64]], evaluator: &dyn Evaluator) -> Result<Vec<Fitness>, TunerError> {
+        // Outside the spec funnel or an invalid combination: infeasible, ranked last, no rollout
+        // (and no chunk of the results below).
+        let valid: Vec<bool> = xs.iter().map(|x| self.candidate_config(x).is_ok()).collect();
+        let n = self.scenarios.len();
+        let cells: Vec<Cell> = xs
+            .iter()
+            .zip(&valid)
+            .filter(|(_, ok)| **ok)
+            .flat_map(|(x, _)| {
+                (0..n).map(|index| Cell::Scenario {
+                    candidate: Candidate::Point(x.to_vec()),
+                    set: ScenarioSet::Training,
+                    index,
+                })
+            })
+            .collect();
+        let runs = scenario_results(evaluator, self, &cells)?;
+        let mut chunks = runs.chunks(n.max(1));
+        Ok(valid
+            .iter()
+            .map(|&ok| match ok.then(|| chunks.next()).flatten() {
+                Some(runs) => fitness_of(runs, self.objective_scenarios, self.config.objective, self.config.margin),
+                None => ranked_last(),
+            })
+            .collect())
+    }
+}
+
+/// The fitness of a candidate that cannot run (outside the spec funnel, an invalid combination).
+fn ranked_last() -> Fitness {
+    Fitness::new(f64::INFINITY, 1e6, 1e6)
 }
 
 /// Deb-compatible fitness: objective over the first `objective_runs` rollouts, violation over all

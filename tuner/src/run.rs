@@ -34,12 +34,14 @@ use std::fs;
 use std::hash::Hasher;
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor};
 use serde::{Deserialize, Serialize};
 
 use crate::cmaes::{Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 use crate::error::TunerError;
+use crate::evaluator::{Candidate, Cell, Evaluator, ScenarioSet, scenario_results};
 use crate::io::write_atomic;
 use crate::problem::{Problem, ScenarioResult, TuneConfig, fitness_of};
 
@@ -75,15 +77,36 @@ pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
     Ok(format!("{:016x}", h.finish()))
 }
 
-/// A borrowed problem for argmin (which takes its problem by value).
-struct Shared<'a>(&'a Problem);
+/// A borrowed problem for argmin (which takes its problem by value): a generation is one batch
+/// of the evaluator; its error, if any, is kept for the caller (argmin's error type would lose
+/// its exit code).
+#[derive(Clone, Copy)]
+struct Shared<'a> {
+    problem: &'a Problem,
+    evaluator: &'a dyn Evaluator,
+    error: &'a Mutex<Option<TunerError>>,
+}
 
 impl CostFunction for Shared<'_> {
     type Param = Vec<f64>;
     type Output = Fitness;
 
     fn cost(&self, x: &Self::Param) -> Result<Self::Output, ArgminError> {
-        Ok(self.0.fitness(x))
+        self.bulk_cost(std::slice::from_ref(x)).map(|mut v| v.remove(0))
+    }
+
+    fn bulk_cost<P>(&self, xs: &[P]) -> Result<Vec<Fitness>, ArgminError>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
+        Self::Output: argmin::core::SendAlias,
+        Self: argmin::core::SyncAlias,
+    {
+        let xs: Vec<&[f64]> = xs.iter().map(|x| x.borrow().as_slice()).collect();
+        self.problem.fitness_batch(&xs, self.evaluator).map_err(|e| {
+            let message = e.to_string();
+            *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+            ArgminError::msg(message)
+        })
     }
 }
 
@@ -125,23 +148,27 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
 }
 
 /// Run generations until CMA-ES stops (or `stop_after` generations have been done in total, an
-/// interruption), checkpointing into `dir` after each one; `progress` is called after every
-/// generation.
+/// interruption), every rollout on `evaluator`, checkpointing into `dir` after each one;
+/// `progress` is called after every generation.
 pub fn optimise(
     problem: &Problem,
+    evaluator: &dyn Evaluator,
     mut solver: CmaEs,
     dir: &Path,
     stop_after: Option<u64>,
     progress: &mut dyn FnMut(&CmaEs),
 ) -> Result<CmaEs, TunerError> {
     let config_hash = config_hash(&problem.config)?;
+    let error = Mutex::new(None);
     while solver.stop_reason().is_none() && stop_after.is_none_or(|n| solver.generations() < n) {
         let state = solver.resume_state();
         let next = solver.generations() + 1;
-        let res = Executor::new(Shared(problem), solver)
+        let res = Executor::new(Shared { problem, evaluator, error: &error }, solver)
             .configure(|_| state.max_iters(next))
             .run()
-            .map_err(|e| TunerError::Optimiser(e.to_string()))?;
+            .map_err(|e| {
+                error.lock().unwrap_or_else(|p| p.into_inner()).take().unwrap_or(TunerError::Optimiser(e.to_string()))
+            })?;
         let stalled = res.solver.generations() < next && res.solver.stop_reason().is_none();
         solver = res.solver;
         let ck = Checkpoint {
@@ -255,36 +282,40 @@ impl Evaluation {
     }
 }
 
-/// Evaluate a box point on a scenario set (the paper's point too).
-pub fn evaluate(problem: &Problem, x: &[f64], held_out: bool) -> Result<Evaluation, TunerError> {
-    let cfg = problem.candidate_config(x)?;
-    let set = if held_out { &problem.held_out } else { &problem.scenarios };
-    let runs = run_parallel(problem, &cfg, set);
-    let fitness = fitness_of(&runs, objective_runs(problem, held_out), problem.config.objective, problem.config.margin);
-    Ok(Evaluation { fitness, scenarios: runs })
+/// Evaluate a box point on a scenario set, every rollout on `evaluator`.
+pub fn evaluate(
+    problem: &Problem,
+    evaluator: &dyn Evaluator,
+    x: &[f64],
+    held_out: bool,
+) -> Result<Evaluation, TunerError> {
+    problem.candidate_config(x)?;
+    assess(problem, evaluator, Candidate::Point(x.to_vec()), held_out)
 }
 
 /// The paper's gains on a scenario set.
-pub fn evaluate_paper(problem: &Problem, held_out: bool) -> Evaluation {
-    let set = if held_out { &problem.held_out } else { &problem.scenarios };
-    let runs = run_parallel(problem, &problem.paper, set);
-    let fitness = fitness_of(&runs, objective_runs(problem, held_out), problem.config.objective, problem.config.margin);
-    Evaluation { fitness, scenarios: runs }
+pub fn evaluate_paper(problem: &Problem, evaluator: &dyn Evaluator, held_out: bool) -> Result<Evaluation, TunerError> {
+    assess(problem, evaluator, Candidate::Paper, held_out)
 }
 
-/// The objective averages over every held-out scenario and over the training set's nominal and
-/// drawn ones (not its counterexamples: [`Problem::objective_scenarios`]).
-fn objective_runs(problem: &Problem, held_out: bool) -> usize {
-    if held_out { problem.held_out.len() } else { problem.objective_scenarios }
-}
-
-fn run_parallel(
+/// One candidate on every scenario of a set. The objective averages over every held-out
+/// scenario and over the training set's nominal and drawn ones (not its counterexamples:
+/// [`Problem::objective_scenarios`]).
+fn assess(
     problem: &Problem,
-    cfg: &funnelbot_env::Config,
-    set: &[crate::problem::Scenario],
-) -> Vec<ScenarioResult> {
-    use rayon::prelude::*;
-    set.par_iter().map(|s| problem.run_scenario(cfg, s)).collect()
+    evaluator: &dyn Evaluator,
+    candidate: Candidate,
+    held_out: bool,
+) -> Result<Evaluation, TunerError> {
+    let (set, n, objective_runs) = if held_out {
+        (ScenarioSet::HeldOut, problem.held_out.len(), problem.held_out.len())
+    } else {
+        (ScenarioSet::Training, problem.scenarios.len(), problem.objective_scenarios)
+    };
+    let cells: Vec<Cell> = (0..n).map(|index| Cell::Scenario { candidate: candidate.clone(), set, index }).collect();
+    let runs = scenario_results(evaluator, problem, &cells)?;
+    let fitness = fitness_of(&runs, objective_runs, problem.config.objective, problem.config.margin);
+    Ok(Evaluation { fitness, scenarios: runs })
 }
 
 /// The files a `tune` run writes into its directory (what `--fresh` deletes).

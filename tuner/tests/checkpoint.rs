@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use funnelbot_tuner::TunerError;
+use funnelbot_tuner::evaluator::Local;
 use funnelbot_tuner::problem::{Problem, TuneConfig};
 use funnelbot_tuner::run::{CHECKPOINT_VERSION, config_hash, load_checkpoint, new_solver, optimise, resume_solver};
 use proptest::prelude::*;
@@ -41,7 +42,7 @@ fn fixture() -> &'static Fixture {
         let config: TuneConfig = toml::from_str(&small()).unwrap();
         let problem = Problem::new(config).unwrap();
         let dir = fresh_dir();
-        let solver = optimise(&problem, new_solver(&problem).unwrap(), &dir, Some(2), &mut |_| {}).unwrap();
+        let solver = optimise(&problem, &Local, new_solver(&problem).unwrap(), &dir, Some(2), &mut |_| {}).unwrap();
         assert_eq!(solver.generations(), 2);
         let text = std::fs::read_to_string(dir.join("checkpoint.json")).unwrap();
         Fixture { problem, checkpoint: serde_json::from_str(&text).unwrap() }
@@ -304,7 +305,7 @@ fn mutate(doc: &Value, m: &Mutation) -> String {
 fn continue_run(dir: &Path, solver: funnelbot_tuner::cmaes::CmaEs) {
     let next = solver.generations() + 1;
     let problem = &fixture().problem;
-    let after = optimise(problem, solver, dir, Some(next), &mut |_| {}).unwrap();
+    let after = optimise(problem, &Local, solver, dir, Some(next), &mut |_| {}).unwrap();
     assert!(after.generations() <= next);
 }
 

@@ -10,6 +10,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use funnelbot_env::Config;
+use funnelbot_tuner::evaluator::Local;
 use funnelbot_tuner::plot::{Heatmap, write_heatmap_png};
 use funnelbot_tuner::problem::{Problem, Scenario, TuneConfig, draw_scenarios};
 use funnelbot_tuner::report::best_point;
@@ -61,7 +62,7 @@ fn tuned(ctx: &Ctx) -> Result<(Problem, Vec<f64>, String), ExpError> {
     std::fs::create_dir_all(&dir).map_err(|source| ExpError::Io { path: dir.clone(), source })?;
     let budget = problem.config.search.budget;
     let mut done = 0;
-    let solver = optimise(&problem, new_solver(&problem)?, &dir, None, &mut |s| {
+    let solver = optimise(&problem, &Local, new_solver(&problem)?, &dir, None, &mut |s| {
         let e = s.evaluations().min(budget);
         ctx.bar.inc(e.saturating_sub(done));
         done = e;

@@ -10,18 +10,31 @@ use crate::error::TunerError;
 /// The name [`Uncertainty::dimensions`] gives the noise seed: not a corner dimension.
 pub(crate) const SEED_DIMENSION: &str = "seed";
 
-/// What every evaluation shares: the base config and the box.
-pub(super) struct Context<'a> {
-    config: &'a Config,
-    uncertainty: &'a Uncertainty,
+/// What every evaluation of one falsification shares: the base config and the box (a
+/// [`crate::evaluator::Job::Falsify`], as a worker rebuilds it).
+#[derive(Clone, Debug)]
+pub struct Context {
+    config: Config,
+    uncertainty: Uncertainty,
     dimensions: Vec<Dimension>,
 }
 
-impl<'a> Context<'a> {
-    pub fn new(config: &'a Config, uncertainty: &'a Uncertainty) -> Result<Self, TunerError> {
+impl Context {
+    pub fn new(config: Config, uncertainty: Uncertainty) -> Result<Self, TunerError> {
         // A base that does not resolve is bad input, not a counterexample.
-        Resolved::new(evaluation_config(config, &Deviation::none())?)?;
-        Ok(Self { config, uncertainty, dimensions: uncertainty.dimensions() })
+        Resolved::new(evaluation_config(&config, &Deviation::none())?)?;
+        let dimensions = uncertainty.dimensions();
+        Ok(Self { config, uncertainty, dimensions })
+    }
+
+    /// The base config.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The box.
+    pub fn uncertainty(&self) -> &Uncertainty {
+        &self.uncertainty
     }
 
     /// d, the number of varying dimensions.
@@ -39,9 +52,9 @@ impl<'a> Context<'a> {
     }
 
     /// Simulate the point `u` of the unit cube.
-    pub fn evaluate(&self, method: Method, u: Vec<f64>) -> Result<Evaluation, TunerError> {
-        let deviation = self.uncertainty.at(&u)?;
-        let cfg = evaluation_config(self.config, &deviation)?;
+    pub fn evaluate(&self, method: Method, u: &[f64]) -> Result<Evaluation, TunerError> {
+        let deviation = self.uncertainty.at(u)?;
+        let cfg = evaluation_config(&self.config, &deviation)?;
         let outcome = Resolved::new(cfg).and_then(|c| simulate(&c));
         let (robustness, kind, metrics, score) = match outcome {
             Ok(run) => {
@@ -56,7 +69,7 @@ impl<'a> Context<'a> {
             // base cannot take, an invalid combination): bad input, said once.
             Err(e) => return Err(e.into()),
         };
-        Ok(Evaluation { method, u, deviation, robustness, kind, metrics, score })
+        Ok(Evaluation { method, u: u.to_vec(), deviation, robustness, kind, metrics, score })
     }
 }
 

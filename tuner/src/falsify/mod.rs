@@ -47,9 +47,10 @@
 //! the penalty keeps the mean from drifting away from them.
 //!
 //! # Determinism
-//! Points are evaluated in batches (a generation, or 64 sampled points) with rayon, collected in
-//! order; every decision is taken from the ordered results. The result is bit-identical at any
-//! thread count, for a seed.
+//! Points are evaluated in batches (a generation, or 64 sampled points) by the evaluator
+//! ([`crate::evaluator`]: rayon here, Ray actors on a cluster), collected in order; every decision
+//! is taken from the ordered results. The result is bit-identical at any thread count and on any
+//! evaluator, for a seed.
 
 mod corners;
 mod evaluate;
@@ -71,7 +72,8 @@ pub use output::{WrittenOutputs, write_outputs};
 
 use crate::cmaes::default_population_size;
 use crate::error::TunerError;
-use evaluate::Context;
+use crate::evaluator::Evaluator;
+pub use evaluate::Context;
 
 /// Settings of one falsification. Every field has a default ([`Default`]); [`falsify`] checks
 /// them ([`FalsifySettings::validate`]).
@@ -275,30 +277,33 @@ pub struct Falsification {
 }
 
 /// Search `uncertainty` around `config` (a complete simulate config, e.g. `tuned.toml` or the
-/// tuner's candidate) for the lowest robustness. Deterministic for a seed at any thread count
-/// (runs inside the caller's rayon pool). `progress(evaluations_done)` after every batch.
+/// tuner's candidate) for the lowest robustness, every rollout on `evaluator`
+/// ([`crate::evaluator::Local`]: inside the caller's rayon pool). Deterministic for a seed at
+/// any thread count and on any evaluator. `progress(evaluations_done)` after every batch.
 pub fn falsify(
     config: &Config,
     uncertainty: &Uncertainty,
     settings: &FalsifySettings,
+    evaluator: &dyn Evaluator,
     progress: &mut dyn FnMut(u64),
 ) -> Result<Falsification, TunerError> {
     settings.validate()?;
     uncertainty.validate("uncertainty")?;
-    let ctx = Context::new(config, uncertainty)?;
+    let ctx = Context::new(config.clone(), uncertainty.clone())?;
+    let search = search::Search { ctx: &ctx, evaluator };
     let mut log = search::Log::default();
     let budget = settings.budget;
     let share = |s: f64| ((budget as f64) * s).floor() as u64;
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
 
-    search::random(&ctx, &mut log, share(settings.random_share), &mut rng, progress)?;
+    search::random(search, &mut log, share(settings.random_share), &mut rng, progress)?;
     let corners =
         corners::plan(&ctx.corner_dimensions(), share(settings.corner_share), settings.corner_limit, &mut rng);
-    search::corners(&ctx, &mut log, &corners, &mut rng, progress)?;
+    search::corners(search, &mut log, &corners, &mut rng, progress)?;
     let broad_budget = share(settings.broad_share);
     let centre = vec![0.5; ctx.dimension()];
     let seed = settings.seed.wrapping_add(1);
-    search::cmaes(&ctx, &mut log, Method::Broad, centre, settings.broad_sigma, broad_budget, seed, progress)?;
+    search::cmaes(search, &mut log, Method::Broad, centre, settings.broad_sigma, broad_budget, seed, progress)?;
     // The starts are chosen before the local phase, so each restart opens a different basin
     // rather than re-entering the one the previous restart deepened.
     // As many restarts as the budget left holds generations for, up to `local_restarts`.
@@ -311,7 +316,7 @@ pub fn falsify(
         let seed = settings.seed.wrapping_add(2 + k as u64);
         let start = start.clone();
         search::cmaes(
-            &ctx,
+            search,
             &mut log,
             Method::Local,
             start,

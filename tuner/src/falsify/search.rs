@@ -1,5 +1,5 @@
-//! The four methods over one shared, ordered log of evaluations. Every batch is evaluated with
-//! rayon and collected in order before anything is decided from it.
+//! The four methods over one shared, ordered log of evaluations. Every batch goes to the
+//! evaluator ([`crate::evaluator`]) and is collected in order before anything is decided from it.
 
 use std::collections::HashSet;
 use std::sync::Mutex;
@@ -7,12 +7,19 @@ use std::sync::Mutex;
 use argmin::core::{CostFunction, Error as ArgminError, Executor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use super::evaluate::Context;
 use super::{Evaluation, Falsification, Method, MethodSummary};
 use crate::cmaes::{CmaEs, Fitness, Settings as CmaesSettings};
 use crate::error::TunerError;
+use crate::evaluator::{Cell, Evaluator, point_results};
+
+/// What every method searches with: the box and where its points run.
+#[derive(Clone, Copy)]
+pub(super) struct Search<'a> {
+    pub ctx: &'a Context,
+    pub evaluator: &'a dyn Evaluator,
+}
 
 /// Points per batch of the sampling methods (a generation is the CMA-ES batch).
 const BATCH: usize = 64;
@@ -47,10 +54,10 @@ impl Log {
         self.evaluations.len() as u64
     }
 
-    /// Evaluate `points` in parallel, append them in order.
-    fn run(&mut self, ctx: &Context, method: Method, points: Vec<Vec<f64>>) -> Result<&[Evaluation], TunerError> {
-        let done: Vec<Evaluation> =
-            points.into_par_iter().map(|u| ctx.evaluate(method, u)).collect::<Result<_, _>>()?;
+    /// Evaluate `points` (in parallel, by the evaluator), append them in order.
+    fn run(&mut self, search: Search<'_>, method: Method, points: Vec<Vec<f64>>) -> Result<&[Evaluation], TunerError> {
+        let cells: Vec<Cell> = points.into_iter().map(|u| Cell::Point { method, u }).collect();
+        let done = point_results(search.evaluator, search.ctx, &cells)?;
         let from = self.evaluations.len();
         self.evaluations.extend(done);
         Ok(&self.evaluations[from..])
@@ -95,18 +102,18 @@ impl Log {
 
 /// `n` uniform points of the cube.
 pub(super) fn random(
-    ctx: &Context,
+    search: Search<'_>,
     log: &mut Log,
     n: u64,
     rng: &mut ChaCha8Rng,
     progress: &mut dyn FnMut(u64),
 ) -> Result<(), TunerError> {
-    let d = ctx.dimension();
+    let d = search.ctx.dimension();
     let mut left = n as usize;
     while left > 0 {
         let k = left.min(BATCH);
         let points = (0..k).map(|_| (0..d).map(|_| rng.random_range(0.0..=1.0)).collect()).collect();
-        log.run(ctx, Method::Random, points)?;
+        log.run(search, Method::Random, points)?;
         left -= k;
         progress(log.len());
     }
@@ -116,12 +123,13 @@ pub(super) fn random(
 /// The planned corners (one bit per corner dimension), each with a drawn coordinate for the
 /// other dimensions (the noise seed).
 pub(super) fn corners(
-    ctx: &Context,
+    search: Search<'_>,
     log: &mut Log,
     plan: &[Vec<bool>],
     rng: &mut ChaCha8Rng,
     progress: &mut dyn FnMut(u64),
 ) -> Result<(), TunerError> {
+    let ctx = search.ctx;
     let dims = ctx.corner_dimensions();
     for chunk in plan.chunks(BATCH) {
         let points = chunk
@@ -134,7 +142,7 @@ pub(super) fn corners(
                 u
             })
             .collect();
-        log.run(ctx, Method::Corners, points)?;
+        log.run(search, Method::Corners, points)?;
         progress(log.len());
     }
     Ok(())
@@ -144,7 +152,7 @@ pub(super) fn corners(
 /// to the cube; every evaluation is appended to the log in the solver's order.
 #[derive(Clone, Copy)]
 struct Clipped<'a> {
-    ctx: &'a Context<'a>,
+    search: Search<'a>,
     method: Method,
     log: &'a Mutex<Log>,
     error: &'a Mutex<Option<TunerError>>,
@@ -172,7 +180,7 @@ impl CostFunction for Clipped<'_> {
             .map(|(x, c)| x.borrow().iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum())
             .collect();
         let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
-        match log.run(self.ctx, self.method, clipped) {
+        match log.run(self.search, self.method, clipped) {
             Ok(done) => Ok(done.iter().zip(penalty).map(|(e, p)| Fitness::feasible(e.score + p)).collect()),
             Err(e) => {
                 let message = e.to_string();
@@ -188,7 +196,7 @@ impl CostFunction for Clipped<'_> {
 /// does not hold one generation.
 #[allow(clippy::too_many_arguments)] // the method's own knobs, each used once
 pub(super) fn cmaes(
-    ctx: &Context,
+    search: Search<'_>,
     log: &mut Log,
     method: Method,
     x0: Vec<f64>,
@@ -205,7 +213,7 @@ pub(super) fn cmaes(
     }
     let shared = Mutex::new(std::mem::take(log));
     let error = Mutex::new(None);
-    let problem = Clipped { ctx, method, log: &shared, error: &error };
+    let problem = Clipped { search, method, log: &shared, error: &error };
     let outcome = loop {
         if solver.stop_reason().is_some() {
             break Ok(());

@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use funnelbot_env::{Config, Layers, Resolved, Uncertainty, simulate};
 
 use super::*;
+use crate::evaluator::Local;
 
 /// The §4.2 sine experiment with the paper's PCC gains, `seconds` long.
 fn paper_pcc(seconds: f64) -> Config {
@@ -36,7 +37,7 @@ fn small(budget: u64) -> FalsifySettings {
 }
 
 fn run(config: &Config, box_: &Uncertainty, settings: &FalsifySettings) -> Falsification {
-    falsify(config, box_, settings, &mut |_| {}).unwrap()
+    falsify(config, box_, settings, &Local, &mut |_| {}).unwrap()
 }
 
 fn pool(threads: usize) -> rayon::ThreadPool {

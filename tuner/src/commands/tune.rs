@@ -1,0 +1,488 @@
+//! `tune`: find the gains and funnel that use the least torque while never leaving the spec
+//! funnel, on every scenario. With no arguments: PCC on the paper's §4.2 sine experiment.
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::TunerError;
+use crate::cli::ThreadArgs;
+use crate::cmaes::CmaEs;
+use crate::evaluator::Evaluator;
+use crate::falsify::{Falsification, FalsifySettings, falsify};
+use crate::problem::{Family, Problem, TuneConfig};
+use crate::report::{Assessment, Robustness, assemble, benchmark, best_point, fair_comparison, write_all};
+use crate::rounds::{
+    FalsifySummary, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
+};
+use crate::run::{Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
+
+/// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
+#[derive(Parser, Debug)]
+#[command(version)]
+struct Args {
+    /// Tuning config (TOML; every key optional; `tune --dump-config` prints the defaults).
+    #[arg(long, value_name = "tune.toml")]
+    config: Option<PathBuf>,
+    /// Controller family (overrides the config).
+    #[arg(long, value_enum)]
+    controller: Option<Family>,
+    /// CMA-ES evaluations of the first round (overrides search.budget; later rounds use
+    /// rounds.budget).
+    #[arg(long)]
+    budget: Option<u64>,
+    /// CMA-ES seed (overrides search.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Simulations of each round's worst-case search (overrides falsify.budget): more is more
+    /// confidence in "never out of the funnel", at more time.
+    #[arg(long, value_name = "N")]
+    falsify_budget: Option<u64>,
+    /// Most counterexample rounds (overrides rounds.max; 0 switches the falsifier off).
+    #[arg(long, value_name = "N")]
+    rounds: Option<usize>,
+    #[command(flatten)]
+    threads: ThreadArgs,
+    /// Output directory (default out/tune, or out/compare with --compare).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Continue an interrupted run from DIR/checkpoint.json (its config is used as saved).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "budget", "seed", "falsify_budget", "rounds", "compare", "fresh"])]
+    resume: Option<PathBuf>,
+    /// Delete the files of another run found in the output directory before starting (without
+    /// it, such a directory is refused).
+    #[arg(long)]
+    fresh: bool,
+    /// Tune all three families on the same problem and table the least feasible torque of each.
+    #[arg(long)]
+    compare: bool,
+    /// Print the tuning config with every default explicit (parameters included) and exit.
+    #[arg(long)]
+    dump_config: bool,
+    /// Stop after this many generations, as if killed after that checkpoint (for testing resume).
+    #[arg(long, hide = true)]
+    stop_after_generations: Option<u64>,
+    /// The counterexample round `--stop-after-generations` counts in (for testing resume).
+    #[arg(long, hide = true, default_value_t = 1)]
+    stop_in_round: usize,
+    /// Stop once this round is recorded, as if killed there: before the next round's first
+    /// checkpoint, or before the report when it was the last round (for testing resume).
+    #[arg(long, hide = true)]
+    stop_after_round: Option<usize>,
+}
+
+/// Where a test run stops as if killed (the hidden flags).
+#[derive(Clone, Copy, Default)]
+struct StopAt {
+    generations: Option<u64>,
+    in_round: usize,
+    after_round: Option<usize>,
+}
+
+fn load(args: &Args) -> Result<TuneConfig, TunerError> {
+    let mut cfg = match &args.config {
+        None => TuneConfig::default(),
+        Some(path) => {
+            let text = crate::io::read_input(path, "a tune.toml (TOML tuning config)")?;
+            let (cfg, warnings) = TuneConfig::from_toml(&text, path)?;
+            for w in warnings {
+                eprintln!("warning: {}: {w}", path.display());
+            }
+            cfg
+        }
+    };
+    if let Some(c) = args.controller {
+        cfg = cfg.for_family(c);
+    }
+    if let Some(b) = args.budget {
+        cfg.search.budget = b;
+    }
+    if let Some(s) = args.seed {
+        cfg.search.seed = s;
+    }
+    if let Some(b) = args.falsify_budget {
+        cfg.falsify.budget = b;
+    }
+    if let Some(r) = args.rounds {
+        cfg.rounds.max = r;
+    }
+    Ok(cfg)
+}
+
+struct Summary {
+    family: &'static str,
+    feasible: bool,
+    objective: f64,
+    unit: &'static str,
+    held_out_breaches: usize,
+    held_out: usize,
+    paper_breaches: usize,
+    /// Nominal ∫‖τ‖²dt relative to the minimum-torque benchmark.
+    gap: Option<f64>,
+    outcome: Outcome,
+    /// The final falsification of the tuned and of the paper's gains (one line each).
+    falsified: Option<String>,
+    paper_falsified: Option<String>,
+}
+
+impl Summary {
+    /// The exit code: 0 feasible and robust (or not falsified), 1 no feasible point, 3
+    /// counterexamples remain after the last round (as `falsify`'s 3).
+    fn exit_code(&self) -> u8 {
+        match (self.feasible, self.outcome) {
+            (false, _) | (_, Outcome::Infeasible) => 1,
+            (true, Outcome::RoundLimit) => 3,
+            _ => 0,
+        }
+    }
+}
+
+/// One round's CMA-ES, with a progress bar; `None` when interrupted (`--stop-after-generations`).
+fn search(
+    problem: &Problem,
+    evaluator: &dyn Evaluator,
+    solver: CmaEs,
+    dir: &std::path::Path,
+    round: usize,
+    stop_after: Option<u64>,
+) -> Result<Option<CmaEs>, TunerError> {
+    let budget = problem.config.search.budget;
+    let bar = ProgressBar::new(budget).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} evals  {msg}  ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("tune {} round {round}", problem.config.controller.name()));
+    bar.set_position(solver.evaluations().min(budget));
+    let solver = optimise(problem, evaluator, solver, dir, stop_after, &mut |s| {
+        if let Some(g) = s.history().last() {
+            bar.set_position(g.evaluations.min(budget));
+            let best = g
+                .best_feasible_objective
+                .map_or("none yet".into(), |b| format!("{b:.4} {}", problem.config.objective.unit()));
+            bar.set_message(format!(
+                "gen {} | best feasible {best} | feasible {:.0}% | σ {:.3}",
+                g.generation + 1,
+                100.0 * g.feasible_fraction,
+                g.sigma
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    if solver.stop_reason().is_none() {
+        eprintln!("stopped after {} generations; continue with --resume {}", solver.generations(), dir.display());
+        return Ok(None);
+    }
+    Ok(Some(solver))
+}
+
+/// Falsify `config` over the problem's falsification box, with a progress bar.
+fn falsify_with_bar(
+    config: &funnelbot_env::Config,
+    problem: &Problem,
+    evaluator: &dyn Evaluator,
+    settings: &FalsifySettings,
+    label: &str,
+) -> Result<(Falsification, FalsifySummary), TunerError> {
+    let bar = ProgressBar::new(settings.budget).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} runs  ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    let started = Instant::now();
+    let f = falsify(config, &falsification_box(problem), settings, evaluator, &mut |n| bar.set_position(n))?;
+    bar.finish_and_clear();
+    let summary = FalsifySummary::of(&f, settings.seed, started.elapsed().as_secs_f64());
+    Ok((f, summary))
+}
+
+/// A round's falsification of its best point `x`: a screening search first, and the full one
+/// when the screening finds nothing (only a full search may call a point robust; see `rounds`).
+fn falsify_round(
+    problem: &Problem,
+    evaluator: &dyn Evaluator,
+    x: &[f64],
+    round: usize,
+) -> Result<(Falsification, FalsifySummary), TunerError> {
+    let candidate = problem.candidate_config(x)?;
+    if let Some(screen) = screen_settings(&problem.config, round) {
+        let found = falsify_with_bar(&candidate, problem, evaluator, &screen, &format!("screen round {round}"))?;
+        if !found.0.counterexamples.is_empty() {
+            return Ok(found);
+        }
+    }
+    let settings = round_settings(&problem.config, round);
+    falsify_with_bar(&candidate, problem, evaluator, &settings, &format!("falsify round {round}"))
+}
+
+fn tune_one(
+    config: TuneConfig,
+    evaluator: &dyn Evaluator,
+    dir: &std::path::Path,
+    claim: Claim,
+    threads: usize,
+    stop: StopAt,
+) -> Result<Option<Summary>, TunerError> {
+    let start = Instant::now();
+    // The rounds done so far (an interrupted run's, on --resume) and the config the run began with.
+    let mut state =
+        if claim == Claim::Resume { RoundsState::load_or_new(dir, &config)? } else { RoundsState::new(config.clone()) };
+    let mut resume = claim == Claim::Resume;
+    let mut problem = Problem::new(config)?;
+    let _lock = claim_dir(dir, &problem, claim)?;
+    // Killed between a round's end and the next round's first checkpoint: the checkpoint is
+    // the finished round's, rounds.json holds the next round's config.
+    if let Some(next) = state.next.as_ref().filter(|next| resume && **next != problem.config) {
+        problem = Problem::new(next.clone())?;
+        resume = false;
+    }
+    // Killed after the last round was recorded: report it (the checkpoint holds its best point).
+    let finished = match state.rounds.last() {
+        Some(last) if resume => last.outcome(problem.config.rounds.max).map(|o| (o, last.falsification.clone())),
+        _ => None,
+    };
+    let (solver, x, outcome, final_falsification) = if let Some((outcome, falsification)) = finished {
+        let solver = resume_solver(&problem, dir)?;
+        let (x, _, _) = best_point(&solver);
+        (solver, x, outcome, falsification)
+    } else {
+        loop {
+            let round = state.rounds.len() + 1;
+            let solver = if resume { resume_solver(&problem, dir)? } else { new_solver(&problem)? };
+            resume = false;
+            let stop_after = stop.generations.filter(|_| round == stop.in_round);
+            let Some(solver) = search(&problem, evaluator, solver, dir, round, stop_after)? else { return Ok(None) };
+            let (x, fitness, feasible) = best_point(&solver);
+            let mut record = Round {
+                round,
+                training_scenarios: problem.scenarios.len(),
+                evaluations: solver.evaluations(),
+                feasible,
+                objective: fitness.objective,
+                falsification: None,
+                added: Vec::new(),
+            };
+            let max_rounds = problem.config.rounds.max;
+            let falsified =
+                if max_rounds > 0 && feasible { Some(falsify_round(&problem, evaluator, &x, round)?) } else { None };
+            record.falsification = falsified.as_ref().map(|(_, summary)| summary.clone());
+            // The last round (Round::outcome decides, as it does on --resume): record it and report.
+            let (f, summary) = match (record.outcome(max_rounds), falsified) {
+                (None, Some(found)) => found,
+                (Some(outcome), _) => {
+                    let summary = record.falsification.clone();
+                    state.rounds.push(record);
+                    state.save(dir)?;
+                    if stop.after_round == Some(round) {
+                        eprintln!("stopped after the last round {round}; continue with --resume {}", dir.display());
+                        return Ok(None);
+                    }
+                    break (solver, x, outcome, summary);
+                }
+                (None, None) => unreachable!("Round::outcome is Some for a round without a falsification"),
+            };
+            let (next, added) = next_round(&problem.config, round, &x, &f);
+            eprintln!(
+                "round {round}: {} {:.4} {}; falsification: {}; adding {} counterexample(s)",
+                problem.config.objective.label(),
+                fitness.objective,
+                problem.config.objective.unit(),
+                summary.line(),
+                added.len()
+            );
+            record.added = added;
+            state.rounds.push(record);
+            problem = Problem::new(next)?;
+            state.next = Some(problem.config.clone());
+            state.save(dir)?;
+            if stop.after_round == Some(round) {
+                eprintln!("stopped after round {round}; continue with --resume {}", dir.display());
+                return Ok(None);
+            }
+        }
+    };
+    let paper_falsification = match &final_falsification {
+        Some(t) => {
+            let settings = FalsifySettings { seed: t.seed, ..problem.config.falsify.clone() };
+            Some(falsify_with_bar(&problem.paper, &problem, evaluator, &settings, "falsify paper gains")?.1)
+        }
+        None => None,
+    };
+    let robustness = Robustness {
+        outcome,
+        falsification_box: falsification_box(&problem),
+        tuned: final_falsification,
+        paper: paper_falsification,
+    };
+    let tuned = Assessment {
+        training: evaluate(&problem, evaluator, &x, false)?,
+        held_out: evaluate(&problem, evaluator, &x, true)?,
+    };
+    let paper = Assessment {
+        training: evaluate_paper(&problem, evaluator, false)?,
+        held_out: evaluate_paper(&problem, evaluator, true)?,
+    };
+    if problem.config.benchmark.enabled {
+        eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
+    }
+    let bench = benchmark(&problem, &x)?;
+    let result = assemble(
+        &problem,
+        &solver,
+        tuned,
+        paper,
+        bench.as_ref().map(|b| b.summary.clone()),
+        state.rounds.clone(),
+        robustness,
+    );
+    write_all(dir, &problem, &result, &x, bench.as_ref(), start.elapsed().as_secs_f64(), threads)?;
+    let feasible = result.feasible;
+    let (n, t_rms, p_rms) = fair_comparison(&result);
+    eprintln!(
+        "{}: {} {} = {:.4} {} after {} evaluations; {}; held-out breaches: tuned {}/{}, paper {}/{}{}{}; wrote {}",
+        result.controller,
+        if feasible { "best feasible" } else { "NO FEASIBLE POINT; least violating" },
+        result.objective,
+        result.fitness.objective,
+        result.objective_unit,
+        result.rounds.iter().map(|r| r.evaluations).sum::<u64>().max(result.evaluations),
+        match &result.robustness.tuned {
+            Some(f) => format!("{}; final falsification: {}", result.robustness.outcome.describe(), f.line()),
+            None => result.robustness.outcome.describe().to_string(),
+        },
+        result.tuned.held_out.breaches(),
+        result.tuned.held_out.scenarios.len(),
+        result.paper.held_out.breaches(),
+        result.paper.held_out.scenarios.len(),
+        if n > 0 {
+            format!("; RMS ‖τ‖ where the paper does not breach: tuned {t_rms:.3} vs paper {p_rms:.3} N·m")
+        } else {
+            String::new()
+        },
+        match result.benchmark.as_ref() {
+            Some(b) => match (b.cost, b.gap) {
+                (Some(c), Some(g)) => format!("; benchmark ∫‖τ‖²dt {c:.3}, tuned gap {:+.1} %", 100.0 * g),
+                (Some(c), None) => format!("; benchmark ∫‖τ‖²dt {c:.3}"),
+                _ => format!("; benchmark {}", b.status),
+            },
+            None => String::new(),
+        },
+        dir.join("report.md").display()
+    );
+    Ok(Some(Summary {
+        family: result.controller,
+        feasible,
+        objective: result.fitness.objective,
+        unit: result.objective_unit,
+        held_out_breaches: result.tuned.held_out.breaches(),
+        held_out: result.tuned.held_out.scenarios.len(),
+        paper_breaches: result.paper.held_out.breaches(),
+        gap: result.benchmark.as_ref().and_then(|b| b.gap),
+        outcome: result.robustness.outcome,
+        falsified: result.robustness.tuned.as_ref().map(|f| f.line()),
+        paper_falsified: result.robustness.paper.as_ref().map(|f| f.line()),
+    }))
+}
+
+/// The exit code of a run that did not fail with an error.
+fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
+    let pool = args.threads.pool()?;
+    let threads = pool.current_num_threads();
+    let stop = StopAt {
+        generations: args.stop_after_generations,
+        in_round: args.stop_in_round,
+        after_round: args.stop_after_round,
+    };
+    if let Some(dir) = &args.resume {
+        let config = load_checkpoint(dir)?.config;
+        if args.dump_config {
+            print!("{}", toml::to_string(&config).map_err(|e| TunerError::serialize("the tuning config", e))?);
+            return Ok(0);
+        }
+        let out = args.out.clone().unwrap_or_else(|| dir.clone());
+        if out != *dir {
+            return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
+        }
+        return pool
+            .install(|| tune_one(config, evaluator, dir, Claim::Resume, threads, stop))
+            .map(|s| s.map_or(0, |s| s.exit_code()));
+    }
+    let config = load(&args)?;
+    if args.dump_config {
+        let problem = Problem::new(config)?;
+        let mut c = problem.config.clone();
+        c.search.params = problem.params.clone();
+        print!("{}", toml::to_string(&c).map_err(|e| TunerError::serialize("the tuning config", e))?);
+        return Ok(0);
+    }
+    let claim = if args.fresh { Claim::Fresh } else { Claim::New };
+    if !args.compare {
+        let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/tune"));
+        return pool
+            .install(|| tune_one(config, evaluator, &dir, claim, threads, stop))
+            .map(|s| s.map_or(0, |s| s.exit_code()));
+    }
+    let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
+    let mut rows = Vec::new();
+    for family in [Family::Pcc, Family::Smc, Family::Fsmc] {
+        let c = config.clone().for_family(family);
+        if let Some(row) =
+            pool.install(|| tune_one(c, evaluator, &dir.join(family.name()), claim, threads, StopAt::default()))?
+        {
+            rows.push(row);
+        }
+    }
+    let mut md = String::from(
+        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios, budget and counterexample rounds (`tune --compare`); every result faces the same worst-case search (the final falsification), and the paper's gains the same one.\n\n| controller | feasible | least feasible objective | outcome | final falsification (tuned) | falsification (paper gains) | held-out breaches (tuned) | held-out breaches (paper gains) | nominal gap to the minimum-torque benchmark |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |\n",
+            r.family,
+            if r.feasible { "yes" } else { "no" },
+            if r.feasible { format!("{:.4} {}", r.objective, r.unit) } else { "—".into() },
+            r.outcome.describe(),
+            r.falsified.as_deref().unwrap_or("—"),
+            r.paper_falsified.as_deref().unwrap_or("—"),
+            r.held_out_breaches,
+            r.held_out,
+            r.paper_breaches,
+            r.held_out,
+            r.gap.map_or("—".into(), |g| format!("{:+.1} %", 100.0 * g))
+        ));
+    }
+    crate::io::write_atomic(&dir.join("compare.md"), md.as_bytes())?;
+    print!("{md}");
+    // The best any family did: 0 when one is feasible and robust.
+    Ok(rows.iter().map(Summary::exit_code).min().unwrap_or(1))
+}
+
+/// `tune` with these arguments (the first is the program name), every rollout on `evaluator`;
+/// prints what the command prints and returns its exit code: 0 feasible and robust, 1 no
+/// feasible point or a failure, 2 bad input, 3 counterexamples remain after the last round.
+pub fn main<I, T>(argv: I, evaluator: &dyn Evaluator) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let args = match Args::try_parse_from(argv) {
+        Ok(a) => a,
+        Err(e) => return super::clap_exit(e),
+    };
+    match run(args, evaluator) {
+        Ok(0) => 0,
+        Ok(3) => {
+            eprintln!("error: counterexamples remain after the last round (see the report's robustness section)");
+            3
+        }
+        Ok(code) => {
+            eprintln!("error: no feasible point found (see the report for the least-violating point)");
+            code
+        }
+        Err(e) => super::report_error(&e),
+    }
+}

@@ -1,0 +1,253 @@
+//! The evaluator seam: where the rollouts of the tuner and the falsifier run.
+//!
+//! Both decide everything from ordered results of *cells*, one rollout each: a candidate of a
+//! tuning problem on one of its scenarios ([`Cell::Scenario`]), or one point of an uncertainty
+//! box ([`Cell::Point`]). An [`Evaluator`] evaluates a batch of cells of one [`Job`] and returns
+//! their results in cell order: [`Local`] with rayon on this machine (the default everywhere),
+//! `funnelbot.distributed` with Ray actors across a cluster, each running [`Worker`] on its
+//! chunk of the batch.
+//!
+//! A cell's result depends only on its job and the cell (every rollout is seeded from its
+//! scenario, nothing is shared between rollouts), so any evaluator, chunking, order of
+//! completion or retry gives the same bits; the driver reduces them in cell order, which makes
+//! the same `checkpoint.json` and `falsify.json` whatever evaluated them. The job and the cells
+//! cross to workers as JSON (floats in shortest round-trip form, read back exactly).
+
+use std::hash::Hasher;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use funnelbot_env::{Config, Uncertainty};
+
+use crate::error::TunerError;
+use crate::falsify::{Context, Evaluation, Method};
+use crate::problem::{Problem, ScenarioResult, TuneConfig};
+
+/// What every cell of a batch shares, as a worker rebuilds it ([`Worker::new`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Job {
+    /// A tuning problem (one counterexample round's config).
+    Tune { config: Box<TuneConfig> },
+    /// An uncertainty box around a complete simulate config.
+    Falsify { config: Box<Config>, uncertainty: Box<Uncertainty> },
+}
+
+impl Job {
+    /// The job as workers receive it, and its id: the FNV-1a hash of that text (workers keep the
+    /// rebuilt job under it, so a batch of an unchanged job is not rebuilt).
+    pub fn encode(&self) -> Result<(String, String), TunerError> {
+        let text = serde_json::to_string(self).map_err(|e| TunerError::serialize("an evaluation job", e))?;
+        let mut h = fnv::FnvHasher::default();
+        h.write(text.as_bytes());
+        Ok((format!("{:016x}", h.finish()), text))
+    }
+}
+
+/// Which candidate a [`Cell::Scenario`] runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "x", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Candidate {
+    /// The base config's own gains.
+    Paper,
+    /// A point of the search box [0, 10]ⁿ.
+    Point(Vec<f64>),
+}
+
+/// Which scenario set a [`Cell::Scenario`] indexes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScenarioSet {
+    Training,
+    HeldOut,
+}
+
+/// One rollout of a job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Cell {
+    /// A candidate of a [`Job::Tune`] on scenario `index` of a set.
+    Scenario { candidate: Candidate, set: ScenarioSet, index: usize },
+    /// A point `u` of the unit cube of a [`Job::Falsify`], found by `method`.
+    Point { method: Method, u: Vec<f64> },
+}
+
+/// The result of one [`Cell`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "result", rename_all = "snake_case", deny_unknown_fields)]
+// One value per rollout (a millisecond or more of work): its size does not matter.
+#[allow(clippy::large_enum_variant)]
+pub enum CellResult {
+    Scenario(ScenarioResult),
+    Point(Evaluation),
+}
+
+/// A job as the driver holds it: what evaluates its cells here, and what describes it to workers.
+#[derive(Clone, Copy)]
+pub enum JobRef<'a> {
+    Tune(&'a Problem),
+    Falsify(&'a Context),
+}
+
+impl JobRef<'_> {
+    /// The description a worker rebuilds this job from.
+    pub fn job(&self) -> Job {
+        match self {
+            JobRef::Tune(p) => Job::Tune { config: Box::new(p.config.clone()) },
+            JobRef::Falsify(c) => {
+                Job::Falsify { config: Box::new(c.config().clone()), uncertainty: Box::new(c.uncertainty().clone()) }
+            }
+        }
+    }
+
+    /// Run one cell.
+    pub fn evaluate(&self, cell: &Cell) -> Result<CellResult, TunerError> {
+        match (self, cell) {
+            (JobRef::Tune(p), Cell::Scenario { candidate, set, index }) => {
+                let scenarios = match set {
+                    ScenarioSet::Training => &p.scenarios,
+                    ScenarioSet::HeldOut => &p.held_out,
+                };
+                let scenario = scenarios.get(*index).ok_or_else(|| {
+                    TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
+                })?;
+                let cfg = match candidate {
+                    Candidate::Paper => p.paper.clone(),
+                    Candidate::Point(x) => p.candidate_config(x)?,
+                };
+                Ok(CellResult::Scenario(p.run_scenario(&cfg, scenario)))
+            }
+            (JobRef::Falsify(c), Cell::Point { method, u }) => Ok(CellResult::Point(c.evaluate(*method, u)?)),
+            (_, cell) => Err(TunerError::invalid("cell.kind", format!("{cell:?}"), "a cell of the job's kind")),
+        }
+    }
+}
+
+/// Evaluates batches of cells; results in cell order. `Sync`: the tuner calls it from inside
+/// argmin's solver.
+pub trait Evaluator: Sync {
+    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError>;
+}
+
+/// Every cell on this machine, in parallel in the caller's rayon pool.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Local;
+
+impl Evaluator for Local {
+    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+        cells.par_iter().map(|c| job.evaluate(c)).collect()
+    }
+}
+
+/// A job rebuilt on a worker from its description.
+pub enum Worker {
+    Tune(Box<Problem>),
+    Falsify(Box<Context>),
+}
+
+impl Worker {
+    /// Rebuild a job; the same checks the driver made, so a job the driver built builds here.
+    pub fn new(job: &Job) -> Result<Self, TunerError> {
+        Ok(match job {
+            Job::Tune { config } => Worker::Tune(Box::new(Problem::new((**config).clone())?)),
+            Job::Falsify { config, uncertainty } => {
+                Worker::Falsify(Box::new(Context::new((**config).clone(), (**uncertainty).clone())?))
+            }
+        })
+    }
+
+    /// Rebuild a job from its JSON text ([`Job::encode`]).
+    pub fn from_json(text: &str) -> Result<Self, TunerError> {
+        let job: Job = serde_json::from_str(text)
+            .map_err(|e| TunerError::invalid("job", e, "a job written by funnelbot's driver (same version)"))?;
+        Self::new(&job)
+    }
+
+    pub fn job(&self) -> JobRef<'_> {
+        match self {
+            Worker::Tune(p) => JobRef::Tune(p),
+            Worker::Falsify(c) => JobRef::Falsify(c),
+        }
+    }
+
+    /// Evaluate cells given as JSON texts, in parallel in the caller's rayon pool; results as
+    /// JSON texts, in order.
+    pub fn evaluate_json(&self, cells: &[String]) -> Result<Vec<String>, TunerError> {
+        let job = self.job();
+        cells
+            .par_iter()
+            .map(|text| {
+                let cell: Cell = serde_json::from_str(text)
+                    .map_err(|e| TunerError::invalid("cell", e, "a cell written by funnelbot's driver"))?;
+                let result = job.evaluate(&cell)?;
+                serde_json::to_string(&result).map_err(|e| TunerError::serialize("a cell result", e))
+            })
+            .collect()
+    }
+}
+
+/// The cells as workers receive them.
+pub fn encode_cells(cells: &[Cell]) -> Result<Vec<String>, TunerError> {
+    cells.iter().map(|c| serde_json::to_string(c).map_err(|e| TunerError::serialize("a cell", e))).collect()
+}
+
+/// Read back a worker's results (JSON texts, [`Worker::evaluate_json`]).
+pub fn decode_results(texts: &[String]) -> Result<Vec<CellResult>, TunerError> {
+    texts
+        .iter()
+        .map(|text| {
+            serde_json::from_str(text)
+                .map_err(|e| TunerError::Evaluator(format!("a result that does not parse ({e}): {text:.200}")))
+        })
+        .collect()
+}
+
+/// Evaluate `cells` with `evaluator`, checked: one result per cell, each of its cell's kind.
+fn run(evaluator: &dyn Evaluator, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+    let results = evaluator.evaluate(job, cells)?;
+    if results.len() != cells.len() {
+        return Err(TunerError::Evaluator(format!("{} results for {} cells", results.len(), cells.len())));
+    }
+    for (k, (cell, r)) in cells.iter().zip(&results).enumerate() {
+        if !matches!(
+            (cell, r),
+            (Cell::Scenario { .. }, CellResult::Scenario(_)) | (Cell::Point { .. }, CellResult::Point(_))
+        ) {
+            return Err(TunerError::Evaluator(format!("result {k} is of another kind than its cell")));
+        }
+    }
+    Ok(results)
+}
+
+/// The scenario results of a batch of [`Cell::Scenario`] cells of a tuning problem.
+pub(crate) fn scenario_results(
+    evaluator: &dyn Evaluator,
+    problem: &Problem,
+    cells: &[Cell],
+) -> Result<Vec<ScenarioResult>, TunerError> {
+    let results = run(evaluator, JobRef::Tune(problem), cells)?;
+    Ok(results
+        .into_iter()
+        .filter_map(|r| match r {
+            CellResult::Scenario(s) => Some(s),
+            CellResult::Point(_) => None,
+        })
+        .collect())
+}
+
+/// The evaluations of a batch of [`Cell::Point`] cells of a falsification.
+pub(crate) fn point_results(
+    evaluator: &dyn Evaluator,
+    context: &Context,
+    cells: &[Cell],
+) -> Result<Vec<Evaluation>, TunerError> {
+    let results = run(evaluator, JobRef::Falsify(context), cells)?;
+    Ok(results
+        .into_iter()
+        .filter_map(|r| match r {
+            CellResult::Point(e) => Some(e),
+            CellResult::Scenario(_) => None,
+        })
+        .collect())
+}
