@@ -38,7 +38,7 @@ fmt: ## Format the code
 
 .PHONY: help test test-rust lint tune bench repro fmt
 
-PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib
+PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*"
 
 # The stamp is named by the package list, so a venv kept between runs (CI passes one outside the
 # checkout: installing PyTorch for stable-baselines3 is most of a cold run) is refreshed exactly

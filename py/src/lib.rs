@@ -3,6 +3,7 @@
 //! step runs with the GIL released; arrays go to numpy without copying, and a step allocates no
 //! Rust buffers (the actions, records and masks live in the `Core`).
 
+mod cluster;
 mod info;
 
 use numpy::ndarray::ArrayView2;
@@ -138,10 +139,8 @@ fn simulate<'py>(
 /// One config of a batch: (preset, config TOML text, config JSON, overrides).
 type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
 
-/// Many rollouts in parallel (metrics only). Returns one metrics JSON per config, in order.
-#[pyfunction]
-#[pyo3(signature = (configs, threads=0))]
-fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
+/// The configs of a batch, resolved and checked (trajectories off); the error names the config.
+fn batch_configs(configs: &[BatchItem]) -> PyResult<Vec<Resolved>> {
     let mut cfgs = Vec::with_capacity(configs.len());
     for (i, (p, t, j, o)) in configs.iter().enumerate() {
         let cfg = config_of(p.as_deref(), t.as_deref(), j.as_deref(), o, None)
@@ -149,6 +148,21 @@ fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyR
             .map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
         cfgs.push(cfg);
     }
+    Ok(cfgs)
+}
+
+/// Check a batch as [`rollout_batch`] would, without running it (a cluster's driver refuses bad
+/// input before any work is sent).
+#[pyfunction]
+fn check_batch(configs: Vec<BatchItem>) -> PyResult<()> {
+    batch_configs(&configs).map(|_| ())
+}
+
+/// Many rollouts in parallel (metrics only). Returns one metrics JSON per config, in order.
+#[pyfunction]
+#[pyo3(signature = (configs, threads=0))]
+fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
+    let cfgs = batch_configs(&configs)?;
     let pool = pool(threads)?;
     let results: Vec<_> = py.detach(|| pool.install(|| cfgs.par_iter().map(funnelbot_env::simulate).collect()));
     let mut out = Vec::with_capacity(results.len());
@@ -624,9 +638,13 @@ impl Core {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(check_batch, m)?)?;
     m.add_function(wrap_pyfunction!(episode_options, m)?)?;
     m.add_function(wrap_pyfunction!(deprecated_episode_options, m)?)?;
     m.add_class::<Core>()?;
+    m.add_function(wrap_pyfunction!(cluster::tune_main, m)?)?;
+    m.add_function(wrap_pyfunction!(cluster::falsify_main, m)?)?;
+    m.add_class::<cluster::CellWorker>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
     m.add("MAX_THREADS", MAX_THREADS)?;

@@ -130,6 +130,19 @@ def rollout_batch(
     `overrides`); an int n runs n copies of the shared config. Results are in input order and do
     not depend on `threads`.
     """
+    batch = batch_items(configs, preset=preset, config=config, overrides=overrides)
+    return metrics_table(_core.rollout_batch(batch, check_threads(threads, zero_ok=True)))
+
+
+def batch_items(
+    configs: Sequence[Mapping[str, Any]] | int,
+    *,
+    preset: str | None,
+    config: Mapping[str, Any] | str | Path | None,
+    overrides: Sequence[str],
+) -> list[tuple[str | None, str | None, str | None, list[str]]]:
+    """`rollout_batch`'s arguments as the items `_core.rollout_batch` takes (also what
+    `funnelbot.distributed.rollout_batch` sends to the nodes)."""
     items: list[Mapping[str, Any]] = [{}] * configs if isinstance(configs, int) else list(configs)
     batch = []
     for i, item in enumerate(items):
@@ -141,7 +154,12 @@ def rollout_batch(
         if isinstance(extra, str):
             raise ValueError(f"config {i}: `overrides` must be a list of strings")
         batch.append((item.get("preset", preset), toml_text, json_text, [*map(str, overrides), *map(str, extra)]))
-    rows = [json.loads(m) for m in _core.rollout_batch(batch, check_threads(threads, zero_ok=True))]
+    return batch
+
+
+def metrics_table(metrics_json: Sequence[str]) -> MetricsTable:
+    """The table of a batch's metrics (one JSON text per rollout, in order)."""
+    rows = [json.loads(m) for m in metrics_json]
     return MetricsTable(rows, _columns(rows))
 
 

@@ -6,14 +6,18 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "CellWorker",
     "Core",
     "INFO_DIM",
     "MAX_THREADS",
     "OBS_DIM",
     "deprecated_episode_options",
+    "check_batch",
     "episode_options",
+    "falsify_main",
     "rollout_batch",
     "simulate",
+    "tune_main",
 ]
 
 OBS_DIM: int
@@ -34,6 +38,28 @@ def rollout_batch(
     configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
 ) -> list[str]:
     """Many rollouts in parallel; one metrics JSON per config, in order."""
+
+def check_batch(configs: list[tuple[str | None, str | None, str | None, list[str]]]) -> None:
+    """Check a batch as `rollout_batch` would (ValueError naming the config), without running it."""
+
+def tune_main(argv: list[str], evaluator: Any = None) -> int:
+    """The `tune` command (argv[0] is the program name), rollouts through
+    `evaluator(job_id, job, cells) -> results` (local rayon when None); its exit code."""
+
+def falsify_main(argv: list[str], evaluator: Any = None) -> int:
+    """The `falsify` command, rollouts through `evaluator`; its exit code."""
+
+@final
+class CellWorker:
+    """A job (JSON text from the driver) rebuilt on a node, evaluating chunks of its cells on
+    `threads` threads. Pickles as (job, threads)."""
+
+    def __new__(cls, job: str, threads: int = 1) -> CellWorker: ...
+    def evaluate(self, cells: list[str]) -> list[str]:
+        """The results of these cells (JSON texts), in order."""
+    @property
+    def threads(self) -> int: ...
+    def __reduce__(self) -> tuple[Any, tuple[str, int]]: ...
 
 def episode_options() -> list[tuple[str, str]]:
     """The episode options in draw order: (name, kind), kind in number, integer, per_joint, shared."""

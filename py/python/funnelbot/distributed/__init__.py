@@ -1,0 +1,294 @@
+"""funnelbot on a Ray cluster: rollouts, tuning and worst-case searches past one machine.
+
+Ray moves evaluation only. CMA-ES, checkpoints, counterexample rounds, reports and validation stay
+in the Rust driver (the same `tune` and `falsify` commands, flags, files and exit codes); each
+batch of rollouts (*cells*: a candidate on a scenario, a point of an uncertainty box) is split into
+chunks evaluated by one actor per node, each running the same Rust rollout code on its node's
+cores. A cell's result depends only on its job and the cell, so results are gathered in order and
+a cluster run writes the same `checkpoint.json` and `falsify.json`, byte for byte, as a local run
+with the same seed; a lost actor is restarted and its chunks retried without changing a bit, and a
+lost driver is `--resume`d.
+
+- `rollout_batch(configs, ...)`: `funnelbot.rollout_batch` across the cluster (same results).
+- `tune(config, out, ...)`, `falsify(config, out, ...)`: the commands with a cluster's evaluator;
+  also `python -m funnelbot.distributed tune --config tune.toml --address auto`.
+- `RayEvaluator`: the evaluator itself (one actor per node, chunks growing with the cluster, two
+  or more chunks in flight per actor, an explicit rayon thread count per actor).
+
+Ray is imported when first needed (`pip install funnelbot[ray]`). Usage statistics are off unless
+`RAY_USAGE_STATS_ENABLED` is set.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import OrderedDict, deque
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from funnelbot import _core
+from funnelbot import batch_items as _batch_items
+from funnelbot import metrics_table as _metrics_table
+from funnelbot._common import check_threads
+
+__all__ = ["RayEvaluator", "connect", "falsify", "rollout_batch", "tune"]
+
+#: The smallest chunk: a Ray round trip costs about 2 ms of wall time and 1–2.5 ms of CPU, a 10 s
+#: rollout at 1 kHz about 7.5 ms; from 8–16 rollouts a task the overhead is under 10 %.
+MIN_CHUNK = 16
+#: Jobs (tuning rounds, falsifications) an actor keeps built.
+_KEPT_JOBS = 4
+
+
+def _ray() -> Any:
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError as e:  # pragma: no cover - depends on the install
+        raise ImportError("funnelbot.distributed needs Ray: pip install 'funnelbot[ray]' (or ray)") from e
+    return ray
+
+
+def connect(address: str | None = None, **init_kwargs: Any) -> None:
+    """Join a cluster (`address`: `"auto"`, `"ray://host:10001"`, `"host:6379"`; None: the
+    cluster of `RAY_ADDRESS`, or a new local one), unless this process is already connected."""
+    ray = _ray()
+    if not ray.is_initialized():
+        ray.init(address=address, **init_kwargs)
+
+
+class _NodeWorker:
+    """One per node: keeps the jobs it was sent built (`CellWorker`) and evaluates chunks of their
+    cells on `threads` rayon threads (Ray sets OMP_NUM_THREADS for an actor, not rayon's count)."""
+
+    def __init__(self, threads: int) -> None:
+        self.threads = threads
+        self.jobs: OrderedDict[str, _core.CellWorker] = OrderedDict()
+        self.cells = 0
+
+    def evaluate(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        worker = self.jobs.get(job_id)
+        if worker is None:
+            worker = self.jobs[job_id] = _core.CellWorker(job, self.threads)
+            while len(self.jobs) > _KEPT_JOBS:
+                self.jobs.popitem(last=False)
+        self.jobs.move_to_end(job_id)
+        out = worker.evaluate(cells)
+        self.cells += len(cells)
+        return out
+
+    def rollout_batch(self, batch: list[tuple[str | None, str | None, str | None, list[str]]]) -> list[str]:
+        out = _core.rollout_batch(batch, self.threads)
+        self.cells += len(batch)
+        return out
+
+    def info(self) -> dict[str, Any]:
+        import ray
+
+        return {"node_id": ray.get_runtime_context().get_node_id(), "pid": os.getpid(), "cells": self.cells}
+
+
+class RayEvaluator:
+    """Evaluates batches of cells on the connected Ray cluster.
+
+    One actor per alive node (pinned there, softly, so a restart may move it), reserving
+    `cpus_per_actor` CPUs (default: all of the node's) and running that many rayon threads. A
+    batch of N cells is cut into chunks of `chunk_size` (default max(16, ⌈N / (4 · CPUs)⌉), so
+    chunks grow with the cluster and every actor gets several), and each actor keeps `in_flight`
+    chunks queued so it never waits for a round trip. A dead actor is restarted up to
+    `max_retries` times and its chunks retried: the work is seeded and idempotent, so a retry
+    cannot change a result. Call it as the tuner does: `evaluator(job_id, job, cells)`.
+
+    The actors hold their CPUs until `close()` (or the end of a `with` block, or of the driver).
+    """
+
+    def __init__(
+        self,
+        *,
+        chunk_size: int | None = None,
+        in_flight: int = 2,
+        cpus_per_actor: int | None = None,
+        max_retries: int = 3,
+        ready_timeout: float = 60.0,
+    ) -> None:
+        ray = _ray()
+        if not ray.is_initialized():
+            raise RuntimeError("RayEvaluator: not connected to a cluster; call funnelbot.distributed.connect() first")
+        if chunk_size is not None and (not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1):
+            raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
+        if not isinstance(in_flight, int) or isinstance(in_flight, bool) or in_flight < 1:
+            raise ValueError(f"invalid `in_flight` = {in_flight!r}: expected a positive integer")
+        if not isinstance(max_retries, int) or isinstance(max_retries, bool) or max_retries < 0:
+            raise ValueError(f"invalid `max_retries` = {max_retries!r}: expected an integer ≥ 0")
+        if cpus_per_actor is not None:
+            check_threads(cpus_per_actor)
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        self.chunk_size = chunk_size
+        self.in_flight = in_flight
+        actor = ray.remote(_NodeWorker)
+        self._actors = []
+        self._cpus = 0
+        for node in ray.nodes():
+            cpus = int(node.get("Resources", {}).get("CPU", 0))
+            if not node.get("Alive") or cpus < 1:
+                continue
+            threads = min(cpus_per_actor or cpus, cpus)
+            self._actors.append(
+                actor.options(
+                    num_cpus=threads,
+                    max_restarts=max_retries,
+                    max_task_retries=max_retries,
+                    scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=node["NodeID"], soft=True),
+                ).remote(threads)
+            )
+            self._cpus += threads
+        if not self._actors:
+            raise RuntimeError("RayEvaluator: the cluster has no alive node with a CPU (or it was closed)")
+        self._job: tuple[str, Any] | None = None
+        # Each actor holds its node's CPUs: wait until all are placed, rather than hang on the
+        # first batch when the CPUs are held elsewhere (another evaluator not closed).
+        try:
+            ray.get([a.info.remote() for a in self._actors], timeout=ready_timeout)
+        except ray.exceptions.GetTimeoutError:
+            self.close()
+            raise RuntimeError(
+                f"RayEvaluator: its {len(self._actors)} actors ({self._cpus} CPUs) were not all placed within "
+                f"{ready_timeout} s; are the nodes' CPUs held by another RayEvaluator (close() it) or by other work?"
+            ) from None
+
+    def close(self) -> None:
+        """Stop the actors (their CPUs are free again). The evaluator cannot be used after."""
+        ray = _ray()
+        for a in self._actors:
+            ray.kill(a)
+        self._actors = []
+        self._cpus = 0
+
+    def __enter__(self) -> RayEvaluator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def actors(self) -> list[Any]:
+        """The actor handles, one per node."""
+        return list(self._actors)
+
+    def chunk_for(self, n: int) -> int:
+        """The chunk size of a batch of `n` cells."""
+        return self.chunk_size or max(MIN_CHUNK, math.ceil(n / (4 * self._cpus)))
+
+    def stats(self) -> list[dict[str, Any]]:
+        """Per actor: its node id, process id and the cells it has evaluated (since its last start)."""
+        ray = _ray()
+        return ray.get([a.info.remote() for a in self._actors])
+
+    def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        ray = _ray()
+        if not self._actors:
+            raise RuntimeError("RayEvaluator: closed")
+        if self._job is None or self._job[0] != job_id:
+            self._job = (job_id, ray.put(job))
+        job_ref = self._job[1]
+        return self._map(lambda actor, chunk: actor.evaluate.remote(job_id, job_ref, chunk), cells)
+
+    def _map(self, submit: Any, items: Sequence[Any], chunk_size: int | None = None) -> list[Any]:
+        """Chunks of `items` through the actors, `in_flight` queued per actor; results in order."""
+        ray = _ray()
+        size = chunk_size or self.chunk_for(len(items))
+        queue = deque((k, list(items[i : i + size])) for k, i in enumerate(range(0, len(items), size)))
+        results: list[list[Any] | None] = [None] * len(queue)
+        pending: dict[Any, tuple[int, int]] = {}
+
+        def feed(a: int) -> None:
+            if queue:
+                k, chunk = queue.popleft()
+                pending[submit(self._actors[a], chunk)] = (k, a)
+
+        for _ in range(self.in_flight):
+            for a in range(len(self._actors)):
+                feed(a)
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                k, a = pending.pop(ref)
+                results[k] = ray.get(ref)
+                feed(a)
+        return [r for chunk in results if chunk is not None for r in chunk]
+
+
+def _with_evaluator(evaluator: RayEvaluator | None, address: str | None, run: Any) -> Any:
+    """`run(evaluator)` with the given evaluator, or with one made (and closed) for the call."""
+    if evaluator is not None:
+        return run(evaluator)
+    connect(address)
+    with RayEvaluator() as ev:
+        return run(ev)
+
+
+def rollout_batch(
+    configs: Sequence[Mapping[str, Any]] | int,
+    *,
+    preset: str | None = None,
+    config: Mapping[str, Any] | str | Path | None = None,
+    overrides: Sequence[str] = (),
+    chunk_size: int | None = None,
+    address: str | None = None,
+    evaluator: RayEvaluator | None = None,
+) -> Any:
+    """`funnelbot.rollout_batch` on the cluster: the same arguments, the same `MetricsTable`, bit
+    for bit. The batch is checked on the driver first (the same `ValueError` naming the config);
+    `chunk_size` overrides the evaluator's chunking."""
+    batch = _batch_items(configs, preset=preset, config=config, overrides=overrides)
+    _core.check_batch(batch)
+    if chunk_size is not None and (not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1):
+        raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
+    rows = _with_evaluator(
+        evaluator, address, lambda ev: ev._map(lambda actor, chunk: actor.rollout_batch.remote(chunk), batch, chunk_size)
+    )
+    return _metrics_table(rows)
+
+
+def _argv(program: str, config: str | Path | None, out: str | Path | None, args: Sequence[str]) -> list[str]:
+    if isinstance(args, str):
+        raise ValueError("invalid `args`: expected a list of command-line arguments, not one string")
+    argv = [program]
+    if config is not None:
+        argv += ["--config", str(config)]
+    if out is not None:
+        argv += ["--out", str(out)]
+    return argv + [str(a) for a in args]
+
+
+def tune(
+    config: str | Path | None = None,
+    out: str | Path | None = None,
+    *,
+    args: Sequence[str] = (),
+    address: str | None = None,
+    evaluator: RayEvaluator | None = None,
+) -> int:
+    """Run `tune --config CONFIG --out OUT ARGS...` with every rollout on the cluster; returns
+    tune's exit code (0 feasible and robust, 1 no feasible point, 2 bad input, 3 counterexamples
+    remain). `args` are tune's own flags (`["--resume", "out/tune"]`, `["--budget", "600"]`)."""
+    argv = _argv("tune", config, out, args)
+    return int(_with_evaluator(evaluator, address, lambda ev: _core.tune_main(argv, ev)))
+
+
+def falsify(
+    config: str | Path | None = None,
+    out: str | Path | None = None,
+    *,
+    args: Sequence[str] = (),
+    address: str | None = None,
+    evaluator: RayEvaluator | None = None,
+) -> int:
+    """Run `falsify --config CONFIG --out OUT ARGS...` (`--uncertainty`, `--budget`, `--seed`,
+    ...) with every rollout on the cluster; returns falsify's exit code (0 none found, 3 found,
+    2 bad input)."""
+    argv = _argv("falsify", config, out, args)
+    return int(_with_evaluator(evaluator, address, lambda ev: _core.falsify_main(argv, ev)))

@@ -1,0 +1,48 @@
+"""`python -m funnelbot.distributed {tune,falsify} [--address A] [--chunk-size N] [ARGS...]`.
+
+ARGS are the command's own flags, exactly as the `tune` and `falsify` binaries take them
+(`--config tune.toml`, `--resume out/tune`, `--budget 600`, `--help`); only where the rollouts
+run changes. The exit code is the command's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from funnelbot import _core
+from funnelbot.distributed import RayEvaluator, connect
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m funnelbot.distributed",
+        description="Run funnelbot's tune or falsify with every rollout on a Ray cluster.",
+        epilog="Every other argument goes to the command: `python -m funnelbot.distributed tune --help` lists them.",
+        add_help=False,
+    )
+    parser.add_argument("-h", "--help", action="store_true", help="this help, or with a command, the command's too")
+    parser.add_argument("command", nargs="?", choices=["tune", "falsify"])
+    parser.add_argument("--address", default=None, help="the cluster (auto, host:6379, ray://host:10001; default: RAY_ADDRESS or a new local one)")
+    parser.add_argument("--chunk-size", type=int, default=None, help="cells per task (default max(16, ceil(N / (4 CPUs))))")
+    parser.add_argument("--in-flight", type=int, default=2, help="chunks queued per actor (default 2)")
+    ours, rest = parser.parse_known_args(argv)
+    if ours.command is None:
+        parser.print_help()
+        return 0 if ours.help else 2
+    run = _core.tune_main if ours.command == "tune" else _core.falsify_main
+    if ours.help:
+        parser.print_help()
+        print(f"\n{ours.command}'s own flags:\n", flush=True)
+        return int(run([ours.command, "--help"]))
+    connect(ours.address)
+    try:
+        evaluator = RayEvaluator(chunk_size=ours.chunk_size, in_flight=ours.in_flight)
+    except ValueError as e:
+        parser.error(str(e))
+    with evaluator:
+        return int(run([ours.command, *rest], evaluator))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

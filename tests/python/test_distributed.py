@@ -1,0 +1,295 @@
+"""funnelbot.distributed on a real two-node Ray cluster (two raylets and object stores on the
+loopback addresses 127.0.0.2 and 127.0.0.3, started and stopped by this module only), and the
+evaluator seam without Ray: the same files, byte for byte, as a local run."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+
+import ray  # noqa: E402  (after the usage-statistics switch)
+from ray.cluster_utils import Cluster  # noqa: E402
+
+import funnelbot  # noqa: E402
+from funnelbot import _core, distributed  # noqa: E402
+from funnelbot.distributed import RayEvaluator  # noqa: E402
+
+HEAD, SECOND = "127.0.0.2", "127.0.0.3"
+
+#: A small tuning problem: 2 s runs, two perturbed scenarios of a wide reference family, λ = 8,
+#: 48 evaluations, then a round of 24 on the counterexamples the first round's search finds.
+TUNE_TOML = """\
+set = ["sim.duration=2.0"]
+[search]
+budget = 48
+population = 8
+seed = 3
+[scenarios]
+count = 2
+reference_amplitude_scale = [0.5, 2.0]
+reference_offset = [-0.2, 0.2]
+reference_frequency_scale = [0.5, 2.0]
+[validation]
+count = 1
+substeps = 2
+[benchmark]
+enabled = false
+[rounds]
+max = 2
+budget = 24
+screen_budget = 40
+[falsify]
+budget = 60
+"""
+
+FALSIFY_ARGS = ["--preset", "bench-pcc-1khz", "--set", "sim.duration=1.0", "--budget", "90", "--seed", "3"]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 1, "node_ip_address": HEAD, "include_dashboard": False},
+    )
+    c.add_node(num_cpus=1, node_ip_address=SECOND)
+    c.wait_for_nodes()
+    ray.init(address=c.address, _node_ip_address=HEAD)
+    yield c
+    ray.shutdown()
+    c.shutdown()
+
+
+@pytest.fixture
+def evaluator(cluster):
+    # Its actors hold the nodes' CPUs: closed after each test, so that the next one (or a
+    # command making its own evaluator) can place its actors.
+    with RayEvaluator() as ev:
+        yield ev
+
+
+def _falsify_local(out: Path) -> bytes:
+    assert _core.falsify_main(["falsify", *FALSIFY_ARGS, "--out", str(out)]) in (0, 3)
+    return (out / "falsify.json").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def local_falsification(tmp_path_factory) -> bytes:
+    return _falsify_local(tmp_path_factory.mktemp("falsify-local"))
+
+
+def _perturbed(n: int) -> list[dict]:
+    rng = np.random.default_rng(7)
+    return [
+        {
+            "overrides": [
+                f"plant.perturbation.mass=[{rng.uniform(0.8, 1.2)}, {rng.uniform(0.8, 1.2)}]",
+                f"sim.seed={k}",
+            ]
+        }
+        for k in range(n)
+    ]
+
+
+def _same_table(a: funnelbot.MetricsTable, b: funnelbot.MetricsTable) -> None:
+    assert a.rows == b.rows
+    assert a.columns.keys() == b.columns.keys()
+    for k in a.columns:
+        np.testing.assert_array_equal(a.columns[k], b.columns[k])
+
+
+# --- the seam without Ray ---------------------------------------------------------------------
+
+
+class InProcess:
+    """What a cluster does, in this process: a worker rebuilt from the job's text, uneven
+    chunks evaluated last first."""
+
+    def __init__(self, chunk: int) -> None:
+        self.chunk = chunk
+        self.calls: list[tuple[str, str, int]] = []
+        self.cells: list[str] = []
+
+    def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        self.calls.append((job_id, job, len(cells)))
+        self.cells += cells
+        worker = _core.CellWorker(job, 1)
+        chunks = [cells[i : i + self.chunk] for i in range(0, len(cells), self.chunk)]
+        done = {k: worker.evaluate(chunks[k]) for k in reversed(range(len(chunks)))}
+        return [r for k in range(len(chunks)) for r in done[k]]
+
+
+def test_a_python_evaluator_writes_the_local_falsification(tmp_path, local_falsification):
+    ev = InProcess(chunk=5)
+    code = _core.falsify_main(["falsify", *FALSIFY_ARGS, "--out", str(tmp_path)], ev)
+    assert code in (0, 3)
+    assert (tmp_path / "falsify.json").read_bytes() == local_falsification
+    assert sum(n for _, _, n in ev.calls) == 90
+    assert len({job_id for job_id, _, _ in ev.calls}) == 1
+
+
+def test_a_failing_evaluator_fails_the_command_with_its_message(tmp_path, capfd):
+    def broken(job_id, job, cells):
+        raise RuntimeError("node on fire")
+
+    code = _core.falsify_main(["falsify", *FALSIFY_ARGS, "--out", str(tmp_path)], broken)
+    assert code == 1
+    assert "node on fire" in capfd.readouterr().err
+
+    def short(job_id, job, cells):
+        return []
+
+    assert _core.falsify_main(["falsify", *FALSIFY_ARGS, "--out", str(tmp_path)], short) == 1
+    assert "results for" in capfd.readouterr().err
+
+
+def test_a_cell_worker_pickles_and_refuses_bad_input(tmp_path):
+    ev = InProcess(chunk=64)
+    args = [a if a != "90" else "4" for a in FALSIFY_ARGS]
+    assert _core.falsify_main(["falsify", *args, "--out", str(tmp_path)], ev) in (0, 3)
+    job, cells = ev.calls[0][1], ev.cells[:2]
+    worker = _core.CellWorker(job, 1)
+    clone = pickle.loads(pickle.dumps(worker))
+    assert clone.threads == 1
+    assert clone.evaluate(cells) == worker.evaluate(cells)
+    with pytest.raises(ValueError, match="`job`"):
+        _core.CellWorker("{}", 1)
+    with pytest.raises(ValueError, match="`threads`"):
+        _core.CellWorker(job, 0)
+    with pytest.raises(ValueError, match="`cell`"):
+        worker.evaluate(["{not json"])
+    tune_cell = json.dumps({"kind": "scenario", "candidate": {"kind": "paper"}, "set": "training", "index": 0})
+    with pytest.raises(ValueError, match="`cell.kind`"):
+        worker.evaluate([tune_cell])
+
+
+# --- a real two-node cluster ------------------------------------------------------------------
+
+
+def test_both_nodes_are_alive_and_used(evaluator):
+    alive = [n for n in ray.nodes() if n["Alive"]]
+    assert sorted(n["NodeManagerAddress"] for n in alive) == [HEAD, SECOND]
+    distributed.rollout_batch(_perturbed(32), preset="bench-pcc-1khz", overrides=["sim.duration=0.2"], chunk_size=4, evaluator=evaluator)
+    stats = evaluator.stats()
+    assert {s["node_id"] for s in stats} == {n["NodeID"] for n in alive}
+    assert all(s["cells"] > 0 for s in stats), stats
+
+
+def test_distributed_rollout_batch_is_the_local_one(evaluator):
+    configs = _perturbed(40)
+    shared = {"preset": "bench-pcc-1khz", "overrides": ["sim.duration=0.5"]}
+    local = funnelbot.rollout_batch(configs, threads=1, **shared)
+    for chunk in (7, None):
+        _same_table(distributed.rollout_batch(configs, chunk_size=chunk, evaluator=evaluator, **shared), local)
+
+
+def test_distributed_rollout_batch_refuses_bad_input_as_the_local_one(evaluator):
+    bad = [{}, {"overrides": ["sim.duration=-1"]}]
+    with pytest.raises(ValueError) as local:
+        funnelbot.rollout_batch(bad, preset="bench-pcc-1khz")
+    with pytest.raises(ValueError) as far:
+        distributed.rollout_batch(bad, preset="bench-pcc-1khz", evaluator=evaluator)
+    assert str(far.value) == str(local.value)
+    assert "config 1" in str(far.value) and "sim.duration" in str(far.value)
+    with pytest.raises(ValueError, match="chunk_size"):
+        distributed.rollout_batch(2, preset="bench-pcc-1khz", chunk_size=0, evaluator=evaluator)
+
+
+def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
+    config = tmp_path / "tune.toml"
+    config.write_text(TUNE_TOML)
+    local, far = tmp_path / "local", tmp_path / "far"
+    code_local = _core.tune_main(["tune", "--config", str(config), "--out", str(local)])
+    code_far = distributed.tune(config, far, evaluator=evaluator)
+    assert code_far == code_local
+    assert code_local in (0, 3), code_local
+    assert all(s["cells"] > 0 for s in evaluator.stats()), "a node took no part"
+    rounds = json.loads((far / "rounds.json").read_text())["rounds"]
+    assert len(rounds) == 2 and rounds[0]["added"], "the first round's search found no counterexample to retune on"
+    for name in ("checkpoint.json", "rounds.json", "result.json"):
+        assert (far / name).exists(), name
+    assert (far / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
+    # result.json and rounds.json differ only in the falsifications' wall times.
+    for name in ("result.json", "rounds.json"):
+        assert _timeless(json.loads((far / name).read_text())) == _timeless(json.loads((local / name).read_text()))
+
+
+def _timeless(doc):
+    if isinstance(doc, dict):
+        return {k: _timeless(v) for k, v in doc.items() if k != "seconds"}
+    if isinstance(doc, list):
+        return [_timeless(v) for v in doc]
+    return doc
+
+
+def test_a_distributed_falsify_is_the_local_one(tmp_path, evaluator, local_falsification):
+    assert distributed.falsify(None, tmp_path, args=FALSIFY_ARGS, evaluator=evaluator) in (0, 3)
+    assert (tmp_path / "falsify.json").read_bytes() == local_falsification
+
+
+def test_the_command_line_runs_a_falsification_on_the_cluster(tmp_path, cluster, local_falsification):
+    from funnelbot.distributed.__main__ import main
+
+    code = main(["falsify", "--chunk-size", "8", *FALSIFY_ARGS, "--out", str(tmp_path)])
+    assert code in (0, 3)
+    assert (tmp_path / "falsify.json").read_bytes() == local_falsification
+    assert main(["tune", "--budget", "0", "--out", str(tmp_path / "t")]) == 2
+
+
+def test_a_killed_actor_is_restarted_and_the_result_is_unchanged(cluster):
+    with RayEvaluator(chunk_size=4, max_retries=3) as ev:
+        _kill_mid_batch(ev)
+
+
+def test_a_closed_evaluator_frees_its_cpus(cluster):
+    with RayEvaluator(ready_timeout=5) as first:
+        with pytest.raises(RuntimeError, match="not all placed"):
+            RayEvaluator(ready_timeout=2)
+    with pytest.raises(RuntimeError, match="closed"):
+        first("id", "{}", [])
+    with RayEvaluator(ready_timeout=30) as again:
+        assert len(again.actors) == 2
+
+
+def _kill_mid_batch(ev: RayEvaluator) -> None:
+    before = {s["node_id"]: s["pid"] for s in ev.stats()}
+    victim = ev.stats()[0]
+    # About 3 s of rollouts in all, so that the kill lands mid-batch.
+    configs = _perturbed(240)
+    shared = {"preset": "bench-pcc-1khz", "overrides": ["sim.duration=10.0"]}
+    local = funnelbot.rollout_batch(configs, threads=1, **shared)
+    out: dict = {}
+    run = threading.Thread(target=lambda: out.setdefault("table", distributed.rollout_batch(configs, evaluator=ev, **shared)))
+    started = time.monotonic()
+    run.start()
+    time.sleep(0.4)
+    assert run.is_alive(), "the batch ended before the kill: make it longer"
+    os.kill(victim["pid"], signal.SIGKILL)
+    run.join(timeout=120)
+    assert not run.is_alive()
+    assert time.monotonic() - started > 0.4
+    _same_table(out["table"], local)
+    after = {s["node_id"]: s["pid"] for s in ev.stats()}
+    assert after[victim["node_id"]] != before[victim["node_id"]], "the killed actor was not restarted"
+
+
+def test_gymnasium_ids_work_on_workers(cluster):
+    @ray.remote(num_cpus=0)
+    def make(env_id: str) -> tuple[int, ...]:
+        import gymnasium
+
+        env = gymnasium.make(env_id)
+        obs, _ = env.reset(seed=1)
+        env.close()
+        return obs.shape
+
+    assert ray.get(make.remote("funnelbot:funnelbot/ScorbotResidual-v0")) == (24,)
