@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -37,6 +39,8 @@ import funnelbot  # noqa: E402
 from funnelbot import distributed  # noqa: E402
 
 PRESET = "bench-pcc-1khz"
+#: 10 s of the preset's 100 s: the rollout length of the paper's experiments and of a tuning run.
+DURATION = "sim.duration=10.0"
 
 
 def configs(n: int) -> list[dict]:
@@ -44,6 +48,7 @@ def configs(n: int) -> list[dict]:
     return [
         {
             "overrides": [
+                DURATION,
                 f"plant.perturbation.mass=[{rng.uniform(0.8, 1.2)}, {rng.uniform(0.8, 1.2)}]",
                 f"sim.seed={k}",
             ]
@@ -59,6 +64,9 @@ def main() -> None:
     args = ap.parse_args()
     batch = configs(args.rollouts)
 
+    # A SIGTERM (a timeout, a kill) unwinds through the `finally` below, so the cluster started
+    # here is stopped rather than left running.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     cluster = Cluster(
         initialize_head=True,
         head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.2", "include_dashboard": False},

@@ -172,6 +172,28 @@ def test_a_cell_worker_pickles_and_refuses_bad_input(tmp_path):
         worker.evaluate([tune_cell])
 
 
+def test_bad_arguments_are_refused_before_any_work():
+    from funnelbot.distributed.__main__ import main
+
+    for kwargs, field in [
+        ({"chunk_size": 0}, "chunk_size"),
+        ({"chunk_size": 2.5}, "chunk_size"),
+        ({"in_flight": 0}, "in_flight"),
+        ({"max_retries": -1}, "max_retries"),
+        ({"cpus_per_actor": 0}, "threads"),
+        ({"ready_timeout": 0}, "ready_timeout"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            RayEvaluator(**kwargs)
+    with pytest.raises(ValueError, match="args"):
+        distributed.tune("tune.toml", args="--budget 5")
+    assert main([]) == 2
+    assert main(["--help"]) == 0
+    assert main(["tune", "--help"]) == 0
+    with pytest.raises(SystemExit):
+        main(["bogus"])
+
+
 # --- a real two-node cluster ------------------------------------------------------------------
 
 
@@ -217,6 +239,13 @@ def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
     assert len(rounds) == 2 and rounds[0]["added"], "the first round's search found no counterexample to retune on"
     for name in ("checkpoint.json", "rounds.json", "result.json"):
         assert (far / name).exists(), name
+    # A driver lost mid-run (the hidden flag stops as if killed after that checkpoint) resumes,
+    # on the cluster, to the same files.
+    lost = tmp_path / "lost"
+    assert distributed.tune(config, lost, args=["--stop-after-generations", "3"], evaluator=evaluator) == 0
+    assert not (lost / "result.json").exists()
+    assert distributed.tune(None, None, args=["--resume", str(lost)], evaluator=evaluator) == code_local
+    assert (lost / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
     assert (far / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
     # result.json and rounds.json differ only in the falsifications' wall times.
     for name in ("result.json", "rounds.json"):

@@ -36,10 +36,10 @@ use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use argmin::core::{CostFunction, Error as ArgminError, Executor};
+use argmin::core::Executor;
 use serde::{Deserialize, Serialize};
 
-use crate::cmaes::{Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
+use crate::cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 use crate::error::TunerError;
 use crate::evaluator::{Candidate, Cell, Evaluator, ScenarioSet, scenario_results};
 use crate::io::write_atomic;
@@ -75,39 +75,6 @@ pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
     let mut h = fnv::FnvHasher::default();
     h.write(&bytes);
     Ok(format!("{:016x}", h.finish()))
-}
-
-/// A borrowed problem for argmin (which takes its problem by value): a generation is one batch
-/// of the evaluator; its error, if any, is kept for the caller (argmin's error type would lose
-/// its exit code).
-#[derive(Clone, Copy)]
-struct Shared<'a> {
-    problem: &'a Problem,
-    evaluator: &'a dyn Evaluator,
-    error: &'a Mutex<Option<TunerError>>,
-}
-
-impl CostFunction for Shared<'_> {
-    type Param = Vec<f64>;
-    type Output = Fitness;
-
-    fn cost(&self, x: &Self::Param) -> Result<Self::Output, ArgminError> {
-        self.bulk_cost(std::slice::from_ref(x)).map(|mut v| v.remove(0))
-    }
-
-    fn bulk_cost<P>(&self, xs: &[P]) -> Result<Vec<Fitness>, ArgminError>
-    where
-        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
-        Self::Output: argmin::core::SendAlias,
-        Self: argmin::core::SyncAlias,
-    {
-        let xs: Vec<&[f64]> = xs.iter().map(|x| x.borrow().as_slice()).collect();
-        self.problem.fitness_batch(&xs, self.evaluator).map_err(|e| {
-            let message = e.to_string();
-            *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-            ArgminError::msg(message)
-        })
-    }
 }
 
 /// A fresh solver for a problem, starting from the paper's gains, in the box [0, 10]ⁿ.
@@ -160,15 +127,16 @@ pub fn optimise(
 ) -> Result<CmaEs, TunerError> {
     let config_hash = config_hash(&problem.config)?;
     let error = Mutex::new(None);
+    let batch = |xs: &[&[f64]]| problem.fitness_batch(xs, evaluator);
+    // A generation is one batch of the evaluator.
+    let objective = Batched::new(&batch, &error);
     while solver.stop_reason().is_none() && stop_after.is_none_or(|n| solver.generations() < n) {
         let state = solver.resume_state();
         let next = solver.generations() + 1;
-        let res = Executor::new(Shared { problem, evaluator, error: &error }, solver)
+        let res = Executor::new(objective, solver)
             .configure(|_| state.max_iters(next))
             .run()
-            .map_err(|e| {
-                error.lock().unwrap_or_else(|p| p.into_inner()).take().unwrap_or(TunerError::Optimiser(e.to_string()))
-            })?;
+            .map_err(|e| objective.error_of(e))?;
         let stalled = res.solver.generations() < next && res.solver.stop_reason().is_none();
         solver = res.solver;
         let ck = Checkpoint {

@@ -51,6 +51,7 @@ pub mod bounds;
 mod distribution;
 pub mod fitness;
 pub mod lagrangian;
+pub mod objective;
 pub mod rank;
 mod real;
 pub mod record;
@@ -74,6 +75,7 @@ use serde::{Deserialize, Serialize};
 
 pub use bounds::Bounds;
 pub use fitness::Fitness;
+pub use objective::Batched;
 pub use record::Generation;
 pub use settings::{
     DEFAULT_MAX_CONDITION, DEFAULT_SIGMA0, DEFAULT_TOL_FUN, DEFAULT_TOL_X_REL, MAX_IPOP_RESTARTS, MAX_POPULATION_SIZE,

@@ -104,13 +104,5 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let args = match Args::try_parse_from(argv) {
-        Ok(a) => a,
-        Err(e) => return super::clap_exit(e),
-    };
-    match run(args, evaluator) {
-        Ok(false) => 0,
-        Ok(true) => 3,
-        Err(e) => super::report_error(&e),
-    }
+    super::run(argv, |args: Args| run(args, evaluator).map(|found| if found { 3 } else { 0 }))
 }

@@ -6,14 +6,25 @@
 pub mod falsify;
 pub mod tune;
 
-/// Print clap's help, version or usage error and return its exit code (0 or 2).
-fn clap_exit(e: clap::Error) -> u8 {
-    let _ = e.print();
-    e.exit_code().clamp(0, 255) as u8
-}
+use std::ffi::OsString;
 
-/// Print a command's error and return its exit code (2 bad input, 1 failure).
-fn report_error(e: &crate::TunerError) -> u8 {
-    eprintln!("error: {e}");
-    e.exit_code() as u8
+/// Parse `argv` (clap's help, version or usage error printed, exit code 0 or 2) and run the
+/// command; its error is printed and mapped to its exit code (2 bad input, 1 failure).
+fn run<A, I, T>(argv: I, command: impl FnOnce(A) -> Result<u8, crate::TunerError>) -> u8
+where
+    A: clap::Parser,
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let args = match A::try_parse_from(argv) {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = e.print();
+            return e.exit_code().clamp(0, 255) as u8;
+        }
+    };
+    command(args).unwrap_or_else(|e| {
+        eprintln!("error: {e}");
+        e.exit_code() as u8
+    })
 }

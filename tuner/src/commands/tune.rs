@@ -469,20 +469,13 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let args = match Args::try_parse_from(argv) {
-        Ok(a) => a,
-        Err(e) => return super::clap_exit(e),
-    };
-    match run(args, evaluator) {
-        Ok(0) => 0,
-        Ok(3) => {
-            eprintln!("error: counterexamples remain after the last round (see the report's robustness section)");
-            3
+    super::run(argv, |args: Args| {
+        let code = run(args, evaluator)?;
+        match code {
+            0 => {}
+            3 => eprintln!("error: counterexamples remain after the last round (see the report's robustness section)"),
+            _ => eprintln!("error: no feasible point found (see the report for the least-violating point)"),
         }
-        Ok(code) => {
-            eprintln!("error: no feasible point found (see the report for the least-violating point)");
-            code
-        }
-        Err(e) => super::report_error(&e),
-    }
+        Ok(code)
+    })
 }

@@ -4,13 +4,13 @@
 use std::collections::HashSet;
 use std::sync::Mutex;
 
-use argmin::core::{CostFunction, Error as ArgminError, Executor};
+use argmin::core::Executor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::evaluate::Context;
 use super::{Evaluation, Falsification, Method, MethodSummary};
-use crate::cmaes::{CmaEs, Fitness, Settings as CmaesSettings};
+use crate::cmaes::{Batched, CmaEs, Fitness, Settings as CmaesSettings};
 use crate::error::TunerError;
 use crate::evaluator::{Cell, Evaluator, point_results};
 
@@ -150,45 +150,13 @@ pub(super) fn corners(
 
 /// The CMA-ES objective: the score of the point clipped to the cube plus its squared distance
 /// to the cube; every evaluation is appended to the log in the solver's order.
-#[derive(Clone, Copy)]
-struct Clipped<'a> {
-    search: Search<'a>,
-    method: Method,
-    log: &'a Mutex<Log>,
-    error: &'a Mutex<Option<TunerError>>,
-}
-
-impl CostFunction for Clipped<'_> {
-    type Param = Vec<f64>;
-    type Output = Fitness;
-
-    fn cost(&self, x: &Vec<f64>) -> Result<Fitness, ArgminError> {
-        self.bulk_cost(std::slice::from_ref(x)).map(|mut v| v.remove(0))
-    }
-
-    fn bulk_cost<P>(&self, xs: &[P]) -> Result<Vec<Fitness>, ArgminError>
-    where
-        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
-        Self::Output: argmin::core::SendAlias,
-        Self: argmin::core::SyncAlias,
-    {
-        let clipped: Vec<Vec<f64>> =
-            xs.iter().map(|x| x.borrow().iter().map(|v| v.clamp(0.0, 1.0)).collect()).collect();
-        let penalty: Vec<f64> = xs
-            .iter()
-            .zip(&clipped)
-            .map(|(x, c)| x.borrow().iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum())
-            .collect();
-        let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
-        match log.run(self.search, self.method, clipped) {
-            Ok(done) => Ok(done.iter().zip(penalty).map(|(e, p)| Fitness::feasible(e.score + p)).collect()),
-            Err(e) => {
-                let message = e.to_string();
-                *self.error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
-                Err(ArgminError::msg(message))
-            }
-        }
-    }
+fn clipped(search: Search<'_>, method: Method, log: &Mutex<Log>, xs: &[&[f64]]) -> Result<Vec<Fitness>, TunerError> {
+    let clipped: Vec<Vec<f64>> = xs.iter().map(|x| x.iter().map(|v| v.clamp(0.0, 1.0)).collect()).collect();
+    let penalty: Vec<f64> =
+        xs.iter().zip(&clipped).map(|(x, c)| x.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum()).collect();
+    let mut log = log.lock().unwrap_or_else(|p| p.into_inner());
+    let done = log.run(search, method, clipped)?;
+    Ok(done.iter().zip(penalty).map(|(e, p)| Fitness::feasible(e.score + p)).collect())
 }
 
 /// One CMA-ES run from `x0` with step size `sigma` and at most `budget` evaluations, one
@@ -213,7 +181,8 @@ pub(super) fn cmaes(
     }
     let shared = Mutex::new(std::mem::take(log));
     let error = Mutex::new(None);
-    let problem = Clipped { search, method, log: &shared, error: &error };
+    let batch = |xs: &[&[f64]]| clipped(search, method, &shared, xs);
+    let problem = Batched::new(&batch, &error);
     let outcome = loop {
         if solver.stop_reason().is_some() {
             break Ok(());
@@ -229,13 +198,7 @@ pub(super) fn cmaes(
                     break Ok(());
                 }
             }
-            Err(e) => {
-                break Err(error
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .take()
-                    .unwrap_or(TunerError::Optimiser(e.to_string())));
-            }
+            Err(e) => break Err(problem.error_of(e)),
         }
     };
     *log = shared.into_inner().unwrap_or_else(|p| p.into_inner());

@@ -113,9 +113,6 @@ class RayEvaluator:
         max_retries: int = 3,
         ready_timeout: float = 60.0,
     ) -> None:
-        ray = _ray()
-        if not ray.is_initialized():
-            raise RuntimeError("RayEvaluator: not connected to a cluster; call funnelbot.distributed.connect() first")
         if chunk_size is not None and (not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1):
             raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
         if not isinstance(in_flight, int) or isinstance(in_flight, bool) or in_flight < 1:
@@ -124,6 +121,11 @@ class RayEvaluator:
             raise ValueError(f"invalid `max_retries` = {max_retries!r}: expected an integer ≥ 0")
         if cpus_per_actor is not None:
             check_threads(cpus_per_actor)
+        if not (isinstance(ready_timeout, (int, float)) and not isinstance(ready_timeout, bool) and ready_timeout > 0):
+            raise ValueError(f"invalid `ready_timeout` = {ready_timeout!r}: expected a positive number of seconds")
+        ray = _ray()
+        if not ray.is_initialized():
+            raise RuntimeError("RayEvaluator: not connected to a cluster; call funnelbot.distributed.connect() first")
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
         self.chunk_size = chunk_size
@@ -253,7 +255,16 @@ def rollout_batch(
     return _metrics_table(rows)
 
 
-def _argv(program: str, config: str | Path | None, out: str | Path | None, args: Sequence[str]) -> list[str]:
+def _command(
+    run: Any,
+    program: str,
+    config: str | Path | None,
+    out: str | Path | None,
+    args: Sequence[str],
+    address: str | None,
+    evaluator: RayEvaluator | None,
+) -> int:
+    """`program --config CONFIG --out OUT ARGS...` through `run` (a `_core.*_main`) on the cluster."""
     if isinstance(args, str):
         raise ValueError("invalid `args`: expected a list of command-line arguments, not one string")
     argv = [program]
@@ -261,7 +272,8 @@ def _argv(program: str, config: str | Path | None, out: str | Path | None, args:
         argv += ["--config", str(config)]
     if out is not None:
         argv += ["--out", str(out)]
-    return argv + [str(a) for a in args]
+    argv += [str(a) for a in args]
+    return int(_with_evaluator(evaluator, address, lambda ev: run(argv, ev)))
 
 
 def tune(
@@ -275,8 +287,7 @@ def tune(
     """Run `tune --config CONFIG --out OUT ARGS...` with every rollout on the cluster; returns
     tune's exit code (0 feasible and robust, 1 no feasible point, 2 bad input, 3 counterexamples
     remain). `args` are tune's own flags (`["--resume", "out/tune"]`, `["--budget", "600"]`)."""
-    argv = _argv("tune", config, out, args)
-    return int(_with_evaluator(evaluator, address, lambda ev: _core.tune_main(argv, ev)))
+    return _command(_core.tune_main, "tune", config, out, args, address, evaluator)
 
 
 def falsify(
@@ -290,5 +301,4 @@ def falsify(
     """Run `falsify --config CONFIG --out OUT ARGS...` (`--uncertainty`, `--budget`, `--seed`,
     ...) with every rollout on the cluster; returns falsify's exit code (0 none found, 3 found,
     2 bad input)."""
-    argv = _argv("falsify", config, out, args)
-    return int(_with_evaluator(evaluator, address, lambda ev: _core.falsify_main(argv, ev)))
+    return _command(_core.falsify_main, "falsify", config, out, args, address, evaluator)
