@@ -3,7 +3,11 @@
 //! The commands, their flags, outputs and exit codes are the Rust binaries' own
 //! (`funnelbot_tuner::commands`); only where the rollouts run changes.
 
-use pyo3::exceptions::PyValueError;
+use std::ffi::OsString;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -11,48 +15,100 @@ use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::{Cell, CellResult, Evaluator, JobRef, Local, Worker, decode_results, encode_cells};
 
 /// Hands each batch to a Python callable `evaluator(job_id, job, cells) -> results`: the job's
-/// id and JSON text, the cells' JSON texts; one JSON text per cell back, in order.
-struct PyEvaluator {
+/// id and text, the cells' JSON texts; one JSON text per cell back, in order. A
+/// `KeyboardInterrupt` it raises interrupts the command.
+struct PyEvaluator<'a> {
     callable: Py<PyAny>,
+    interrupted: &'a AtomicBool,
 }
 
-impl Evaluator for PyEvaluator {
+impl Evaluator for PyEvaluator<'_> {
     fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
         let (id, text) = job.job().encode()?;
         let texts = encode_cells(cells)?;
-        let results = Python::attach(|py| -> PyResult<Vec<String>> {
-            self.callable.bind(py).call1((id, text, texts))?.extract()
-        })
-        .map_err(|e| TunerError::Evaluator(e.to_string()))?;
+        let results = Python::attach(|py| -> Result<Vec<String>, TunerError> {
+            let returned = self.callable.bind(py).call1((id, text, texts)).map_err(|e| {
+                if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                    self.interrupted.store(true, Ordering::Relaxed);
+                    TunerError::Interrupted
+                } else {
+                    TunerError::Evaluator(e.to_string())
+                }
+            })?;
+            returned.extract().map_err(|e| {
+                TunerError::Evaluator(format!("the evaluator must return a list of str, one per cell: {e}"))
+            })
+        })?;
         decode_results(&results)
     }
 }
 
-/// Run a command (the GIL released) with the Python evaluator, or locally without one.
+/// Refuses every batch once Ctrl-C was pressed: the command stops between two batches, as if
+/// killed there (a tune's last checkpoint stands).
+struct Interruptible<'a> {
+    inner: &'a dyn Evaluator,
+    interrupted: &'a AtomicBool,
+}
+
+impl Evaluator for Interruptible<'_> {
+    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+        if self.interrupted.load(Ordering::Relaxed) {
+            return Err(TunerError::Interrupted);
+        }
+        self.inner.evaluate(job, cells)
+    }
+}
+
+/// Run a command with the Python evaluator, or locally without one, on a thread of its own with
+/// the GIL released. The calling (main) thread meanwhile checks Python's signals: a Ctrl-C stops
+/// the command before its next batch and is raised here as `KeyboardInterrupt` once it returned.
 fn command(
     py: Python<'_>,
-    run: fn(Vec<String>, &dyn Evaluator) -> u8,
-    argv: Vec<String>,
+    run: fn(Vec<OsString>, &dyn Evaluator) -> u8,
+    argv: Vec<OsString>,
     evaluator: Option<Py<PyAny>>,
-) -> u8 {
-    py.detach(|| match evaluator {
-        Some(callable) => run(argv, &PyEvaluator { callable }),
-        None => run(argv, &Local),
-    })
+) -> PyResult<u8> {
+    let interrupted = AtomicBool::new(false);
+    let outer = evaluator.map(|callable| PyEvaluator { callable, interrupted: &interrupted });
+    let code = py.detach(|| {
+        std::thread::scope(|s| {
+            let worker = s.spawn(|| {
+                let inner: &dyn Evaluator = match &outer {
+                    Some(e) => e,
+                    None => &Local,
+                };
+                run(argv, &Interruptible { inner, interrupted: &interrupted })
+            });
+            while !worker.is_finished() {
+                std::thread::sleep(Duration::from_millis(50));
+                if Python::attach(|py| py.check_signals()).is_err() {
+                    interrupted.store(true, Ordering::Relaxed);
+                }
+            }
+            worker.join()
+        })
+    });
+    let code = code.map_err(|_| PyRuntimeError::new_err("the command panicked (a bug in funnelbot)"))?;
+    if interrupted.load(Ordering::Relaxed) {
+        return Err(PyKeyboardInterrupt::new_err(format!("interrupted (the command's exit code {code})")));
+    }
+    Ok(code)
 }
 
 /// `tune` with these arguments (`argv[0]` is the program name), every rollout through
-/// `evaluator` (local rayon when None). Returns tune's exit code.
+/// `evaluator` (local rayon when None). Returns tune's exit code; raises `KeyboardInterrupt`
+/// when interrupted.
 #[pyfunction]
 #[pyo3(signature = (argv, evaluator=None))]
-pub fn tune_main(py: Python<'_>, argv: Vec<String>, evaluator: Option<Py<PyAny>>) -> u8 {
+pub fn tune_main(py: Python<'_>, argv: Vec<OsString>, evaluator: Option<Py<PyAny>>) -> PyResult<u8> {
     command(py, |a, e| funnelbot_tuner::commands::tune::main(a, e), argv, evaluator)
 }
 
-/// `falsify` with these arguments, every rollout through `evaluator`. Returns its exit code.
+/// `falsify` with these arguments, every rollout through `evaluator`. Returns its exit code;
+/// raises `KeyboardInterrupt` when interrupted.
 #[pyfunction]
 #[pyo3(signature = (argv, evaluator=None))]
-pub fn falsify_main(py: Python<'_>, argv: Vec<String>, evaluator: Option<Py<PyAny>>) -> u8 {
+pub fn falsify_main(py: Python<'_>, argv: Vec<OsString>, evaluator: Option<Py<PyAny>>) -> PyResult<u8> {
     command(py, |a, e| funnelbot_tuner::commands::falsify::main(a, e), argv, evaluator)
 }
 
@@ -78,7 +134,7 @@ impl CellWorker {
                 funnelbot_env::config::MAX_THREADS
             )));
         }
-        let worker = py.detach(|| Worker::from_json(&job)).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let worker = py.detach(|| Worker::from_text(&job)).map_err(|e| PyValueError::new_err(e.to_string()))?;
         let pool = crate::pool(threads)?;
         Ok(Self { job, threads, worker, pool })
     }

@@ -187,11 +187,59 @@ def test_bad_arguments_are_refused_before_any_work():
             RayEvaluator(**kwargs)
     with pytest.raises(ValueError, match="args"):
         distributed.tune("tune.toml", args="--budget 5")
+    with pytest.raises(TypeError, match="evaluator"):
+        distributed.falsify(None, None, evaluator=5)
     assert main([]) == 2
     assert main(["--help"]) == 0
     assert main(["tune", "--help"]) == 0
-    with pytest.raises(SystemExit):
-        main(["bogus"])
+    for argv in (["bogus"], ["--bogus"], ["tune", "--chunk-size", "0", "--address", "127.0.0.1:1"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+    # The command's own bad input is refused before a cluster is joined (the address would hang).
+    assert main(["tune", "--address", "127.0.0.1:1", "--budget", "0"]) == 2
+    assert main(["falsify", "--address", "127.0.0.1:1", "--preset", "no-such-preset"]) == 2
+
+
+class Interrupting(InProcess):
+    """Raises KeyboardInterrupt at its `at`-th batch, as Ctrl-C inside an evaluator would."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__(chunk=64)
+        self.at = at
+
+    def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        if len(self.calls) + 1 == self.at:
+            raise KeyboardInterrupt
+        return super().__call__(job_id, job, cells)
+
+
+def _local_tune(tmp_path) -> tuple[Path, bytes]:
+    config = tmp_path / "tune.toml"
+    config.write_text(TUNE_TOML)
+    local = tmp_path / "local"
+    _core.tune_main(["tune", "--config", str(config), "--out", str(local)])
+    return config, (local / "checkpoint.json").read_bytes()
+
+
+def test_ctrl_c_stops_a_tune_between_batches_and_it_resumes(tmp_path):
+    config, reference = _local_tune(tmp_path)
+    # Ctrl-C raised by an evaluator.
+    out = tmp_path / "interrupted"
+    with pytest.raises(KeyboardInterrupt):
+        _core.tune_main(["tune", "--config", str(config), "--out", str(out)], Interrupting(at=3))
+    assert (out / "checkpoint.json").exists() and not (out / "result.json").exists()
+    assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
+    assert (out / "checkpoint.json").read_bytes() == reference
+    # A real SIGINT to this process while the command runs (the main thread waits in Rust).
+    out = tmp_path / "signalled"
+    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        _core.tune_main(["tune", "--config", str(config), "--out", str(out)], InProcess(chunk=64))
+    timer.join()
+    assert not (out / "result.json").exists(), "the run ended before the signal: make it longer"
+    assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
+    assert (out / "checkpoint.json").read_bytes() == reference
 
 
 # --- a real two-node cluster ------------------------------------------------------------------
@@ -281,10 +329,12 @@ def test_a_killed_actor_is_restarted_and_the_result_is_unchanged(cluster):
 
 def test_a_closed_evaluator_frees_its_cpus(cluster):
     with RayEvaluator(ready_timeout=5) as first:
-        with pytest.raises(RuntimeError, match="not all placed"):
+        with pytest.raises(RuntimeError, match="its 2 actors .2 CPUs. were not all placed"):
             RayEvaluator(ready_timeout=2)
     with pytest.raises(RuntimeError, match="closed"):
         first("id", "{}", [])
+    with pytest.raises(RuntimeError, match="closed"):
+        distributed.rollout_batch(3, preset="bench-pcc-1khz", chunk_size=2, evaluator=first)
     with RayEvaluator(ready_timeout=30) as again:
         assert len(again.actors) == 2
 

@@ -58,6 +58,10 @@ pub enum TunerError {
     /// it was given.
     #[error("evaluator: {0}")]
     Evaluator(String),
+    /// Stopped by the user (Ctrl-C) between two batches of rollouts; a tune's last checkpoint
+    /// stands and `--resume` continues from it.
+    #[error("interrupted (Ctrl-C); a tune continues from its last checkpoint with --resume DIR")]
+    Interrupted,
 }
 
 impl TunerError {
@@ -83,7 +87,8 @@ impl TunerError {
         TunerError::Serialize { what, message: e.to_string() }
     }
 
-    /// Exit code: 2 for bad input, 1 for failures.
+    /// Exit code: 2 for bad input, 130 for an interruption (128 + SIGINT, as a shell reports
+    /// it), 1 for failures.
     pub fn exit_code(&self) -> i32 {
         match self {
             TunerError::Config(_)
@@ -95,6 +100,7 @@ impl TunerError {
             | TunerError::Input { .. }
             | TunerError::OutputDir { .. }
             | TunerError::Checkpoint { .. } => 2,
+            TunerError::Interrupted => 130,
             _ => 1,
         }
     }

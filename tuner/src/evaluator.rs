@@ -10,8 +10,13 @@
 //! A cell's result depends only on its job and the cell (every rollout is seeded from its
 //! scenario, nothing is shared between rollouts), so any evaluator, chunking, order of
 //! completion or retry gives the same bits; the driver reduces them in cell order, which makes
-//! the same `checkpoint.json` and `falsify.json` whatever evaluated them. The job and the cells
-//! cross to workers as JSON (floats in shortest round-trip form, read back exactly).
+//! the same `checkpoint.json` and `falsify.json` whatever evaluated them. The job crosses to
+//! workers as TOML, the format of the configs it holds (floats in shortest round-trip form, read
+//! back exactly, and `inf` for an unlimited torque, which JSON cannot carry); cells and results
+//! as JSON (every number in them is finite: box points, and metrics that report an overflow as
+//! ∓`f64::MAX`). The driver checks every result against its cell (its kind, its scenario or its
+//! point), so an evaluator that reorders, repeats or mixes up results fails the run instead of
+//! changing it.
 
 use std::hash::Hasher;
 
@@ -35,10 +40,10 @@ pub enum Job {
 }
 
 impl Job {
-    /// The job as workers receive it, and its id: the FNV-1a hash of that text (workers keep the
-    /// rebuilt job under it, so a batch of an unchanged job is not rebuilt).
+    /// The job as workers receive it (TOML), and its id: the FNV-1a hash of that text (workers
+    /// keep the rebuilt job under it, so a batch of an unchanged job is not rebuilt).
     pub fn encode(&self) -> Result<(String, String), TunerError> {
-        let text = serde_json::to_string(self).map_err(|e| TunerError::serialize("an evaluation job", e))?;
+        let text = toml::to_string(self).map_err(|e| TunerError::serialize("an evaluation job", e))?;
         let mut h = fnv::FnvHasher::default();
         h.write(text.as_bytes());
         Ok((format!("{:016x}", h.finish()), text))
@@ -114,7 +119,16 @@ impl JobRef<'_> {
                 })?;
                 let cfg = match candidate {
                     Candidate::Paper => p.paper.clone(),
-                    Candidate::Point(x) => p.candidate_config(x)?,
+                    Candidate::Point(x) => {
+                        if x.len() != p.params.len() || !x.iter().all(|v| (0.0..=10.0).contains(v)) {
+                            return Err(TunerError::invalid(
+                                "cell.candidate",
+                                format!("{x:?}"),
+                                format!("{} coordinates in [0, 10], one per search parameter", p.params.len()),
+                            ));
+                        }
+                        p.candidate_config(x)?
+                    }
                 };
                 Ok(CellResult::Scenario(p.run_scenario(&cfg, scenario)))
             }
@@ -157,9 +171,9 @@ impl Worker {
         })
     }
 
-    /// Rebuild a job from its JSON text ([`Job::encode`]).
-    pub fn from_json(text: &str) -> Result<Self, TunerError> {
-        let job: Job = serde_json::from_str(text)
+    /// Rebuild a job from its text ([`Job::encode`]).
+    pub fn from_text(text: &str) -> Result<Self, TunerError> {
+        let job: Job = toml::from_str(text)
             .map_err(|e| TunerError::invalid("job", e, "a job written by funnelbot's driver (same version)"))?;
         Self::new(&job)
     }
@@ -203,18 +217,24 @@ pub fn decode_results(texts: &[String]) -> Result<Vec<CellResult>, TunerError> {
         .collect()
 }
 
-/// Evaluate `cells` with `evaluator`, checked: one result per cell, each of its cell's kind.
+/// Evaluate `cells` with `evaluator`, checked: one result per cell, each of its cell's kind and
+/// for its cell (the scenario's name, the point and its method).
 fn run(evaluator: &dyn Evaluator, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
     let results = evaluator.evaluate(job, cells)?;
     if results.len() != cells.len() {
         return Err(TunerError::Evaluator(format!("{} results for {} cells", results.len(), cells.len())));
     }
     for (k, (cell, r)) in cells.iter().zip(&results).enumerate() {
-        if !matches!(
-            (cell, r),
-            (Cell::Scenario { .. }, CellResult::Scenario(_)) | (Cell::Point { .. }, CellResult::Point(_))
-        ) {
-            return Err(TunerError::Evaluator(format!("result {k} is of another kind than its cell")));
+        let fits = match (job, cell, r) {
+            (JobRef::Tune(p), Cell::Scenario { set, index, .. }, CellResult::Scenario(s)) => {
+                let scenarios = if *set == ScenarioSet::Training { &p.scenarios } else { &p.held_out };
+                scenarios.get(*index).is_some_and(|sc| sc.name == s.scenario)
+            }
+            (JobRef::Falsify(_), Cell::Point { method, u }, CellResult::Point(e)) => e.method == *method && e.u == *u,
+            _ => false,
+        };
+        if !fits {
+            return Err(TunerError::Evaluator(format!("result {k} is not the result of cell {k} ({cell:?})")));
         }
     }
     Ok(results)

@@ -7,6 +7,7 @@ mod common;
 
 use std::sync::Mutex;
 
+use funnelbot_env::actuator::ActuatorConfig;
 use funnelbot_env::{Layers, Uncertainty};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::{Cell, CellResult, Evaluator, JobRef, Local, Worker, decode_results, encode_cells};
@@ -25,7 +26,7 @@ struct Remote {
 impl Evaluator for Remote {
     fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
         let (_id, text) = job.job().encode()?;
-        let worker = Worker::from_json(&text)?;
+        let worker = Worker::from_text(&text)?;
         let texts = encode_cells(cells)?;
         let mut out: Vec<Option<Vec<String>>> = vec![None; texts.len().div_ceil(self.chunk)];
         for (k, chunk) in texts.chunks(self.chunk).enumerate().rev() {
@@ -69,10 +70,11 @@ fn a_remote_tuning_writes_the_local_checkpoint() {
     assert!(cells > 0 && cells <= 3 * 8 * 3, "{cells} cells");
 }
 
-#[test]
-fn a_remote_falsification_is_the_local_one() {
-    let mut layers = Layers::preset("bench-pcc-1khz").unwrap();
+/// The falsification of `preset` (1 s runs, sampled) by the local and by the remote evaluator.
+fn both_falsifications(preset: &str) {
+    let mut layers = Layers::preset(preset).unwrap();
     layers.set("sim.duration=1.0").unwrap();
+    layers.set("sim.mode=\"sampled\"").unwrap();
     let config = layers.build().unwrap().into_inner();
     let uncertainty = Uncertainty::default();
     let settings = FalsifySettings { budget: 120, seed: 4, local_restarts: 2, ..FalsifySettings::default() };
@@ -83,16 +85,68 @@ fn a_remote_falsification_is_the_local_one() {
     assert_eq!(far.seen.lock().unwrap().0 as u64, local.evaluations);
 }
 
+#[test]
+fn a_remote_falsification_is_the_local_one() {
+    both_falsifications("bench-pcc-1khz");
+}
+
+/// The ideal actuator's unlimited torque (`torque_limit = [inf, inf]`) crosses to a worker: the
+/// job is TOML, which carries `inf` (JSON would write `null`, which no worker can read).
+#[test]
+fn a_job_with_an_unlimited_torque_crosses_to_workers() {
+    let config = Layers::preset("paper-sim-pcc-k10").unwrap().build().unwrap().into_inner();
+    let unlimited = matches!(config.actuator, ActuatorConfig::Ideal { torque_limit } if torque_limit.iter().all(|t| t.is_infinite()));
+    assert!(unlimited, "the preset has an unlimited torque");
+    both_falsifications("paper-sim-pcc-k10");
+}
+
+/// An evaluator that returns results for other cells: in reverse order, or one result repeated.
+struct Shuffled {
+    repeat: bool,
+}
+
+impl Evaluator for Shuffled {
+    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+        let mut r = Local.evaluate(job, cells)?;
+        if self.repeat {
+            let first = r[0].clone();
+            r.iter_mut().for_each(|x| *x = first.clone());
+        } else {
+            r.reverse();
+        }
+        Ok(r)
+    }
+}
+
+/// Results that are not their cells' fail the run: they would change it without a trace.
+#[test]
+fn results_for_other_cells_are_refused() {
+    let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
+    let problem = Problem::new(config).unwrap();
+    let box_config = Layers::preset("bench-pcc-1khz").unwrap().build().unwrap().into_inner();
+    let settings = FalsifySettings { budget: 8, seed: 1, ..FalsifySettings::default() };
+    for repeat in [false, true] {
+        let bad = Shuffled { repeat };
+        let dir = temp(&format!("shuffled-{repeat}"));
+        let e = optimise(&problem, &bad, new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("is not the result of cell"), "{e}");
+        let e = falsify(&box_config, &Uncertainty::default(), &settings, &bad, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("is not the result of cell"), "{e}");
+    }
+}
+
 /// What a worker is given is checked as input: a job or a cell that is not one, or a cell of
 /// another job's kind, is refused with the field named, never a panic.
 #[test]
 fn a_worker_refuses_what_is_not_its_job() {
-    let bad = Worker::from_json("{\"kind\": \"tune\"}").err().expect("refused");
+    let bad = Worker::from_text("kind = \"tune\"").err().expect("refused");
     assert!(bad.to_string().contains("`job`"), "{bad}");
     let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
     let problem = Problem::new(config).unwrap();
     let worker = Worker::new(&JobRef::Tune(&problem).job()).unwrap();
+    let short = "{\"kind\": \"scenario\", \"candidate\": {\"kind\": \"point\", \"x\": [1.0]}, \"set\": \"training\", \"index\": 0}";
     for (cell, field) in [
+        (short, "`cell.candidate`"),
         ("{\"kind\": \"nonsense\"}", "`cell`"),
         ("{\"kind\": \"point\", \"method\": \"random\", \"u\": [0.5]}", "`cell.kind`"),
         (

@@ -4,7 +4,10 @@
   (the same names as the `simulate` CLI's JSON line).
 - `rollout_batch([...])`: many rollouts in parallel (rayon), a metrics table.
 - Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
-  `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`).
+  `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`); where funnelbot
+  is not imported first (a Ray worker), `funnelbot:funnelbot/ScorbotResidual-v0`.
+- `funnelbot.distributed` (imported on its own; needs Ray): `tune`, `falsify` and
+  `rollout_batch` on a Ray cluster, with the same results as here.
 """
 
 from __future__ import annotations
@@ -130,11 +133,11 @@ def rollout_batch(
     `overrides`); an int n runs n copies of the shared config. Results are in input order and do
     not depend on `threads`.
     """
-    batch = batch_items(configs, preset=preset, config=config, overrides=overrides)
-    return metrics_table(_core.rollout_batch(batch, check_threads(threads, zero_ok=True)))
+    batch = _batch_items(configs, preset=preset, config=config, overrides=overrides)
+    return _metrics_table(_core.rollout_batch(batch, check_threads(threads, zero_ok=True)))
 
 
-def batch_items(
+def _batch_items(
     configs: Sequence[Mapping[str, Any]] | int,
     *,
     preset: str | None,
@@ -157,7 +160,7 @@ def batch_items(
     return batch
 
 
-def metrics_table(metrics_json: Sequence[str]) -> MetricsTable:
+def _metrics_table(metrics_json: Sequence[str]) -> MetricsTable:
     """The table of a batch's metrics (one JSON text per rollout, in order)."""
     rows = [json.loads(m) for m in metrics_json]
     return MetricsTable(rows, _columns(rows))

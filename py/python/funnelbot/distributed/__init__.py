@@ -29,11 +29,11 @@ from pathlib import Path
 from typing import Any
 
 from funnelbot import _core
-from funnelbot import batch_items as _batch_items
-from funnelbot import metrics_table as _metrics_table
+from funnelbot import _batch_items
+from funnelbot import _metrics_table
 from funnelbot._common import check_threads
 
-__all__ = ["RayEvaluator", "connect", "falsify", "rollout_batch", "tune"]
+__all__ = ["RayEvaluator", "check_settings", "connect", "falsify", "rollout_batch", "tune"]
 
 #: The smallest chunk: a Ray round trip costs about 2 ms of wall time and 1–2.5 ms of CPU, a 10 s
 #: rollout at 1 kHz about 7.5 ms; from 8–16 rollouts a task the overhead is under 10 %.
@@ -113,16 +113,7 @@ class RayEvaluator:
         max_retries: int = 3,
         ready_timeout: float = 60.0,
     ) -> None:
-        if chunk_size is not None and (not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1):
-            raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
-        if not isinstance(in_flight, int) or isinstance(in_flight, bool) or in_flight < 1:
-            raise ValueError(f"invalid `in_flight` = {in_flight!r}: expected a positive integer")
-        if not isinstance(max_retries, int) or isinstance(max_retries, bool) or max_retries < 0:
-            raise ValueError(f"invalid `max_retries` = {max_retries!r}: expected an integer ≥ 0")
-        if cpus_per_actor is not None:
-            check_threads(cpus_per_actor)
-        if not (isinstance(ready_timeout, (int, float)) and not isinstance(ready_timeout, bool) and ready_timeout > 0):
-            raise ValueError(f"invalid `ready_timeout` = {ready_timeout!r}: expected a positive number of seconds")
+        check_settings(chunk_size, in_flight, cpus_per_actor, max_retries, ready_timeout)
         ray = _ray()
         if not ray.is_initialized():
             raise RuntimeError("RayEvaluator: not connected to a cluster; call funnelbot.distributed.connect() first")
@@ -155,11 +146,12 @@ class RayEvaluator:
         try:
             ray.get([a.info.remote() for a in self._actors], timeout=ready_timeout)
         except ray.exceptions.GetTimeoutError:
-            self.close()
-            raise RuntimeError(
+            message = (
                 f"RayEvaluator: its {len(self._actors)} actors ({self._cpus} CPUs) were not all placed within "
                 f"{ready_timeout} s; are the nodes' CPUs held by another RayEvaluator (close() it) or by other work?"
-            ) from None
+            )
+            self.close()
+            raise RuntimeError(message) from None
 
     def close(self) -> None:
         """Stop the actors (their CPUs are free again). The evaluator cannot be used after."""
@@ -182,7 +174,7 @@ class RayEvaluator:
 
     def chunk_for(self, n: int) -> int:
         """The chunk size of a batch of `n` cells."""
-        return self.chunk_size or max(MIN_CHUNK, math.ceil(n / (4 * self._cpus)))
+        return self.chunk_size or max(MIN_CHUNK, math.ceil(n / (4 * max(self._cpus, 1))))
 
     def stats(self) -> list[dict[str, Any]]:
         """Per actor: its node id, process id and the cells it has evaluated (since its last start)."""
@@ -191,8 +183,6 @@ class RayEvaluator:
 
     def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
         ray = _ray()
-        if not self._actors:
-            raise RuntimeError("RayEvaluator: closed")
         if self._job is None or self._job[0] != job_id:
             self._job = (job_id, ray.put(job))
         job_ref = self._job[1]
@@ -200,6 +190,8 @@ class RayEvaluator:
 
     def _map(self, submit: Any, items: Sequence[Any], chunk_size: int | None = None) -> list[Any]:
         """Chunks of `items` through the actors, `in_flight` queued per actor; results in order."""
+        if not self._actors:
+            raise RuntimeError("RayEvaluator: closed")
         ray = _ray()
         size = chunk_size or self.chunk_for(len(items))
         queue = deque((k, list(items[i : i + size])) for k, i in enumerate(range(0, len(items), size)))
@@ -223,13 +215,63 @@ class RayEvaluator:
         return [r for chunk in results if chunk is not None for r in chunk]
 
 
-def _with_evaluator(evaluator: RayEvaluator | None, address: str | None, run: Any) -> Any:
-    """`run(evaluator)` with the given evaluator, or with one made (and closed) for the call."""
+class _OnFirstBatch:
+    """A `RayEvaluator` made at the first batch: a command refuses bad input, prints its help or
+    resumes a finished run without joining a cluster or starting actors."""
+
+    def __init__(self, address: str | None, settings: dict[str, Any]) -> None:
+        check_settings(**settings)
+        self.address, self.settings = address, settings
+        self.evaluator: RayEvaluator | None = None
+
+    def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        if self.evaluator is None:
+            connect(self.address)
+            self.evaluator = RayEvaluator(**self.settings)
+        return self.evaluator(job_id, job, cells)
+
+    def close(self) -> None:
+        if self.evaluator is not None:
+            self.evaluator.close()
+
+
+def _with_evaluator(evaluator: Any, address: str | None, run: Any, settings: dict[str, Any] | None = None) -> Any:
+    """`run(evaluator)` with the given evaluator, or with one made at the first batch and closed
+    after the call."""
     if evaluator is not None:
+        if not callable(evaluator):
+            raise TypeError(f"invalid `evaluator` = {evaluator!r}: expected a RayEvaluator or a callable (job_id, job, cells) -> results")
         return run(evaluator)
-    connect(address)
-    with RayEvaluator() as ev:
-        return run(ev)
+    lazy = _OnFirstBatch(address, settings or {})
+    try:
+        return run(lazy)
+    finally:
+        lazy.close()
+
+
+def check_settings(
+    chunk_size: int | None = None,
+    in_flight: int = 2,
+    cpus_per_actor: int | None = None,
+    max_retries: int = 3,
+    ready_timeout: float = 60.0,
+) -> None:
+    """Refuse a `RayEvaluator` setting outside its range (a ValueError naming it)."""
+
+    def whole(x: Any) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool)
+
+    if chunk_size is not None and not (whole(chunk_size) and chunk_size >= 1):
+        raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
+    if not (whole(in_flight) and 1 <= in_flight <= 1000):
+        raise ValueError(f"invalid `in_flight` = {in_flight!r}: expected an integer in 1..=1000")
+    if not (whole(max_retries) and 0 <= max_retries <= 1000):
+        raise ValueError(f"invalid `max_retries` = {max_retries!r}: expected an integer in 0..=1000")
+    if cpus_per_actor is not None:
+        check_threads(cpus_per_actor)
+    seconds = isinstance(ready_timeout, (int, float)) and not isinstance(ready_timeout, bool)
+    if not (seconds and 0 < ready_timeout <= 86400):
+        raise ValueError(f"invalid `ready_timeout` = {ready_timeout!r}: expected seconds in (0, 86400]")
 
 
 def rollout_batch(
@@ -247,12 +289,16 @@ def rollout_batch(
     `chunk_size` overrides the evaluator's chunking."""
     batch = _batch_items(configs, preset=preset, config=config, overrides=overrides)
     _core.check_batch(batch)
-    if chunk_size is not None and (not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1):
-        raise ValueError(f"invalid `chunk_size` = {chunk_size!r}: expected a positive integer or None")
-    rows = _with_evaluator(
-        evaluator, address, lambda ev: ev._map(lambda actor, chunk: actor.rollout_batch.remote(chunk), batch, chunk_size)
-    )
-    return _metrics_table(rows)
+    check_settings(chunk_size=chunk_size)
+
+    def run(ev: RayEvaluator) -> list[str]:
+        return ev._map(lambda actor, chunk: actor.rollout_batch.remote(chunk), batch, chunk_size)
+
+    if evaluator is not None:
+        return _metrics_table(run(evaluator))
+    connect(address)
+    with RayEvaluator() as ev:
+        return _metrics_table(run(ev))
 
 
 def _command(
@@ -265,14 +311,14 @@ def _command(
     evaluator: RayEvaluator | None,
 ) -> int:
     """`program --config CONFIG --out OUT ARGS...` through `run` (a `_core.*_main`) on the cluster."""
-    if isinstance(args, str):
+    if isinstance(args, (str, bytes)):
         raise ValueError("invalid `args`: expected a list of command-line arguments, not one string")
     argv = [program]
     if config is not None:
         argv += ["--config", str(config)]
     if out is not None:
         argv += ["--out", str(out)]
-    argv += [str(a) for a in args]
+    argv += [os.fspath(a) if isinstance(a, os.PathLike) else str(a) for a in args]
     return int(_with_evaluator(evaluator, address, lambda ev: run(argv, ev)))
 
 

@@ -2,7 +2,8 @@
 
 ARGS are the command's own flags, exactly as the `tune` and `falsify` binaries take them
 (`--config tune.toml`, `--resume out/tune`, `--budget 600`, `--help`); only where the rollouts
-run changes. The exit code is the command's.
+run changes. The exit code is the command's (130 after Ctrl-C, which stops the command between
+two batches: a tune continues from its last checkpoint with `--resume DIR`).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import argparse
 import sys
 
 from funnelbot import _core
-from funnelbot.distributed import RayEvaluator, connect
+from funnelbot.distributed import _with_evaluator, check_settings
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--in-flight", type=int, default=2, help="chunks queued per actor (default 2)")
     ours, rest = parser.parse_known_args(argv)
     if ours.command is None:
+        if rest:
+            parser.error(f"unrecognized arguments before the command: {' '.join(rest)}")
         parser.print_help()
         return 0 if ours.help else 2
     run = _core.tune_main if ours.command == "tune" else _core.falsify_main
@@ -35,13 +38,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         print(f"\n{ours.command}'s own flags:\n", flush=True)
         return int(run([ours.command, "--help"]))
-    connect(ours.address)
+    settings = {"chunk_size": ours.chunk_size, "in_flight": ours.in_flight}
     try:
-        evaluator = RayEvaluator(chunk_size=ours.chunk_size, in_flight=ours.in_flight)
+        check_settings(**settings)
     except ValueError as e:
         parser.error(str(e))
-    with evaluator:
-        return int(run([ours.command, *rest], evaluator))
+    # The cluster is joined at the first batch: the command's own bad input, --help or
+    # --version, or a finished --resume, never waits for one.
+    try:
+        return int(_with_evaluator(None, ours.address, lambda ev: run([ours.command, *rest], ev), settings))
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":
