@@ -12,7 +12,7 @@ load from other processes hits every row alike:
 - `in process, 2 threads`: `funnelbot.rollout_batch(threads=2)`, the same cores without Ray;
 - `in process, 1 thread`: the one-core speed, for scale;
 - `cluster, chunk B`: `funnelbot.distributed.rollout_batch` with B rollouts per task (B = 1, 4,
-  16 and the evaluator's own rule max(16, ⌈N / (4 · CPUs)⌉)).
+  16 and the evaluator's own rule max(16, T, ⌈N / (4 · actors)⌉)).
 
 Efficiency = rollouts/s of a row ÷ rollouts/s in process on the same 2 cores (the median of the
 per-repeat ratios of rows run one right after the other). Every cluster result is checked equal

@@ -14,9 +14,9 @@ use pyo3::types::PyTuple;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::{Cell, CellResult, Evaluator, JobRef, Local, Worker, decode_results, encode_cells};
 
-/// Hands each batch to a Python callable `evaluator(job_id, job, cells) -> results`: the job's
-/// id and text, the cells' JSON texts; one JSON text per cell back, in order. A
-/// `KeyboardInterrupt` it raises interrupts the command.
+/// Hands each batch to a Python callable `evaluator(job_id, job, cells) -> answers`: the job's
+/// id and TOML text, the cells' JSON texts; one answer per cell back, in order (the JSON texts
+/// `CellWorker.evaluate` returns). A `KeyboardInterrupt` it raises interrupts the command.
 struct PyEvaluator<'a> {
     callable: Py<PyAny>,
     interrupted: &'a AtomicBool,
@@ -39,7 +39,7 @@ impl Evaluator for PyEvaluator<'_> {
                 TunerError::Evaluator(format!("the evaluator must return a list of str, one per cell: {e}"))
             })
         })?;
-        decode_results(&results)
+        decode_results(cells, &results)
     }
 }
 
@@ -69,6 +69,9 @@ fn command(
     evaluator: Option<Py<PyAny>>,
 ) -> PyResult<u8> {
     let interrupted = AtomicBool::new(false);
+    // What a signal handler raised (KeyboardInterrupt for Ctrl-C, or a user handler's own
+    // exception): raised here once the command has stopped.
+    let raised: std::sync::Mutex<Option<PyErr>> = std::sync::Mutex::new(None);
     let outer = evaluator.map(|callable| PyEvaluator { callable, interrupted: &interrupted });
     let code = py.detach(|| {
         std::thread::scope(|s| {
@@ -81,14 +84,18 @@ fn command(
             });
             while !worker.is_finished() {
                 std::thread::sleep(Duration::from_millis(50));
-                if Python::attach(|py| py.check_signals()).is_err() {
+                if let Err(e) = Python::attach(|py| py.check_signals()) {
                     interrupted.store(true, Ordering::Relaxed);
+                    raised.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
                 }
             }
             worker.join()
         })
     });
     let code = code.map_err(|_| PyRuntimeError::new_err("the command panicked (a bug in funnelbot)"))?;
+    if let Some(e) = raised.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
     if interrupted.load(Ordering::Relaxed) {
         return Err(PyKeyboardInterrupt::new_err(format!("interrupted (the command's exit code {code})")));
     }
@@ -112,7 +119,7 @@ pub fn falsify_main(py: Python<'_>, argv: Vec<OsString>, evaluator: Option<Py<Py
     command(py, |a, e| funnelbot_tuner::commands::falsify::main(a, e), argv, evaluator)
 }
 
-/// A job rebuilt on a node from its JSON text, evaluating chunks of its cells on `threads`
+/// A job rebuilt on a node from its TOML text, evaluating chunks of its cells on `threads`
 /// threads of its own (a Ray task sets OMP_NUM_THREADS, not rayon's count). Pickles as its job
 /// and thread count.
 #[pyclass(module = "funnelbot._core", frozen)]
@@ -139,7 +146,7 @@ impl CellWorker {
         Ok(Self { job, threads, worker, pool })
     }
 
-    /// The results of these cells (JSON texts), in order.
+    /// The answers to these cells (JSON texts: each cell with its result), in order.
     fn evaluate(&self, py: Python<'_>, cells: Vec<String>) -> PyResult<Vec<String>> {
         py.detach(|| self.pool.install(|| self.worker.evaluate_json(&cells)))
             .map_err(|e| PyValueError::new_err(e.to_string()))

@@ -182,6 +182,8 @@ def test_bad_arguments_are_refused_before_any_work():
         ({"max_retries": -1}, "max_retries"),
         ({"cpus_per_actor": 0}, "threads"),
         ({"ready_timeout": 0}, "ready_timeout"),
+        ({"stall_timeout": float("inf")}, "stall_timeout"),
+        ({"in_flight": 10**6}, "in_flight"),
     ]:
         with pytest.raises(ValueError, match=field):
             RayEvaluator(**kwargs)
@@ -337,6 +339,22 @@ def test_a_closed_evaluator_frees_its_cpus(cluster):
         distributed.rollout_batch(3, preset="bench-pcc-1khz", chunk_size=2, evaluator=first)
     with RayEvaluator(ready_timeout=30) as again:
         assert len(again.actors) == 2
+
+
+def test_a_batch_that_makes_no_progress_fails_instead_of_hanging(cluster):
+    @ray.remote(num_cpus=0)
+    def stuck() -> list[str]:
+        time.sleep(60)
+        return []
+
+    with RayEvaluator(stall_timeout=0.5) as ev:
+        started = time.monotonic()
+        with pytest.raises(RuntimeError, match="no chunk finished in 0.5 s"):
+            ev._map(lambda actor, chunk: stuck.remote(), ["a", "b", "c"], chunk_size=1)
+        assert time.monotonic() - started < 30
+        # The evaluator still works, its actors not held by the abandoned chunks.
+        table = distributed.rollout_batch(2, preset="bench-pcc-1khz", overrides=["sim.duration=0.1"], evaluator=ev)
+        assert len(table) == 2
 
 
 def _kill_mid_batch(ev: RayEvaluator) -> None:

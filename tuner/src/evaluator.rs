@@ -14,9 +14,10 @@
 //! workers as TOML, the format of the configs it holds (floats in shortest round-trip form, read
 //! back exactly, and `inf` for an unlimited torque, which JSON cannot carry); cells and results
 //! as JSON (every number in them is finite: box points, and metrics that report an overflow as
-//! ∓`f64::MAX`). The driver checks every result against its cell (its kind, its scenario or its
-//! point), so an evaluator that reorders, repeats or mixes up results fails the run instead of
-//! changing it.
+//! ∓`f64::MAX`). A worker answers each cell with the cell itself, which the driver compares with
+//! the cell it sent in that place, and every evaluator's results are checked against their cells
+//! (kind, scenario, point), so results that are reordered, repeated or another job's fail the run
+//! instead of changing it.
 
 use std::hash::Hasher;
 
@@ -154,6 +155,15 @@ impl Evaluator for Local {
     }
 }
 
+/// What a worker sends back for a cell: the cell itself with its result, so the driver checks
+/// that every answer is for the cell it sent in that place.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Answer {
+    cell: Cell,
+    result: CellResult,
+}
+
 /// A job rebuilt on a worker from its description.
 pub enum Worker {
     Tune(Box<Problem>),
@@ -185,8 +195,8 @@ impl Worker {
         }
     }
 
-    /// Evaluate cells given as JSON texts, in parallel in the caller's rayon pool; results as
-    /// JSON texts, in order.
+    /// Evaluate cells given as JSON texts, in parallel in the caller's rayon pool; the answers
+    /// (each cell with its result) as JSON texts, in order.
     pub fn evaluate_json(&self, cells: &[String]) -> Result<Vec<String>, TunerError> {
         let job = self.job();
         cells
@@ -195,7 +205,7 @@ impl Worker {
                 let cell: Cell = serde_json::from_str(text)
                     .map_err(|e| TunerError::invalid("cell", e, "a cell written by funnelbot's driver"))?;
                 let result = job.evaluate(&cell)?;
-                serde_json::to_string(&result).map_err(|e| TunerError::serialize("a cell result", e))
+                serde_json::to_string(&Answer { cell, result }).map_err(|e| TunerError::serialize("a cell result", e))
             })
             .collect()
     }
@@ -206,13 +216,23 @@ pub fn encode_cells(cells: &[Cell]) -> Result<Vec<String>, TunerError> {
     cells.iter().map(|c| serde_json::to_string(c).map_err(|e| TunerError::serialize("a cell", e))).collect()
 }
 
-/// Read back a worker's results (JSON texts, [`Worker::evaluate_json`]).
-pub fn decode_results(texts: &[String]) -> Result<Vec<CellResult>, TunerError> {
-    texts
+/// Read back the workers' answers to `cells` (JSON texts, [`Worker::evaluate_json`]): one per
+/// cell, each for the cell in its place.
+pub fn decode_results(cells: &[Cell], texts: &[String]) -> Result<Vec<CellResult>, TunerError> {
+    if texts.len() != cells.len() {
+        return Err(TunerError::Evaluator(format!("{} results for {} cells", texts.len(), cells.len())));
+    }
+    cells
         .iter()
-        .map(|text| {
-            serde_json::from_str(text)
-                .map_err(|e| TunerError::Evaluator(format!("a result that does not parse ({e}): {text:.200}")))
+        .zip(texts)
+        .enumerate()
+        .map(|(k, (cell, text))| {
+            let answer: Answer = serde_json::from_str(text)
+                .map_err(|e| TunerError::Evaluator(format!("a result that does not parse ({e}): {text:.200}")))?;
+            if answer.cell != *cell {
+                return Err(TunerError::Evaluator(format!("result {k} answers another cell than cell {k} ({cell:?})")));
+            }
+            Ok(answer.result)
         })
         .collect()
 }
@@ -240,7 +260,8 @@ fn run(evaluator: &dyn Evaluator, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec
     Ok(results)
 }
 
-/// The scenario results of a batch of [`Cell::Scenario`] cells of a tuning problem.
+/// The scenario results of a batch of [`Cell::Scenario`] cells of a tuning problem (`run` has
+/// refused results of the other kind, so nothing is dropped here).
 pub(crate) fn scenario_results(
     evaluator: &dyn Evaluator,
     problem: &Problem,
@@ -256,7 +277,7 @@ pub(crate) fn scenario_results(
         .collect())
 }
 
-/// The evaluations of a batch of [`Cell::Point`] cells of a falsification.
+/// The evaluations of a batch of [`Cell::Point`] cells of a falsification (as above).
 pub(crate) fn point_results(
     evaluator: &dyn Evaluator,
     context: &Context,

@@ -314,6 +314,7 @@ impl Problem {
             })
             .collect();
         let runs = scenario_results(evaluator, self, &cells)?;
+        // n ≥ 1: the training set always holds the nominal scenario.
         let mut chunks = runs.chunks(n.max(1));
         Ok(valid
             .iter()

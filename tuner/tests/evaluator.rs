@@ -10,7 +10,9 @@ use std::sync::Mutex;
 use funnelbot_env::actuator::ActuatorConfig;
 use funnelbot_env::{Layers, Uncertainty};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::evaluator::{Cell, CellResult, Evaluator, JobRef, Local, Worker, decode_results, encode_cells};
+use funnelbot_tuner::evaluator::{
+    Candidate, Cell, CellResult, Evaluator, JobRef, Local, ScenarioSet, Worker, decode_results, encode_cells,
+};
 use funnelbot_tuner::falsify::{FalsifySettings, falsify};
 use funnelbot_tuner::problem::{Problem, TuneConfig};
 use funnelbot_tuner::run::{new_solver, optimise};
@@ -35,7 +37,7 @@ impl Evaluator for Remote {
         let mut seen = self.seen.lock().unwrap();
         seen.0 += cells.len();
         seen.1 += 1;
-        decode_results(&out.into_iter().flatten().flatten().collect::<Vec<_>>())
+        decode_results(cells, &out.into_iter().flatten().flatten().collect::<Vec<_>>())
     }
 }
 
@@ -157,6 +159,12 @@ fn a_worker_refuses_what_is_not_its_job() {
         let e = worker.evaluate_json(&[cell.to_string()]).expect_err("refused");
         assert!(e.to_string().contains(field), "{cell}: {e}");
     }
-    let garbage = decode_results(&["not json".to_string()]).expect_err("refused");
+    let cell = Cell::Scenario { candidate: Candidate::Paper, set: ScenarioSet::Training, index: 0 };
+    let other = Cell::Scenario { candidate: Candidate::Paper, set: ScenarioSet::Training, index: 1 };
+    let garbage = decode_results(std::slice::from_ref(&cell), &["not json".to_string()]).expect_err("refused");
     assert!(garbage.to_string().contains("does not parse"), "{garbage}");
+    // A worker's answer for another cell than the one in its place.
+    let answer = worker.evaluate_json(&encode_cells(std::slice::from_ref(&other)).unwrap()).unwrap();
+    let e = decode_results(std::slice::from_ref(&cell), &answer).expect_err("refused");
+    assert!(e.to_string().contains("answers another cell"), "{e}");
 }

@@ -12,8 +12,9 @@ lost driver is `--resume`d.
 - `rollout_batch(configs, ...)`: `funnelbot.rollout_batch` across the cluster (same results).
 - `tune(config, out, ...)`, `falsify(config, out, ...)`: the commands with a cluster's evaluator;
   also `python -m funnelbot.distributed tune --config tune.toml --address auto`.
-- `RayEvaluator`: the evaluator itself (one actor per node, chunks growing with the cluster, two
-  or more chunks in flight per actor, an explicit rayon thread count per actor).
+- `RayEvaluator`: the evaluator itself (one actor per node, about four chunks per actor and batch,
+  each at least the actor's thread count, two chunks in flight per actor, an explicit rayon
+  thread count per actor).
 
 Ray is imported when first needed (`pip install funnelbot[ray]`). Usage statistics are off unless
 `RAY_USAGE_STATS_ENABLED` is set.
@@ -95,11 +96,14 @@ class RayEvaluator:
 
     One actor per alive node (pinned there, softly, so a restart may move it), reserving
     `cpus_per_actor` CPUs (default: all of the node's) and running that many rayon threads. A
-    batch of N cells is cut into chunks of `chunk_size` (default max(16, ⌈N / (4 · CPUs)⌉), so
-    chunks grow with the cluster and every actor gets several), and each actor keeps `in_flight`
-    chunks queued so it never waits for a round trip. A dead actor is restarted up to
-    `max_retries` times and its chunks retried: the work is seeded and idempotent, so a retry
-    cannot change a result. Call it as the tuner does: `evaluator(job_id, job, cells)`.
+    batch of N cells is cut into chunks of `chunk_size` (default max(16, T, ⌈N / (4 · actors)⌉),
+    T the largest actor's thread count: about four chunks per actor, each big enough for its
+    threads), and each actor keeps `in_flight` chunks queued so it never waits for a round trip.
+    An actor whose process dies is restarted up to `max_retries` times and its chunks retried:
+    the work is seeded and idempotent, so a retry cannot change a result. A batch in which no
+    chunk finishes for `stall_timeout` seconds (a lost node whose actor finds no free CPUs
+    elsewhere) fails the command, which then resumes with `--resume`. Call it as the tuner does:
+    `evaluator(job_id, job, cells)`.
 
     The actors hold their CPUs until `close()` (or the end of a `with` block, or of the driver).
     """
@@ -112,8 +116,9 @@ class RayEvaluator:
         cpus_per_actor: int | None = None,
         max_retries: int = 3,
         ready_timeout: float = 60.0,
+        stall_timeout: float = 600.0,
     ) -> None:
-        check_settings(chunk_size, in_flight, cpus_per_actor, max_retries, ready_timeout)
+        check_settings(chunk_size, in_flight, cpus_per_actor, max_retries, ready_timeout, stall_timeout)
         ray = _ray()
         if not ray.is_initialized():
             raise RuntimeError("RayEvaluator: not connected to a cluster; call funnelbot.distributed.connect() first")
@@ -121,9 +126,23 @@ class RayEvaluator:
 
         self.chunk_size = chunk_size
         self.in_flight = in_flight
+        self.stall_timeout = stall_timeout
         actor = ray.remote(_NodeWorker)
         self._actors = []
         self._cpus = 0
+        self._threads = 0
+        self._job: tuple[str, Any] | None = None
+        try:
+            self._start(ray, actor, cpus_per_actor, max_retries, ready_timeout, NodeAffinitySchedulingStrategy)
+        except BaseException:
+            # Whatever stopped the start (a node without funnelbot, a timeout, Ctrl-C): the
+            # actors already placed must not keep their CPUs.
+            self.close()
+            raise
+
+    def _start(
+        self, ray: Any, actor: Any, cpus_per_actor: int | None, max_retries: int, ready_timeout: float, affinity: Any
+    ) -> None:
         for node in ray.nodes():
             cpus = int(node.get("Resources", {}).get("CPU", 0))
             if not node.get("Alive") or cpus < 1:
@@ -134,24 +153,22 @@ class RayEvaluator:
                     num_cpus=threads,
                     max_restarts=max_retries,
                     max_task_retries=max_retries,
-                    scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=node["NodeID"], soft=True),
+                    scheduling_strategy=affinity(node_id=node["NodeID"], soft=True),
                 ).remote(threads)
             )
             self._cpus += threads
+            self._threads = max(self._threads, threads)
         if not self._actors:
             raise RuntimeError("RayEvaluator: the cluster has no alive node with a CPU (or it was closed)")
-        self._job: tuple[str, Any] | None = None
         # Each actor holds its node's CPUs: wait until all are placed, rather than hang on the
         # first batch when the CPUs are held elsewhere (another evaluator not closed).
         try:
             ray.get([a.info.remote() for a in self._actors], timeout=ready_timeout)
         except ray.exceptions.GetTimeoutError:
-            message = (
+            raise RuntimeError(
                 f"RayEvaluator: its {len(self._actors)} actors ({self._cpus} CPUs) were not all placed within "
                 f"{ready_timeout} s; are the nodes' CPUs held by another RayEvaluator (close() it) or by other work?"
-            )
-            self.close()
-            raise RuntimeError(message) from None
+            ) from None
 
     def close(self) -> None:
         """Stop the actors (their CPUs are free again). The evaluator cannot be used after."""
@@ -173,8 +190,10 @@ class RayEvaluator:
         return list(self._actors)
 
     def chunk_for(self, n: int) -> int:
-        """The chunk size of a batch of `n` cells."""
-        return self.chunk_size or max(MIN_CHUNK, math.ceil(n / (4 * max(self._cpus, 1))))
+        """The chunk size of a batch of `n` cells: about four chunks per actor, at least
+        `MIN_CHUNK` cells (the round trip) and at least the largest actor's thread count (an actor
+        evaluates one chunk at a time, on all its threads)."""
+        return self.chunk_size or max(MIN_CHUNK, self._threads, math.ceil(n / (4 * max(len(self._actors), 1))))
 
     def stats(self) -> list[dict[str, Any]]:
         """Per actor: its node id, process id and the cells it has evaluated (since its last start)."""
@@ -206,12 +225,24 @@ class RayEvaluator:
         for _ in range(self.in_flight):
             for a in range(len(self._actors)):
                 feed(a)
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                k, a = pending.pop(ref)
-                results[k] = ray.get(ref)
-                feed(a)
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=self.stall_timeout)
+                if not done:
+                    # An actor that cannot be restarted anywhere (its node lost, every other
+                    # node's CPUs held) would otherwise be waited for forever.
+                    raise RuntimeError(
+                        f"RayEvaluator: no chunk finished in {self.stall_timeout} s "
+                        f"({len(pending)} pending); a lost node whose actor cannot be placed again?"
+                    )
+                for ref in done:
+                    k, a = pending.pop(ref)
+                    results[k] = ray.get(ref)
+                    feed(a)
+        finally:
+            # On an error the other chunks are abandoned: do not let them hold the actors.
+            for ref in pending:
+                ray.cancel(ref)
         return [r for chunk in results if chunk is not None for r in chunk]
 
 
@@ -255,6 +286,7 @@ def check_settings(
     cpus_per_actor: int | None = None,
     max_retries: int = 3,
     ready_timeout: float = 60.0,
+    stall_timeout: float = 600.0,
 ) -> None:
     """Refuse a `RayEvaluator` setting outside its range (a ValueError naming it)."""
 
@@ -269,9 +301,10 @@ def check_settings(
         raise ValueError(f"invalid `max_retries` = {max_retries!r}: expected an integer in 0..=1000")
     if cpus_per_actor is not None:
         check_threads(cpus_per_actor)
-    seconds = isinstance(ready_timeout, (int, float)) and not isinstance(ready_timeout, bool)
-    if not (seconds and 0 < ready_timeout <= 86400):
-        raise ValueError(f"invalid `ready_timeout` = {ready_timeout!r}: expected seconds in (0, 86400]")
+    for name, value in (("ready_timeout", ready_timeout), ("stall_timeout", stall_timeout)):
+        seconds = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (seconds and 0 < value <= 86400):
+            raise ValueError(f"invalid `{name}` = {value!r}: expected seconds in (0, 86400]")
 
 
 def rollout_batch(

@@ -21,11 +21,13 @@ def main(argv: list[str] | None = None) -> int:
         description="Run funnelbot's tune or falsify with every rollout on a Ray cluster.",
         epilog="Every other argument goes to the command: `python -m funnelbot.distributed tune --help` lists them.",
         add_help=False,
+        # A command flag must never be read as an abbreviation of ours (`--a` as `--address`).
+        allow_abbrev=False,
     )
     parser.add_argument("-h", "--help", action="store_true", help="this help, or with a command, the command's too")
     parser.add_argument("command", nargs="?", choices=["tune", "falsify"])
     parser.add_argument("--address", default=None, help="the cluster (auto, host:6379, ray://host:10001; default: RAY_ADDRESS or a new local one)")
-    parser.add_argument("--chunk-size", type=int, default=None, help="cells per task (default max(16, ceil(N / (4 CPUs))))")
+    parser.add_argument("--chunk-size", type=int, default=None, help="cells per task (default max(16, the actor threads, ceil(N / (4 actors))))")
     parser.add_argument("--in-flight", type=int, default=2, help="chunks queued per actor (default 2)")
     ours, rest = parser.parse_known_args(argv)
     if ours.command is None:
