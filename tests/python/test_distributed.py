@@ -366,14 +366,12 @@ def _kill_mid_batch(ev: RayEvaluator) -> None:
     local = funnelbot.rollout_batch(configs, threads=1, **shared)
     out: dict = {}
     run = threading.Thread(target=lambda: out.setdefault("table", distributed.rollout_batch(configs, evaluator=ev, **shared)))
-    started = time.monotonic()
     run.start()
     time.sleep(0.4)
     assert run.is_alive(), "the batch ended before the kill: make it longer"
     os.kill(victim["pid"], signal.SIGKILL)
     run.join(timeout=120)
     assert not run.is_alive()
-    assert time.monotonic() - started > 0.4
     _same_table(out["table"], local)
     after = {s["node_id"]: s["pid"] for s in ev.stats()}
     assert after[victim["node_id"]] != before[victim["node_id"]], "the killed actor was not restarted"

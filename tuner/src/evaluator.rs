@@ -28,7 +28,7 @@ use funnelbot_env::{Config, Uncertainty};
 
 use crate::error::TunerError;
 use crate::falsify::{Context, Evaluation, Method};
-use crate::problem::{Problem, ScenarioResult, TuneConfig};
+use crate::problem::{Problem, Scenario, ScenarioResult, TuneConfig};
 
 /// What every cell of a batch shares, as a worker rebuilds it ([`Worker::new`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,6 +69,16 @@ pub enum ScenarioSet {
     HeldOut,
 }
 
+impl ScenarioSet {
+    /// The scenarios of this set in `problem`.
+    pub fn of(self, problem: &Problem) -> &[Scenario] {
+        match self {
+            ScenarioSet::Training => &problem.scenarios,
+            ScenarioSet::HeldOut => &problem.held_out,
+        }
+    }
+}
+
 /// One rollout of a job.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -87,6 +97,22 @@ pub enum Cell {
 pub enum CellResult {
     Scenario(ScenarioResult),
     Point(Evaluation),
+}
+
+impl CellResult {
+    fn into_scenario(self) -> Option<ScenarioResult> {
+        match self {
+            CellResult::Scenario(s) => Some(s),
+            CellResult::Point(_) => None,
+        }
+    }
+
+    fn into_point(self) -> Option<Evaluation> {
+        match self {
+            CellResult::Point(e) => Some(e),
+            CellResult::Scenario(_) => None,
+        }
+    }
 }
 
 /// A job as the driver holds it: what evaluates its cells here, and what describes it to workers.
@@ -111,10 +137,7 @@ impl JobRef<'_> {
     pub fn evaluate(&self, cell: &Cell) -> Result<CellResult, TunerError> {
         match (self, cell) {
             (JobRef::Tune(p), Cell::Scenario { candidate, set, index }) => {
-                let scenarios = match set {
-                    ScenarioSet::Training => &p.scenarios,
-                    ScenarioSet::HeldOut => &p.held_out,
-                };
+                let scenarios = set.of(p);
                 let scenario = scenarios.get(*index).ok_or_else(|| {
                     TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
                 })?;
@@ -247,8 +270,7 @@ fn run(evaluator: &dyn Evaluator, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec
     for (k, (cell, r)) in cells.iter().zip(&results).enumerate() {
         let fits = match (job, cell, r) {
             (JobRef::Tune(p), Cell::Scenario { set, index, .. }, CellResult::Scenario(s)) => {
-                let scenarios = if *set == ScenarioSet::Training { &p.scenarios } else { &p.held_out };
-                scenarios.get(*index).is_some_and(|sc| sc.name == s.scenario)
+                set.of(p).get(*index).is_some_and(|sc| sc.name == s.scenario)
             }
             (JobRef::Falsify(_), Cell::Point { method, u }, CellResult::Point(e)) => e.method == *method && e.u == *u,
             _ => false,
@@ -267,14 +289,7 @@ pub(crate) fn scenario_results(
     problem: &Problem,
     cells: &[Cell],
 ) -> Result<Vec<ScenarioResult>, TunerError> {
-    let results = run(evaluator, JobRef::Tune(problem), cells)?;
-    Ok(results
-        .into_iter()
-        .filter_map(|r| match r {
-            CellResult::Scenario(s) => Some(s),
-            CellResult::Point(_) => None,
-        })
-        .collect())
+    Ok(run(evaluator, JobRef::Tune(problem), cells)?.into_iter().filter_map(CellResult::into_scenario).collect())
 }
 
 /// The evaluations of a batch of [`Cell::Point`] cells of a falsification (as above).
@@ -283,12 +298,5 @@ pub(crate) fn point_results(
     context: &Context,
     cells: &[Cell],
 ) -> Result<Vec<Evaluation>, TunerError> {
-    let results = run(evaluator, JobRef::Falsify(context), cells)?;
-    Ok(results
-        .into_iter()
-        .filter_map(|r| match r {
-            CellResult::Point(e) => Some(e),
-            CellResult::Scenario(_) => None,
-        })
-        .collect())
+    Ok(run(evaluator, JobRef::Falsify(context), cells)?.into_iter().filter_map(CellResult::into_point).collect())
 }

@@ -275,11 +275,12 @@ fn assess(
     candidate: Candidate,
     held_out: bool,
 ) -> Result<Evaluation, TunerError> {
-    let (set, n, objective_runs) = if held_out {
-        (ScenarioSet::HeldOut, problem.held_out.len(), problem.held_out.len())
+    let (set, objective_runs) = if held_out {
+        (ScenarioSet::HeldOut, problem.held_out.len())
     } else {
-        (ScenarioSet::Training, problem.scenarios.len(), problem.objective_scenarios)
+        (ScenarioSet::Training, problem.objective_scenarios)
     };
+    let n = set.of(problem).len();
     let cells: Vec<Cell> = (0..n).map(|index| Cell::Scenario { candidate: candidate.clone(), set, index }).collect();
     let runs = scenario_results(evaluator, problem, &cells)?;
     let fitness = fitness_of(&runs, objective_runs, problem.config.objective, problem.config.margin);
