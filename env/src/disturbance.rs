@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use crate::math;
 
 /// One term A sin(ω t + φ) on one joint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -131,7 +132,7 @@ impl Disturbance {
     /// [`Disturbance::eval_grid`] with that step costs one `sin_cos` per term instead of two.
     /// The results are bit-for-bit the same.
     pub fn with_grid_step(mut self, delta: f64) -> Self {
-        self.rotation = self.terms.iter().map(|&(_, _, w, _)| (w * delta).sin_cos()).collect();
+        self.rotation = self.terms.iter().map(|&(_, _, w, _)| math::sin_cos(w * delta)).collect();
         self.grid_step = Some(delta);
         self
     }
@@ -144,8 +145,8 @@ impl Disturbance {
         out.iter_mut().for_each(|o| *o = [0.0; 2]);
         let cached = self.grid_step.is_some_and(|step| step.to_bits() == delta.to_bits());
         for (j, &(i, a, w, p)) in self.terms.iter().enumerate() {
-            let (mut s, mut c) = (w * t0 + p).sin_cos();
-            let (sr, cr) = if cached { self.rotation[j] } else { (w * delta).sin_cos() };
+            let (mut s, mut c) = math::sin_cos(w * t0 + p);
+            let (sr, cr) = if cached { self.rotation[j] } else { math::sin_cos(w * delta) };
             for o in out.iter_mut() {
                 o[i] += a * s;
                 (s, c) = (s * cr + c * sr, c * cr - s * sr);
@@ -158,7 +159,7 @@ impl Disturbance {
     pub fn eval(&self, t: f64) -> [f64; 2] {
         let mut d = [0.0; 2];
         for &(i, a, w, p) in &self.terms {
-            d[i] += a * (w * t + p).sin();
+            d[i] += a * math::sin_cos(w * t + p).0;
         }
         d
     }

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use crate::math;
 
 /// One exponential bound F(t) = (ρ0 − ρ∞) e^{−a t} + ρ∞.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -24,13 +25,13 @@ impl Envelope {
     /// F(t).
     #[inline]
     pub fn value(&self, t: f64) -> f64 {
-        (self.rho0 - self.rho_inf) * (-self.decay * t).exp() + self.rho_inf
+        (self.rho0 - self.rho_inf) * math::exp(-self.decay * t) + self.rho_inf
     }
 
     /// F(t) and Ḟ(t) = −a (ρ0 − ρ∞) e^{−a t}, sharing the exponential.
     #[inline]
     pub fn value_rate(&self, t: f64) -> (f64, f64) {
-        let x = (self.rho0 - self.rho_inf) * (-self.decay * t).exp();
+        let x = (self.rho0 - self.rho_inf) * math::exp(-self.decay * t);
         (x + self.rho_inf, -self.decay * x)
     }
 

@@ -23,6 +23,7 @@
 //! - [`rbf`]: Φ(X) (14)-(15).
 //! - [`controller`]: PCC (18)-(31), SMC (43)-(44), FSMC (45)-(48), adaptive laws (23)-(24).
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
+//! - [`math`]: the simulation's own exp, tanh and sin_cos (about 1 ulp; plain arithmetic a vector version can repeat bit for bit).
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
 //! - [`uncertainty`]: the box of perturbations and how one point of it changes a config.
@@ -36,6 +37,7 @@ pub mod controller;
 pub mod disturbance;
 mod error;
 pub mod funnel;
+pub mod math;
 pub mod metrics;
 pub mod ode;
 pub mod plant;

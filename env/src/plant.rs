@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use crate::math;
 
 /// Physical parameters of the arm (SI units). Defaults are the `scorbot-paper` preset of
 /// `docs/model.md` §Plant (values and how good they are); every value can be overridden.
@@ -193,28 +194,28 @@ impl Plant {
 
     /// Inertia matrix M(q).
     pub fn mass_matrix(&self, q: Vector2<f64>) -> Matrix2<f64> {
-        let c2 = q[1].cos();
+        let c2 = math::sin_cos(q[1]).1;
         let off = self.a3 + self.a2 * c2;
         Matrix2::new(self.a1 + 2.0 * self.a2 * c2 + self.rotor[0], off, off, self.a3 + self.rotor[1])
     }
 
     /// Coriolis/centrifugal matrix C(q, q̇) (the factorisation with Ṁ − 2C skew-symmetric).
     pub fn coriolis(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
-        let h = self.a2 * q[1].sin();
+        let h = self.a2 * math::sin_cos(q[1]).0;
         Matrix2::new(-h * dq[1], -h * (dq[0] + dq[1]), h * dq[0], 0.0)
     }
 
     /// Gravity torque G(q) = ∂V/∂q with V = g1 cos q1 + g2 cos(q1+q2).
     pub fn gravity(&self, q: Vector2<f64>) -> Vector2<f64> {
-        let s12 = (q[0] + q[1]).sin();
-        Vector2::new(-(self.g1 * q[0].sin() + self.g2 * s12), -self.g2 * s12)
+        let s12 = math::sin_cos(q[0] + q[1]).0;
+        Vector2::new(-(self.g1 * math::sin_cos(q[0]).0 + self.g2 * s12), -self.g2 * s12)
     }
 
     /// Friction torque F_f(q̇): viscous plus tanh-smoothed Coulomb.
     pub fn friction(&self, dq: Vector2<f64>) -> Vector2<f64> {
         Vector2::new(
-            self.fv[0] * dq[0] + self.fc[0] * (dq[0] * self.inv_eps).tanh(),
-            self.fv[1] * dq[1] + self.fc[1] * (dq[1] * self.inv_eps).tanh(),
+            self.fv[0] * dq[0] + self.fc[0] * math::tanh(dq[0] * self.inv_eps),
+            self.fv[1] * dq[1] + self.fc[1] * math::tanh(dq[1] * self.inv_eps),
         )
     }
 
@@ -286,7 +287,9 @@ impl Plant {
 
     /// Kinetic plus potential energy (J); conserved without friction, torque and disturbance.
     pub fn energy(&self, q: Vector2<f64>, dq: Vector2<f64>) -> f64 {
-        0.5 * dq.dot(&(self.mass_matrix(q) * dq)) + self.g1 * q[0].cos() + self.g2 * (q[0] + q[1]).cos()
+        0.5 * dq.dot(&(self.mass_matrix(q) * dq))
+            + self.g1 * math::sin_cos(q[0]).1
+            + self.g2 * math::sin_cos(q[0] + q[1]).1
     }
 
     /// Fastest decay rate (1/s) of the velocity dynamics near rest, over all configurations:
@@ -310,7 +313,7 @@ impl Plant {
 
     /// Time derivative of M along a motion, for the skew-symmetry check.
     pub fn mass_matrix_rate(&self, q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
-        let d = -self.a2 * q[1].sin() * dq[1];
+        let d = -self.a2 * math::sin_cos(q[1]).0 * dq[1];
         Matrix2::new(2.0 * d, d, d, 0.0)
     }
 }
@@ -331,7 +334,7 @@ impl Trig {
 
     #[inline]
     pub fn of(q: Vector2<f64>) -> Self {
-        let ((s1, c1), (s2, c2)) = (q[0].sin_cos(), q[1].sin_cos());
+        let ((s1, c1), (s2, c2)) = (math::sin_cos(q[0]), math::sin_cos(q[1]));
         Trig { sin: [s1, s2], cos: [c1, c2] }
     }
 

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use crate::math;
 
 /// The RBF layout of one joint, fully explicit (what `--dump-config` prints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -122,7 +123,7 @@ impl Axis {
         let even = (n > 1
             && step > 0.0
             && centres.iter().enumerate().all(|(j, c)| (c - centres[0] - step * j as f64).abs() <= tol))
-        .then(|| (step, (0..n).map(|j| (-k * step * step * (j * j) as f64).exp()).collect()));
+        .then(|| (step, (0..n).map(|j| math::exp(-k * step * step * (j * j) as f64)).collect()));
         Self { centres: centres.to_vec(), k, even }
     }
 
@@ -134,7 +135,7 @@ impl Axis {
             let growth = 2.0 * self.k * step * d;
             // Keep every factor of the product well inside the f64 range.
             if self.k * d * d < 600.0 && growth.abs() * (out.len() as f64) < 600.0 {
-                let (mut head, ratio) = ((-self.k * d * d).exp(), growth.exp());
+                let (mut head, ratio) = (math::exp(-self.k * d * d), math::exp(growth));
                 for (o, t) in out.iter_mut().zip(tail) {
                     *o = head * t;
                     head *= ratio;
@@ -144,7 +145,7 @@ impl Axis {
         }
         for (o, c) in out.iter_mut().zip(&self.centres) {
             let d = x - c;
-            *o = (-self.k * d * d).exp();
+            *o = math::exp(-self.k * d * d);
         }
     }
 }
@@ -196,7 +197,7 @@ impl Rbf {
             Kind::Points { centres, k } => {
                 for ((p, c), k) in phi.iter_mut().zip(centres.iter()).zip(k.iter()) {
                     let (a, b) = (q - c[0], dq - c[1]);
-                    *p = (-(k[0] * a * a + k[1] * b * b)).exp();
+                    *p = math::exp(-(k[0] * a * a + k[1] * b * b));
                 }
             }
         }

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use crate::math;
 
 /// Reference of one joint at one instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -97,12 +98,12 @@ impl Reference {
     pub fn eval(&self, t: f64) -> [JointRef; 2] {
         match &self.cfg {
             ReferenceConfig::Sine { amplitude, omega, phase, offset } => [0, 1].map(|i| {
-                let (s, c) = (omega[i] * t + phase[i]).sin_cos();
+                let (s, c) = math::sin_cos(omega[i] * t + phase[i]);
                 let (a, w) = (amplitude[i], omega[i]);
                 JointRef { q: offset[i] + a * s, dq: a * w * c, ddq: -a * w * w * s }
             }),
             ReferenceConfig::Circle { centre, radius, omega, phase, elbow } => {
-                let (s, c) = (omega * t + phase).sin_cos();
+                let (s, c) = math::sin_cos(omega * t + phase);
                 let p = Vector2::new(centre[0] + radius * c, centre[1] + radius * s);
                 let v = Vector2::new(-radius * omega * s, radius * omega * c);
                 let a = Vector2::new(-radius * omega * omega * c, -radius * omega * omega * s);
@@ -207,16 +208,16 @@ pub fn inverse_kinematics(length: [f64; 2], p: Vector2<f64>, elbow: Elbow) -> Op
 /// Jacobian J(q) = ∂Y/∂q of the forward kinematics.
 pub fn jacobian(length: [f64; 2], q: Vector2<f64>) -> Matrix2<f64> {
     let [l1, l2] = length;
-    let (s1, c1) = q[0].sin_cos();
-    let (s12, c12) = (q[0] + q[1]).sin_cos();
+    let (s1, c1) = math::sin_cos(q[0]);
+    let (s12, c12) = math::sin_cos(q[0] + q[1]);
     Matrix2::new(l1 * c1 + l2 * c12, l2 * c12, -l1 * s1 - l2 * s12, -l2 * s12)
 }
 
 /// J̇(q, q̇), the time derivative of the Jacobian along a motion.
 pub fn jacobian_rate(length: [f64; 2], q: Vector2<f64>, dq: Vector2<f64>) -> Matrix2<f64> {
     let [l1, l2] = length;
-    let (s1, c1) = q[0].sin_cos();
-    let (s12, c12) = (q[0] + q[1]).sin_cos();
+    let (s1, c1) = math::sin_cos(q[0]);
+    let (s12, c12) = math::sin_cos(q[0] + q[1]);
     let w12 = dq[0] + dq[1];
     Matrix2::new(-l1 * s1 * dq[0] - l2 * s12 * w12, -l2 * s12 * w12, -l1 * c1 * dq[0] - l2 * c12 * w12, -l2 * c12 * w12)
 }
