@@ -219,7 +219,7 @@ pub fn assemble(
         objective_unit: problem.config.objective.unit(),
         params,
         fitness,
-        stop_reason: solver.stop_reason().map_or("none".into(), |s| format!("{s:?}")),
+        stop_reason: stop_reason(solver),
         evaluations: solver.evaluations(),
         generations: solver.generations(),
         restarts: solver.restarts(),
@@ -460,7 +460,10 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
             "| {} | {} | {} | {} | {} | {} | {} |",
             round.round,
             round.training_scenarios,
-            round.evaluations,
+            match round.stop.as_str() {
+                "" | "Budget" => round.evaluations.to_string(),
+                stop => format!("{} (stop: {stop})", round.evaluations),
+            },
             if round.feasible { format!("{:.4}", round.objective) } else { "none feasible".into() },
             change(round).map_or("—".into(), |c| format!("{c:+.1} %")),
             round.falsification.as_ref().map_or("—".into(), |f| f.line()),
@@ -542,7 +545,7 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         s,
         "Minimise {} ({}) subject to |e_i(t)|/F_i(t) < 1 − {} on every scenario, F the spec funnel of `{base}`. \
          {} training scenarios (nominal + {} seeded perturbations + {} counterexamples of the rounds), {} held-out scenarios (seed {}, {} RK4 substeps). \
-         {} CMA-ES evaluations in {} round(s); the last round: CMA-ES seed {}, budget {} evaluations, λ {:?}; {} evaluations in {} generations ({} restarts), stop: {}. \
+         {} CMA-ES evaluations in {} round(s); the last round: CMA-ES seed {}, budget {} evaluations, λ {}; {} evaluations in {} generations ({} restarts), stop: {}. \
          Wall time {:.1} s on {} thread(s).\n",
         r.objective,
         r.objective_unit,
@@ -557,7 +560,7 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         r.rounds.len().max(1),
         c.search.seed,
         c.search.budget,
-        r.history.first().map(|g| g.population_size),
+        r.history.first().map_or_else(|| "–".to_string(), |g| g.population_size.to_string()),
         r.evaluations,
         r.generations,
         r.restarts,
@@ -663,4 +666,9 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- --config tuned.toml`."
     );
     s
+}
+
+/// The solver's stop reason as result.json and rounds.json write it (`"none"` while running).
+pub fn stop_reason(solver: &CmaEs) -> String {
+    solver.stop_reason().map_or("none".into(), |s| format!("{s:?}"))
 }

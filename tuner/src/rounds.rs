@@ -189,6 +189,10 @@ pub struct Round {
     pub training_scenarios: usize,
     /// CMA-ES evaluations of this round.
     pub evaluations: u64,
+    /// Why this round's CMA-ES stopped (`Budget`, `Converged`, …; as `stop_reason` in
+    /// result.json). Empty in a rounds.json written before the field existed.
+    #[serde(default)]
+    pub stop: String,
     pub feasible: bool,
     /// The round's best feasible objective (the least-violating point's when not feasible).
     pub objective: f64,

@@ -90,6 +90,7 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
         ranking: s.ranking,
         max_evaluations: Some(s.budget),
         ipop_restarts: s.restarts,
+        converged: s.converged.rule(),
         ..Settings::default()
     };
     // The settings come from `[search]`; anything else CMA-ES refuses here is a bug, not input.

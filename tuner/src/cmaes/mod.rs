@@ -78,8 +78,8 @@ pub use fitness::Fitness;
 pub use objective::Batched;
 pub use record::Generation;
 pub use settings::{
-    DEFAULT_MAX_CONDITION, DEFAULT_SIGMA0, DEFAULT_TOL_FUN, DEFAULT_TOL_X_REL, MAX_IPOP_RESTARTS, MAX_POPULATION_SIZE,
-    Ranking, RestartMean, Settings, default_population_size,
+    Converged, DEFAULT_MAX_CONDITION, DEFAULT_SIGMA0, DEFAULT_TOL_FUN, DEFAULT_TOL_X_REL, MAX_IPOP_RESTARTS,
+    MAX_POPULATION_SIZE, Ranking, RestartMean, Settings, default_population_size,
 };
 pub use stop::Stop;
 
@@ -403,6 +403,8 @@ impl CmaEs {
         };
         let reason = if target_hit {
             Some(Stop::Target)
+        } else if stop::converged(&self.settings, &self.history, run.distribution.sigma) {
+            Some(Stop::Converged)
         } else {
             stop::check(&self.settings, &run.distribution, &run.keys, ranked, cond)
         };
@@ -475,7 +477,9 @@ where
     fn terminate(&mut self, _state: &CmaesState) -> TerminationStatus {
         match self.stop {
             None => TerminationStatus::NotTerminated,
-            Some(Stop::TolX | Stop::TolFun) => TerminationStatus::Terminated(TerminationReason::SolverConverged),
+            Some(Stop::TolX | Stop::TolFun | Stop::Converged) => {
+                TerminationStatus::Terminated(TerminationReason::SolverConverged)
+            }
             Some(Stop::Target) => TerminationStatus::Terminated(TerminationReason::TargetCostReached),
             Some(s) => TerminationStatus::Terminated(TerminationReason::SolverExit(s.to_string())),
         }

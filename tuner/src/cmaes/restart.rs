@@ -57,7 +57,7 @@ impl CmaEs {
     /// Ends the current run for `reason`: restart (IPOP) or stop.
     pub(super) fn end_run(&mut self, reason: Stop) {
         self.run_stops.push(reason);
-        let restartable = !matches!(reason, Stop::Budget | Stop::Target | Stop::MaxRestarts);
+        let restartable = !matches!(reason, Stop::Budget | Stop::Target | Stop::Converged | Stop::MaxRestarts);
         if !restartable {
             self.stop = Some(reason);
             return;

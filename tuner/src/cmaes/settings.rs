@@ -74,6 +74,8 @@ pub struct Settings {
     pub max_condition: f64,
     /// Stop once the best feasible objective is ≤ target (finite).
     pub target: Option<f64>,
+    /// Stop once converged (see [`Converged`]); `None` (the default) never stops for it.
+    pub converged: Option<Converged>,
     /// AL mode only: rank by Deb's rules (i.e. by violation) until the first feasible point of
     /// the whole run is found, and only then start the augmented Lagrangian (pycma's
     /// `ConstrainedFitnessAL(find_feasible_first=True)`; pycma's default is `False`).
@@ -94,6 +96,7 @@ impl Default for Settings {
             tol_fun: DEFAULT_TOL_FUN,
             max_condition: DEFAULT_MAX_CONDITION,
             target: None,
+            converged: None,
             find_feasible_first: true,
         }
     }
@@ -133,6 +136,9 @@ impl Settings {
         {
             return Err(invalid("target", t, "must be finite"));
         }
+        if let Some(c) = &self.converged {
+            c.validate()?;
+        }
         if self.ipop_restarts > MAX_IPOP_RESTARTS {
             return Err(invalid("ipop_restarts", self.ipop_restarts, "must be <= 30 (lambda doubles each restart)"));
         }
@@ -142,6 +148,43 @@ impl Settings {
     /// Absolute TolX.
     pub(super) fn tol_x(&self) -> f64 {
         self.tol_x.unwrap_or(DEFAULT_TOL_X_REL * self.sigma0)
+    }
+}
+
+/// The convergence stop: the whole solver ends (no IPOP restart) once, after a generation,
+///
+/// * the best feasible objective of the run improved by at most `tolerance` relative to its
+///   magnitude over the last `window` evaluations (a feasible point existed `window` evaluations
+///   ago), and
+/// * σ ≤ `sigma` · σ0 (the distribution has contracted: a flat curve while σ is still large is
+///   exploration, not convergence).
+///
+/// Unlike pycma's Stagnation rule (a window of at least 120 generations, which a budget of a few
+/// hundred generations never reaches), this reads the quantity the caller is after, the best
+/// feasible objective, over a window counted in evaluations; the budget stays the cap.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Converged {
+    /// Evaluations over which the best feasible objective must stay flat (≥ 1).
+    pub window: u64,
+    /// Largest relative improvement that still counts as flat (≥ 0, finite).
+    pub tolerance: f64,
+    /// Largest σ/σ0 (> 0, finite; a large value drops the σ condition).
+    pub sigma: f64,
+}
+
+impl Converged {
+    fn validate(&self) -> Result<(), CmaesError> {
+        if self.window == 0 {
+            return Err(invalid("converged.window", 0, "must be >= 1 evaluation"));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return Err(invalid("converged.tolerance", self.tolerance, "must be finite and >= 0"));
+        }
+        if !(self.sigma.is_finite() && self.sigma > 0.0) {
+            return Err(invalid("converged.sigma", self.sigma, "must be finite and > 0"));
+        }
+        Ok(())
     }
 }
 

@@ -13,6 +13,8 @@
 //!   generation-median *Deb* keys show no improvement. Deb keys in both modes: AL values are not
 //!   comparable across generations, since min f + P rises towards f* as λ_AL converges.
 //! * Target: the best feasible objective ≤ `target`.
+//! * Converged: the best feasible objective flat over the last `converged.window` evaluations
+//!   while σ ≤ `converged.sigma` σ0 ([`Converged`](super::settings::Converged)); ends the solver.
 //! * Budget: the *next* generation would exceed `max_evaluations`.
 
 use std::cmp::Ordering;
@@ -22,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::distribution::Distribution;
 use super::rank::{Key, Ranked};
+use super::record::Generation;
 use super::settings::Settings;
 
 const TOL_UP_SIGMA: f64 = 1e20;
@@ -48,6 +51,8 @@ pub enum Stop {
     Numerical,
     /// The best feasible objective reached the target.
     Target,
+    /// The best feasible objective was flat over the convergence window with σ contracted.
+    Converged,
     /// A run stopped and all allowed IPOP restarts were used.
     MaxRestarts,
 }
@@ -63,6 +68,7 @@ impl fmt::Display for Stop {
             Stop::TolUpSigma => "CMA-ES: sigma increased too much (TolUpSigma)",
             Stop::Numerical => "CMA-ES: numerical failure",
             Stop::Target => "CMA-ES: target objective reached",
+            Stop::Converged => "CMA-ES: converged (best feasible objective flat, sigma contracted)",
             Stop::MaxRestarts => "CMA-ES: all IPOP restarts used",
         };
         f.write_str(s)
@@ -132,6 +138,27 @@ pub(super) fn check(
         return Some(Stop::Stagnation);
     }
     None
+}
+
+/// The convergence stop after the generation whose record is last in `history`: the best
+/// feasible objective `window` evaluations ago against now, and σ against σ0.
+pub(super) fn converged(settings: &Settings, history: &[Generation], sigma: f64) -> bool {
+    let (Some(c), Some(last)) = (settings.converged, history.last()) else {
+        return false;
+    };
+    let Some(now) = last.best_feasible_objective else {
+        return false;
+    };
+    let Some(start) = last.evaluations.checked_sub(c.window) else {
+        return false;
+    };
+    // The best feasible objective as it stood `window` evaluations ago: that of the last
+    // generation recorded at or before then.
+    let then = history.iter().rev().find(|g| g.evaluations <= start).and_then(|g| g.best_feasible_objective);
+    match then {
+        Some(then) => then - now <= c.tolerance * now.abs() && sigma <= c.sigma * settings.sigma0,
+        None => false,
+    }
 }
 
 /// TolFun over the last `w` generations' best keys and this generation's keys.

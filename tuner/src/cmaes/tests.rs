@@ -521,3 +521,66 @@ fn resumable_states_are_accepted_and_edited_ones_refused() {
         matches!(full.check_resumable(&other), Err(CmaesError::InvalidState { field, .. }) if field == "settings.seed")
     );
 }
+
+/// 1 + ‖x‖²: the best objective flattens towards 1 while σ contracts.
+struct Offset;
+
+impl CostFunction for Offset {
+    type Param = Vec<f64>;
+    type Output = Fitness;
+
+    fn cost(&self, x: &Vec<f64>) -> Result<Fitness, Error> {
+        Ok(Fitness::feasible(1.0 + x.iter().map(|v| v * v).sum::<f64>()))
+    }
+}
+
+#[test]
+fn converged_stops_a_flat_run_before_the_budget_and_only_then() {
+    let rule = Converged { window: 200, tolerance: 1e-6, sigma: 0.01 };
+    let settings = |converged| Settings { seed: 3, max_evaluations: Some(20_000), converged, ..Settings::default() };
+    let (s, _) = run(Offset, boxed(4, 2.0, settings(Some(rule))));
+    assert_eq!(s.stop_reason(), Some(Stop::Converged));
+    assert!(s.evaluations() < 20_000, "{} evaluations", s.evaluations());
+    // When it stopped, the rule held: flat over the window and σ contracted.
+    let h = s.history();
+    let last = h.last().unwrap();
+    let then = h.iter().rev().find(|g| g.evaluations <= last.evaluations - rule.window).unwrap();
+    let (now, before) = (last.best_feasible_objective.unwrap(), then.best_feasible_objective.unwrap());
+    assert!(before - now <= rule.tolerance * now, "{before} → {now}");
+    assert!(last.sigma <= rule.sigma * s.settings().sigma0);
+    assert!(now - 1.0 < 1e-4, "stopped far from the optimum: {now}");
+    // And not a generation earlier: at the generation before, the rule did not hold.
+    let prev = &h[h.len() - 2];
+    let then_prev = h.iter().rev().find(|g| g.evaluations <= prev.evaluations - rule.window).unwrap();
+    let flat_prev = then_prev.best_feasible_objective.unwrap() - prev.best_feasible_objective.unwrap()
+        <= rule.tolerance * prev.best_feasible_objective.unwrap();
+    assert!(!(flat_prev && prev.sigma <= rule.sigma * s.settings().sigma0));
+
+    // Off, the same run goes on to another rule or the budget, through the same generations.
+    let (off, _) = run(Offset, boxed(4, 2.0, settings(None)));
+    assert_ne!(off.stop_reason(), Some(Stop::Converged));
+    assert!(off.evaluations() > s.evaluations());
+    assert_eq!(&off.history()[..h.len()], h);
+
+    // The σ condition alone keeps a flat curve running: σ never gets below 1e-300 σ0 here.
+    let strict = Converged { sigma: 1e-300, ..rule };
+    let (kept, _) = run(Offset, boxed(4, 2.0, settings(Some(strict))));
+    assert_ne!(kept.stop_reason(), Some(Stop::Converged));
+}
+
+#[test]
+fn converged_settings_are_checked() {
+    let bad = |c: Converged| CmaEs::new(vec![0.0], None, Settings { converged: Some(c), ..Settings::default() });
+    let ok = Converged { window: 10, tolerance: 0.0, sigma: 1.0 };
+    assert!(bad(ok).is_ok());
+    for (c, field) in [
+        (Converged { window: 0, ..ok }, "converged.window"),
+        (Converged { tolerance: -1.0, ..ok }, "converged.tolerance"),
+        (Converged { tolerance: f64::NAN, ..ok }, "converged.tolerance"),
+        (Converged { sigma: 0.0, ..ok }, "converged.sigma"),
+        (Converged { sigma: f64::INFINITY, ..ok }, "converged.sigma"),
+    ] {
+        let e = bad(c).unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
+}

@@ -261,6 +261,7 @@ fn tune_one(
                 round,
                 training_scenarios: problem.scenarios.len(),
                 evaluations: solver.evaluations(),
+                stop: crate::report::stop_reason(&solver),
                 feasible,
                 objective: fitness.objective,
                 falsification: None,
