@@ -27,13 +27,30 @@ struct Fixture {
     checkpoint: Value,
 }
 
-fn fresh_dir() -> PathBuf {
+/// A scratch directory, removed when dropped (the property test below makes hundreds).
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn fresh_dir() -> Scratch {
     static N: AtomicUsize = AtomicUsize::new(0);
     let k = N.fetch_add(1, Ordering::Relaxed);
     let d = std::env::temp_dir().join(format!("funnelbot-checkpoint-{}-{k}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 fn fixture() -> &'static Fixture {
@@ -50,7 +67,7 @@ fn fixture() -> &'static Fixture {
 }
 
 /// Writes `doc` as a checkpoint and resumes it on the fixture's problem.
-fn resume_text(text: &str) -> (PathBuf, Result<funnelbot_tuner::cmaes::CmaEs, TunerError>) {
+fn resume_text(text: &str) -> (Scratch, Result<funnelbot_tuner::cmaes::CmaEs, TunerError>) {
     let dir = fresh_dir();
     std::fs::write(dir.join("checkpoint.json"), text).unwrap();
     let r = resume_solver(&fixture().problem, &dir);
