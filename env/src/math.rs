@@ -17,13 +17,17 @@
 //! reduction would lose accuracy; no simulated angle gets there (the rollouts stop long before:
 //! `sim.max_velocity`).
 
+// The coefficients are written with the digits fdlibm and Cephes publish, so that they can be
+// checked against those sources; each rounds to the f64 the algorithms were designed with.
+#![allow(clippy::excessive_precision)]
+
 /// e^x, within 1 ulp of the exact value for every finite x; +∞ above ≈ 709.78, 0 below ≈ −745.13,
 /// NaN for NaN.
 #[inline]
 pub fn exp(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
-    const INV_LN2: f64 = 1.442_695_040_888_963_387_00;
+    const INV_LN2: f64 = std::f64::consts::LOG2_E;
     const P1: f64 = 1.666_666_666_666_660_190_37e-1;
     const P2: f64 = -2.777_777_777_701_559_338_42e-3;
     const P3: f64 = 6.613_756_321_437_934_361_17e-5;
@@ -105,7 +109,7 @@ fn libm_sin_cos(x: f64) -> (f64, f64) {
 /// sin and cos for |x| ≤ [`REDUCTION_LIMIT`], branch-free.
 #[inline]
 fn sin_cos_reduced(x: f64) -> (f64, f64) {
-    const INV_PIO2: f64 = 6.366_197_723_675_813_824_33e-1;
+    const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
     // π/2 in two parts of 33 bits (n·PIO2_1 and n·PIO2_2 are exact for |n| < 2²⁰) and a tail.
     const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
     const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11;
@@ -164,6 +168,9 @@ fn kernel_cos(x: f64, y: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    // Special values are exact by definition: compared exactly.
+    #![allow(clippy::float_cmp)]
+
     use super::*;
     use proptest::prelude::*;
 

@@ -246,7 +246,8 @@ impl Default for SearchConfig {
 /// `search.funnel`: whether PCC's default parameter set includes its own funnel.
 ///
 /// Why the default is `spec`: on the default problem searching the PCC's own funnel bought no
-/// torque (round 1: 2.0074 N·m searched, 1000 evaluations; 1.9057 N·m with the gains alone, 600),
+/// torque (round 1: 2.0074 N·m searched, 1000 evaluations; 1.9057 N·m with the gains alone, 600;
+/// measured with libm's elementary functions, before D-23),
 /// while a funnel tighter than the spec adds a failure mode (the measured error
 /// reaching it stops PCC): with it searched, that exit was 96 % (793 of 823) of the first round's
 /// counterexamples and 296 counterexamples were left after 3 rounds (the run was stopped there);
