@@ -195,7 +195,7 @@ pub struct SearchConfig {
 ///
 /// On the default problem the rule ends the first round at 520 of its 600 evaluations with the
 /// point the full budget finds (1.9004 N·m either way: the best moved by 0.09 % over the last
-/// 160 evaluations, σ was 0.2 of σ0); a plateau early in the run, while σ is still 4× σ0, does
+/// 160 evaluations, σ had shrunk to 0.07 σ0); a plateau early in the run, while σ is still 4× σ0, does
 /// not stop it. A later round's budget (`rounds.budget` = 120) is below the window, so those
 /// rounds run to their budget.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
