@@ -2,12 +2,15 @@
 //! (sampled 1 kHz PCC, 25 RBF units per joint, RK4 plant, DC motor, metrics only), and the
 //! time of whole rollouts. Results with machine and commit go into BENCHMARKS.md.
 //!
+//! `batch_*` compares the batched engine with the scalar one on the same 64 perturbed rollouts
+//! (throughput in control ticks).
+//!
 //! Run: `cargo bench -p funnelbot-env --bench rollout`
 
 use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
-use funnelbot_env::{Config, SampledSim, Status, simulate};
+use funnelbot_env::{Config, Deviation, Resolved, SampledSim, Status, simulate, simulate_batch};
 
 const TICKS: u64 = 10_000;
 
@@ -58,5 +61,46 @@ fn rollouts(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ticks, rollouts);
+/// 64 rollouts of `preset`, 2 s each, with payload, mass, friction, disturbance and initial
+/// error varied per rollout (the kind of set a tuner's population or a falsifier evaluates).
+pub fn perturbed(preset: &str, n: usize) -> Vec<Resolved> {
+    let base = Config::preset(preset).unwrap();
+    (0..n)
+        .map(|i| {
+            let u = (i as f64 * 0.618_034).fract();
+            let dev = Deviation {
+                payload: 0.4 * u,
+                mass_scale: [0.9 + 0.2 * u, 1.1 - 0.2 * u],
+                friction_scale: [0.5 + u, 1.5 - u],
+                disturbance_scale: 2.0 * u,
+                initial_error: Some([0.02 * (u - 0.5), -0.02 * (u - 0.5)]),
+                seed: i as u64,
+                ..Deviation::none()
+            };
+            base.edit(|c| {
+                dev.apply(c).unwrap();
+                c.sim.duration = 2.0;
+                c.sim.log_period = 0.0;
+            })
+            .unwrap()
+        })
+        .collect()
+}
+
+fn batch(c: &mut Criterion) {
+    for preset in ["bench-pcc-1khz", "paper-exp-sine-pcc"] {
+        let cfgs = perturbed(preset, 64);
+        let ticks: u64 = cfgs.iter().map(|c| (c.sim.duration / c.sim.sample_period).round() as u64).sum();
+        let mut g = c.benchmark_group(format!("batch_{preset}"));
+        g.sample_size(10);
+        g.throughput(Throughput::Elements(ticks));
+        g.bench_function("scalar", |b| {
+            b.iter(|| black_box(cfgs.iter().map(|c| simulate(c).unwrap()).collect::<Vec<_>>()))
+        });
+        g.bench_function("lanes", |b| b.iter(|| black_box(simulate_batch(&cfgs))));
+        g.finish();
+    }
+}
+
+criterion_group!(benches, ticks, rollouts, batch);
 criterion_main!(benches);

@@ -10,6 +10,7 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
+use crate::batch::Lanes;
 use crate::check;
 use crate::error::Error;
 
@@ -83,6 +84,53 @@ pub struct Drive {
 pub enum Actuator {
     Ideal { limit: [f64; 2] },
     Motor { k_tau: [f64; 2], b_e: [f64; 2], v_max: f64, k_b_n: [f64; 2], r: f64 },
+}
+
+/// [`Actuator`]s of one kind on SIMD lanes (per joint, one column per lane).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct ActuatorLanes {
+    motor: bool,
+    limit: [Lanes; 2],
+    k_tau: [Lanes; 2],
+    b_e: [Lanes; 2],
+    v_max: Lanes,
+    k_b_n: [Lanes; 2],
+    r: Lanes,
+}
+
+impl ActuatorLanes {
+    pub(crate) fn new(motor: bool) -> Self {
+        Self { motor, ..Self::default() }
+    }
+
+    /// Put `a` (of this kind) into lane `l`.
+    pub(crate) fn set(&mut self, l: usize, a: &Actuator) {
+        match *a {
+            Actuator::Ideal { limit } => (self.limit[0][l], self.limit[1][l]) = (limit[0], limit[1]),
+            Actuator::Motor { k_tau, b_e, v_max, k_b_n, r } => {
+                for i in 0..2 {
+                    (self.k_tau[i][l], self.b_e[i][l], self.k_b_n[i][l]) = (k_tau[i], b_e[i], k_b_n[i]);
+                }
+                (self.v_max[l], self.r[l]) = (v_max, r);
+            }
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn get(&self, l: usize) -> Actuator {
+        let pair = |x: &[Lanes; 2]| [x[0][l], x[1][l]];
+        if self.motor {
+            Actuator::Motor {
+                k_tau: pair(&self.k_tau),
+                b_e: pair(&self.b_e),
+                v_max: self.v_max[l],
+                k_b_n: pair(&self.k_b_n),
+                r: self.r[l],
+            }
+        } else {
+            Actuator::Ideal { limit: pair(&self.limit) }
+        }
+    }
 }
 
 impl Actuator {

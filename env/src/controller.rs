@@ -351,6 +351,11 @@ impl From<&AdaptationConfig> for Adaptation {
     }
 }
 
+crate::batch::soa! {
+    /// [`Adaptation`]s on SIMD lanes.
+    pub(crate) struct AdaptationLanes of Adaptation { gamma, eta, eta_sigma, eta_sigma_prime, varsigma; pairs: }
+}
+
 /// What a joint controller computed at one instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct JointOutput {
@@ -386,7 +391,7 @@ pub struct JointController {
     /// M_n,i (kg·m²).
     pub nominal_inertia: f64,
     pub adaptation: Adaptation,
-    rbf: Rbf,
+    pub(crate) rbf: Rbf,
     phi: Vec<f64>,
 }
 
@@ -412,54 +417,93 @@ impl JointController {
         sigma_hat: f64,
         dw: &mut [f64],
     ) -> Result<JointOutput, Singular> {
-        let e = s.q - s.qd;
-        let de = s.dq - s.dqd;
         self.rbf.eval(s.q, s.dq, &mut self.phi);
         let f_hat: f64 = w.iter().zip(&self.phi).map(|(w, p)| w * p).sum();
         let a = self.adaptation;
-        let mn = self.nominal_inertia;
-        let (u, r) = match self.law {
-            Law::Pcc { c, k, sdot, funnel } => {
-                let (f, df) = funnel.bound(s.t, e);
-                let d = f - e.abs();
-                if !(d > 0.0) {
-                    return Err(Singular { error: e, bound: f });
-                }
-                let r = c * e / d + de;
-                let theta = c * de / d;
-                let sdot = match sdot {
-                    SdotVariant::Paper => de.abs(),
-                    SdotVariant::Exact => {
-                        if e > 0.0 {
-                            de
-                        } else if e < 0.0 {
-                            -de
-                        } else {
-                            0.0
-                        }
-                    }
-                };
-                let lambda = c * e * (sdot - df) / (d * d);
-                let robust = sigma_hat * r / (r.abs() + a.varsigma);
-                (mn * (-f_hat - k * r + s.ddqd - theta - lambda - robust), r)
-            }
-            Law::Smc { c, k, switching_gain, boundary_layer } => {
-                let r = c * e + de;
-                let robust = sigma_hat * r / (r.abs() + a.varsigma);
-                let switching = switching_gain * (r / boundary_layer).clamp(-1.0, 1.0);
-                (mn * (-f_hat - k * r - c * de + s.ddqd - robust - switching), r)
-            }
-            Law::Fsmc { beta, gamma, zeta, k1, k2 } => {
-                let sv = e + beta * sig(de, gamma);
-                let robust = sigma_hat * sv / (sv.abs() + a.varsigma);
-                let inner = s.ddqd - f_hat - sig(de, 2.0 - gamma) / (beta * gamma) - robust;
-                (mn * inner - k1 * sv - k2 * sig(sv, zeta), sv)
-            }
-        };
-        for ((dw, w), p) in dw.iter_mut().zip(w).zip(&self.phi) {
-            *dw = a.gamma * (r * p - a.eta * w);
+        let out = law_output(&self.law, self.nominal_inertia, &a, s, f_hat, sigma_hat);
+        if out.refused {
+            return Err(Singular { error: s.q - s.qd, bound: out.bound });
         }
-        let dsigma = a.eta_sigma * (r * r / (r.abs() + a.varsigma) - a.eta_sigma_prime * sigma_hat);
-        Ok(JointOutput { u, r, f_hat, dsigma })
+        let r = out.r;
+        for ((dw, w), p) in dw.iter_mut().zip(w).zip(&self.phi) {
+            *dw = weight_rate(&a, r, *p, *w);
+        }
+        Ok(JointOutput { u: out.u, r, f_hat, dsigma: sigma_rate(&a, r, sigma_hat) })
     }
+}
+
+/// What a law computed at one instant (before the adaptive laws).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct LawOutput {
+    pub u: f64,
+    pub r: f64,
+    /// A PCC refused the state: |e| ≥ F_a = `bound`, and `u`, `r` are meaningless.
+    pub refused: bool,
+    pub bound: f64,
+}
+
+/// The control law u, r of one joint from its signals, RBF estimate f̂ and σ̂. Free of branches
+/// but the law's kind (a PCC's refusal is a flag, not an early return), so that a loop over
+/// SIMD lanes of one law vectorises; [`JointController::evaluate`] and the batched engine both
+/// call it, which is what makes a lane's numbers a single rollout's.
+#[inline(always)]
+pub(crate) fn law_output(
+    law: &Law,
+    mn: f64,
+    a: &Adaptation,
+    s: &JointSignals,
+    f_hat: f64,
+    sigma_hat: f64,
+) -> LawOutput {
+    let e = s.q - s.qd;
+    let de = s.dq - s.dqd;
+    let (u, r, refused, bound) = match *law {
+        Law::Pcc { c, k, sdot, funnel } => {
+            let (f, df) = funnel.bound(s.t, e);
+            let d = f - e.abs();
+            let refused = !(d > 0.0);
+            let r = c * e / d + de;
+            let theta = c * de / d;
+            let sdot = match sdot {
+                SdotVariant::Paper => de.abs(),
+                SdotVariant::Exact => {
+                    if e > 0.0 {
+                        de
+                    } else if e < 0.0 {
+                        -de
+                    } else {
+                        0.0
+                    }
+                }
+            };
+            let lambda = c * e * (sdot - df) / (d * d);
+            let robust = sigma_hat * r / (r.abs() + a.varsigma);
+            (mn * (-f_hat - k * r + s.ddqd - theta - lambda - robust), r, refused, f)
+        }
+        Law::Smc { c, k, switching_gain, boundary_layer } => {
+            let r = c * e + de;
+            let robust = sigma_hat * r / (r.abs() + a.varsigma);
+            let switching = switching_gain * (r / boundary_layer).clamp(-1.0, 1.0);
+            (mn * (-f_hat - k * r - c * de + s.ddqd - robust - switching), r, false, 0.0)
+        }
+        Law::Fsmc { beta, gamma, zeta, k1, k2 } => {
+            let sv = e + beta * sig(de, gamma);
+            let robust = sigma_hat * sv / (sv.abs() + a.varsigma);
+            let inner = s.ddqd - f_hat - sig(de, 2.0 - gamma) / (beta * gamma) - robust;
+            (mn * inner - k1 * sv - k2 * sig(sv, zeta), sv, false, 0.0)
+        }
+    };
+    LawOutput { u, r, refused, bound }
+}
+
+/// Ŵ̇ of one unit (23): Γ (r φ − η Ŵ).
+#[inline(always)]
+pub(crate) fn weight_rate(a: &Adaptation, r: f64, phi: f64, w: f64) -> f64 {
+    a.gamma * (r * phi - a.eta * w)
+}
+
+/// σ̂̇ (24): η_σ (r² / (|r| + ς) − η'_σ σ̂).
+#[inline(always)]
+pub(crate) fn sigma_rate(a: &Adaptation, r: f64, sigma_hat: f64) -> f64 {
+    a.eta_sigma * (r * r / (r.abs() + a.varsigma) - a.eta_sigma_prime * sigma_hat)
 }

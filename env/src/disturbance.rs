@@ -6,10 +6,12 @@
 //! deviation is `std`. It is exactly band-limited and a smooth function of t, so adaptive
 //! integrators and the sampled loop see the same signal.
 
+use pulp::Simd;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::batch::{LANES, Lanes, Vectors};
 use crate::check;
 use crate::error::Error;
 use crate::math;
@@ -162,6 +164,74 @@ impl Disturbance {
             d[i] += a * math::sin_cos(w * t + p).0;
         }
         d
+    }
+}
+
+/// The disturbances of a batch on SIMD lanes: each joint's terms in their order, one column per
+/// lane, padded with terms of zero amplitude (which add +0, changing no bit) to the longest
+/// lane's count. [`DisturbanceLanes::eval_grid`] is [`Disturbance::eval_grid`] on every lane.
+#[derive(Clone, Debug)]
+pub(crate) struct DisturbanceLanes {
+    joints: [Vec<TermLanes>; 2],
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct TermLanes {
+    amplitude: Lanes,
+    omega: Lanes,
+    phase: Lanes,
+    /// sin ωδ, cos ωδ for the grid step δ.
+    rotation: (Lanes, Lanes),
+}
+
+impl DisturbanceLanes {
+    /// Room for the terms per joint of every disturbance in `all`.
+    pub(crate) fn new<'a>(all: impl Iterator<Item = &'a Disturbance>) -> Self {
+        let mut most = [0; 2];
+        for d in all {
+            for (i, m) in most.iter_mut().enumerate() {
+                *m = (*m).max(d.terms.iter().filter(|t| t.0 == i).count());
+            }
+        }
+        Self { joints: most.map(|n| vec![TermLanes::default(); n]) }
+    }
+
+    /// Put `d` (built [`Disturbance::with_grid_step`]`(delta)`) into lane `l`.
+    pub(crate) fn set(&mut self, l: usize, d: &Disturbance, delta: f64) {
+        for (i, slots) in self.joints.iter_mut().enumerate() {
+            let mut terms = d.terms.iter().enumerate().filter(|(_, t)| t.0 == i);
+            for slot in slots.iter_mut() {
+                let (a, w, p, (sr, cr)) = match terms.next() {
+                    Some((j, &(_, a, w, p))) => {
+                        let cached = d.grid_step.is_some_and(|s| s.to_bits() == delta.to_bits());
+                        (a, w, p, if cached { d.rotation[j] } else { math::sin_cos(w * delta) })
+                    }
+                    None => (0.0, 0.0, 0.0, (0.0, 1.0)),
+                };
+                (slot.amplitude[l], slot.omega[l], slot.phase[l]) = (a, w, p);
+                (slot.rotation.0[l], slot.rotation.1[l]) = (sr, cr);
+            }
+        }
+    }
+
+    /// F_d at t0 + jδ for every lane into `out[j]` (the δ of [`DisturbanceLanes::set`]).
+    #[inline(always)]
+    pub(crate) fn eval_grid<S: Simd>(&self, v: Vectors<S>, t0: &Lanes, out: &mut [[Lanes; 2]]) {
+        out.iter_mut().for_each(|o| *o = [[0.0; LANES]; 2]);
+        for (i, terms) in self.joints.iter().enumerate() {
+            for term in terms {
+                let mut x = [0.0; LANES];
+                for l in 0..LANES {
+                    x[l] = term.omega[l] * t0[l] + term.phase[l];
+                }
+                let (mut s, mut c) = math::sin_cos_lanes(&x);
+                let (sr, cr) = term.rotation;
+                for o in out.iter_mut() {
+                    o[i] = v.add(&o[i], &v.mul(&term.amplitude, &s));
+                    (s, c) = (v.add(&v.mul(&s, &cr), &v.mul(&c, &sr)), v.sub(&v.mul(&c, &cr), &v.mul(&s, &sr)));
+                }
+            }
+        }
     }
 }
 

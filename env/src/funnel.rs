@@ -23,13 +23,13 @@ pub struct Envelope {
 
 impl Envelope {
     /// F(t).
-    #[inline]
+    #[inline(always)]
     pub fn value(&self, t: f64) -> f64 {
         (self.rho0 - self.rho_inf) * math::exp(-self.decay * t) + self.rho_inf
     }
 
     /// F(t) and Ḟ(t) = −a (ρ0 − ρ∞) e^{−a t}, sharing the exponential.
-    #[inline]
+    #[inline(always)]
     pub fn value_rate(&self, t: f64) -> (f64, f64) {
         let x = (self.rho0 - self.rho_inf) * math::exp(-self.decay * t);
         (x + self.rho_inf, -self.decay * x)
@@ -58,6 +58,45 @@ impl Envelope {
     }
 }
 
+crate::batch::soa! {
+    /// [`Envelope`]s on SIMD lanes.
+    pub(crate) struct EnvelopeLanes of Envelope { rho0, rho_inf, decay; pairs: }
+}
+
+/// The spec funnels of a batch on SIMD lanes, per joint: both sides' envelopes (a symmetric
+/// funnel's in both, which gives [`Funnel::sides`]' bits: it evaluates its one envelope once).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct SidesLanes {
+    upper: [EnvelopeLanes; 2],
+    lower: [EnvelopeLanes; 2],
+}
+
+impl SidesLanes {
+    pub(crate) fn set(&mut self, l: usize, funnels: &[Funnel; 2]) {
+        for (i, f) in funnels.iter().enumerate() {
+            let (u, d) = match *f {
+                Funnel::Symmetric { envelope } => (envelope, envelope),
+                Funnel::Asymmetric { upper, lower } => (upper, lower),
+            };
+            self.upper[i].set(l, &u);
+            self.lower[i].set(l, &d);
+        }
+    }
+
+    /// (F_p, F_n) of each joint at each lane's time: `[joint][side]`.
+    #[inline(always)]
+    pub(crate) fn sides(&self, t: &crate::batch::Lanes) -> [[crate::batch::Lanes; 2]; 2] {
+        let mut out = [[[0.0; crate::batch::LANES]; 2]; 2];
+        for i in 0..2 {
+            for l in 0..crate::batch::LANES {
+                out[i][0][l] = self.upper[i].get(l).value(t[l]);
+                out[i][1][l] = self.lower[i].get(l).value(t[l]);
+            }
+        }
+        out
+    }
+}
+
 /// The funnel of one joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Funnel {
@@ -69,7 +108,7 @@ pub enum Funnel {
 
 impl Funnel {
     /// The active bound and its rate on the side the error is on (F_a, Ḟ_a of eq. (13)).
-    #[inline]
+    #[inline(always)]
     pub fn bound(&self, t: f64, e: f64) -> (f64, f64) {
         match self {
             Funnel::Symmetric { envelope } => envelope.value_rate(t),

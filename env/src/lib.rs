@@ -25,12 +25,14 @@
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`math`]: the simulation's own exp, tanh and sin_cos (about 1 ulp; plain arithmetic a vector version can repeat bit for bit).
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
+//! - [`batch`]: many sampled rollouts in lockstep on SIMD lanes, bit for bit as one alone.
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
 //! - [`uncertainty`]: the box of perturbations and how one point of it changes a config.
 //! - [`config`]: the TOML schema, layering, and [`Resolved`], the one resolved and validated form
 //!   the rollouts take; [`presets`]: the built-in configs (the files of `env/presets/`).
 
 pub mod actuator;
+pub mod batch;
 mod check;
 pub mod config;
 pub mod controller;
@@ -49,6 +51,7 @@ pub mod sim;
 pub mod step;
 pub mod uncertainty;
 
+pub use batch::simulate_batch;
 pub use config::{Config, Layers, Mode, Resolved};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};

@@ -23,7 +23,7 @@
 
 /// e^x, within 1 ulp of the exact value for every finite x; +∞ above ≈ 709.78, 0 below ≈ −745.13,
 /// NaN for NaN.
-#[inline]
+#[inline(always)]
 pub fn exp(x: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
@@ -33,14 +33,12 @@ pub fn exp(x: f64) -> f64 {
     const P3: f64 = 6.613_756_321_437_934_361_17e-5;
     const P4: f64 = -1.653_390_220_546_525_153_90e-6;
     const P5: f64 = 4.138_136_797_057_238_460_39e-8;
-    // Rounds to the nearest integer by adding and removing 1.5·2⁵² (|x/ln 2| < 2⁵¹ here).
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
     const OVERFLOW: f64 = 7.097_827_128_933_839_730_96e2;
     const UNDERFLOW: f64 = -7.451_332_191_019_412_076_23e2;
 
     // Clamped so that k stays within the two scalings below; the ends are selected at the end.
     let xc = x.clamp(-746.0, 710.0);
-    let kf = (xc * INV_LN2 + SHIFT) - SHIFT;
+    let kf = (xc * INV_LN2 + SHIFT) - SHIFT; // round to nearest (|x/ln 2| < 2⁵¹ here)
     let hi = xc - kf * LN2_HI;
     let lo = kf * LN2_LO;
     let r = hi - lo;
@@ -48,18 +46,24 @@ pub fn exp(x: f64) -> f64 {
     let c = r - z * (P1 + z * (P2 + z * (P3 + z * (P4 + z * P5))));
     let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
     // 2^k in two factors, so a result in the subnormal range is rounded once, at the end.
-    let k = kf as i64;
-    let k1 = k >> 1;
-    let k2 = k - k1;
-    let scale = |k: i64| f64::from_bits(((k + 1023) as u64) << 52);
-    let e = y * scale(k1) * scale(k2);
-    if x > OVERFLOW {
-        f64::INFINITY
-    } else if x < UNDERFLOW {
-        0.0
-    } else {
-        e
-    }
+    // ⌊k/2⌋, rounded like k (exactly: every term is a small multiple of 1/4); `floor` would be
+    // a libm call without SSE4.1.
+    let k1 = ((0.5 * kf - 0.25) + SHIFT) - SHIFT;
+    let e = y * pow2(k1) * pow2(kf - k1);
+    let e = if x > OVERFLOW { f64::INFINITY } else { e };
+    if x < UNDERFLOW { 0.0 } else { e }
+}
+
+/// 1.5·2⁵²: adding and removing it rounds |x| < 2⁵¹ to an integer, and the sum's low mantissa
+/// bits then hold that integer (two's complement), which is how the integers below are read
+/// without a float-to-integer conversion (AVX2 has no vector one).
+const SHIFT: f64 = 6_755_399_441_055_744.0;
+
+/// 2^k for an integer-valued k in [−1022, 1023], from the bits of k + [`SHIFT`].
+#[inline(always)]
+fn pow2(k: f64) -> f64 {
+    let k = (k + SHIFT).to_bits().wrapping_sub(SHIFT.to_bits());
+    f64::from_bits(k.wrapping_add(1023) << 52)
 }
 
 /// tanh x, within 2 ulp; ±1 for ±∞, NaN for NaN, and the sign of x kept (tanh(−0) = −0).
@@ -88,6 +92,43 @@ pub fn tanh(x: f64) -> f64 {
     t.copysign(x)
 }
 
+/// [`tanh`] with every case computed and one selected: the same bits, without branches, for
+/// loops over SIMD lanes (where a branch would stop the loop from vectorising).
+#[inline(always)]
+pub fn tanh_select(x: f64) -> f64 {
+    const P0: f64 = -9.643_991_794_250_522_386_28e-1;
+    const P1: f64 = -9.928_772_310_019_185_865_64e1;
+    const P2: f64 = -1.614_687_684_417_084_479_52e3;
+    const Q0: f64 = 1.128_116_784_916_329_314_02e2;
+    const Q1: f64 = 2.235_488_390_601_004_485_83e3;
+    const Q2: f64 = 4.844_063_053_251_254_860_48e3;
+    let a = x.abs();
+    let z = a * a;
+    let small = a + a * (z * ((P0 * z + P1) * z + P2) / (((z + Q0) * z + Q1) * z + Q2));
+    let large = 1.0 - 2.0 / (exp(2.0 * a) + 1.0);
+    let t = if a > 22.0 { 1.0 } else { large };
+    let t = if a < 0.625 { small } else { t };
+    t.copysign(x)
+}
+
+/// [`tanh`] of every lane. Where every lane is saturated (|x| > 22, where the friction term
+/// lives most of the time) it is ±1 without computing the other cases; otherwise
+/// [`tanh_select`] on every lane. The same bits as one call per lane.
+#[inline(always)]
+pub fn tanh_lanes<const N: usize>(x: &[f64; N]) -> [f64; N] {
+    let mut out = [0.0; N];
+    if x.iter().all(|x| x.abs() > 22.0) {
+        for l in 0..N {
+            out[l] = 1.0f64.copysign(x[l]);
+        }
+    } else {
+        for l in 0..N {
+            out[l] = tanh_select(x[l]);
+        }
+    }
+    out
+}
+
 /// (sin x, cos x), each within 1 ulp for |x| ≤ 2²⁰·π/2 (libm's beyond); NaN for ±∞ and NaN.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
@@ -106,17 +147,18 @@ fn libm_sin_cos(x: f64) -> (f64, f64) {
     x.sin_cos()
 }
 
-/// sin and cos for |x| ≤ [`REDUCTION_LIMIT`], branch-free.
-#[inline]
+/// sin and cos for |x| ≤ [`REDUCTION_LIMIT`], branch-free (garbage beyond it: see
+/// [`sin_cos_lanes`]).
+#[inline(always)]
 fn sin_cos_reduced(x: f64) -> (f64, f64) {
     const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
     // π/2 in two parts of 33 bits (n·PIO2_1 and n·PIO2_2 are exact for |n| < 2²⁰) and a tail.
     const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
     const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11;
     const PIO2_2T: f64 = 2.022_266_248_795_950_631_54e-21;
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
 
-    let n = (x * INV_PIO2 + SHIFT) - SHIFT;
+    let shifted = x * INV_PIO2 + SHIFT;
+    let n = shifted - SHIFT;
     // x − n·π/2 as y0 + y1, with π/2 = PIO2_1 + PIO2_2 + PIO2_2T: fdlibm's second reduction
     // step, which it takes only when the first (π/2 = PIO2_1 + PIO2_1T) cancels; taking it
     // always is as accurate and keeps the function branch-free.
@@ -128,13 +170,30 @@ fn sin_cos_reduced(x: f64) -> (f64, f64) {
     let y1 = (r - y0) - w;
     let s = kernel_sin(y0, y1);
     let c = kernel_cos(y0, y1);
-    let q = (n as i64) & 3;
+    // The quadrant n mod 4, from the low bits of the shifted sum (see [`SHIFT`]).
+    let q = shifted.to_bits() & 3;
     let (sin, cos) = if q & 1 == 0 { (s, c) } else { (c, -s) };
     if q & 2 == 0 { (sin, cos) } else { (-sin, -cos) }
 }
 
+/// [`sin_cos`] of every lane: the branch-free reduction on all lanes (a loop that vectorises),
+/// then libm for the rare lane beyond [`REDUCTION_LIMIT`]. The same bits as one call per lane.
+#[inline(always)]
+pub fn sin_cos_lanes<const N: usize>(x: &[f64; N]) -> ([f64; N], [f64; N]) {
+    let (mut s, mut c) = ([0.0; N], [0.0; N]);
+    for l in 0..N {
+        (s[l], c[l]) = sin_cos_reduced(x[l]);
+    }
+    for l in 0..N {
+        if x[l].abs() > REDUCTION_LIMIT {
+            (s[l], c[l]) = libm_sin_cos(x[l]);
+        }
+    }
+    (s, c)
+}
+
 /// sin(x + y) for |x| ≤ π/4, |y| ≤ ulp(x)/2 (fdlibm's `__kernel_sin`, musl's form).
-#[inline]
+#[inline(always)]
 fn kernel_sin(x: f64, y: f64) -> f64 {
     const S1: f64 = -1.666_666_666_666_663_243_48e-1;
     const S2: f64 = 8.333_333_333_322_489_461_24e-3;
@@ -150,7 +209,7 @@ fn kernel_sin(x: f64, y: f64) -> f64 {
 }
 
 /// cos(x + y) for |x| ≤ π/4, |y| ≤ ulp(x)/2 (fdlibm's `__kernel_cos`, musl's form).
-#[inline]
+#[inline(always)]
 fn kernel_cos(x: f64, y: f64) -> f64 {
     const C1: f64 = 4.166_666_666_666_660_190_37e-2;
     const C2: f64 = -1.388_888_888_887_410_957_49e-3;
@@ -234,6 +293,46 @@ mod tests {
             let (s, c) = sin_cos(x);
             prop_assert!(ulps(s, x.sin()) <= 1.0, "sin({x:e}) = {s:e}, libm {:e}", x.sin());
             prop_assert!(ulps(c, x.cos()) <= 1.0, "cos({x:e}) = {c:e}, libm {:e}", x.cos());
+        }
+    }
+
+    /// Bit patterns of every kind (finite of any exponent, subnormal, ±0, ±∞, NaN) and the
+    /// ranges the simulation uses, for the lane functions' bit-for-bit checks.
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<u64>().prop_map(f64::from_bits),
+            -30.0f64..30.0,
+            -1e-3f64..1e-3,
+            -2e6f64..2e6,
+            Just(22.0),
+            Just(0.625),
+            Just(-0.0),
+            Just(f64::INFINITY),
+            Just(f64::NAN),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4_000))]
+
+        /// The lane versions are the scalar functions' bits, lane by lane, for any input.
+        #[test]
+        fn lane_versions_give_the_scalar_bits(x in proptest::array::uniform8(any_f64())) {
+            let (s, c) = sin_cos_lanes(&x);
+            let t = tanh_lanes(&x);
+            for l in 0..8 {
+                let (s1, c1) = sin_cos(x[l]);
+                prop_assert_eq!(s[l].to_bits(), s1.to_bits(), "sin({:e})", x[l]);
+                prop_assert_eq!(c[l].to_bits(), c1.to_bits(), "cos({:e})", x[l]);
+                prop_assert_eq!(tanh_select(x[l]).to_bits(), tanh(x[l]).to_bits(), "tanh({:e})", x[l]);
+                prop_assert_eq!(t[l].to_bits(), tanh(x[l]).to_bits(), "tanh_lanes({:e})", x[l]);
+            }
+            // Every lane saturated: the shortcut of `tanh_lanes`.
+            let big = x.map(|x| if x.is_nan() { 30.0 } else { x.signum() * (22.5 + x.abs()) });
+            let t = tanh_lanes(&big);
+            for l in 0..8 {
+                prop_assert_eq!(t[l].to_bits(), tanh(big[l]).to_bits(), "tanh_lanes({:e})", big[l]);
+            }
         }
     }
 

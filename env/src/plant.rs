@@ -233,13 +233,33 @@ impl Plant {
     /// [`Plant::acceleration`] with sin and cos of the angles already known.
     #[inline]
     pub fn acceleration_at(&self, trig: &Trig, dq: Vector2<f64>, load: Vector2<f64>) -> Vector2<f64> {
+        let tanh = [math::tanh(self.coulomb_argument(dq, 0)), math::tanh(self.coulomb_argument(dq, 1))];
+        self.acceleration_using(trig, dq, load, tanh)
+    }
+
+    /// q̇_i / ε, the argument of joint i's smoothed Coulomb friction tanh.
+    #[inline(always)]
+    pub(crate) fn coulomb_argument(&self, dq: Vector2<f64>, i: usize) -> f64 {
+        dq[i] * self.inv_eps
+    }
+
+    /// [`Plant::acceleration_at`] with the friction's tanh(q̇_i / ε) given (on SIMD lanes they
+    /// come from [`math::tanh_lanes`], the same bits).
+    #[inline(always)]
+    pub(crate) fn acceleration_using(
+        &self,
+        trig: &Trig,
+        dq: Vector2<f64>,
+        load: Vector2<f64>,
+        tanh: [f64; 2],
+    ) -> Vector2<f64> {
         let ([s1, s2], [c1, c2]) = (trig.sin, trig.cos);
         let s12 = s1 * c2 + c1 * s2;
         let h = self.a2 * s2;
         let m11 = self.a1 + 2.0 * self.a2 * c2 + self.rotor[0];
         let m12 = self.a3 + self.a2 * c2;
         let m22 = self.a3 + self.rotor[1];
-        let f = self.friction(dq);
+        let f = Vector2::new(self.fv[0] * dq[0] + self.fc[0] * tanh[0], self.fv[1] * dq[1] + self.fc[1] * tanh[1]);
         let b1 = -h * dq[1] * (2.0 * dq[0] + dq[1]) - (self.g1 * s1 + self.g2 * s12) + f[0];
         let b2 = h * dq[0] * dq[0] - self.g2 * s12 + f[1];
         let (r1, r2) = (load[0] - b1, load[1] - b2);
@@ -318,6 +338,11 @@ impl Plant {
     }
 }
 
+crate::batch::soa! {
+    /// [`Plant`]s on SIMD lanes, one column per lane.
+    pub(crate) struct PlantLanes of Plant { a1, a2, a3, g1, g2, inv_eps; pairs: rotor, fv, fc, length }
+}
+
 /// sin and cos of both joint angles: all the dynamics need of q.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Trig {
@@ -346,11 +371,24 @@ impl Trig {
     /// (tested); an error in q̈ of that relative size is far below RK4's own O(h⁵) local error.
     #[inline]
     pub fn shifted(&self, from: Vector2<f64>, to: Vector2<f64>) -> Self {
-        let d = [to[0] - from[0], to[1] - from[1]];
-        // Written without `abs() > MAX` so that NaN also takes the exact path.
-        if !(d[0].abs() <= Self::MAX_SHIFT && d[1].abs() <= Self::MAX_SHIFT) {
+        if !Self::shift_fits(from, to) {
             return Trig::of(to);
         }
+        self.shifted_by_series(from, to)
+    }
+
+    /// [`Trig::shifted`] may take the series from `from` to `to`.
+    #[inline(always)]
+    pub(crate) fn shift_fits(from: Vector2<f64>, to: Vector2<f64>) -> bool {
+        // `<=` rather than a `>` test that rejects: NaN does not fit and takes the exact path.
+        (to[0] - from[0]).abs() <= Self::MAX_SHIFT && (to[1] - from[1]).abs() <= Self::MAX_SHIFT
+    }
+
+    /// The series of [`Trig::shifted`], branch-free (for SIMD lanes, which check
+    /// [`Trig::shift_fits`] per lane afterwards).
+    #[inline(always)]
+    pub(crate) fn shifted_by_series(&self, from: Vector2<f64>, to: Vector2<f64>) -> Self {
+        let d = [to[0] - from[0], to[1] - from[1]];
         let mut out = *self;
         for i in 0..2 {
             let d2 = d[i] * d[i];

@@ -13,6 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
+use pulp::Simd;
+
+use crate::batch::{LANES, Lanes, Vectors};
 use crate::math;
 
 /// The RBF layout of one joint, fully explicit (what `--dump-config` prints).
@@ -199,6 +202,118 @@ impl Rbf {
                     let (a, b) = (q - c[0], dq - c[1]);
                     *p = math::exp(-(k[0] * a * a + k[1] * b * b));
                 }
+            }
+        }
+    }
+}
+
+impl Rbf {
+    /// (units along q, along q̇) of a grid whose axes are both evenly spaced: the networks the
+    /// batched engine runs ([`GridLanes`]); `None` for the others.
+    pub(crate) fn even_grid_size(&self) -> Option<[usize; 2]> {
+        match &self.kind {
+            Kind::Grid { q, dq, .. } if q.even.is_some() && dq.even.is_some() => {
+                Some([q.centres.len(), dq.centres.len()])
+            }
+            _ => None,
+        }
+    }
+}
+
+/// Evenly spaced grid networks of [`Rbf`] on SIMD lanes: each lane's axes transposed into one
+/// column per lane, evaluated with the same operations as [`Rbf::eval`].
+#[derive(Clone, Debug)]
+pub(crate) struct GridLanes {
+    q: AxisLanes,
+    dq: AxisLanes,
+    eq: Vec<Lanes>,
+    edq: Vec<Lanes>,
+}
+
+#[derive(Clone, Debug)]
+struct AxisLanes {
+    first: Lanes,
+    k: Lanes,
+    step: Lanes,
+    /// exp(−kΔ²j²) per centre j.
+    tail: Vec<Lanes>,
+    centres: Vec<Lanes>,
+}
+
+impl AxisLanes {
+    fn new(n: usize) -> Self {
+        Self {
+            first: [0.0; LANES],
+            k: [0.0; LANES],
+            step: [0.0; LANES],
+            tail: vec![[0.0; LANES]; n],
+            centres: vec![[0.0; LANES]; n],
+        }
+    }
+
+    fn set(&mut self, l: usize, axis: &Axis) {
+        let (step, tail) = axis.even.as_ref().expect("an even axis (GridLanes holds only those)");
+        (self.first[l], self.k[l], self.step[l]) = (axis.centres[0], axis.k, *step);
+        for (j, (t, c)) in tail.iter().zip(&axis.centres).enumerate() {
+            (self.tail[j][l], self.centres[j][l]) = (*t, *c);
+        }
+    }
+
+    /// [`Axis::eval`] on every lane: the recurrence on all lanes, then the direct exponentials
+    /// for a lane whose guard fails (far outside the grid).
+    #[inline(always)]
+    fn eval<S: Simd>(&self, v: Vectors<S>, x: &Lanes, out: &mut [Lanes]) {
+        let n = out.len() as f64;
+        let (mut head, mut ratio, mut fits) = ([0.0; LANES], [0.0; LANES], [false; LANES]);
+        for l in 0..LANES {
+            let (k, d) = (self.k[l], x[l] - self.first[l]);
+            let growth = 2.0 * k * self.step[l] * d;
+            fits[l] = k * d * d < 600.0 && growth.abs() * n < 600.0;
+            head[l] = math::exp(-k * d * d);
+            ratio[l] = math::exp(growth);
+        }
+        for (o, t) in out.iter_mut().zip(&self.tail) {
+            *o = v.mul(&head, t);
+            head = v.mul(&head, &ratio);
+        }
+        if fits.iter().all(|&f| f) {
+            return;
+        }
+        for l in (0..LANES).filter(|&l| !fits[l]) {
+            for (o, c) in out.iter_mut().zip(&self.centres) {
+                let d = x[l] - c[l];
+                o[l] = math::exp(-self.k[l] * d * d);
+            }
+        }
+    }
+}
+
+impl GridLanes {
+    pub(crate) fn new([nq, ndq]: [usize; 2]) -> Self {
+        Self {
+            q: AxisLanes::new(nq),
+            dq: AxisLanes::new(ndq),
+            eq: vec![[0.0; LANES]; nq],
+            edq: vec![[0.0; LANES]; ndq],
+        }
+    }
+
+    /// Put `rbf` (a grid of this size with even axes) into lane `l`.
+    pub(crate) fn set(&mut self, l: usize, rbf: &Rbf) {
+        let Kind::Grid { q, dq, .. } = &rbf.kind else { unreachable!("GridLanes holds grids") };
+        self.q.set(l, q);
+        self.dq.set(l, dq);
+    }
+
+    /// Φ(q, q̇) of every lane into `phi` (unit-major: `phi[unit][lane]`), as [`Rbf::eval`].
+    #[inline(always)]
+    pub(crate) fn eval<S: Simd>(&mut self, v: Vectors<S>, q: &Lanes, dq: &Lanes, phi: &mut [Lanes]) {
+        self.q.eval(v, q, &mut self.eq);
+        self.dq.eval(v, dq, &mut self.edq);
+        let n = self.edq.len();
+        for (j, a) in self.eq.iter().enumerate() {
+            for (p, b) in phi[j * n..(j + 1) * n].iter_mut().zip(&self.edq) {
+                *p = v.mul(a, b);
             }
         }
     }

@@ -9,6 +9,7 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
+use crate::batch::{LANES, Lanes};
 use crate::check;
 use crate::error::Error;
 use crate::math;
@@ -87,6 +88,54 @@ pub struct Reference {
     length: [f64; 2],
 }
 
+/// One joint's sine reference from sin and cos of its phase ω t + φ.
+#[inline(always)]
+fn sine_at(a: f64, w: f64, offset: f64, s: f64, c: f64) -> JointRef {
+    JointRef { q: offset + a * s, dq: a * w * c, ddq: -a * w * w * s }
+}
+
+/// Sine references on SIMD lanes; a lane with another reference is marked and left to
+/// [`Reference::eval`].
+#[derive(Clone, Debug, Default)]
+pub(crate) struct SineLanes {
+    pub(crate) sine: [bool; LANES],
+    amplitude: [Lanes; 2],
+    omega: [Lanes; 2],
+    phase: [Lanes; 2],
+    offset: [Lanes; 2],
+}
+
+impl SineLanes {
+    pub(crate) fn set(&mut self, l: usize, r: &Reference) {
+        self.sine[l] = false;
+        if let ReferenceConfig::Sine { amplitude, omega, phase, offset } = &r.cfg {
+            self.sine[l] = true;
+            for i in 0..2 {
+                (self.amplitude[i][l], self.omega[i][l]) = (amplitude[i], omega[i]);
+                (self.phase[i][l], self.offset[i][l]) = (phase[i], offset[i]);
+            }
+        }
+    }
+
+    /// [`Reference::eval`] of the sine lanes at their times `t`: `[joint]` of (q, q̇, q̈) lanes.
+    #[inline(always)]
+    pub(crate) fn eval(&self, t: &Lanes) -> [[Lanes; 3]; 2] {
+        let mut out = [[[0.0; LANES]; 3]; 2];
+        for i in 0..2 {
+            let mut x = [0.0; LANES];
+            for l in 0..LANES {
+                x[l] = self.omega[i][l] * t[l] + self.phase[i][l];
+            }
+            let (s, c) = math::sin_cos_lanes(&x);
+            for l in 0..LANES {
+                let r = sine_at(self.amplitude[i][l], self.omega[i][l], self.offset[i][l], s[l], c[l]);
+                (out[i][0][l], out[i][1][l], out[i][2][l]) = (r.q, r.dq, r.ddq);
+            }
+        }
+        out
+    }
+}
+
 impl Reference {
     /// `length` are the link lengths, used by the task-space circle.
     pub fn new(cfg: &ReferenceConfig, length: [f64; 2]) -> Self {
@@ -99,8 +148,7 @@ impl Reference {
         match &self.cfg {
             ReferenceConfig::Sine { amplitude, omega, phase, offset } => [0, 1].map(|i| {
                 let (s, c) = math::sin_cos(omega[i] * t + phase[i]);
-                let (a, w) = (amplitude[i], omega[i]);
-                JointRef { q: offset[i] + a * s, dq: a * w * c, ddq: -a * w * w * s }
+                sine_at(amplitude[i], omega[i], offset[i], s, c)
             }),
             ReferenceConfig::Circle { centre, radius, omega, phase, elbow } => {
                 let (s, c) = math::sin_cos(omega * t + phase);

@@ -50,7 +50,7 @@ pub fn simulate(cfg: &Resolved) -> Result<Rollout, Error> {
 
 /// A zero-order-hold torque table (open-loop replay).
 #[derive(Clone, Debug)]
-struct TorqueTable {
+pub(crate) struct TorqueTable {
     rows: Vec<[f64; 3]>,
     cursor: usize,
 }
@@ -72,25 +72,25 @@ impl TorqueTable {
     }
 }
 
-enum Control {
+pub(crate) enum Control {
     Feedback(Box<[JointController; 2]>),
     OpenLoop(TorqueTable),
 }
 
 /// The runtime pieces shared by both semantics.
-struct Parts {
-    plant: Plant,
-    actuator: Actuator,
-    disturbance: Disturbance,
-    reference: Reference,
-    spec: [Funnel; 2],
-    control: Control,
+pub(crate) struct Parts {
+    pub(crate) plant: Plant,
+    pub(crate) actuator: Actuator,
+    pub(crate) disturbance: Disturbance,
+    pub(crate) reference: Reference,
+    pub(crate) spec: [Funnel; 2],
+    pub(crate) control: Control,
     /// The controller is a PCC: undefined outside its funnel, so the run stops at every breach.
     pcc: bool,
     /// A PCC whose own funnel is the spec funnel: its refusing a state is a spec breach.
     pcc_funnel_is_spec: bool,
     stop_on_breach: bool,
-    max_velocity: f64,
+    pub(crate) max_velocity: f64,
 }
 
 impl Parts {
@@ -150,7 +150,7 @@ impl Parts {
         })
     }
 
-    fn stops_at_breach(&self) -> bool {
+    pub(crate) fn stops_at_breach(&self) -> bool {
         self.pcc || self.stop_on_breach
     }
 
@@ -163,7 +163,7 @@ impl Parts {
 
     /// Spec bounds at t for errors e: (active, upper, lower).
     #[inline]
-    fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
+    pub(crate) fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
         let mut out = ([0.0; 2], [0.0; 2], [0.0; 2]);
         for i in 0..2 {
             let (upper, lower) = self.spec[i].sides(t);
@@ -243,7 +243,7 @@ impl Recorder {
     }
 }
 
-fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
+pub(crate) fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
     (0..2).find(|&i| !(e[i].abs() < bound[i])).map(|i| Breach {
         t,
         joint: i + 1,
@@ -253,7 +253,7 @@ fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> {
     })
 }
 
-fn divergence_of(t: f64, q: Vector2<f64>, dq: Vector2<f64>, max_velocity: f64) -> Option<Divergence> {
+pub(crate) fn divergence_of(t: f64, q: Vector2<f64>, dq: Vector2<f64>, max_velocity: f64) -> Option<Divergence> {
     for i in 0..2 {
         if !q[i].is_finite() || !dq[i].is_finite() {
             return Some(Divergence { t, joint: i + 1, reason: "state became non-finite".into() });
@@ -279,20 +279,20 @@ pub enum Status {
 /// A sampled-time rollout that can be stepped tick by tick (the Gymnasium env drives it) or
 /// run to the end.
 pub struct SampledSim {
-    parts: Parts,
-    sensor: Sensor,
-    dt: f64,
-    substeps: usize,
-    ticks: u64,
-    k: u64,
-    q: Vector2<f64>,
-    dq: Vector2<f64>,
-    w: [Vec<f64>; 2],
+    pub(crate) parts: Parts,
+    pub(crate) sensor: Sensor,
+    pub(crate) dt: f64,
+    pub(crate) substeps: usize,
+    pub(crate) ticks: u64,
+    pub(crate) k: u64,
+    pub(crate) q: Vector2<f64>,
+    pub(crate) dq: Vector2<f64>,
+    pub(crate) w: [Vec<f64>; 2],
     dw: [Vec<f64>; 2],
-    sigma: [f64; 2],
-    acc: Accumulator,
+    pub(crate) sigma: [f64; 2],
+    pub(crate) acc: Accumulator,
     traj: Option<Recorder>,
-    log_every: u64,
+    pub(crate) log_every: u64,
     last: Row,
     measured: Option<Measurement>,
     /// The sensor's reading at t = 0 taken by [`SampledSim::measure_initial`]; the first tick uses

@@ -1,0 +1,784 @@
+//! Many sampled rollouts in lockstep on SIMD lanes.
+//!
+//! [`simulate_batch`] runs its configs [`LANES`] at a time through the sampled loop of
+//! [`SampledSim::tick`]: each lane is one rollout, and every step of the tick (the controller
+//! with its RBF network and adaptive laws, the actuator, the RK4 plant) is a loop over the lanes
+//! that the compiler turns into vector instructions. The state and the parameters the loops
+//! read are stored struct-of-arrays (one `[f64; LANES]` per quantity, the `*Lanes` mirrors of
+//! the scalar types), so a loop's loads are contiguous.
+//!
+//! **The same numbers as one rollout alone.** A lane computes with the scalar engine's own
+//! functions (the control law, the plant's acceleration, the RBF recurrence, the elementary
+//! functions of [`math`]) in the same order; IEEE arithmetic gives a vector lane
+//! the bits of the scalar operation, and Rust never contracts `a * b + c` into a fused
+//! multiply-add. Where the scalar code branches, the lane loops compute the branch-free form
+//! ([`math::tanh_lanes`], the series of [`Trig::shifted`]) and fix up the rare lane that needs the
+//! other path (an angle beyond the sine's reduction range, a stage shift beyond the series'
+//! reach, an RBF input far outside its grid) with the scalar call. The sine references, the
+//! spec funnels and the disturbance run on the lanes too; the parts that are branchy per
+//! rollout (other references, the breach and divergence tests, the sensor, the metrics) run per
+//! lane with the scalar code. FSMC's sig(x)^p calls libm's `powf`, so its law runs lane by lane
+//! (the rest of its tick is on the lanes). `tests/batch.rs` checks batch = scalar bit for bit;
+//! `math`'s tests check the lane functions against the scalar ones on any input.
+//!
+//! **Lanes stay busy.** A lane whose rollout ends (a PCC breach, a divergence, the end of a
+//! shorter scenario) is refilled from the queue at once, mid-batch.
+//!
+//! **One binary, every machine.** `pulp` detects the CPU at run time and compiles the batch
+//! loop three times: AVX-512 (8 `f64` lanes per instruction), AVX2 + FMA (4; two instructions
+//! per lane group) and a scalar fallback. `pulp` rather than `wide` + `multiversion` because its
+//! dispatch needs no `unsafe` in this crate (which forbids it) and the loops stay plain Rust
+//! over arrays, so the scalar and the vector path are one text.
+//!
+//! What goes through the lanes: sampled rollouts of a feedback controller (PCC, SMC, FSMC) with
+//! evenly spaced grid RBF networks (every sampled preset and tuning scenario), metrics only. Others
+//! (continuous time, open-loop torque tables, general RBF layouts, logged trajectories) run on
+//! the scalar engine inside the same call, with the same results either way.
+
+use nalgebra::Vector2;
+use pulp::{Arch, Simd, WithSimd};
+
+use crate::actuator::ActuatorLanes;
+use crate::config::{Mode, Resolved};
+use crate::controller::{AdaptationLanes, JointSignals, Law, LawOutput, SdotVariant, law_output, sigma_rate};
+use crate::disturbance::DisturbanceLanes;
+use crate::error::Error;
+use crate::funnel::SidesLanes;
+use crate::funnel::{EnvelopeLanes, Funnel};
+use crate::math;
+use crate::metrics::{Breach, FunnelKind};
+use crate::plant::{PlantLanes, Trig};
+use crate::rbf::GridLanes;
+use crate::reference::{JointRef, SineLanes};
+use crate::sim::{Control, Rollout, SampledSim, breach_of, divergence_of, simulate};
+
+/// Rollouts per lockstep batch: one AVX-512 register of `f64`, two AVX2 registers.
+pub const LANES: usize = 8;
+
+/// One `f64` per lane.
+pub type Lanes = [f64; LANES];
+
+/// A struct-of-arrays mirror of a `Copy` struct: one `[f64; LANES]` per `f64` field and two
+/// per `[f64; 2]` field (`pairs`), so that a loop over lanes loads each field contiguously;
+/// `get(l)` rebuilds lane `l`'s value and `set(l, v)` stores one. The struct literal in `get`
+/// names every field, so a field added to the original and not here is a compile error.
+macro_rules! soa {
+    ($(#[$m:meta])* $vis:vis struct $name:ident of $src:ident { $($f:ident),* $(,)? ; pairs: $($p:ident),* $(,)? }) => {
+        $(#[$m])*
+        #[derive(Clone, Debug, Default)]
+        $vis struct $name {
+            $(pub(crate) $f: $crate::batch::Lanes,)*
+            $(pub(crate) $p: [$crate::batch::Lanes; 2],)*
+        }
+
+        impl $name {
+            #[inline(always)]
+            #[allow(dead_code)] // not every mirror is read back whole
+            pub(crate) fn get(&self, l: usize) -> $src {
+                $src { $($f: self.$f[l],)* $($p: [self.$p[0][l], self.$p[1][l]],)* }
+            }
+
+            pub(crate) fn set(&mut self, l: usize, v: &$src) {
+                $(self.$f[l] = v.$f;)*
+                $((self.$p[0][l], self.$p[1][l]) = (v.$p[0], v.$p[1]);)*
+            }
+        }
+    };
+}
+pub(crate) use soa;
+
+/// Whole-[`Lanes`] arithmetic on the CPU's vectors (`S` is what `pulp` detected: one AVX-512
+/// register holds the 8 lanes, AVX2 two, the fallback 8 scalars), IEEE operations one by one
+/// (no fused multiply-add). For the loops over RBF units and RK4 stages: a plain loop over
+/// lanes nested in those would be vectorised along the units, with gathers.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Vectors<S>(pub S);
+
+impl<S: Simd> Vectors<S> {
+    #[inline(always)]
+    fn zip(self, a: &Lanes, b: &Lanes, op: impl Fn(S, S::f64s, S::f64s) -> S::f64s) -> Lanes {
+        let mut out = [0.0; LANES];
+        let (o, rest) = S::as_mut_simd_f64s(&mut out);
+        debug_assert!(rest.is_empty(), "LANES is a multiple of every vector width");
+        let (a, _) = S::as_simd_f64s(a);
+        let (b, _) = S::as_simd_f64s(b);
+        for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
+            *o = op(self.0, *a, *b);
+        }
+        out
+    }
+
+    #[inline(always)]
+    pub(crate) fn add(self, a: &Lanes, b: &Lanes) -> Lanes {
+        self.zip(a, b, |s, a, b| s.add_f64s(a, b))
+    }
+
+    #[inline(always)]
+    pub(crate) fn sub(self, a: &Lanes, b: &Lanes) -> Lanes {
+        self.zip(a, b, |s, a, b| s.sub_f64s(a, b))
+    }
+
+    #[inline(always)]
+    pub(crate) fn mul(self, a: &Lanes, b: &Lanes) -> Lanes {
+        self.zip(a, b, |s, a, b| s.mul_f64s(a, b))
+    }
+}
+
+/// Run every config as [`simulate`] does and return the results in order, bit for bit the same;
+/// the sampled rollouts without a trajectory (see the module docs) go [`LANES`] at a time
+/// through the lockstep engine. Single-threaded: callers split work across threads (the
+/// results do not depend on how).
+pub fn simulate_batch(cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
+    let mut out: Vec<Option<Result<Rollout, Error>>> = (0..cfgs.len()).map(|_| None).collect();
+    let mut groups: Vec<(Shape, Vec<(usize, SampledSim)>)> = Vec::new();
+    for (i, cfg) in cfgs.iter().enumerate() {
+        if cfg.sim.mode != Mode::Sampled {
+            out[i] = Some(simulate(cfg));
+            continue;
+        }
+        let sim = match SampledSim::new(cfg) {
+            Ok(sim) => sim,
+            Err(e) => {
+                out[i] = Some(Err(e));
+                continue;
+            }
+        };
+        match Shape::of(&sim) {
+            None => out[i] = Some(Ok(sim.run())),
+            Some(shape) => match groups.iter_mut().find(|(s, _)| *s == shape) {
+                Some((_, members)) => members.push((i, sim)),
+                None => groups.push((shape, vec![(i, sim)])),
+            },
+        }
+    }
+    for (shape, members) in groups {
+        for (i, rollout) in Arch::new().dispatch(Lockstep::new(shape, members)) {
+            out[i] = Some(Ok(rollout));
+        }
+    }
+    out.into_iter().map(|r| r.expect("every config answered")).collect()
+}
+
+/// Whether [`simulate_batch`] runs `cfg` on the lanes (otherwise on the scalar engine, with
+/// the same results): a sampled rollout of a feedback controller with evenly spaced grid RBF
+/// networks and no trajectory.
+pub fn runs_on_lanes(cfg: &Resolved) -> bool {
+    cfg.sim.mode == Mode::Sampled && SampledSim::new(cfg).is_ok_and(|sim| Shape::of(&sim).is_some())
+}
+
+/// The kind of a joint's law, with what a lane loop must not vary.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum LawKind {
+    Pcc { sdot: SdotVariant, asymmetric: bool },
+    Smc,
+    Fsmc,
+}
+
+/// What all lanes of one lockstep batch share: the structure of the loop (the parameters vary).
+#[derive(Clone, Debug, PartialEq)]
+struct Shape {
+    period_bits: u64,
+    substeps: usize,
+    laws: [LawKind; 2],
+    grids: [[usize; 2]; 2],
+    motor: bool,
+}
+
+impl Shape {
+    /// `None` for a rollout the lanes do not run (see the module docs).
+    fn of(sim: &SampledSim) -> Option<Self> {
+        if sim.log_every > 0 {
+            return None;
+        }
+        let Control::Feedback(joints) = &sim.parts.control else { return None };
+        let grid = |i: usize| joints[i].rbf.even_grid_size();
+        let law = |i: usize| match joints[i].law {
+            Law::Pcc { sdot, funnel, .. } => {
+                LawKind::Pcc { sdot, asymmetric: matches!(funnel, Funnel::Asymmetric { .. }) }
+            }
+            Law::Smc { .. } => LawKind::Smc,
+            Law::Fsmc { .. } => LawKind::Fsmc,
+        };
+        Some(Self {
+            period_bits: sim.dt.to_bits(),
+            substeps: sim.substeps,
+            laws: [law(0), law(1)],
+            grids: [grid(0)?, grid(1)?],
+            motor: sim.parts.actuator.has_voltage(),
+        })
+    }
+}
+
+/// The laws of one joint on lanes: every law's gains (a batch uses one kind).
+#[derive(Clone, Debug)]
+struct LawLanes {
+    kind: LawKind,
+    c: Lanes,
+    k: Lanes,
+    switching_gain: Lanes,
+    boundary_layer: Lanes,
+    beta: Lanes,
+    gamma: Lanes,
+    zeta: Lanes,
+    k1: Lanes,
+    k2: Lanes,
+    /// A PCC's funnel (the symmetric envelope in `upper`).
+    upper: EnvelopeLanes,
+    lower: EnvelopeLanes,
+}
+
+impl LawLanes {
+    fn new(kind: LawKind) -> Self {
+        let z = [0.0; LANES];
+        Self {
+            kind,
+            c: z,
+            k: z,
+            switching_gain: z,
+            boundary_layer: z,
+            beta: z,
+            gamma: z,
+            zeta: z,
+            k1: z,
+            k2: z,
+            upper: EnvelopeLanes::default(),
+            lower: EnvelopeLanes::default(),
+        }
+    }
+
+    fn set(&mut self, l: usize, law: &Law) {
+        match *law {
+            Law::Pcc { c, k, funnel, .. } => {
+                (self.c[l], self.k[l]) = (c, k);
+                match funnel {
+                    Funnel::Symmetric { envelope } => self.upper.set(l, &envelope),
+                    Funnel::Asymmetric { upper, lower } => {
+                        self.upper.set(l, &upper);
+                        self.lower.set(l, &lower);
+                    }
+                }
+            }
+            Law::Smc { c, k, switching_gain, boundary_layer } => {
+                (self.c[l], self.k[l], self.switching_gain[l], self.boundary_layer[l]) =
+                    (c, k, switching_gain, boundary_layer);
+            }
+            Law::Fsmc { beta, gamma, zeta, k1, k2 } => {
+                (self.beta[l], self.gamma[l], self.zeta[l], self.k1[l], self.k2[l]) = (beta, gamma, zeta, k1, k2);
+            }
+        }
+    }
+}
+
+/// One joint's controller on lanes: law, nominal inertia, adaptation, network, adaptive states.
+#[derive(Clone, Debug)]
+struct JointLanes {
+    law: LawLanes,
+    nominal_inertia: Lanes,
+    adaptation: AdaptationLanes,
+    rbf: GridLanes,
+    /// Ŵ, Ŵ̇ and Φ, unit-major (`w[unit][lane]`).
+    w: Vec<Lanes>,
+    dw: Vec<Lanes>,
+    phi: Vec<Lanes>,
+    sigma: Lanes,
+}
+
+impl JointLanes {
+    /// The law of lane `l` is `law(l)`: u, r, the refusal flag and σ̂̇ on every lane.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the signals of one joint, split into lanes
+    fn laws(
+        &self,
+        t: &Lanes,
+        q: &Lanes,
+        dq: &Lanes,
+        refs: &RefLanes,
+        f_hat: &Lanes,
+        sigma: &Lanes,
+        out: &mut JointOut,
+        r: &mut Lanes,
+        law: impl Fn(usize) -> Law,
+    ) {
+        for l in 0..LANES {
+            let s = JointSignals { t: t[l], q: q[l], dq: dq[l], qd: refs.q[l], dqd: refs.dq[l], ddqd: refs.ddq[l] };
+            let a = self.adaptation.get(l);
+            let LawOutput { u, r: rl, refused, bound } =
+                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma[l]);
+            (out.u[l], r[l], out.refused[l], out.bound[l], out.error[l]) = (u, rl, refused, bound, s.q - s.qd);
+            out.dsigma[l] = sigma_rate(&a, rl, sigma[l]);
+        }
+    }
+}
+
+/// The controller's output on every lane.
+#[derive(Clone, Copy, Debug, Default)]
+struct JointOut {
+    u: Lanes,
+    dsigma: Lanes,
+    refused: [bool; LANES],
+    error: Lanes,
+    bound: Lanes,
+}
+
+impl JointLanes {
+    /// [`JointController::evaluate`](crate::controller::JointController::evaluate) on every lane:
+    /// Φ, f̂ = ŴᵀΦ (summed in unit order, as the scalar sum), the law, Ŵ̇.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the signals of one joint, split into lanes
+    fn evaluate<S: Simd>(
+        &mut self,
+        v: Vectors<S>,
+        t: &Lanes,
+        q: &Lanes,
+        dq: &Lanes,
+        refs: &RefLanes,
+        sigma: &Lanes,
+    ) -> JointOut {
+        self.rbf.eval(v, q, dq, &mut self.phi);
+        let mut f_hat = [-0.0; LANES]; // `Iterator::sum` of f64 starts from −0.0
+        for (w, p) in self.w.iter().zip(&self.phi) {
+            f_hat = v.add(&f_hat, &v.mul(w, p));
+        }
+        let mut out = JointOut::default();
+        let mut r = [0.0; LANES];
+        // One loop per kind of law, so that the compiler sees one law's formulas in the loop body
+        // (a `match` on the kind inside it keeps the loop from vectorising).
+        let law = &self.law;
+        match law.kind {
+            LawKind::Pcc { sdot, asymmetric: false } => {
+                self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Pcc {
+                    c: law.c[l],
+                    k: law.k[l],
+                    sdot,
+                    funnel: Funnel::Symmetric { envelope: law.upper.get(l) },
+                })
+            }
+            LawKind::Pcc { sdot, asymmetric: true } => {
+                self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| {
+                    let funnel = Funnel::Asymmetric { upper: law.upper.get(l), lower: law.lower.get(l) };
+                    Law::Pcc { c: law.c[l], k: law.k[l], sdot, funnel }
+                })
+            }
+            LawKind::Smc => self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Smc {
+                c: law.c[l],
+                k: law.k[l],
+                switching_gain: law.switching_gain[l],
+                boundary_layer: law.boundary_layer[l],
+            }),
+            LawKind::Fsmc => self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Fsmc {
+                beta: law.beta[l],
+                gamma: law.gamma[l],
+                zeta: law.zeta[l],
+                k1: law.k1[l],
+                k2: law.k2[l],
+            }),
+        }
+        // Ŵ̇ = Γ (r φ − η Ŵ), as `weight_rate`.
+        let (gamma, eta) = (&self.adaptation.gamma, &self.adaptation.eta);
+        for ((dw, w), p) in self.dw.iter_mut().zip(&self.w).zip(&self.phi) {
+            *dw = v.mul(gamma, &v.sub(&v.mul(&r, p), &v.mul(eta, w)));
+        }
+        out
+    }
+}
+
+/// What a tick computes on the lanes before its per-lane start: the sine references
+/// (`[joint][q, q̇, q̈]`) and the spec funnel's sides (`[joint][upper, lower]`).
+struct Pre {
+    refs: [[Lanes; 3]; 2],
+    sides: [[Lanes; 2]; 2],
+}
+
+/// One joint's reference on every lane.
+#[derive(Clone, Copy, Debug, Default)]
+struct RefLanes {
+    q: Lanes,
+    dq: Lanes,
+    ddq: Lanes,
+}
+
+/// sin and cos of both joint angles on every lane.
+#[derive(Clone, Copy, Debug)]
+struct TrigLanes {
+    sin: [Lanes; 2],
+    cos: [Lanes; 2],
+}
+
+impl TrigLanes {
+    #[inline(always)]
+    fn of(q: &[Lanes; 2]) -> Self {
+        let (s0, c0) = math::sin_cos_lanes(&q[0]);
+        let (s1, c1) = math::sin_cos_lanes(&q[1]);
+        Self { sin: [s0, s1], cos: [c0, c1] }
+    }
+
+    #[inline(always)]
+    fn get(&self, l: usize) -> Trig {
+        Trig { sin: [self.sin[0][l], self.sin[1][l]], cos: [self.cos[0][l], self.cos[1][l]] }
+    }
+
+    /// [`Trig::shifted`] on every lane.
+    #[inline(always)]
+    fn shifted(&self, from: &[Lanes; 2], to: &[Lanes; 2]) -> Self {
+        let mut out = *self;
+        let mut fits = [false; LANES];
+        for l in 0..LANES {
+            let (f, t) = (at(from, l), at(to, l));
+            let s = self.get(l).shifted_by_series(f, t);
+            fits[l] = Trig::shift_fits(f, t);
+            for i in 0..2 {
+                (out.sin[i][l], out.cos[i][l]) = (s.sin[i], s.cos[i]);
+            }
+        }
+        for l in (0..LANES).filter(|&l| !fits[l]) {
+            let s = Trig::of(at(to, l));
+            for i in 0..2 {
+                (out.sin[i][l], out.cos[i][l]) = (s.sin[i], s.cos[i]);
+            }
+        }
+        out
+    }
+}
+
+/// x + c·y on every lane, as nalgebra's `x + c * y` for vectors.
+#[inline(always)]
+fn axpy(x: &[Lanes; 2], c: f64, y: &[Lanes; 2]) -> [Lanes; 2] {
+    let mut out = [[0.0; LANES]; 2];
+    for i in 0..2 {
+        for l in 0..LANES {
+            out[i][l] = x[i][l] + c * y[i][l];
+        }
+    }
+    out
+}
+
+/// Lane `l` of a pair of lane arrays as a vector.
+#[inline(always)]
+fn at(x: &[Lanes; 2], l: usize) -> Vector2<f64> {
+    Vector2::new(x[0][l], x[1][l])
+}
+
+/// The lockstep engine of one [`Shape`]: the lanes' scalar rollouts (their cold parts) and the
+/// struct-of-arrays state and parameters of the hot loop.
+struct Lockstep {
+    queue: std::vec::IntoIter<(usize, SampledSim)>,
+    /// The rollout in each lane (its index in the batch), `None` for an idle lane. Its
+    /// reference, spec funnel, sensor, disturbance and metrics are used from here; its plant,
+    /// controller and state are mirrored into the fields below while it runs.
+    lanes: [Option<(usize, SampledSim)>; LANES],
+    done: Vec<(usize, Rollout)>,
+    dt: f64,
+    substeps: usize,
+    q: [Lanes; 2],
+    dq: [Lanes; 2],
+    plant: PlantLanes,
+    actuator: ActuatorLanes,
+    joints: [JointLanes; 2],
+    reference: SineLanes,
+    spec: SidesLanes,
+    disturbance: DisturbanceLanes,
+    /// F_d at the RK4 stage times of one period.
+    stage_disturbance: Vec<[Lanes; 2]>,
+}
+
+impl Lockstep {
+    fn new(shape: Shape, members: Vec<(usize, SampledSim)>) -> Self {
+        let joint = |i: usize| {
+            let n = shape.grids[i][0] * shape.grids[i][1];
+            JointLanes {
+                law: LawLanes::new(shape.laws[i]),
+                nominal_inertia: [0.0; LANES],
+                adaptation: AdaptationLanes::default(),
+                rbf: GridLanes::new(shape.grids[i]),
+                w: vec![[0.0; LANES]; n],
+                dw: vec![[0.0; LANES]; n],
+                phi: vec![[0.0; LANES]; n],
+                sigma: [0.0; LANES],
+            }
+        };
+        let done = Vec::with_capacity(members.len());
+        let disturbance = DisturbanceLanes::new(members.iter().map(|(_, sim)| &sim.parts.disturbance));
+        let mut me = Self {
+            queue: members.into_iter(),
+            lanes: std::array::from_fn(|_| None),
+            done,
+            dt: f64::from_bits(shape.period_bits),
+            substeps: shape.substeps,
+            q: [[0.0; LANES]; 2],
+            dq: [[0.0; LANES]; 2],
+            plant: PlantLanes::default(),
+            actuator: ActuatorLanes::new(shape.motor),
+            joints: [joint(0), joint(1)],
+            reference: SineLanes::default(),
+            spec: SidesLanes::default(),
+            disturbance,
+            stage_disturbance: vec![[[0.0; LANES]; 2]; 2 * shape.substeps + 1],
+        };
+        for l in 0..LANES {
+            me.refill(l);
+        }
+        me
+    }
+
+    /// Lane `l`'s rollout has ended (or the lane is idle): record it and start the next one.
+    fn refill(&mut self, l: usize) {
+        if let Some((i, sim)) = self.lanes[l].take() {
+            self.done.push((i, sim.finish()));
+        }
+        let Some((i, sim)) = self.queue.next() else { return };
+        for j in 0..2 {
+            (self.q[j][l], self.dq[j][l]) = (sim.q[j], sim.dq[j]);
+        }
+        self.plant.set(l, &sim.parts.plant);
+        self.reference.set(l, &sim.parts.reference);
+        self.spec.set(l, &sim.parts.spec);
+        // The grid step of `integrate`, as `SampledSim::new` computes it.
+        self.disturbance.set(l, &sim.parts.disturbance, 0.5 * (self.dt / self.substeps as f64));
+        self.actuator.set(l, &sim.parts.actuator);
+        let Control::Feedback(controllers) = &sim.parts.control else { unreachable!("Shape::of checked") };
+        for (j, (c, lanes)) in controllers.iter().zip(&mut self.joints).enumerate() {
+            lanes.law.set(l, &c.law);
+            lanes.nominal_inertia[l] = c.nominal_inertia;
+            lanes.adaptation.set(l, &c.adaptation);
+            lanes.rbf.set(l, &c.rbf);
+            for (w, v) in lanes.w.iter_mut().zip(&sim.w[j]) {
+                w[l] = *v;
+            }
+            lanes.sigma[l] = sim.sigma[j];
+        }
+        self.lanes[l] = Some((i, sim));
+    }
+
+    fn idle(&self) -> bool {
+        self.lanes.iter().all(Option::is_none)
+    }
+
+    /// The start of [`SampledSim::tick`] for lane `l`: the reference, the spec funnel's metrics
+    /// and breach test, the end of the run, the sensor. `None` when the rollout ended here.
+    /// `pre` holds the sine references and spec funnel sides of every lane at its time, computed
+    /// on the lanes; `None` for a lane refilled since (its values are computed here).
+    #[inline]
+    fn head(
+        &mut self,
+        l: usize,
+        pre: Option<&Pre>,
+        refs: &mut [RefLanes; 2],
+        meas: &mut [[Lanes; 2]; 2],
+        t: &mut Lanes,
+    ) -> Option<()> {
+        let (_, sim) = self.lanes[l].as_mut()?;
+        let now = sim.time();
+        let r = match pre {
+            Some(p) if self.reference.sine[l] => {
+                [0, 1].map(|i| JointRef { q: p.refs[i][0][l], dq: p.refs[i][1][l], ddq: p.refs[i][2][l] })
+            }
+            _ => sim.parts.reference.eval(now),
+        };
+        let (q, dq) = ([self.q[0][l], self.q[1][l]], [self.dq[0][l], self.dq[1][l]]);
+        let e = [q[0] - r[0].q, q[1] - r[1].q];
+        let bound = match pre {
+            Some(p) => [0, 1].map(|i| if e[i] >= 0.0 { p.sides[i][0][l] } else { p.sides[i][1][l] }),
+            None => sim.parts.bounds(now, e).0,
+        };
+        let at_end = sim.k >= sim.ticks;
+        sim.acc.error(if at_end { 0.0 } else { sim.dt }, now, e, bound);
+        if sim.acc.breach.is_none()
+            && let Some(b) = breach_of(now, e, bound)
+        {
+            sim.acc.breach = Some(b);
+            if sim.parts.stops_at_breach() {
+                return None;
+            }
+        }
+        if at_end {
+            return None;
+        }
+        let m = sim.sensor.measure(q, dq);
+        t[l] = now;
+        for j in 0..2 {
+            (refs[j].q[l], refs[j].dq[l], refs[j].ddq[l]) = (r[j].q, r[j].dq, r[j].ddq);
+            (meas[0][j][l], meas[1][j][l]) = (m.q[j], m.dq[j]);
+        }
+        Some(())
+    }
+
+    /// One controller period of every lane (the lanes' [`SampledSim::tick`] with no extra torque).
+    #[inline(always)]
+    fn tick<S: Simd>(&mut self, v: Vectors<S>) {
+        let mut refs = [RefLanes::default(); 2];
+        let mut meas = [[[0.0; LANES]; 2]; 2]; // [q, q̇][joint][lane]
+        let mut t = [0.0; LANES];
+        for l in 0..LANES {
+            if let Some((_, sim)) = &self.lanes[l] {
+                t[l] = sim.time();
+            }
+        }
+        let pre = Pre { refs: self.reference.eval(&t), sides: self.spec.sides(&t) };
+        for l in 0..LANES {
+            let mut fresh = true;
+            while self.lanes[l].is_some() && self.head(l, fresh.then_some(&pre), &mut refs, &mut meas, &mut t).is_none()
+            {
+                self.refill(l);
+                fresh = false;
+            }
+        }
+        let [mq, mdq] = meas;
+        let [j0, j1] = &mut self.joints;
+        let out = [
+            j0.evaluate(v, &t, &mq[0], &mdq[0], &refs[0], &j0.sigma.clone()),
+            j1.evaluate(v, &t, &mq[1], &mdq[1], &refs[1], &j1.sigma.clone()),
+        ];
+        // A PCC that refused its state ends the lane's rollout (joint 1 first, as the scalar
+        // loop). The lanes below still compute on it, and the lane is refilled at the end of the
+        // tick: `stepping` keeps its metrics and clock out of this period.
+        let mut stepping = [false; LANES];
+        for l in 0..LANES {
+            let Some((_, sim)) = &mut self.lanes[l] else { continue };
+            match (0..2).find(|&j| out[j].refused[l]) {
+                Some(j) => {
+                    sim.acc.breach.get_or_insert(Breach {
+                        t: t[l],
+                        joint: j + 1,
+                        error: out[j].error[l],
+                        bound: out[j].bound[l],
+                        funnel: FunnelKind::Controller,
+                    });
+                }
+                None => stepping[l] = true,
+            }
+        }
+        let dt = self.dt;
+        for (joint, o) in self.joints.iter_mut().zip(&out) {
+            for (w, d) in joint.w.iter_mut().zip(&joint.dw) {
+                *w = v.add(w, &v.mul(&[dt; LANES], d));
+            }
+            for l in 0..LANES {
+                joint.sigma[l] += dt * o.dsigma[l];
+            }
+        }
+        // The command (`u + extra` with no extra, as the scalar tick) and the held input.
+        let (mut cmd, mut input, mut saturated) = ([[0.0; LANES]; 2], [[0.0; LANES]; 2], [[false; LANES]; 2]);
+        for l in 0..LANES {
+            let c = [out[0].u[l] + 0.0, out[1].u[l] + 0.0];
+            let drive = self.actuator.get(l).command(c, [mdq[0][l], mdq[1][l]]);
+            for j in 0..2 {
+                (cmd[j][l], input[j][l], saturated[j][l]) = (c[j], drive.input[j], drive.saturated[j]);
+            }
+        }
+        self.integrate(v, &stepping, &t, &cmd, &input, &saturated);
+        for l in 0..LANES {
+            if self.lanes[l].is_some() && !(stepping[l] && self.continues_after_step(l)) {
+                self.refill(l);
+            }
+        }
+    }
+
+    /// The plant over one period on every lane ([`Interval::advance`](crate::sim::Interval::advance)).
+    #[inline(always)]
+    fn integrate<S: Simd>(
+        &mut self,
+        v: Vectors<S>,
+        stepping: &[bool; LANES],
+        t0: &Lanes,
+        cmd: &[Lanes; 2],
+        input: &[Lanes; 2],
+        saturated: &[[bool; LANES]; 2],
+    ) {
+        let h = self.dt / self.substeps as f64;
+        self.disturbance.eval_grid(v, t0, &mut self.stage_disturbance);
+        for s in 0..self.substeps {
+            // The torque metrics at the substep's start.
+            let (mut tau, mut power) = ([[0.0; LANES]; 2], [0.0; LANES]);
+            for l in 0..LANES {
+                let a = self.actuator.get(l);
+                let (u, v) = ([input[0][l], input[1][l]], at(&self.dq, l));
+                let tl = a.torque(u, v);
+                (tau[0][l], tau[1][l], power[l]) = (tl[0], tl[1], a.power(u, v));
+            }
+            for l in (0..LANES).filter(|&l| stepping[l]) {
+                let Some((_, sim)) = &mut self.lanes[l] else { continue };
+                let c = [cmd[0][l], cmd[1][l]];
+                sim.acc.torque(h, [tau[0][l], tau[1][l]], c, [saturated[0][l], saturated[1][l]], power[l]);
+            }
+            let d = &self.stage_disturbance[2 * s..2 * s + 3];
+            (self.q, self.dq) = self.rk4_step(h, [d[0], d[1], d[2]], input);
+        }
+    }
+
+    /// [`Plant::rk4_step`](crate::plant::Plant::rk4_step) on every lane, the actuator's input held.
+    #[inline(always)]
+    fn rk4_step(&self, h: f64, dist: [[Lanes; 2]; 3], input: &[Lanes; 2]) -> ([Lanes; 2], [Lanes; 2]) {
+        let [d_start, d_mid, d_end] = dist;
+        let (q, dq) = (self.q, self.dq);
+        let trig = TrigLanes::of(&q);
+        let a1 = self.acceleration(input, &d_start, &trig, &dq);
+        let (q2, v2) = (axpy(&q, 0.5 * h, &dq), axpy(&dq, 0.5 * h, &a1));
+        let a2 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q2), &v2);
+        let (q3, v3) = (axpy(&q, 0.5 * h, &v2), axpy(&dq, 0.5 * h, &a2));
+        let a3 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q3), &v3);
+        let (q4, v4) = (axpy(&q, h, &v3), axpy(&dq, h, &a3));
+        let a4 = self.acceleration(input, &d_end, &trig.shifted(&q, &q4), &v4);
+        let (mut q1, mut dq1) = ([[0.0; LANES]; 2], [[0.0; LANES]; 2]);
+        let c = h / 6.0;
+        for i in 0..2 {
+            for l in 0..LANES {
+                q1[i][l] = q[i][l] + c * (dq[i][l] + 2.0 * v2[i][l] + 2.0 * v3[i][l] + v4[i][l]);
+                dq1[i][l] = dq[i][l] + c * (a1[i][l] + 2.0 * a2[i][l] + 2.0 * a3[i][l] + a4[i][l]);
+            }
+        }
+        (q1, dq1)
+    }
+
+    /// q̈ on every lane at velocity `v` with the actuator input held and disturbance `d`.
+    #[inline(always)]
+    fn acceleration(&self, input: &[Lanes; 2], d: &[Lanes; 2], trig: &TrigLanes, v: &[Lanes; 2]) -> [Lanes; 2] {
+        let mut arg = [[0.0; LANES]; 2];
+        for l in 0..LANES {
+            for i in 0..2 {
+                arg[i][l] = self.plant.get(l).coulomb_argument(at(v, l), i);
+            }
+        }
+        let tanh = [math::tanh_lanes(&arg[0]), math::tanh_lanes(&arg[1])];
+        let mut a = [[0.0; LANES]; 2];
+        for l in 0..LANES {
+            let v = at(v, l);
+            let tau = self.actuator.get(l).torque([input[0][l], input[1][l]], v);
+            let load = Vector2::new(tau[0] - d[0][l], tau[1] - d[1][l]);
+            let al = self.plant.get(l).acceleration_using(&trig.get(l), v, load, [tanh[0][l], tanh[1][l]]);
+            (a[0][l], a[1][l]) = (al[0], al[1]);
+        }
+        a
+    }
+
+    /// The end of [`SampledSim::tick`] for lane `l`: the clock, and the divergence test (with
+    /// the breach a blow-up carries). False when the rollout ended.
+    fn continues_after_step(&mut self, l: usize) -> bool {
+        let Some((_, sim)) = &mut self.lanes[l] else { return false };
+        sim.acc.steps += 1;
+        sim.k += 1;
+        let t1 = sim.time();
+        let (q, dq) = (at(&self.q, l), at(&self.dq, l));
+        let Some(d) = divergence_of(t1, q, dq, sim.parts.max_velocity) else { return true };
+        let r = sim.parts.reference.eval(t1);
+        let e = [q[0] - r[0].q, q[1] - r[1].q];
+        if sim.acc.breach.is_none() && e.iter().all(|x| x.is_finite()) {
+            sim.acc.breach = breach_of(t1, e, sim.parts.bounds(t1, e).0);
+        }
+        sim.acc.divergence = Some(d);
+        false
+    }
+}
+
+impl WithSimd for Lockstep {
+    type Output = Vec<(usize, Rollout)>;
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(mut self, simd: S) -> Self::Output {
+        // The loops above are plain Rust over `[f64; LANES]` (and `Vectors` where they nest);
+        // inlined here, they are compiled with the instruction set `pulp` detected.
+        while !self.idle() {
+            self.tick(Vectors(simd));
+        }
+        self.done
+    }
+}
