@@ -129,6 +129,47 @@ impl<S: Simd> Vectors<S> {
 /// through the lockstep engine. Single-threaded: callers split work across threads (the
 /// results do not depend on how).
 pub fn simulate_batch(cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
+    run(Arch::new(), cfgs)
+}
+
+/// How many of `n` rollouts to give each [`simulate_batch`] call when `threads` threads share
+/// them: one chunk per thread, in whole batches of [`LANES`] (a chunk's last batch may be
+/// partly idle, so fewer, larger chunks keep the lanes fuller). Results do not depend on it.
+pub fn chunk_len(n: usize, threads: usize) -> usize {
+    n.div_ceil(threads.max(1)).div_ceil(LANES).max(1) * LANES
+}
+
+/// The vector instructions the lanes run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Instructions {
+    /// The best this CPU has (what [`simulate_batch`] uses).
+    Best,
+    /// AVX-512 (x86-64 v4): one instruction per 8 lanes.
+    Avx512,
+    /// AVX2 + FMA (x86-64 v3): two instructions per 8 lanes.
+    Avx2,
+    /// No vector instructions: a lane at a time.
+    Scalar,
+}
+
+/// [`simulate_batch`] on chosen instructions (to compare them, or to check they agree: the
+/// results are the same bits on all). Errors when this CPU lacks them.
+pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Result<Vec<Result<Rollout, Error>>, Error> {
+    let missing = || Error::invalid("instructions", format!("{instructions:?}"), "instructions this CPU has");
+    let arch = match instructions {
+        Instructions::Best => Arch::new(),
+        Instructions::Scalar => Arch::Scalar,
+        #[cfg(target_arch = "x86_64")]
+        Instructions::Avx512 => Arch::V4(pulp::x86::V4::try_new().ok_or_else(missing)?),
+        #[cfg(target_arch = "x86_64")]
+        Instructions::Avx2 => Arch::V3(pulp::x86::V3::try_new().ok_or_else(missing)?),
+        #[cfg(not(target_arch = "x86_64"))]
+        Instructions::Avx512 | Instructions::Avx2 => return Err(missing()),
+    };
+    Ok(run(arch, cfgs))
+}
+
+fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
     let mut out: Vec<Option<Result<Rollout, Error>>> = (0..cfgs.len()).map(|_| None).collect();
     let mut groups: Vec<(Shape, Vec<(usize, SampledSim)>)> = Vec::new();
     for (i, cfg) in cfgs.iter().enumerate() {
@@ -152,7 +193,7 @@ pub fn simulate_batch(cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
         }
     }
     for (shape, members) in groups {
-        for (i, rollout) in Arch::new().dispatch(Lockstep::new(shape, members)) {
+        for (i, rollout) in arch.dispatch(Lockstep::new(shape, members)) {
             out[i] = Some(Ok(rollout));
         }
     }

@@ -2,7 +2,7 @@
 //! random batches of perturbed scenarios whose lanes end early (breaches, shorter runs,
 //! divergences) and are refilled mid-batch.
 
-use funnelbot_env::batch::{LANES, runs_on_lanes};
+use funnelbot_env::batch::{Instructions, LANES, runs_on_lanes, simulate_batch_on};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::disturbance::NoiseConfig;
 use funnelbot_env::{Config, Deviation, Resolved, Rollout, simulate, simulate_batch};
@@ -16,13 +16,27 @@ fn fingerprint(r: &Result<Rollout, funnelbot_env::Error>) -> String {
     }
 }
 
+/// The batch gives each config the bits [`simulate`] gives it, on the best instructions of this
+/// CPU and on every other instruction set it has.
 fn assert_batch_equals_scalar(cfgs: &[Resolved]) {
-    let batch = simulate_batch(cfgs);
-    assert_eq!(batch.len(), cfgs.len());
-    for (i, (cfg, b)) in cfgs.iter().zip(&batch).enumerate() {
-        let alone = simulate(cfg);
-        assert_eq!(fingerprint(b), fingerprint(&alone), "config {i} ({})", cfg.controller.name());
+    let alone: Vec<String> = cfgs.iter().map(|c| fingerprint(&simulate(c))).collect();
+    let check = |what: &str, batch: Vec<Result<Rollout, funnelbot_env::Error>>| {
+        assert_eq!(batch.len(), cfgs.len());
+        for (i, (b, a)) in batch.iter().zip(&alone).enumerate() {
+            assert_eq!(&fingerprint(b), a, "{what}: config {i} ({})", cfgs[i].controller.name());
+        }
+    };
+    check("best", simulate_batch(cfgs));
+    for isa in [Instructions::Avx512, Instructions::Avx2, Instructions::Scalar] {
+        if let Ok(batch) = simulate_batch_on(isa, cfgs) {
+            check(&format!("{isa:?}"), batch);
+        }
     }
+}
+
+#[test]
+fn the_scalar_instructions_are_always_there() {
+    assert!(simulate_batch_on(Instructions::Scalar, &[]).is_ok());
 }
 
 #[test]

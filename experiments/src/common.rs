@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use funnelbot_env::{Config, Layers, Metrics, Resolved, Rollout, Trajectory, simulate};
+use funnelbot_env::{Config, Layers, Metrics, Resolved, Rollout, Trajectory, simulate, simulate_batch};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::plot::PlotError;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -243,7 +243,39 @@ impl Ctx {
 
     /// Simulate runs in parallel (results in input order).
     pub fn rollouts(&self, runs: &[Run]) -> Result<Vec<Rollout>, ExpError> {
-        runs.par_iter().map(|r| self.rollout(r)).collect()
+        let cfgs = runs
+            .iter()
+            .map(|r| Ok((self.config(r)?, format!("preset {}", r.preset))))
+            .collect::<Result<Vec<_>, ExpError>>()?;
+        self.simulate_many(&cfgs).into_iter().collect()
+    }
+
+    /// Resolve and simulate configs (each with the context its error names) in parallel,
+    /// results in order: each thread's share in lockstep batches on SIMD lanes
+    /// ([`funnelbot_env::simulate_batch`], the same bits as [`Ctx::simulate`] each), counted
+    /// on the progress bar as they finish.
+    pub fn simulate_many(&self, cfgs: &[(Config, String)]) -> Vec<Result<Rollout, ExpError>> {
+        // Several chunks per thread, so that the bar moves; each still fills the lanes many times.
+        let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), 8 * rayon::current_num_threads());
+        let chunks: Vec<Vec<Result<Rollout, ExpError>>> = cfgs
+            .par_chunks(chunk)
+            .map(|chunk| {
+                let resolved: Vec<Result<Resolved, _>> = chunk.iter().map(|(c, _)| Resolved::new(c.clone())).collect();
+                let ok: Vec<Resolved> = resolved.iter().filter_map(|r| r.as_ref().ok().cloned()).collect();
+                let mut runs = simulate_batch(&ok).into_iter();
+                let out: Vec<_> = resolved
+                    .into_iter()
+                    .zip(chunk)
+                    .map(|(r, (_, context))| {
+                        r.and_then(|_| runs.next().expect("one run per resolved config"))
+                            .map_err(|source| ExpError::Config { context: context.clone(), source })
+                    })
+                    .collect();
+                self.bar.inc(out.len() as u64);
+                out
+            })
+            .collect();
+        chunks.into_iter().flatten().collect()
     }
 
     /// Path of an output file.

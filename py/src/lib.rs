@@ -158,13 +158,21 @@ fn check_batch(configs: Vec<BatchItem>) -> PyResult<()> {
     batch_configs(&configs).map(|_| ())
 }
 
-/// Many rollouts in parallel (metrics only). Returns one metrics JSON per config, in order.
+/// Many rollouts in parallel (metrics only), each thread's share on the SIMD lanes of the
+/// lockstep engine (the same bits as one `rollout` each). Returns one metrics JSON per config,
+/// in order.
 #[pyfunction]
 #[pyo3(signature = (configs, threads=0))]
 fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
     let cfgs = batch_configs(&configs)?;
     let pool = pool(threads)?;
-    let results: Vec<_> = py.detach(|| pool.install(|| cfgs.par_iter().map(funnelbot_env::simulate).collect()));
+    let results: Vec<_> = py.detach(|| {
+        pool.install(|| {
+            let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
+            let chunks: Vec<_> = cfgs.par_chunks(chunk).map(funnelbot_env::simulate_batch).collect();
+            chunks.into_iter().flatten().collect()
+        })
+    });
     let mut out = Vec::with_capacity(results.len());
     for (i, r) in results.into_iter().enumerate() {
         let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;

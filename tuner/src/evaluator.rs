@@ -135,31 +135,66 @@ impl JobRef<'_> {
 
     /// Run one cell.
     pub fn evaluate(&self, cell: &Cell) -> Result<CellResult, TunerError> {
-        match (self, cell) {
-            (JobRef::Tune(p), Cell::Scenario { candidate, set, index }) => {
-                let scenarios = set.of(p);
-                let scenario = scenarios.get(*index).ok_or_else(|| {
-                    TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
-                })?;
-                let cfg = match candidate {
-                    Candidate::Paper => p.paper.clone(),
-                    Candidate::Point(x) => {
-                        if x.len() != p.params.len() || !x.iter().all(|v| (0.0..=10.0).contains(v)) {
-                            return Err(TunerError::invalid(
-                                "cell.candidate",
-                                format!("{x:?}"),
-                                format!("{} coordinates in [0, 10], one per search parameter", p.params.len()),
-                            ));
-                        }
-                        p.candidate_config(x)?
-                    }
-                };
-                Ok(CellResult::Scenario(p.run_scenario(&cfg, scenario)))
+        Ok(self.evaluate_many(std::slice::from_ref(cell))?.pop().expect("one result per cell"))
+    }
+
+    /// Run cells, results in order: their rollouts go through the lockstep engine together
+    /// ([`funnelbot_env::simulate_batch`]; the same bits as one [`JobRef::evaluate`] each).
+    pub fn evaluate_many(&self, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+        match self {
+            JobRef::Tune(p) => {
+                let runs = cells.iter().map(|cell| tune_cell(p, cell)).collect::<Result<Vec<_>, _>>()?;
+                let runs: Vec<(&Config, &Scenario)> = runs.iter().map(|(c, s)| (c, *s)).collect();
+                Ok(p.run_scenarios(&runs).into_iter().map(CellResult::Scenario).collect())
             }
-            (JobRef::Falsify(c), Cell::Point { method, u }) => Ok(CellResult::Point(c.evaluate(*method, u)?)),
-            (_, cell) => Err(TunerError::invalid("cell.kind", format!("{cell:?}"), "a cell of the job's kind")),
+            JobRef::Falsify(c) => {
+                let points = cells
+                    .iter()
+                    .map(|cell| match cell {
+                        Cell::Point { method, u } => Ok((*method, u.as_slice())),
+                        other => Err(wrong_kind(other)),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                Ok(c.evaluate_many(&points)?.into_iter().map(CellResult::Point).collect())
+            }
         }
     }
+}
+
+fn wrong_kind(cell: &Cell) -> TunerError {
+    TunerError::invalid("cell.kind", format!("{cell:?}"), "a cell of the job's kind")
+}
+
+/// The candidate config and scenario a cell of a tuning problem runs.
+fn tune_cell<'p>(p: &'p Problem, cell: &Cell) -> Result<(Config, &'p Scenario), TunerError> {
+    let Cell::Scenario { candidate, set, index } = cell else { return Err(wrong_kind(cell)) };
+    let scenarios = set.of(p);
+    let scenario = scenarios.get(*index).ok_or_else(|| {
+        TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
+    })?;
+    let cfg = match candidate {
+        Candidate::Paper => p.paper.clone(),
+        Candidate::Point(x) => {
+            if x.len() != p.params.len() || !x.iter().all(|v| (0.0..=10.0).contains(v)) {
+                return Err(TunerError::invalid(
+                    "cell.candidate",
+                    format!("{x:?}"),
+                    format!("{} coordinates in [0, 10], one per search parameter", p.params.len()),
+                ));
+            }
+            p.candidate_config(x)?
+        }
+    };
+    Ok((cfg, scenario))
+}
+
+/// Evaluate `cells` in parallel chunks of lockstep batches (one per thread of the caller's rayon
+/// pool), results in cell order.
+fn evaluate_chunked(job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+    let chunk = funnelbot_env::batch::chunk_len(cells.len(), rayon::current_num_threads());
+    let chunks: Vec<Vec<CellResult>> =
+        cells.par_chunks(chunk).map(|c| job.evaluate_many(c)).collect::<Result<_, _>>()?;
+    Ok(chunks.into_iter().flatten().collect())
 }
 
 /// Evaluates batches of cells; results in cell order. `Sync`: the tuner calls it from inside
@@ -168,13 +203,14 @@ pub trait Evaluator: Sync {
     fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError>;
 }
 
-/// Every cell on this machine, in parallel in the caller's rayon pool.
+/// Every cell on this machine: in parallel in the caller's rayon pool, each thread's share on
+/// the lanes of the lockstep engine.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Local;
 
 impl Evaluator for Local {
     fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
-        cells.par_iter().map(|c| job.evaluate(c)).collect()
+        evaluate_chunked(job, cells)
     }
 }
 
@@ -218,16 +254,21 @@ impl Worker {
         }
     }
 
-    /// Evaluate cells given as JSON texts, in parallel in the caller's rayon pool; the answers
-    /// (each cell with its result) as JSON texts, in order.
+    /// Evaluate cells given as JSON texts, in parallel in the caller's rayon pool (as
+    /// [`Local`]); the answers (each cell with its result) as JSON texts, in order.
     pub fn evaluate_json(&self, cells: &[String]) -> Result<Vec<String>, TunerError> {
-        let job = self.job();
-        cells
-            .par_iter()
+        let cells = cells
+            .iter()
             .map(|text| {
-                let cell: Cell = serde_json::from_str(text)
-                    .map_err(|e| TunerError::invalid("cell", e, "a cell written by funnelbot's driver"))?;
-                let result = job.evaluate(&cell)?;
+                serde_json::from_str(text)
+                    .map_err(|e| TunerError::invalid("cell", e, "a cell written by funnelbot's driver"))
+            })
+            .collect::<Result<Vec<Cell>, _>>()?;
+        let results = evaluate_chunked(self.job(), &cells)?;
+        cells
+            .into_iter()
+            .zip(results)
+            .map(|(cell, result)| {
                 serde_json::to_string(&Answer { cell, result }).map_err(|e| TunerError::serialize("a cell result", e))
             })
             .collect()

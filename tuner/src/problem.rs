@@ -14,7 +14,9 @@
 use argmin::core::{CostFunction, Error as ArgminError};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::funnel::FunnelConfig;
-use funnelbot_env::{Config, Deviation, Layers, Metrics, Resolved, Uncertainty, simulate};
+use funnelbot_env::{
+    Config, Deviation, Error as EnvError, Layers, Metrics, Resolved, Rollout, Uncertainty, simulate_batch,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -263,8 +265,32 @@ impl Problem {
 
     /// Run a config on one scenario (metrics only).
     pub fn run_scenario(&self, cfg: &Config, s: &Scenario) -> ScenarioResult {
-        let mut c = cfg.clone();
-        match s.apply(&mut c).and_then(|()| Resolved::new(c)).and_then(|c| simulate(&c)) {
+        self.run_scenarios(&[(cfg, s)]).pop().expect("one result per run")
+    }
+
+    /// Run configs on scenarios, in order: their rollouts in one batch of the lockstep engine
+    /// ([`simulate_batch`], the same bits as one [`Problem::run_scenario`] each).
+    pub fn run_scenarios(&self, runs: &[(&Config, &Scenario)]) -> Vec<ScenarioResult> {
+        let mut configs = Vec::with_capacity(runs.len());
+        let slots: Vec<Result<usize, EnvError>> = runs
+            .iter()
+            .map(|(cfg, s)| {
+                let mut c = (*cfg).clone();
+                let resolved = s.apply(&mut c).and_then(|()| Resolved::new(c))?;
+                configs.push(resolved);
+                Ok(configs.len() - 1)
+            })
+            .collect();
+        let mut rollouts: Vec<Option<Result<Rollout, EnvError>>> =
+            simulate_batch(&configs).into_iter().map(Some).collect();
+        runs.iter()
+            .zip(slots)
+            .map(|((_, s), slot)| self.scenario_result(s, slot.and_then(|k| rollouts[k].take().expect("used once"))))
+            .collect()
+    }
+
+    fn scenario_result(&self, s: &Scenario, outcome: Result<Rollout, EnvError>) -> ScenarioResult {
+        match outcome {
             Ok(r) => {
                 let feasible = self.feasible(&r.metrics);
                 ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }

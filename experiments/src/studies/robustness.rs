@@ -15,7 +15,6 @@ use funnelbot_tuner::plot::{Heatmap, write_heatmap_png};
 use funnelbot_tuner::problem::{Problem, Scenario, TuneConfig, draw_scenarios};
 use funnelbot_tuner::report::best_point;
 use funnelbot_tuner::run::{new_solver, optimise};
-use rayon::prelude::*;
 
 use crate::common::{Ctx, ExpError, Outputs, QUICK_DURATION, failed, write_text};
 
@@ -127,8 +126,8 @@ fn grid(ctx: &Ctx, base: &Config, scen: &[Scenario]) -> Result<Vec<Vec<Cell>>, E
     let (ps, fs) = (payloads(ctx), frictions(ctx));
     let jobs: Vec<(usize, usize, &Scenario)> =
         (0..fs.len()).flat_map(|fi| (0..ps.len()).flat_map(move |pi| scen.iter().map(move |s| (fi, pi, s)))).collect();
-    let results: Vec<(usize, usize, bool, f64)> = jobs
-        .par_iter()
+    let cfgs = jobs
+        .iter()
         .map(|&(fi, pi, s)| {
             let mut s = s.clone();
             s.deviation.payload = ps[pi];
@@ -139,12 +138,17 @@ fn grid(ctx: &Ctx, base: &Config, scen: &[Scenario]) -> Result<Vec<Vec<Cell>>, E
             if ctx.quick {
                 cfg.sim.duration = cfg.sim.duration.min(QUICK_DURATION);
             }
-            match ctx.simulate(&cfg, "robustness cell") {
-                Ok(r) => Ok((fi, pi, failed(&r.metrics), r.metrics.rms_norm())),
-                // A scenario the config rejects (initial error outside the funnel) is a breach.
-                Err(ExpError::Config { .. }) => Ok((fi, pi, true, f64::NAN)),
-                Err(e) => Err(e),
-            }
+            Ok((cfg, "robustness cell".to_string()))
+        })
+        .collect::<Result<Vec<_>, ExpError>>()?;
+    let results: Vec<(usize, usize, bool, f64)> = jobs
+        .iter()
+        .zip(ctx.simulate_many(&cfgs))
+        .map(|(&(fi, pi, _), run)| match run {
+            Ok(r) => Ok((fi, pi, failed(&r.metrics), r.metrics.rms_norm())),
+            // A scenario the config rejects (initial error outside the funnel) is a breach.
+            Err(ExpError::Config { .. }) => Ok((fi, pi, true, f64::NAN)),
+            Err(e) => Err(e),
         })
         .collect::<Result<_, ExpError>>()?;
     let n = scen.len() as f64;

@@ -2,7 +2,9 @@
 //! module docs of [`super`]).
 
 use funnelbot_env::uncertainty::Dimension;
-use funnelbot_env::{Config, Deviation, Error as EnvError, FunnelKind, Metrics, Resolved, Uncertainty, simulate};
+use funnelbot_env::{
+    Config, Deviation, Error as EnvError, FunnelKind, Metrics, Resolved, Rollout, Uncertainty, simulate_batch,
+};
 
 use super::{BreachKind, Evaluation, Method};
 use crate::error::TunerError;
@@ -53,24 +55,62 @@ impl Context {
 
     /// Simulate the point `u` of the unit cube.
     pub fn evaluate(&self, method: Method, u: &[f64]) -> Result<Evaluation, TunerError> {
-        let deviation = self.uncertainty.at(u)?;
-        let cfg = evaluation_config(&self.config, &deviation)?;
-        let outcome = Resolved::new(cfg).and_then(|c| simulate(&c));
-        let (robustness, kind, metrics, score) = match outcome {
-            Ok(run) => {
-                let (rho, kind, score) = classify(&run.metrics);
-                (rho, kind, run.metrics, score)
-            }
-            Err(EnvError::InitialErrorOutsideFunnel { error, bound, .. }) => {
-                let margin = margin(error, bound).min(0.0);
-                (margin, Some(BreachKind::RejectedInitial), Metrics::default(), margin)
-            }
-            // Any other refusal is the same for every point of a box (a reference change the
-            // base cannot take, an invalid combination): bad input, said once.
-            Err(e) => return Err(e.into()),
-        };
-        Ok(Evaluation { method, u: u.to_vec(), deviation, robustness, kind, metrics, score })
+        let mut one = self.evaluate_many(&[(method, u)])?;
+        Ok(one.pop().expect("one evaluation per point"))
     }
+
+    /// Simulate points of the unit cube, in order: their rollouts in one batch of the lockstep
+    /// engine ([`simulate_batch`], the same bits as one [`Context::evaluate`] each).
+    pub fn evaluate_many(&self, points: &[(Method, &[f64])]) -> Result<Vec<Evaluation>, TunerError> {
+        let mut deviations = Vec::with_capacity(points.len());
+        let mut configs = Vec::with_capacity(points.len());
+        // Per point: its config's index in `configs`, or why it did not resolve.
+        let mut slots = Vec::with_capacity(points.len());
+        for (_, u) in points {
+            let deviation = self.uncertainty.at(u)?;
+            match Resolved::new(evaluation_config(&self.config, &deviation)?) {
+                Ok(c) => {
+                    slots.push(Ok(configs.len()));
+                    configs.push(c);
+                }
+                Err(e) => slots.push(Err(e)),
+            }
+            deviations.push(deviation);
+        }
+        let mut runs: Vec<Option<Result<Rollout, EnvError>>> = simulate_batch(&configs).into_iter().map(Some).collect();
+        points
+            .iter()
+            .zip(deviations)
+            .zip(slots)
+            .map(|(((method, u), deviation), slot)| {
+                let outcome = slot.and_then(|k| runs[k].take().expect("each run used once"));
+                conclude(*method, u, deviation, outcome)
+            })
+            .collect()
+    }
+}
+
+/// The evaluation of point `u` from its rollout (or its config's refusal).
+fn conclude(
+    method: Method,
+    u: &[f64],
+    deviation: Deviation,
+    outcome: Result<Rollout, EnvError>,
+) -> Result<Evaluation, TunerError> {
+    let (robustness, kind, metrics, score) = match outcome {
+        Ok(run) => {
+            let (rho, kind, score) = classify(&run.metrics);
+            (rho, kind, run.metrics, score)
+        }
+        Err(EnvError::InitialErrorOutsideFunnel { error, bound, .. }) => {
+            let margin = margin(error, bound).min(0.0);
+            (margin, Some(BreachKind::RejectedInitial), Metrics::default(), margin)
+        }
+        // Any other refusal is the same for every point of a box (a reference change the
+        // base cannot take, an invalid combination): bad input, said once.
+        Err(e) => return Err(e.into()),
+    };
+    Ok(Evaluation { method, u: u.to_vec(), deviation, robustness, kind, metrics, score })
 }
 
 /// The config a point is simulated with: the deviation applied, stop at the first breach, no
