@@ -217,7 +217,7 @@ enum LawKind {
 
 /// What all lanes of one lockstep batch share: the structure of the loop (the parameters vary).
 #[derive(Clone, Debug, PartialEq)]
-struct Shape {
+pub(crate) struct Shape {
     period_bits: u64,
     substeps: usize,
     laws: [LawKind; 2],
@@ -227,7 +227,7 @@ struct Shape {
 
 impl Shape {
     /// `None` for a rollout the lanes do not run (see the module docs).
-    fn of(sim: &SampledSim) -> Option<Self> {
+    pub(crate) fn of(sim: &SampledSim) -> Option<Self> {
         if sim.log_every > 0 {
             return None;
         }
@@ -335,7 +335,6 @@ impl JointLanes {
         dq: &Lanes,
         refs: &RefLanes,
         f_hat: &Lanes,
-        sigma: &Lanes,
         out: &mut JointOut,
         r: &mut Lanes,
         law: impl Fn(usize) -> Law,
@@ -343,10 +342,11 @@ impl JointLanes {
         for l in 0..LANES {
             let s = JointSignals { t: t[l], q: q[l], dq: dq[l], qd: refs.q[l], dqd: refs.dq[l], ddqd: refs.ddq[l] };
             let a = self.adaptation.get(l);
+            let sigma = self.sigma[l];
             let LawOutput { u, r: rl, refused, bound } =
-                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma[l]);
+                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma);
             (out.u[l], r[l], out.refused[l], out.bound[l], out.error[l]) = (u, rl, refused, bound, s.q - s.qd);
-            out.dsigma[l] = sigma_rate(&a, rl, sigma[l]);
+            out.dsigma[l] = sigma_rate(&a, rl, sigma);
         }
     }
 }
@@ -365,16 +365,7 @@ impl JointLanes {
     /// [`JointController::evaluate`](crate::controller::JointController::evaluate) on every lane:
     /// Φ, f̂ = ŴᵀΦ (summed in unit order, as the scalar sum), the law, Ŵ̇.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)] // the signals of one joint, split into lanes
-    fn evaluate<S: Simd>(
-        &mut self,
-        v: Vectors<S>,
-        t: &Lanes,
-        q: &Lanes,
-        dq: &Lanes,
-        refs: &RefLanes,
-        sigma: &Lanes,
-    ) -> JointOut {
+    fn evaluate<S: Simd>(&mut self, v: Vectors<S>, t: &Lanes, q: &Lanes, dq: &Lanes, refs: &RefLanes) -> JointOut {
         self.rbf.eval(v, q, dq, &mut self.phi);
         let mut f_hat = [-0.0; LANES]; // `Iterator::sum` of f64 starts from −0.0
         for (w, p) in self.w.iter().zip(&self.phi) {
@@ -386,27 +377,20 @@ impl JointLanes {
         // (a `match` on the kind inside it keeps the loop from vectorising).
         let law = &self.law;
         match law.kind {
-            LawKind::Pcc { sdot, asymmetric: false } => {
-                self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Pcc {
-                    c: law.c[l],
-                    k: law.k[l],
-                    sdot,
-                    funnel: Funnel::Symmetric { envelope: law.upper.get(l) },
-                })
-            }
-            LawKind::Pcc { sdot, asymmetric: true } => {
-                self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| {
-                    let funnel = Funnel::Asymmetric { upper: law.upper.get(l), lower: law.lower.get(l) };
-                    Law::Pcc { c: law.c[l], k: law.k[l], sdot, funnel }
-                })
-            }
-            LawKind::Smc => self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Smc {
+            LawKind::Pcc { sdot, asymmetric: false } => self.laws(t, q, dq, refs, &f_hat, &mut out, &mut r, |l| {
+                Law::Pcc { c: law.c[l], k: law.k[l], sdot, funnel: Funnel::Symmetric { envelope: law.upper.get(l) } }
+            }),
+            LawKind::Pcc { sdot, asymmetric: true } => self.laws(t, q, dq, refs, &f_hat, &mut out, &mut r, |l| {
+                let funnel = Funnel::Asymmetric { upper: law.upper.get(l), lower: law.lower.get(l) };
+                Law::Pcc { c: law.c[l], k: law.k[l], sdot, funnel }
+            }),
+            LawKind::Smc => self.laws(t, q, dq, refs, &f_hat, &mut out, &mut r, |l| Law::Smc {
                 c: law.c[l],
                 k: law.k[l],
                 switching_gain: law.switching_gain[l],
                 boundary_layer: law.boundary_layer[l],
             }),
-            LawKind::Fsmc => self.laws(t, q, dq, refs, &f_hat, sigma, &mut out, &mut r, |l| Law::Fsmc {
+            LawKind::Fsmc => self.laws(t, q, dq, refs, &f_hat, &mut out, &mut r, |l| Law::Fsmc {
                 beta: law.beta[l],
                 gamma: law.gamma[l],
                 zeta: law.zeta[l],
@@ -500,14 +484,21 @@ fn at(x: &[Lanes; 2], l: usize) -> Vector2<f64> {
 }
 
 /// The lockstep engine of one [`Shape`]: the lanes' scalar rollouts (their cold parts) and the
-/// struct-of-arrays state and parameters of the hot loop.
-struct Lockstep {
+/// struct-of-arrays state and parameters of the hot loop. Two uses: run a queue of rollouts to
+/// their ends, refilling lanes ([`simulate_batch`]), or step a fixed set of rollouts tick by
+/// tick and hand them back (`keep`, the batched Gymnasium env, [`crate::step::step_many`]).
+pub(crate) struct Lockstep {
     queue: std::vec::IntoIter<(usize, SampledSim)>,
     /// The rollout in each lane (its index in the batch), `None` for an idle lane. Its
     /// reference, spec funnel, sensor, disturbance and metrics are used from here; its plant,
-    /// controller and state are mirrored into the fields below while it runs.
+    /// controller and state are mirrored into the fields below while it runs ([`Lockstep::sync`]
+    /// copies them back).
     lanes: [Option<(usize, SampledSim)>; LANES],
     done: Vec<(usize, Rollout)>,
+    /// A rollout that ends stays in its lane, finished, instead of being replaced.
+    keep: bool,
+    /// Torque added to each lane's command (N·m), for residual policies.
+    pub(crate) extra: [Lanes; 2],
     dt: f64,
     substeps: usize,
     q: [Lanes; 2],
@@ -523,6 +514,42 @@ struct Lockstep {
 }
 
 impl Lockstep {
+    /// An engine that steps `sims` (at most [`LANES`], all of `shape`) in lanes 0, 1, …
+    pub(crate) fn stepping(shape: Shape, sims: Vec<SampledSim>) -> Self {
+        debug_assert!(sims.len() <= LANES);
+        let mut me = Self::new(shape, Vec::new());
+        me.keep = true;
+        me.disturbance = DisturbanceLanes::new(sims.iter().map(|sim| &sim.parts.disturbance));
+        for (l, sim) in sims.into_iter().enumerate() {
+            me.load(l, l, sim);
+        }
+        me
+    }
+
+    /// The rollouts of a stepping engine, synced, in lane order.
+    pub(crate) fn into_sims(mut self) -> Vec<SampledSim> {
+        (0..LANES).filter_map(|l| self.sync(l).then(|| self.lanes[l].take().map(|(_, s)| s)).flatten()).collect()
+    }
+
+    /// Lane `l`'s rollout (its state as of the last [`Lockstep::sync`]).
+    pub(crate) fn sim(&self, l: usize) -> Option<&SampledSim> {
+        self.lanes[l].as_ref().map(|(_, s)| s)
+    }
+
+    /// Copy lane `l`'s state from the lanes back into its [`SampledSim`] (which then reports
+    /// it: [`SampledSim::state`], and steps on alone as it would have). False for an empty lane.
+    pub(crate) fn sync(&mut self, l: usize) -> bool {
+        let Some((_, sim)) = &mut self.lanes[l] else { return false };
+        for j in 0..2 {
+            (sim.q[j], sim.dq[j]) = (self.q[j][l], self.dq[j][l]);
+            for (v, w) in sim.w[j].iter_mut().zip(&self.joints[j].w) {
+                *v = w[l];
+            }
+            sim.sigma[j] = self.joints[j].sigma[l];
+        }
+        true
+    }
+
     fn new(shape: Shape, members: Vec<(usize, SampledSim)>) -> Self {
         let joint = |i: usize| {
             let n = shape.grids[i][0] * shape.grids[i][1];
@@ -543,6 +570,8 @@ impl Lockstep {
             queue: members.into_iter(),
             lanes: std::array::from_fn(|_| None),
             done,
+            keep: false,
+            extra: [[0.0; LANES]; 2],
             dt: f64::from_bits(shape.period_bits),
             substeps: shape.substeps,
             q: [[0.0; LANES]; 2],
@@ -566,7 +595,29 @@ impl Lockstep {
         if let Some((i, sim)) = self.lanes[l].take() {
             self.done.push((i, sim.finish()));
         }
-        let Some((i, sim)) = self.queue.next() else { return };
+        if let Some((i, sim)) = self.queue.next() {
+            self.load(l, i, sim);
+        }
+    }
+
+    /// Lane `l`'s rollout ended in this tick: replaced, or kept (finished) when stepping.
+    fn end(&mut self, l: usize) {
+        if self.keep {
+            if let Some((_, sim)) = &mut self.lanes[l] {
+                sim.finished = true;
+            }
+        } else {
+            self.refill(l);
+        }
+    }
+
+    /// Lane `l` holds a rollout that has not ended.
+    fn active(&self, l: usize) -> bool {
+        self.lanes[l].as_ref().is_some_and(|(_, sim)| !sim.finished)
+    }
+
+    /// Put rollout `i` into lane `l`: its state and parameters into the lanes.
+    fn load(&mut self, l: usize, i: usize, sim: SampledSim) {
         for j in 0..2 {
             (self.q[j][l], self.dq[j][l]) = (sim.q[j], sim.dq[j]);
         }
@@ -590,8 +641,9 @@ impl Lockstep {
         self.lanes[l] = Some((i, sim));
     }
 
-    fn idle(&self) -> bool {
-        self.lanes.iter().all(Option::is_none)
+    /// No lane holds a rollout that has not ended.
+    pub(crate) fn idle(&self) -> bool {
+        (0..LANES).all(|l| !self.active(l))
     }
 
     /// The start of [`SampledSim::tick`] for lane `l`: the reference, the spec funnel's metrics
@@ -607,7 +659,7 @@ impl Lockstep {
         meas: &mut [[Lanes; 2]; 2],
         t: &mut Lanes,
     ) -> Option<()> {
-        let (_, sim) = self.lanes[l].as_mut()?;
+        let (_, sim) = self.lanes[l].as_mut().filter(|(_, sim)| !sim.finished)?;
         let now = sim.time();
         let r = match pre {
             Some(p) if self.reference.sine[l] => {
@@ -634,7 +686,12 @@ impl Lockstep {
         if at_end {
             return None;
         }
-        let m = sim.sensor.measure(q, dq);
+        // The reading `SampledSim::measure_initial` took, if it did (as the scalar tick).
+        let m = match sim.initial.take() {
+            Some(m) => m,
+            None => sim.sensor.measure(q, dq),
+        };
+        sim.measured = Some(m);
         t[l] = now;
         for j in 0..2 {
             (refs[j].q[l], refs[j].dq[l], refs[j].ddq[l]) = (r[j].q, r[j].dq, r[j].ddq);
@@ -643,9 +700,9 @@ impl Lockstep {
         Some(())
     }
 
-    /// One controller period of every lane (the lanes' [`SampledSim::tick`] with no extra torque).
+    /// One controller period of every lane (the lanes' [`SampledSim::tick`] with `extra`).
     #[inline(always)]
-    fn tick<S: Simd>(&mut self, v: Vectors<S>) {
+    pub(crate) fn tick<S: Simd>(&mut self, v: Vectors<S>) {
         let mut refs = [RefLanes::default(); 2];
         let mut meas = [[[0.0; LANES]; 2]; 2]; // [q, q̇][joint][lane]
         let mut t = [0.0; LANES];
@@ -654,26 +711,26 @@ impl Lockstep {
                 t[l] = sim.time();
             }
         }
+        let before = (self.q, self.dq);
         let pre = Pre { refs: self.reference.eval(&t), sides: self.spec.sides(&t) };
         for l in 0..LANES {
             let mut fresh = true;
-            while self.lanes[l].is_some() && self.head(l, fresh.then_some(&pre), &mut refs, &mut meas, &mut t).is_none()
-            {
-                self.refill(l);
+            while self.active(l) && self.head(l, fresh.then_some(&pre), &mut refs, &mut meas, &mut t).is_none() {
+                self.end(l);
                 fresh = false;
             }
         }
         let [mq, mdq] = meas;
         let [j0, j1] = &mut self.joints;
-        let out = [
-            j0.evaluate(v, &t, &mq[0], &mdq[0], &refs[0], &j0.sigma.clone()),
-            j1.evaluate(v, &t, &mq[1], &mdq[1], &refs[1], &j1.sigma.clone()),
-        ];
+        let out = [j0.evaluate(v, &t, &mq[0], &mdq[0], &refs[0]), j1.evaluate(v, &t, &mq[1], &mdq[1], &refs[1])];
         // A PCC that refused its state ends the lane's rollout (joint 1 first, as the scalar
         // loop). The lanes below still compute on it, and the lane is refilled at the end of the
         // tick: `stepping` keeps its metrics and clock out of this period.
         let mut stepping = [false; LANES];
         for l in 0..LANES {
+            if !self.active(l) {
+                continue;
+            }
             let Some((_, sim)) = &mut self.lanes[l] else { continue };
             match (0..2).find(|&j| out[j].refused[l]) {
                 Some(j) => {
@@ -688,28 +745,44 @@ impl Lockstep {
                 None => stepping[l] = true,
             }
         }
+        // The adaptive laws' Euler step, on the lanes that step (an idle or ended lane keeps
+        // its state: a kept rollout is handed back as it ended).
         let dt = self.dt;
+        let all = stepping.iter().all(|&s| s);
         for (joint, o) in self.joints.iter_mut().zip(&out) {
             for (w, d) in joint.w.iter_mut().zip(&joint.dw) {
-                *w = v.add(w, &v.mul(&[dt; LANES], d));
+                if all {
+                    *w = v.add(w, &v.mul(&[dt; LANES], d));
+                } else {
+                    for l in (0..LANES).filter(|&l| stepping[l]) {
+                        w[l] += dt * d[l];
+                    }
+                }
             }
             for l in 0..LANES {
-                joint.sigma[l] += dt * o.dsigma[l];
+                if stepping[l] {
+                    joint.sigma[l] += dt * o.dsigma[l];
+                }
             }
         }
-        // The command (`u + extra` with no extra, as the scalar tick) and the held input.
+        // The command (`u + extra`, as the scalar tick) and the held input.
         let (mut cmd, mut input, mut saturated) = ([[0.0; LANES]; 2], [[0.0; LANES]; 2], [[false; LANES]; 2]);
         for l in 0..LANES {
-            let c = [out[0].u[l] + 0.0, out[1].u[l] + 0.0];
+            let c = [out[0].u[l] + self.extra[0][l], out[1].u[l] + self.extra[1][l]];
             let drive = self.actuator.get(l).command(c, [mdq[0][l], mdq[1][l]]);
             for j in 0..2 {
                 (cmd[j][l], input[j][l], saturated[j][l]) = (c[j], drive.input[j], drive.saturated[j]);
             }
         }
         self.integrate(v, &stepping, &t, &cmd, &input, &saturated);
+        for l in (0..LANES).filter(|&l| !stepping[l]) {
+            for j in 0..2 {
+                (self.q[j][l], self.dq[j][l]) = (before.0[j][l], before.1[j][l]);
+            }
+        }
         for l in 0..LANES {
-            if self.lanes[l].is_some() && !(stepping[l] && self.continues_after_step(l)) {
-                self.refill(l);
+            if self.active(l) && !(stepping[l] && self.continues_after_step(l, &before)) {
+                self.end(l);
             }
         }
     }
@@ -739,6 +812,10 @@ impl Lockstep {
             for l in (0..LANES).filter(|&l| stepping[l]) {
                 let Some((_, sim)) = &mut self.lanes[l] else { continue };
                 let c = [cmd[0][l], cmd[1][l]];
+                if s == 0 {
+                    // What the tick held: `SampledSim::last_torque`.
+                    sim.held_torque([tau[0][l], tau[1][l]], c);
+                }
                 sim.acc.torque(h, [tau[0][l], tau[1][l]], c, [saturated[0][l], saturated[1][l]], power[l]);
             }
             let d = &self.stage_disturbance[2 * s..2 * s + 3];
@@ -793,7 +870,7 @@ impl Lockstep {
 
     /// The end of [`SampledSim::tick`] for lane `l`: the clock, and the divergence test (with
     /// the breach a blow-up carries). False when the rollout ended.
-    fn continues_after_step(&mut self, l: usize) -> bool {
+    fn continues_after_step(&mut self, l: usize, before: &([Lanes; 2], [Lanes; 2])) -> bool {
         let Some((_, sim)) = &mut self.lanes[l] else { return false };
         sim.acc.steps += 1;
         sim.k += 1;
@@ -806,6 +883,13 @@ impl Lockstep {
             sim.acc.breach = breach_of(t1, e, sim.parts.bounds(t1, e).0);
         }
         sim.acc.divergence = Some(d);
+        if !(q.iter().chain(dq.iter()).all(|x| x.is_finite())) {
+            // Keep the last finite state, at its own time (as the scalar tick).
+            for j in 0..2 {
+                (self.q[j][l], self.dq[j][l]) = (before.0[j][l], before.1[j][l]);
+            }
+            sim.k -= 1;
+        }
         false
     }
 }

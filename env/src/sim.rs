@@ -294,13 +294,13 @@ pub struct SampledSim {
     traj: Option<Recorder>,
     pub(crate) log_every: u64,
     last: Row,
-    measured: Option<Measurement>,
+    pub(crate) measured: Option<Measurement>,
     /// The sensor's reading at t = 0 taken by [`SampledSim::measure_initial`]; the first tick uses
     /// it instead of reading the sensor again (the sensor's noise and filter advance once per tick).
-    initial: Option<Measurement>,
+    pub(crate) initial: Option<Measurement>,
     /// F_d at the RK4 stage times of one period (2·substeps + 1 instants).
     stage_disturbance: Vec<[f64; 2]>,
-    finished: bool,
+    pub(crate) finished: bool,
 }
 
 impl SampledSim {
@@ -377,6 +377,16 @@ impl SampledSim {
     /// Applied and commanded torque (N·m) held over the last tick.
     pub fn last_torque(&self) -> ([f64; 2], [f64; 2]) {
         (self.last.tau, self.last.tau_cmd)
+    }
+
+    /// The rollout has ended (a tick returned [`Status::Finished`]).
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    /// What the batched engine's lane held over its last tick: applied and commanded torque.
+    pub(crate) fn held_torque(&mut self, tau: [f64; 2], cmd: [f64; 2]) {
+        (self.last.tau, self.last.tau_cmd) = (tau, cmd);
     }
 
     /// Replace the PCC gains c, k of both joints from the next tick on (gain scheduling). The

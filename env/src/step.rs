@@ -38,6 +38,9 @@
 //!   state ([`SampledSim`] keeps it), and a reward term that overflows is reported as
 //!   ∓`f64::MAX` (the convention of [`crate::Metrics`]), never as an infinity or a NaN.
 
+use pulp::{Simd, WithSimd};
+
+use crate::batch::{LANES, Lockstep, Shape, Vectors};
 use crate::check;
 use crate::config::{Mode, Resolved};
 use crate::controller::ControllerConfig;
@@ -406,6 +409,27 @@ impl Stepper {
     /// an error) held for `ticks_per_step` controller ticks. Writes the next observation and the
     /// step record.
     pub fn step(&mut self, action: &[f64], obs: &mut [f32], rec: &mut StepRecord) -> Result<(), Error> {
+        self.check_step(action)?;
+        let begun = self.begin(action)?;
+        let mut ticks = Ticks::default();
+        let Some(sim) = self.sim.as_mut() else {
+            return Err(Error::invalid("episode", "finished", "reset() before step()"));
+        };
+        for _ in 0..self.ticks_per_step {
+            let t0 = sim.time();
+            let status = sim.tick(begun.extra);
+            ticks.count(t0, sim);
+            if status == Status::Finished {
+                ticks.early = true;
+                break;
+            }
+        }
+        self.end(begun, ticks, obs, rec);
+        Ok(())
+    }
+
+    /// The errors [`Stepper::step`] gives `action` before it changes anything.
+    fn check_step(&self, action: &[f64]) -> Result<(), Error> {
         let n_act = self.action_dim();
         if action.len() != n_act {
             return Err(Error::invalid("action", format!("{} entries", action.len()), format!("{n_act} entries")));
@@ -416,6 +440,11 @@ impl Stepper {
         if self.done || self.sim.is_none() {
             return Err(Error::invalid("episode", "finished", "reset() before step()"));
         }
+        Ok(())
+    }
+
+    /// The start of a step: the action clipped, the torque it adds, the gains it schedules.
+    fn begin(&mut self, action: &[f64]) -> Result<Begun, Error> {
         let mut a = [0.0; ACTION_MAX];
         for (dst, x) in a.iter_mut().zip(action) {
             *dst = x.clamp(-1.0, 1.0);
@@ -434,29 +463,19 @@ impl Stepper {
             sim.set_pcc_gains(c, k)?;
             self.gains = (c, k);
         }
-        let mut tau_sq = [0.0; 2];
-        let mut n = 0u32;
-        let mut early = false;
-        for _ in 0..self.ticks_per_step {
-            let t0 = sim.time();
-            let status = sim.tick(extra);
-            #[allow(clippy::float_cmp)] // the clock is k · T_s: it moves exactly when the tick integrated
-            let integrated = sim.time() != t0;
-            if integrated {
-                if let Some(m) = sim.last_measurement() {
-                    self.seen = (t0, m);
-                }
-                let (tau, _) = sim.last_torque();
-                tau_sq[0] += tau[0] * tau[0];
-                tau_sq[1] += tau[1] * tau[1];
-                n += 1;
-                self.k += 1;
-            }
-            if status == Status::Finished {
-                early = true;
-                break;
-            }
+        Ok(Begun { a, extra })
+    }
+
+    /// The end of a step, after its ticks: the observation, the reward and the record.
+    fn end(&mut self, begun: Begun, ticks: Ticks, obs: &mut [f32], rec: &mut StepRecord) {
+        let Begun { a, extra } = begun;
+        let n_act = self.action_dim();
+        let Ticks { tau_sq, n, early, seen } = ticks;
+        if let Some(seen) = seen {
+            self.seen = seen;
         }
+        self.k += u64::from(n);
+        let Some(sim) = self.sim.as_mut() else { return };
         let tau_ms = if n > 0 { tau_sq.map(|s| s / f64::from(n)) } else { [0.0; 2] };
         let t = sim.time();
         let (q, dq) = sim.state();
@@ -519,7 +538,153 @@ impl Stepper {
         self.prev_action = a;
         self.done = terminated || truncated;
         self.observe(obs);
-        Ok(())
+    }
+}
+
+/// What a step decided before its ticks.
+#[derive(Clone, Copy, Debug)]
+struct Begun {
+    /// The action, clipped.
+    a: [f64; ACTION_MAX],
+    /// Torque added to the controller's command (N·m).
+    extra: [f64; 2],
+}
+
+/// What a step's ticks leave for its end.
+#[derive(Clone, Copy, Debug, Default)]
+struct Ticks {
+    /// Σ τ² of the applied torque over the ticks that integrated, and their number.
+    tau_sq: [f64; 2],
+    n: u32,
+    /// The rollout ended during the step.
+    early: bool,
+    /// The last measurement the controller read, and when.
+    seen: Option<(f64, Measurement)>,
+}
+
+impl Ticks {
+    /// Count a tick that started at `t0`, from what `sim` reports after it.
+    fn count(&mut self, t0: f64, sim: &SampledSim) {
+        #[allow(clippy::float_cmp)] // the clock is k · T_s: it moves exactly when the tick integrated
+        let integrated = sim.time() != t0;
+        if integrated {
+            if let Some(m) = sim.last_measurement() {
+                self.seen = Some((t0, m));
+            }
+            let (tau, _) = sim.last_torque();
+            self.tau_sq[0] += tau[0] * tau[0];
+            self.tau_sq[1] += tau[1] * tau[1];
+            self.n += 1;
+        }
+    }
+}
+
+/// [`Stepper::step`] of many envs at once (one row of `actions`, `obs` and `recs` per env; an
+/// env with `skip` set is left alone): the envs that run on the lanes of the batched engine
+/// ([`crate::batch`]) tick in lockstep, [`LANES`] at a time, the others one by one. The same
+/// numbers as a `step` each. Every action is checked before any env steps.
+pub fn step_many(
+    envs: &mut [Stepper],
+    actions: &[f64],
+    skip: &[bool],
+    obs: &mut [f32],
+    recs: &mut [StepRecord],
+) -> Result<(), Error> {
+    let n = envs.len();
+    let dim = envs.first().map_or(0, Stepper::action_dim);
+    if actions.len() != n * dim || skip.len() != n || obs.len() != n * OBS_DIM || recs.len() != n {
+        return Err(Error::invalid("step_many", "buffers of other lengths", "one row per env in each"));
+    }
+    for (i, env) in envs.iter().enumerate() {
+        if !skip[i] {
+            env.check_step(&actions[i * dim..(i + 1) * dim])?;
+        }
+    }
+    let mut begun = Vec::with_capacity(n);
+    for (i, env) in envs.iter_mut().enumerate() {
+        begun.push(if skip[i] { None } else { Some(env.begin(&actions[i * dim..(i + 1) * dim])?) });
+    }
+    let mut ticks = vec![Ticks::default(); n];
+    // The envs that tick on lanes, by shape; the others tick alone.
+    let mut groups: Vec<(Shape, Vec<usize>)> = Vec::new();
+    for i in (0..n).filter(|&i| !skip[i]) {
+        let Some(sim) = envs[i].sim.as_mut() else { continue };
+        match Shape::of(sim) {
+            Some(shape) => match groups.iter_mut().find(|(s, _)| *s == shape) {
+                Some((_, members)) => members.push(i),
+                None => groups.push((shape, vec![i])),
+            },
+            None => {
+                let extra = begun[i].expect("not skipped").extra;
+                for _ in 0..envs[i].ticks_per_step {
+                    let t0 = sim.time();
+                    let status = sim.tick(extra);
+                    ticks[i].count(t0, sim);
+                    if status == Status::Finished {
+                        ticks[i].early = true;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    let arch = pulp::Arch::new();
+    for (shape, members) in groups {
+        for chunk in members.chunks(LANES) {
+            let sims = chunk.iter().map(|&i| envs[i].sim.take().expect("grouped envs have a rollout")).collect();
+            let mut engine = Lockstep::stepping(shape.clone(), sims);
+            for (l, &i) in chunk.iter().enumerate() {
+                let extra = begun[i].expect("not skipped").extra;
+                (engine.extra[0][l], engine.extra[1][l]) = (extra[0], extra[1]);
+            }
+            let mut lane_ticks = [Ticks::default(); LANES];
+            let op =
+                LockstepTicks { engine: &mut engine, ticks: &mut lane_ticks, count: envs[chunk[0]].ticks_per_step };
+            arch.dispatch(op);
+            for ((&i, sim), t) in chunk.iter().zip(engine.into_sims()).zip(lane_ticks) {
+                envs[i].sim = Some(sim);
+                ticks[i] = t;
+            }
+        }
+    }
+    for (i, env) in envs.iter_mut().enumerate() {
+        if let Some(b) = begun[i] {
+            env.end(b, ticks[i], &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM], &mut recs[i]);
+        }
+    }
+    Ok(())
+}
+
+/// `count` ticks of a stepping [`Lockstep`], each lane's counted as [`Stepper::step`] counts.
+struct LockstepTicks<'a> {
+    engine: &'a mut Lockstep,
+    ticks: &'a mut [Ticks; LANES],
+    count: u64,
+}
+
+impl WithSimd for LockstepTicks<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let Self { engine, ticks, count } = self;
+        for _ in 0..count {
+            if engine.idle() {
+                break;
+            }
+            let mut t0 = [None; LANES];
+            for (l, t) in t0.iter_mut().enumerate() {
+                *t = engine.sim(l).filter(|s| !s.is_finished()).map(SampledSim::time);
+            }
+            engine.tick(Vectors(simd));
+            for l in 0..LANES {
+                let (Some(t0), Some(sim)) = (t0[l], engine.sim(l)) else { continue };
+                ticks[l].count(t0, sim);
+                if sim.is_finished() {
+                    ticks[l].early = true;
+                }
+            }
+        }
     }
 }
 

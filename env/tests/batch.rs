@@ -215,3 +215,74 @@ proptest! {
         assert_batch_equals_scalar(&cfgs);
     }
 }
+
+/// The batched vector env: `step_many` gives every env the observations and records `step`
+/// gives it alone, through episodes that end (breaches, divergences, truncation) and restart,
+/// with skipped envs, in every action mode (torque mode runs on the scalar engine).
+#[test]
+fn step_many_steps_each_env_as_step_does() {
+    use funnelbot_env::step::{ActionMode, OBS_DIM, RewardWeights, StepRecord, StepSpec, Stepper, step_many};
+    for (mode, preset) in [
+        (ActionMode::Residual, "paper-exp-sine-pcc"),
+        (ActionMode::Gains, "bench-pcc-1khz"),
+        (ActionMode::Residual, "paper-exp-circle-smc"),
+        (ActionMode::Torque, "paper-exp-sine-pcc"),
+    ] {
+        let cfg = Config::preset(preset).unwrap();
+        let spec = StepSpec {
+            mode,
+            agent_period: 0.01,
+            episode_duration: 0.3,
+            torque_scale: [2.0; 2],
+            c_bounds: None,
+            k_bounds: None,
+            weights: RewardWeights { track: 1.0, torque: 0.01, rate: 0.01, breach: 10.0 },
+        };
+        let n = 2 * LANES + 3;
+        let mut alone: Vec<Stepper> = (0..n).map(|_| Stepper::new(&cfg, spec.clone()).unwrap()).collect();
+        let mut many: Vec<Stepper> = (0..n).map(|_| Stepper::new(&cfg, spec.clone()).unwrap()).collect();
+        let dim = alone[0].action_dim();
+        let episode = |i: usize, e: u64| Deviation {
+            payload: 0.1 * (i % 4) as f64,
+            // Every fourth env gets a disturbance that breaches or diverges early.
+            disturbance_scale: if i % 4 == 3 { 300.0 } else { 1.0 },
+            encoder_noise: (i % 3 == 0).then_some(1e-4),
+            seed: 17 * i as u64 + e,
+            ..Deviation::none()
+        };
+        let (mut obs_a, mut obs_m) = (vec![0.0f32; n * OBS_DIM], vec![0.0f32; n * OBS_DIM]);
+        let mut episodes = vec![0u64; n];
+        for i in 0..n {
+            alone[i].reset(&episode(i, 0), &mut obs_a[i * OBS_DIM..(i + 1) * OBS_DIM]).unwrap();
+            many[i].reset(&episode(i, 0), &mut obs_m[i * OBS_DIM..(i + 1) * OBS_DIM]).unwrap();
+        }
+        let mut recs_m = vec![StepRecord::default(); n];
+        let (mut ended, mut steps) = (0, 0);
+        for step in 0..45 {
+            let actions: Vec<f64> = (0..n * dim).map(|j| ((j * 7 + step * 13) % 17) as f64 / 8.0 - 1.0).collect();
+            let skip: Vec<bool> = (0..n).map(|i| (i + step) % 5 == 0).collect();
+            let mut recs_a = vec![StepRecord::default(); n];
+            for i in (0..n).filter(|&i| !skip[i]) {
+                let (act, o) = (&actions[i * dim..(i + 1) * dim], &mut obs_a[i * OBS_DIM..(i + 1) * OBS_DIM]);
+                alone[i].step(act, o, &mut recs_a[i]).unwrap();
+            }
+            step_many(&mut many, &actions, &skip, &mut obs_m, &mut recs_m).unwrap();
+            for i in (0..n).filter(|&i| !skip[i]) {
+                steps += 1;
+                let a = &obs_a[i * OBS_DIM..(i + 1) * OBS_DIM];
+                let m = &obs_m[i * OBS_DIM..(i + 1) * OBS_DIM];
+                assert!(a.iter().zip(m).all(|(x, y)| x.to_bits() == y.to_bits()), "{mode:?} env {i} step {step}");
+                assert_eq!(format!("{:?}", recs_a[i]), format!("{:?}", recs_m[i]), "{mode:?} env {i} step {step}");
+                assert_eq!(alone[i].is_done(), many[i].is_done(), "{mode:?} env {i} step {step}");
+                if many[i].is_done() {
+                    ended += 1;
+                    episodes[i] += 1;
+                    let ep = episode(i, episodes[i]);
+                    alone[i].reset(&ep, &mut obs_a[i * OBS_DIM..(i + 1) * OBS_DIM]).unwrap();
+                    many[i].reset(&ep, &mut obs_m[i * OBS_DIM..(i + 1) * OBS_DIM]).unwrap();
+                }
+            }
+        }
+        assert!(ended >= n && steps > 20 * n, "{mode:?}: {ended} episodes ended in {steps} steps");
+    }
+}

@@ -20,13 +20,16 @@ use rayon::prelude::*;
 use funnelbot_env::config::MAX_THREADS;
 use funnelbot_env::step::{
     ActionMode, Bounds2, INFO_DIM, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord, StepSpec,
-    Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names,
+    Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
 use funnelbot_env::uncertainty::{DEPRECATED_OPTIONS, DEVIATION_OPTIONS, OptionKind, OptionValue};
 use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
-type StepJob<'a> = (((&'a mut Stepper, &'a mut [f32]), &'a mut [f64]), (&'a [f64], &'a bool));
+/// One thread's share of a batch step: its envs, their rows of obs, of the records (as written
+/// out and as stepped) and of the actions, and their skip flags.
+type StepJob<'a> =
+    (((&'a mut [Stepper], &'a mut [f32]), (&'a mut [f64], &'a mut [StepRecord])), (&'a [f64], &'a [bool]));
 
 /// Every `funnelbot_env::Error` becomes a `ValueError` whose message names the field.
 fn value_error(e: Error) -> PyErr {
@@ -335,6 +338,8 @@ struct Core {
     /// The last step's record of every env (num_envs × INFO_DIM, row-major); zeros for an env
     /// that did not step.
     recs: Vec<f64>,
+    /// The last step's records as `step_many` wrote them.
+    step_recs: Vec<StepRecord>,
     /// The last step's actions (num_envs × action_dim), as f64.
     acts: Vec<f64>,
     /// Per-env flags of the last step: stepped, terminated, truncated.
@@ -408,6 +413,7 @@ impl Core {
             pool: pool(threads)?,
             threads,
             recs: vec![0.0; num_envs * INFO_DIM],
+            step_recs: vec![StepRecord::default(); num_envs],
             acts: vec![0.0; num_envs * dim],
             stepped: vec![false; num_envs],
             terminated: vec![false; num_envs],
@@ -544,36 +550,35 @@ impl Core {
             )));
         }
         let obs = obs.as_slice_mut()?;
-        let (envs, recs, acts) = (&mut self.envs, &mut self.recs, &self.acts);
-        let work = |(((env, o), r), (a, skipped)): StepJob<'_>| -> Result<(), Error> {
-            if *skipped {
-                r.fill(0.0);
-                return Ok(());
+        let (envs, recs, acts, out) = (&mut self.envs, &mut self.recs, &self.acts, &mut self.step_recs);
+        // Each thread steps its share of the envs with `step_many`: the sub-envs as lanes of the
+        // batched engine, in lockstep.
+        let work = |(((envs, o), (r, out)), (a, skip)): StepJob<'_>| -> Result<(), Error> {
+            step_many(envs, a, skip, o, out)?;
+            for ((row, rec), skipped) in r.chunks_mut(INFO_DIM).zip(out.iter()).zip(skip) {
+                if *skipped {
+                    row.fill(0.0);
+                } else {
+                    rec.write_row(row);
+                }
             }
-            let mut out = StepRecord::default();
-            env.step(a, o, &mut out)?;
-            out.write_row(r);
             Ok(())
         };
-        // One sub-env or one thread: step inline; handing the work to the pool costs more than
-        // the ten control ticks of a step.
-        let inline = n == 1 || self.threads == 1;
+        // One thread: step inline; handing the work to the pool costs more than it saves.
+        let threads = if n == 1 { 1 } else { self.threads };
+        let chunk = funnelbot_env::batch::chunk_len(n, threads);
         let pool = &self.pool;
         py.detach(|| {
-            if inline {
-                envs.iter_mut()
-                    .zip(obs.chunks_mut(OBS_DIM))
-                    .zip(recs.chunks_mut(INFO_DIM))
-                    .zip(acts.chunks(dim).zip(skip))
-                    .try_for_each(work)
+            let jobs: Vec<StepJob<'_>> = envs
+                .chunks_mut(chunk)
+                .zip(obs.chunks_mut(chunk * OBS_DIM))
+                .zip(recs.chunks_mut(chunk * INFO_DIM).zip(out.chunks_mut(chunk)))
+                .zip(acts.chunks(chunk * dim).zip(skip.chunks(chunk)))
+                .collect();
+            if threads == 1 {
+                jobs.into_iter().try_for_each(work)
             } else {
-                pool.install(|| {
-                    envs.par_iter_mut()
-                        .zip(obs.par_chunks_mut(OBS_DIM))
-                        .zip(recs.par_chunks_mut(INFO_DIM))
-                        .zip(acts.par_chunks(dim).zip(skip))
-                        .try_for_each(work)
-                })
+                pool.install(|| jobs.into_par_iter().try_for_each(work))
             }
         })
         .map_err(value_error)?;
