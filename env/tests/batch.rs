@@ -246,7 +246,7 @@ fn step_many_steps_each_env_as_step_does() {
             payload: 0.1 * (i % 4) as f64,
             // Every fourth env gets a disturbance that breaches or diverges early.
             disturbance_scale: if i % 4 == 3 { 300.0 } else { 1.0 },
-            encoder_noise: (i % 3 == 0).then_some(1e-4),
+            encoder_noise: i.is_multiple_of(3).then_some(1e-4),
             seed: 17 * i as u64 + e,
             ..Deviation::none()
         };
