@@ -10,6 +10,7 @@
 use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
+use funnelbot_env::batch::{Instructions, simulate_batch_on};
 use funnelbot_env::{Config, Deviation, Resolved, SampledSim, Status, simulate, simulate_batch};
 
 const TICKS: u64 = 10_000;
@@ -98,6 +99,22 @@ fn batch(c: &mut Criterion) {
             b.iter(|| black_box(cfgs.iter().map(|c| simulate(c).unwrap()).collect::<Vec<_>>()))
         });
         g.bench_function("lanes", |b| b.iter(|| black_box(simulate_batch(&cfgs))));
+        // The same lanes on the narrower instruction sets (skipped where the CPU lacks them).
+        for (name, isa) in [("lanes_avx2", Instructions::Avx2), ("lanes_no_simd", Instructions::Scalar)] {
+            if simulate_batch_on(isa, &[]).is_ok() {
+                g.bench_function(name, |b| b.iter(|| black_box(simulate_batch_on(isa, &cfgs))));
+            }
+        }
+        // Two threads, each with one half on its lanes (as the tuner's evaluator splits work).
+        g.bench_function("lanes_2_threads", |b| {
+            b.iter(|| {
+                let (a, z) = cfgs.split_at(cfgs.len() / 2);
+                std::thread::scope(|s| {
+                    let other = s.spawn(|| simulate_batch(z));
+                    black_box((simulate_batch(a), other.join().unwrap()))
+                })
+            })
+        });
         g.finish();
     }
 }

@@ -508,6 +508,8 @@ pub(crate) struct Lockstep {
     joints: [JointLanes; 2],
     reference: SineLanes,
     spec: SidesLanes,
+    /// `sim.max_velocity` (rad/s).
+    max_velocity: Lanes,
     disturbance: DisturbanceLanes,
     /// F_d at the RK4 stage times of one period.
     stage_disturbance: Vec<[Lanes; 2]>,
@@ -581,6 +583,7 @@ impl Lockstep {
             joints: [joint(0), joint(1)],
             reference: SineLanes::default(),
             spec: SidesLanes::default(),
+            max_velocity: [0.0; LANES],
             disturbance,
             stage_disturbance: vec![[[0.0; LANES]; 2]; 2 * shape.substeps + 1],
         };
@@ -624,6 +627,7 @@ impl Lockstep {
         self.plant.set(l, &sim.parts.plant);
         self.reference.set(l, &sim.parts.reference);
         self.spec.set(l, &sim.parts.spec);
+        self.max_velocity[l] = sim.parts.max_velocity;
         // The grid step of `integrate`, as `SampledSim::new` computes it.
         self.disturbance.set(l, &sim.parts.disturbance, 0.5 * (self.dt / self.substeps as f64));
         self.actuator.set(l, &sim.parts.actuator);
@@ -780,8 +784,24 @@ impl Lockstep {
                 (self.q[j][l], self.dq[j][l]) = (before.0[j][l], before.1[j][l]);
             }
         }
+        // The divergence test on the lanes first: a lane whose state is finite and within its
+        // velocity limit only counts the tick (`divergence_of` would find nothing).
+        let mut calm = [false; LANES];
         for l in 0..LANES {
-            if self.active(l) && !(stepping[l] && self.continues_after_step(l, &before)) {
+            let (q, dq) = (at(&self.q, l), at(&self.dq, l));
+            let within = |v: f64| v.abs() <= self.max_velocity[l];
+            calm[l] = q.iter().chain(dq.iter()).all(|x| x.is_finite()) && within(dq[0]) && within(dq[1]);
+        }
+        for l in 0..LANES {
+            if !self.active(l) {
+                continue;
+            }
+            if stepping[l] && calm[l] {
+                if let Some((_, sim)) = &mut self.lanes[l] {
+                    sim.acc.steps += 1;
+                    sim.k += 1;
+                }
+            } else if !(stepping[l] && self.continues_after_step(l, &before)) {
                 self.end(l);
             }
         }

@@ -286,3 +286,35 @@ fn step_many_steps_each_env_as_step_does() {
         assert!(ended >= n && steps > 20 * n, "{mode:?}: {ended} episodes ended in {steps} steps");
     }
 }
+
+/// Determinism across batch sizes: a config's result does not depend on what else is in its
+/// batch, or where (chunks of 1, 3, 8 and 17 of the same configs, in another order).
+#[test]
+fn results_do_not_depend_on_the_batch_they_run_in() {
+    let cfgs: Vec<Resolved> = SAMPLED
+        .iter()
+        .cycle()
+        .take(3 * LANES)
+        .enumerate()
+        .map(|(i, p)| {
+            Config::preset(p)
+                .and_then(|c| {
+                    c.edit(|c| {
+                        c.sim.log_period = 0.0;
+                        c.sim.duration = 0.1 + 0.02 * i as f64;
+                        c.plant.payload = 0.05 * (i % 5) as f64;
+                    })
+                })
+                .unwrap()
+        })
+        .collect();
+    let whole: Vec<String> = simulate_batch(&cfgs).iter().map(fingerprint).collect();
+    for chunk in [1, 3, 8, 17] {
+        let parts: Vec<String> = cfgs.chunks(chunk).flat_map(simulate_batch).map(|r| fingerprint(&r)).collect();
+        assert_eq!(parts, whole, "chunks of {chunk}");
+    }
+    let reversed: Vec<Resolved> = cfgs.iter().rev().cloned().collect();
+    let mut back: Vec<String> = simulate_batch(&reversed).iter().map(fingerprint).collect();
+    back.reverse();
+    assert_eq!(back, whole, "in reverse order");
+}
