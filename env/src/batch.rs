@@ -488,6 +488,7 @@ fn at(x: &[Lanes; 2], l: usize) -> Vector2<f64> {
 /// their ends, refilling lanes ([`simulate_batch`]), or step a fixed set of rollouts tick by
 /// tick and hand them back (`keep`, the batched Gymnasium env, [`crate::step::step_many`]).
 pub(crate) struct Lockstep {
+    shape: Shape,
     queue: std::vec::IntoIter<(usize, SampledSim)>,
     /// The rollout in each lane (its index in the batch), `None` for an idle lane. Its
     /// reference, spec funnel, sensor, disturbance and metrics are used from here; its plant,
@@ -516,21 +517,36 @@ pub(crate) struct Lockstep {
 }
 
 impl Lockstep {
-    /// An engine that steps `sims` (at most [`LANES`], all of `shape`) in lanes 0, 1, …
-    pub(crate) fn stepping(shape: Shape, sims: Vec<SampledSim>) -> Self {
-        debug_assert!(sims.len() <= LANES);
+    /// An engine that steps rollouts of `shape` (see [`Lockstep::restep`]), with no lanes yet.
+    pub(crate) fn stepping(shape: Shape) -> Self {
         let mut me = Self::new(shape, Vec::new());
         me.keep = true;
-        me.disturbance = DisturbanceLanes::new(sims.iter().map(|sim| &sim.parts.disturbance));
-        for (l, sim) in sims.into_iter().enumerate() {
-            me.load(l, l, sim);
-        }
         me
     }
 
-    /// The rollouts of a stepping engine, synced, in lane order.
-    pub(crate) fn into_sims(mut self) -> Vec<SampledSim> {
-        (0..LANES).filter_map(|l| self.sync(l).then(|| self.lanes[l].take().map(|(_, s)| s)).flatten()).collect()
+    /// The shape of every rollout this engine runs.
+    pub(crate) fn shape(&self) -> &Shape {
+        &self.shape
+    }
+
+    /// Step `sims` (at most [`LANES`], of this engine's shape) in lanes 0, 1, … from now on, the
+    /// other lanes empty, no extra torque; the buffers are reused (no allocation, unless a
+    /// disturbance has more terms than any before).
+    pub(crate) fn restep(&mut self, sims: Vec<SampledSim>) {
+        debug_assert!(self.keep && sims.len() <= LANES);
+        if !self.disturbance.fits(sims.iter().map(|sim| &sim.parts.disturbance)) {
+            self.disturbance = DisturbanceLanes::new(sims.iter().map(|sim| &sim.parts.disturbance));
+        }
+        self.lanes = std::array::from_fn(|_| None);
+        self.extra = [[0.0; LANES]; 2];
+        for (l, sim) in sims.into_iter().enumerate() {
+            self.load(l, l, sim);
+        }
+    }
+
+    /// The rollouts of a stepping engine, synced, in lane order; the lanes are empty after.
+    pub(crate) fn take_sims(&mut self) -> impl Iterator<Item = SampledSim> {
+        (0..LANES).filter_map(|l| self.sync(l).then(|| self.lanes[l].take().map(|(_, s)| s)).flatten())
     }
 
     /// Lane `l`'s rollout (its state as of the last [`Lockstep::sync`]).
@@ -569,6 +585,7 @@ impl Lockstep {
         let done = Vec::with_capacity(members.len());
         let disturbance = DisturbanceLanes::new(members.iter().map(|(_, sim)| &sim.parts.disturbance));
         let mut me = Self {
+            shape: shape.clone(),
             queue: members.into_iter(),
             lanes: std::array::from_fn(|_| None),
             done,

@@ -196,6 +196,11 @@ impl DisturbanceLanes {
         Self { joints: most.map(|n| vec![TermLanes::default(); n]) }
     }
 
+    /// Whether every disturbance of `all` has room here.
+    pub(crate) fn fits<'a>(&self, mut all: impl Iterator<Item = &'a Disturbance>) -> bool {
+        all.all(|d| (0..2).all(|i| d.terms.iter().filter(|t| t.0 == i).count() <= self.joints[i].len()))
+    }
+
     /// Put `d` (built [`Disturbance::with_grid_step`]`(delta)`) into lane `l`.
     pub(crate) fn set(&mut self, l: usize, d: &Disturbance, delta: f64) {
         for (i, slots) in self.joints.iter_mut().enumerate() {

@@ -629,30 +629,45 @@ pub fn step_many(
         }
     }
     let arch = pulp::Arch::new();
-    for (shape, members) in groups {
-        for chunk in members.chunks(LANES) {
-            let sims = chunk.iter().map(|&i| envs[i].sim.take().expect("grouped envs have a rollout")).collect();
-            let mut engine = Lockstep::stepping(shape.clone(), sims);
-            for (l, &i) in chunk.iter().enumerate() {
-                let extra = begun[i].expect("not skipped").extra;
-                (engine.extra[0][l], engine.extra[1][l]) = (extra[0], extra[1]);
-            }
-            let mut lane_ticks = [Ticks::default(); LANES];
-            let op =
-                LockstepTicks { engine: &mut engine, ticks: &mut lane_ticks, count: envs[chunk[0]].ticks_per_step };
-            arch.dispatch(op);
-            for ((&i, sim), t) in chunk.iter().zip(engine.into_sims()).zip(lane_ticks) {
-                envs[i].sim = Some(sim);
-                ticks[i] = t;
+    ENGINES.with_borrow_mut(|engines| {
+        for (shape, members) in groups {
+            let k = match engines.iter().position(|e| *e.shape() == shape) {
+                Some(k) => k,
+                None => {
+                    engines.push(Lockstep::stepping(shape));
+                    engines.len() - 1
+                }
+            };
+            let engine = &mut engines[k];
+            for chunk in members.chunks(LANES) {
+                engine
+                    .restep(chunk.iter().map(|&i| envs[i].sim.take().expect("grouped envs have a rollout")).collect());
+                for (l, &i) in chunk.iter().enumerate() {
+                    let extra = begun[i].expect("not skipped").extra;
+                    (engine.extra[0][l], engine.extra[1][l]) = (extra[0], extra[1]);
+                }
+                let mut lane_ticks = [Ticks::default(); LANES];
+                let count = envs[chunk[0]].ticks_per_step;
+                arch.dispatch(LockstepTicks { engine: &mut *engine, ticks: &mut lane_ticks, count });
+                for ((&i, sim), t) in chunk.iter().zip(engine.take_sims()).zip(lane_ticks) {
+                    envs[i].sim = Some(sim);
+                    ticks[i] = t;
+                }
             }
         }
-    }
+    });
     for (i, env) in envs.iter_mut().enumerate() {
         if let Some(b) = begun[i] {
             env.end(b, ticks[i], &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM], &mut recs[i]);
         }
     }
     Ok(())
+}
+
+thread_local! {
+    /// The lane engines of [`step_many`], one per shape met on this thread, kept between calls
+    /// so that a vector env's step reuses their buffers (the results do not depend on them).
+    static ENGINES: std::cell::RefCell<Vec<Lockstep>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// `count` ticks of a stepping [`Lockstep`], each lane's counted as [`Stepper::step`] counts.
