@@ -142,16 +142,22 @@ fn simulate<'py>(
 /// One config of a batch: (preset, config TOML text, config JSON, overrides).
 type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
 
-/// The configs of a batch, resolved and checked (trajectories off); the error names the config.
+/// The configs of a batch, resolved and checked (trajectories off), in parallel in the current
+/// rayon pool; the error names the first config (in order) that fails.
 fn batch_configs(configs: &[BatchItem]) -> PyResult<Vec<Resolved>> {
-    let mut cfgs = Vec::with_capacity(configs.len());
-    for (i, (p, t, j, o)) in configs.iter().enumerate() {
-        let cfg = config_of(p.as_deref(), t.as_deref(), j.as_deref(), o, None)
-            .and_then(|c| c.edit(|c| c.sim.log_period = 0.0))
-            .map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
-        cfgs.push(cfg);
-    }
-    Ok(cfgs)
+    let resolved: Vec<Result<Resolved, Error>> = configs
+        .par_iter()
+        .map(|(p, t, j, o)| {
+            let mut l = layers(p.as_deref(), t.as_deref(), j.as_deref(), o)?;
+            l.set("sim.log_period=0.0")?;
+            l.build()
+        })
+        .collect();
+    resolved
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}"))))
+        .collect()
 }
 
 /// Check a batch as [`rollout_batch`] would, without running it (a cluster's driver refuses bad
@@ -167,8 +173,8 @@ fn check_batch(configs: Vec<BatchItem>) -> PyResult<()> {
 #[pyfunction]
 #[pyo3(signature = (configs, threads=0))]
 fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
-    let cfgs = batch_configs(&configs)?;
     let pool = pool(threads)?;
+    let cfgs = py.detach(|| pool.install(|| batch_configs(&configs)))?;
     let results: Vec<_> = py.detach(|| {
         pool.install(|| {
             let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
