@@ -73,7 +73,6 @@ macro_rules! soa {
 
         impl $name {
             #[inline(always)]
-            #[allow(dead_code)] // not every mirror is read back whole
             pub(crate) fn get(&self, l: usize) -> $src {
                 $src { $($f: self.$f[l],)* $($p: [self.$p[0][l], self.$p[1][l]],)* }
             }
@@ -324,33 +323,6 @@ struct JointLanes {
     sigma: Lanes,
 }
 
-impl JointLanes {
-    /// The law of lane `l` is `law(l)`: u, r, the refusal flag and σ̂̇ on every lane.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)] // the signals of one joint, split into lanes
-    fn laws(
-        &self,
-        t: &Lanes,
-        q: &Lanes,
-        dq: &Lanes,
-        refs: &RefLanes,
-        f_hat: &Lanes,
-        out: &mut JointOut,
-        r: &mut Lanes,
-        law: impl Fn(usize) -> Law,
-    ) {
-        for l in 0..LANES {
-            let s = JointSignals { t: t[l], q: q[l], dq: dq[l], qd: refs.q[l], dqd: refs.dq[l], ddqd: refs.ddq[l] };
-            let a = self.adaptation.get(l);
-            let sigma = self.sigma[l];
-            let LawOutput { u, r: rl, refused, bound } =
-                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma);
-            (out.u[l], r[l], out.refused[l], out.bound[l], out.error[l]) = (u, rl, refused, bound, s.q - s.qd);
-            out.dsigma[l] = sigma_rate(&a, rl, sigma);
-        }
-    }
-}
-
 /// The controller's output on every lane.
 #[derive(Clone, Copy, Debug, Default)]
 struct JointOut {
@@ -404,6 +376,31 @@ impl JointLanes {
             *dw = v.mul(gamma, &v.sub(&v.mul(&r, p), &v.mul(eta, w)));
         }
         out
+    }
+
+    /// The law of lane `l` is `law(l)`: u, r, the refusal flag and σ̂̇ on every lane.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the signals of one joint, split into lanes
+    fn laws(
+        &self,
+        t: &Lanes,
+        q: &Lanes,
+        dq: &Lanes,
+        refs: &RefLanes,
+        f_hat: &Lanes,
+        out: &mut JointOut,
+        r: &mut Lanes,
+        law: impl Fn(usize) -> Law,
+    ) {
+        for l in 0..LANES {
+            let s = JointSignals { t: t[l], q: q[l], dq: dq[l], qd: refs.q[l], dqd: refs.dq[l], ddqd: refs.ddq[l] };
+            let a = self.adaptation.get(l);
+            let sigma = self.sigma[l];
+            let LawOutput { u, r: rl, refused, bound } =
+                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma);
+            (out.u[l], r[l], out.refused[l], out.bound[l], out.error[l]) = (u, rl, refused, bound, s.q - s.qd);
+            out.dsigma[l] = sigma_rate(&a, rl, sigma);
+        }
     }
 }
 

@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::batch::{LANES, Lanes};
 use crate::check;
 use crate::error::Error;
 use crate::math;
@@ -85,10 +86,10 @@ impl SidesLanes {
 
     /// (F_p, F_n) of each joint at each lane's time: `[joint][side]`.
     #[inline(always)]
-    pub(crate) fn sides(&self, t: &crate::batch::Lanes) -> [[crate::batch::Lanes; 2]; 2] {
-        let mut out = [[[0.0; crate::batch::LANES]; 2]; 2];
+    pub(crate) fn sides(&self, t: &Lanes) -> [[Lanes; 2]; 2] {
+        let mut out = [[[0.0; LANES]; 2]; 2];
         for i in 0..2 {
-            for l in 0..crate::batch::LANES {
+            for l in 0..LANES {
                 out[i][0][l] = self.upper[i].get(l).value(t[l]);
                 out[i][1][l] = self.lower[i].get(l).value(t[l]);
             }

@@ -69,25 +69,16 @@ fn pow2(k: f64) -> f64 {
 /// tanh x, within 2 ulp; ±1 for ±∞, NaN for NaN, and the sign of x kept (tanh(−0) = −0).
 #[inline]
 pub fn tanh(x: f64) -> f64 {
-    // Cephes: tanh x = x + x·z·P(z)/Q(z), z = x², for |x| < 0.625.
-    const P0: f64 = -9.643_991_794_250_522_386_28e-1;
-    const P1: f64 = -9.928_772_310_019_185_865_64e1;
-    const P2: f64 = -1.614_687_684_417_084_479_52e3;
-    const Q0: f64 = 1.128_116_784_916_329_314_02e2;
-    const Q1: f64 = 2.235_488_390_601_004_485_83e3;
-    const Q2: f64 = 4.844_063_053_251_254_860_48e3;
     let a = x.abs();
-    // Three cases by |x|, each one formula: a vector version computes them all and selects per
-    // lane, with the same bits. Branching here skips the exponential where the friction term
-    // lives most of the time (|q̇/ε| > 22), which is what makes this as fast as libm's tanh.
-    let t = if a < 0.625 {
-        let z = a * a;
-        a + a * (z * ((P0 * z + P1) * z + P2) / (((z + Q0) * z + Q1) * z + Q2))
-    } else if a > 22.0 {
-        // 1 − tanh < 2⁻⁶³ here: the formula below would round to 1 as well.
+    // Three cases by |x|, each one formula: [`tanh_select`] computes them all and selects, with
+    // the same bits. Branching here skips the exponential where the friction term lives most of
+    // the time (|q̇/ε| > 22), which is what makes this as fast as libm's tanh.
+    let t = if a < TANH_SMALL {
+        tanh_small(a)
+    } else if a > TANH_SATURATED {
         1.0
     } else {
-        1.0 - 2.0 / (exp(2.0 * a) + 1.0) // NaN stays NaN
+        tanh_large(a)
     };
     t.copysign(x)
 }
@@ -96,19 +87,35 @@ pub fn tanh(x: f64) -> f64 {
 /// loops over SIMD lanes (where a branch would stop the loop from vectorising).
 #[inline(always)]
 pub fn tanh_select(x: f64) -> f64 {
+    let a = x.abs();
+    let t = if a > TANH_SATURATED { 1.0 } else { tanh_large(a) };
+    let t = if a < TANH_SMALL { tanh_small(a) } else { t };
+    t.copysign(x)
+}
+
+/// Below this |x|, tanh's rational approximation.
+const TANH_SMALL: f64 = 0.625;
+
+/// Above this |x|, tanh is 1: 1 − tanh < 2⁻⁶³ there, and [`tanh_large`] would round to 1 as well.
+const TANH_SATURATED: f64 = 22.0;
+
+/// Cephes: tanh a = a + a·z·P(z)/Q(z), z = a², for 0 ≤ a < [`TANH_SMALL`].
+#[inline(always)]
+fn tanh_small(a: f64) -> f64 {
     const P0: f64 = -9.643_991_794_250_522_386_28e-1;
     const P1: f64 = -9.928_772_310_019_185_865_64e1;
     const P2: f64 = -1.614_687_684_417_084_479_52e3;
     const Q0: f64 = 1.128_116_784_916_329_314_02e2;
     const Q1: f64 = 2.235_488_390_601_004_485_83e3;
     const Q2: f64 = 4.844_063_053_251_254_860_48e3;
-    let a = x.abs();
     let z = a * a;
-    let small = a + a * (z * ((P0 * z + P1) * z + P2) / (((z + Q0) * z + Q1) * z + Q2));
-    let large = 1.0 - 2.0 / (exp(2.0 * a) + 1.0);
-    let t = if a > 22.0 { 1.0 } else { large };
-    let t = if a < 0.625 { small } else { t };
-    t.copysign(x)
+    a + a * (z * ((P0 * z + P1) * z + P2) / (((z + Q0) * z + Q1) * z + Q2))
+}
+
+/// tanh a = 1 − 2/(e^{2a} + 1) for a ≥ [`TANH_SMALL`] (NaN stays NaN).
+#[inline(always)]
+fn tanh_large(a: f64) -> f64 {
+    1.0 - 2.0 / (exp(2.0 * a) + 1.0)
 }
 
 /// [`tanh`] of every lane. Where every lane is saturated (|x| > 22, where the friction term
@@ -117,7 +124,7 @@ pub fn tanh_select(x: f64) -> f64 {
 #[inline(always)]
 pub fn tanh_lanes<const N: usize>(x: &[f64; N]) -> [f64; N] {
     let mut out = [0.0; N];
-    if x.iter().all(|x| x.abs() > 22.0) {
+    if x.iter().all(|x| x.abs() > TANH_SATURATED) {
         for l in 0..N {
             out[l] = 1.0f64.copysign(x[l]);
         }

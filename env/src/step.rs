@@ -411,19 +411,10 @@ impl Stepper {
     pub fn step(&mut self, action: &[f64], obs: &mut [f32], rec: &mut StepRecord) -> Result<(), Error> {
         self.check_step(action)?;
         let begun = self.begin(action)?;
-        let mut ticks = Ticks::default();
         let Some(sim) = self.sim.as_mut() else {
             return Err(Error::invalid("episode", "finished", "reset() before step()"));
         };
-        for _ in 0..self.ticks_per_step {
-            let t0 = sim.time();
-            let status = sim.tick(begun.extra);
-            ticks.count(t0, sim);
-            if status == Status::Finished {
-                ticks.early = true;
-                break;
-            }
-        }
+        let ticks = Ticks::run(sim, begun.extra, self.ticks_per_step);
         self.end(begun, ticks, obs, rec);
         Ok(())
     }
@@ -563,6 +554,22 @@ struct Ticks {
 }
 
 impl Ticks {
+    /// Up to `count` ticks of `sim` alone with `extra` torque, counted; it stops where the
+    /// rollout ends.
+    fn run(sim: &mut SampledSim, extra: [f64; 2], count: u64) -> Self {
+        let mut ticks = Ticks::default();
+        for _ in 0..count {
+            let t0 = sim.time();
+            let status = sim.tick(extra);
+            ticks.count(t0, sim);
+            if status == Status::Finished {
+                ticks.early = true;
+                break;
+            }
+        }
+        ticks
+    }
+
     /// Count a tick that started at `t0`, from what `sim` reports after it.
     fn count(&mut self, t0: f64, sim: &SampledSim) {
         #[allow(clippy::float_cmp)] // the clock is k · T_s: it moves exactly when the tick integrated
@@ -614,18 +621,7 @@ pub fn step_many(
                 Some((_, members)) => members.push(i),
                 None => groups.push((shape, vec![i])),
             },
-            None => {
-                let extra = begun[i].expect("not skipped").extra;
-                for _ in 0..envs[i].ticks_per_step {
-                    let t0 = sim.time();
-                    let status = sim.tick(extra);
-                    ticks[i].count(t0, sim);
-                    if status == Status::Finished {
-                        ticks[i].early = true;
-                        break;
-                    }
-                }
-            }
+            None => ticks[i] = Ticks::run(sim, begun[i].expect("not skipped").extra, envs[i].ticks_per_step),
         }
     }
     let arch = pulp::Arch::new();

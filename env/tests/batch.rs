@@ -17,7 +17,7 @@ fn fingerprint(r: &Result<Rollout, funnelbot_env::Error>) -> String {
 }
 
 /// The batch gives each config the bits [`simulate`] gives it, on the best instructions of this
-/// CPU and on every other instruction set it has.
+/// CPU, without vector instructions (always there), and on AVX-512 and AVX2 where the CPU has them.
 fn assert_batch_equals_scalar(cfgs: &[Resolved]) {
     let alone: Vec<String> = cfgs.iter().map(|c| fingerprint(&simulate(c))).collect();
     let check = |what: &str, batch: Vec<Result<Rollout, funnelbot_env::Error>>| {
@@ -27,16 +27,12 @@ fn assert_batch_equals_scalar(cfgs: &[Resolved]) {
         }
     };
     check("best", simulate_batch(cfgs));
-    for isa in [Instructions::Avx512, Instructions::Avx2, Instructions::Scalar] {
+    check("Scalar", simulate_batch_on(Instructions::Scalar, cfgs).expect("the scalar path runs anywhere"));
+    for isa in [Instructions::Avx512, Instructions::Avx2] {
         if let Ok(batch) = simulate_batch_on(isa, cfgs) {
             check(&format!("{isa:?}"), batch);
         }
     }
-}
-
-#[test]
-fn the_scalar_instructions_are_always_there() {
-    assert!(simulate_batch_on(Instructions::Scalar, &[]).is_ok());
 }
 
 #[test]

@@ -133,13 +133,8 @@ impl JobRef<'_> {
         }
     }
 
-    /// Run one cell.
-    pub fn evaluate(&self, cell: &Cell) -> Result<CellResult, TunerError> {
-        Ok(self.evaluate_many(std::slice::from_ref(cell))?.pop().expect("one result per cell"))
-    }
-
     /// Run cells, results in order: their rollouts go through the lockstep engine together
-    /// ([`funnelbot_env::simulate_batch`]; the same bits as one [`JobRef::evaluate`] each).
+    /// ([`funnelbot_env::simulate_batch`]; the same bits as one `simulate` each).
     pub fn evaluate_many(&self, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
         match self {
             JobRef::Tune(p) => {

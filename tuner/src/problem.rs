@@ -263,13 +263,8 @@ impl Problem {
         [e.max(e0[0].abs()), e.max(e0[1].abs())]
     }
 
-    /// Run a config on one scenario (metrics only).
-    pub fn run_scenario(&self, cfg: &Config, s: &Scenario) -> ScenarioResult {
-        self.run_scenarios(&[(cfg, s)]).pop().expect("one result per run")
-    }
-
-    /// Run configs on scenarios, in order: their rollouts in one batch of the lockstep engine
-    /// ([`simulate_batch`], the same bits as one [`Problem::run_scenario`] each).
+    /// Run configs on scenarios (metrics only), in order: their rollouts in one batch of the
+    /// lockstep engine ([`simulate_batch`], the same bits as one `simulate` each).
     pub fn run_scenarios(&self, runs: &[(&Config, &Scenario)]) -> Vec<ScenarioResult> {
         let mut configs = Vec::with_capacity(runs.len());
         let slots: Vec<Result<usize, EnvError>> = runs

@@ -53,14 +53,8 @@ impl Context {
         (0..self.dimensions.len()).filter(|&k| self.dimensions[k].name != SEED_DIMENSION).collect()
     }
 
-    /// Simulate the point `u` of the unit cube.
-    pub fn evaluate(&self, method: Method, u: &[f64]) -> Result<Evaluation, TunerError> {
-        let mut one = self.evaluate_many(&[(method, u)])?;
-        Ok(one.pop().expect("one evaluation per point"))
-    }
-
     /// Simulate points of the unit cube, in order: their rollouts in one batch of the lockstep
-    /// engine ([`simulate_batch`], the same bits as one [`Context::evaluate`] each).
+    /// engine ([`simulate_batch`], the same bits as one `simulate` each).
     pub fn evaluate_many(&self, points: &[(Method, &[f64])]) -> Result<Vec<Evaluation>, TunerError> {
         let mut deviations = Vec::with_capacity(points.len());
         let mut configs = Vec::with_capacity(points.len());
