@@ -218,16 +218,7 @@ impl Config {
             }
             if rbf.joints.is_none() {
                 let n = ((duration / 1e-3).ceil() as usize).clamp(2000, 200_000);
-                let (mut lo, mut hi) = ([[f64::INFINITY; 2]; 2], [[f64::NEG_INFINITY; 2]; 2]);
-                for s in 0..=n {
-                    let r = reference.eval(duration * s as f64 / n as f64);
-                    for i in 0..2 {
-                        lo[i][0] = lo[i][0].min(r[i].q);
-                        hi[i][0] = hi[i][0].max(r[i].q);
-                        lo[i][1] = lo[i][1].min(r[i].dq);
-                        hi[i][1] = hi[i][1].max(r[i].dq);
-                    }
-                }
+                let (lo, hi) = reference.extent(duration, n);
                 let funnels = rbf_funnel.joints();
                 rbf.joints = Some([0, 1].map(|i| {
                     let (rho0, a) = (funnels[i].max_rho0(), funnels[i].max_decay());

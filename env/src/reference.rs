@@ -136,10 +136,83 @@ impl SineLanes {
     }
 }
 
+/// The running bounds of [`Reference::extent`], widened instant by instant in time order (so the
+/// lane scan folds exactly as the scalar one, signed zeros included).
+struct Extent {
+    duration: f64,
+    n: usize,
+    low: [[f64; 2]; 2],
+    high: [[f64; 2]; 2],
+}
+
+impl Extent {
+    #[inline(always)]
+    fn time(&self, s: usize) -> f64 {
+        self.duration * s as f64 / self.n as f64
+    }
+
+    #[inline(always)]
+    fn widen(&mut self, r: &[JointRef; 2]) {
+        for i in 0..2 {
+            self.low[i][0] = self.low[i][0].min(r[i].q);
+            self.high[i][0] = self.high[i][0].max(r[i].q);
+            self.low[i][1] = self.low[i][1].min(r[i].dq);
+            self.high[i][1] = self.high[i][1].max(r[i].dq);
+        }
+    }
+}
+
+/// [`Reference::extent`] of a sine reference, [`LANES`] instants per [`SineLanes::eval`].
+struct SineExtent<'a> {
+    lanes: &'a SineLanes,
+    scan: &'a mut Extent,
+}
+
+impl pulp::WithSimd for SineExtent<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let scan = self.scan;
+        for first in (0..=scan.n).step_by(LANES) {
+            let mut t = [0.0; LANES];
+            for (l, t) in t.iter_mut().enumerate() {
+                *t = scan.time((first + l).min(scan.n));
+            }
+            let r = self.lanes.eval(&t);
+            for l in 0..LANES.min(scan.n + 1 - first) {
+                scan.widen(&[0, 1].map(|i| JointRef { q: r[i][0][l], dq: r[i][1][l], ddq: r[i][2][l] }));
+            }
+        }
+    }
+}
+
 impl Reference {
     /// `length` are the link lengths, used by the task-space circle.
     pub fn new(cfg: &ReferenceConfig, length: [f64; 2]) -> Self {
         Self { cfg: cfg.clone(), length }
+    }
+
+    /// The least and greatest q_d and q̇_d of each joint over the instants t_s = T s / n,
+    /// s = 0..=n (T = `duration`): `(low, high)`, each `[joint][q_d, q̇_d]`. The span the RBF
+    /// layout is derived from.
+    pub fn extent(&self, duration: f64, n: usize) -> ([[f64; 2]; 2], [[f64; 2]; 2]) {
+        let mut scan = Extent { duration, n, low: [[f64::INFINITY; 2]; 2], high: [[f64::NEG_INFINITY; 2]; 2] };
+        if matches!(self.cfg, ReferenceConfig::Sine { .. }) {
+            // Eight instants at a time on SIMD lanes (the same bits as `eval`): every resolved
+            // config scans its reference, and a tuner resolves one per candidate and scenario,
+            // where the scalar scan took 15 % of the tuning time.
+            let mut lanes = SineLanes::default();
+            for l in 0..LANES {
+                lanes.set(l, self);
+            }
+            pulp::Arch::new().dispatch(SineExtent { lanes: &lanes, scan: &mut scan });
+        } else {
+            for s in 0..=n {
+                scan.widen(&self.eval(scan.time(s)));
+            }
+        }
+        (scan.low, scan.high)
     }
 
     /// q_d, q̇_d, q̈_d of both joints at time t.

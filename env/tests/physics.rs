@@ -783,3 +783,32 @@ fn dopri5_respects_max_step_and_end_time() {
     assert!(dp.accepted >= 50, "{} steps", dp.accepted);
     assert!((y[0] - (-0.5f64).exp()).abs() <= 1e-8);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// `Reference::extent` (sine references evaluated eight instants at a time on SIMD lanes)
+    /// gives the bits of the plain scan over `eval`, for grids of every length modulo the lane
+    /// count, signed zeros included (a zero amplitude or frequency).
+    #[test]
+    fn reference_extent_is_the_scan_of_eval(
+        amplitude in uniform2(prop_oneof![Just(0.0), Just(-0.0), -2.0..2.0f64]),
+        omega in uniform2(prop_oneof![Just(0.0), -20.0..20.0f64]),
+        phase in uniform2(-7.0..7.0f64),
+        offset in uniform2(prop_oneof![Just(-0.0), -1.0..1.0f64]),
+        duration in 0.01..40.0f64,
+        n in 1usize..300,
+    ) {
+        let r = Reference::new(&ReferenceConfig::Sine { amplitude, omega, phase, offset }, PAPER_LENGTH);
+        let (mut lo, mut hi) = ([[f64::INFINITY; 2]; 2], [[f64::NEG_INFINITY; 2]; 2]);
+        for s in 0..=n {
+            let v = r.eval(duration * s as f64 / n as f64);
+            for i in 0..2 {
+                lo[i] = [lo[i][0].min(v[i].q), lo[i][1].min(v[i].dq)];
+                hi[i] = [hi[i][0].max(v[i].q), hi[i][1].max(v[i].dq)];
+            }
+        }
+        let bits = |b: ([[f64; 2]; 2], [[f64; 2]; 2])| [b.0, b.1].map(|x| x.map(|j| j.map(f64::to_bits)));
+        prop_assert_eq!(bits(r.extent(duration, n)), bits((lo, hi)));
+    }
+}

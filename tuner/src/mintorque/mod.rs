@@ -330,7 +330,8 @@ pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerErro
 /// creeps at |q̇| ≈ ε the linear model holds only over tiny steps. The solve therefore runs a
 /// continuation in ε (`smoothing_schedule`: 0.27, 0.09, 0.03, 0.01 rad/s for the Scorbot),
 /// each stage starting from the last one's trajectory; only the last stage, on the true plant,
-/// is reported. Intermediate stages stop at 10 × `tol`.
+/// is reported. An intermediate stage stops at `tol`, at a stall or after `max_iterations / 8`
+/// iterations.
 ///
 /// `warm_start`: a logged rollout of `cfg` (e.g. the tuned controller's, `sim.log_period > 0`)
 /// or `None` for a guess built from the reference; either is only the plan of the first

@@ -554,12 +554,23 @@ impl Transcription {
                 let (fu, fl) = (1.0 / self.inv_upper[i][k], 1.0 / self.inv_lower[i][k]);
                 let upper = backed_off(self.upper[i][k] + band * fu, fu, e);
                 let lower = backed_off(self.lower[i][k] + band * fl, fl, -e);
-                let s = sf[k - 1][i];
-                put(&[(xi(k, i), 1.0)], s.map(|c| (c, -fu)), upper - e, &mut b);
-                put(&[(xi(k, i), -1.0)], s.map(|c| (c, -fl)), lower + e, &mut b);
+                match sf[k - 1][i] {
+                    // Without a slack the funnel row and the trust region bound the same
+                    // variable: one row each way, the tighter bound (both are ≥ 0).
+                    None => {
+                        put(&[(xi(k, i), 1.0)], None, (upper - e).min(rho), &mut b);
+                        put(&[(xi(k, i), -1.0)], None, (lower + e).min(rho), &mut b);
+                    }
+                    s => {
+                        put(&[(xi(k, i), 1.0)], s.map(|c| (c, -fu)), upper - e, &mut b);
+                        put(&[(xi(k, i), -1.0)], s.map(|c| (c, -fl)), lower + e, &mut b);
+                        put(&[(xi(k, i), 1.0)], None, rho, &mut b);
+                        put(&[(xi(k, i), -1.0)], None, rho, &mut b);
+                    }
+                }
             }
-            for j in 0..4 {
-                let r = rho * if j < 2 { 1.0 } else { VELOCITY_SCALE };
+            for j in 2..4 {
+                let r = rho * VELOCITY_SCALE;
                 put(&[(xi(k, j), 1.0)], None, r, &mut b);
                 put(&[(xi(k, j), -1.0)], None, r, &mut b);
             }
@@ -603,6 +614,11 @@ impl Transcription {
             .tol_gap_abs(1e-7)
             .tol_gap_rel(1e-7)
             .tol_feas(1e-7)
+            // Iterative refinement of each KKT solve to 1e-10 (clarabel: 1e-13 relative, 1e-12
+            // absolute), three orders tighter than the tolerances above: it was 30 % of the
+            // solve time, and the benchmark's cost moves by 4e-7 relative.
+            .iterative_refinement_reltol(1e-10)
+            .iterative_refinement_abstol(1e-10)
             .build()
             .map_err(|e| TunerError::Optimiser(format!("clarabel settings: {e:?}")))?;
         let mut solver = DefaultSolver::new(&p, &c, &a, &b, &cones, settings)
