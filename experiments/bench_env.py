@@ -9,11 +9,13 @@ both sides of a ratio alike. Rows:
 
 - the single env through `gymnasium.make` (each agent step = 10 control ticks at 1 kHz), and
   `Reacher-v5` (MuJoCo, when `mujoco` is installed) through `gymnasium.make`;
-- the single env's ceiling: the Rust core alone on one thread, `funnelbot.rollout_batch` of
-  metrics-only rollouts of the env's own configuration (preset `paper-exp-sine-pcc`, 5 s), in
-  ticks/s ÷ 10 ticks per agent step: the speed of an env whose Python side cost nothing;
-- `ScorbotVecEnv` at num_envs = 256 on one thread against that same one-thread core (what the
-  batch step costs besides the ticks, without the per-step fork-join across cores);
+- the single env's ceiling: the scalar Rust core alone on one thread, metrics-only rollouts of
+  the env's own configuration (preset `paper-exp-sine-pcc`, 5 s) one `funnelbot.rollout_batch`
+  call each (a lone rollout runs on the scalar engine, as the single env does), in ticks/s ÷ 10
+  ticks per agent step: the speed of an env whose Python side cost nothing;
+- `ScorbotVecEnv` at num_envs = 256 on one thread against the batched core on one thread
+  (`rollout_batch` of those rollouts in one call, on SIMD lanes): what the batch step costs
+  besides the ticks, without the per-step fork-join across cores;
 - Gymnasium's `SyncVectorEnv` of 8 `ScorbotEnv`s;
 - `ScorbotVecEnv` at num_envs = 64, 256, 1024 on all cores (one episode of at most 500 steps
   from a reset, the reset not timed), each against the Rust core's ticks/s on the same cores
@@ -90,13 +92,19 @@ def sync_vector(num_envs: int, steps: int) -> Run:
     return run
 
 
-def rollouts(count: int, threads: int, overrides: list[str]) -> Run:
-    """`count` metrics-only rollouts of the env's config: (ticks, seconds)."""
+def rollouts(count: int, threads: int, overrides: list[str], one_at_a_time: bool = False) -> Run:
+    """`count` metrics-only rollouts of the env's config: (ticks, seconds). Batched on SIMD lanes,
+    or with `one_at_a_time` one `rollout_batch` call per rollout (the scalar engine, which is what
+    the single env steps)."""
 
     def run() -> tuple[float, float]:
         t0 = time.perf_counter()
-        table = funnelbot.rollout_batch(count, preset="paper-exp-sine-pcc", overrides=overrides, threads=threads)
-        return float(table.columns["steps"].sum()), time.perf_counter() - t0
+        calls = [1] * count if one_at_a_time else [count]
+        ticks = 0.0
+        for n in calls:
+            table = funnelbot.rollout_batch(n, preset="paper-exp-sine-pcc", overrides=overrides, threads=threads)
+            ticks += float(table.columns["steps"].sum())
+        return ticks, time.perf_counter() - t0
 
     return run
 
@@ -122,6 +130,8 @@ def main() -> None:
     except ImportError:
         pass
     runs["single"] = single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))
+    runs["scalar1"] = rollouts(single_count, 1, CORE_OVERRIDES, one_at_a_time=True)
+    runs["scalar1_setup"] = rollouts(single_count, 1, SETUP_OVERRIDES, one_at_a_time=True)
     runs["core1"] = rollouts(single_count, 1, CORE_OVERRIDES)
     runs["core1_setup"] = rollouts(single_count, 1, SETUP_OVERRIDES)
     runs["vec256_t1"] = vector_env(256, max(5, int(100 * scale)), 1)
@@ -159,15 +169,17 @@ def main() -> None:
         rows.append(("single env / Reacher-v5", f"{ratio(single, reacher):.2f}x"))
     else:
         rows.append(("Reacher-v5 (steps/s)", "not measured: mujoco not installed"))
-    ceiling = [r / TICKS_PER_STEP for r in core_rates("core1", "core1_setup")]
-    rows.append(("ceiling: Rust core on 1 thread, ticks/s / 10 (steps/s)", f"{med(ceiling):,.0f}"))
+    ceiling = [r / TICKS_PER_STEP for r in core_rates("scalar1", "scalar1_setup")]
+    rows.append(("ceiling: scalar core on 1 thread, ticks/s / 10 (steps/s)", f"{med(ceiling):,.0f}"))
     if "reacher" in runs:
         rows.append(("ceiling / Reacher-v5", f"{ratio(ceiling, reacher):.2f}x"))
     rows.append(("single env / ceiling", f"{100 * ratio(single, ceiling):.0f} %"))
+    batched1 = core_rates("core1", "core1_setup")
+    rows.append(("batched core (rollout_batch) on 1 thread (ticks/s)", f"{med(batched1):,.0f}"))
     ticks_t1 = [r * TICKS_PER_STEP for r in rates("vec256_t1")]
     rows.append(
-        ("ScorbotVecEnv num_envs=256 on 1 thread (ticks/s | of core on 1 thread)",
-         f"{med(ticks_t1):,.0f} | {100 * ratio(ticks_t1, [c * TICKS_PER_STEP for c in ceiling]):.0f} %")
+        ("ScorbotVecEnv num_envs=256 on 1 thread (ticks/s | of batched core on 1 thread)",
+         f"{med(ticks_t1):,.0f} | {100 * ratio(ticks_t1, batched1):.0f} %")
     )
     rows.append(("SyncVectorEnv of 8 ScorbotEnv (agent steps/s)", f"{med(rates('sync8')):,.0f}"))
     for n in sizes:

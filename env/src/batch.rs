@@ -168,6 +168,11 @@ pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Resul
     Ok(run(arch, cfgs))
 }
 
+/// The fewest rollouts of one shape worth a lockstep batch: eight lanes advance at 3–5× the
+/// scalar engine's ticks/s (BENCHMARKS.md), so one or two rollouts finish sooner one at a time
+/// (the same bits either way).
+const MIN_GROUP: usize = 3;
+
 fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
     let mut out: Vec<Option<Result<Rollout, Error>>> = (0..cfgs.len()).map(|_| None).collect();
     let mut groups: Vec<(Shape, Vec<(usize, SampledSim)>)> = Vec::new();
@@ -192,6 +197,12 @@ fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
         }
     }
     for (shape, members) in groups {
+        if members.len() < MIN_GROUP {
+            for (i, sim) in members {
+                out[i] = Some(Ok(sim.run()));
+            }
+            continue;
+        }
         for (i, rollout) in arch.dispatch(Lockstep::new(shape, members)) {
             out[i] = Some(Ok(rollout));
         }
@@ -199,9 +210,10 @@ fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
     out.into_iter().map(|r| r.expect("every config answered")).collect()
 }
 
-/// Whether [`simulate_batch`] runs `cfg` on the lanes (otherwise on the scalar engine, with
+/// Whether [`simulate_batch`] can run `cfg` on the lanes (otherwise on the scalar engine, with
 /// the same results): a sampled rollout of a feedback controller with evenly spaced grid RBF
-/// networks and no trajectory.
+/// networks and no trajectory. It does when the batch holds at least three such rollouts of
+/// the same shape (period, substeps, laws, grid sizes, motor); one or two run one at a time.
 pub fn runs_on_lanes(cfg: &Resolved) -> bool {
     cfg.sim.mode == Mode::Sampled && SampledSim::new(cfg).is_ok_and(|sim| Shape::of(&sim).is_some())
 }

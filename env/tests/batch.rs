@@ -58,6 +58,10 @@ fn every_preset_runs_in_a_batch_as_alone() {
         .collect();
     let on_lanes = cfgs.iter().filter(|c| runs_on_lanes(c)).count();
     assert!(on_lanes > LANES, "{on_lanes} of {} presets fill the lanes more than once", cfgs.len());
+    // Three of each lane rollout, so that every preset's shape (laws, motor, grid) makes a
+    // lockstep group: one or two of a shape run one at a time.
+    let lanes: Vec<Resolved> = cfgs.iter().filter(|c| runs_on_lanes(c)).cloned().collect();
+    let cfgs: Vec<Resolved> = cfgs.into_iter().chain(lanes.clone()).chain(lanes).collect();
     assert_batch_equals_scalar(&cfgs);
 }
 
