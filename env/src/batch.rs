@@ -551,6 +551,7 @@ impl Lockstep {
         for (l, sim) in sims.into_iter().enumerate() {
             self.load(l, l, sim);
         }
+        self.pad();
     }
 
     /// The rollouts of a stepping engine, synced, in lane order; the lanes are empty after.
@@ -616,6 +617,7 @@ impl Lockstep {
         for l in 0..LANES {
             me.refill(l);
         }
+        me.pad();
         me
     }
 
@@ -647,6 +649,26 @@ impl Lockstep {
 
     /// Put rollout `i` into lane `l`: its state and parameters into the lanes.
     fn load(&mut self, l: usize, i: usize, sim: SampledSim) {
+        self.mirror(l, &sim);
+        self.lanes[l] = Some((i, sim));
+    }
+
+    /// Give the lanes no rollout holds lane 0's parameters and state; their results are never
+    /// read. Left at zero, their mass matrix is zero and their arithmetic NaN, which sends every
+    /// sin/cos of the tick down its scalar path: a batch of 3–7 rollouts took 1.4× as long as
+    /// one of 8 (BENCHMARKS.md).
+    fn pad(&mut self) {
+        let Some((i, first)) = self.lanes[0].take() else { return };
+        for l in 1..LANES {
+            if self.lanes[l].is_none() {
+                self.mirror(l, &first);
+            }
+        }
+        self.lanes[0] = Some((i, first));
+    }
+
+    /// Rollout `sim`'s state and parameters into lane `l`.
+    fn mirror(&mut self, l: usize, sim: &SampledSim) {
         for j in 0..2 {
             (self.q[j][l], self.dq[j][l]) = (sim.q[j], sim.dq[j]);
         }
@@ -668,7 +690,6 @@ impl Lockstep {
             }
             lanes.sigma[l] = sim.sigma[j];
         }
-        self.lanes[l] = Some((i, sim));
     }
 
     /// No lane holds a rollout that has not ended.
@@ -775,16 +796,19 @@ impl Lockstep {
                 None => stepping[l] = true,
             }
         }
-        // The adaptive laws' Euler step, on the lanes that step (an idle or ended lane keeps
-        // its state: a kept rollout is handed back as it ended).
+        // The adaptive laws' Euler step, on the lanes that step (an ended lane keeps its state:
+        // a kept rollout is handed back as it ended). A lane without a rollout steps its
+        // weights too (nothing reads them), so that a batch with idle lanes keeps the vector
+        // path over the RBF units.
         let dt = self.dt;
-        let all = stepping.iter().all(|&s| s);
+        let update: [bool; LANES] = std::array::from_fn(|l| stepping[l] || self.lanes[l].is_none());
+        let all = update.iter().all(|&s| s);
         for (joint, o) in self.joints.iter_mut().zip(&out) {
             for (w, d) in joint.w.iter_mut().zip(&joint.dw) {
                 if all {
                     *w = v.add(w, &v.mul(&[dt; LANES], d));
                 } else {
-                    for l in (0..LANES).filter(|&l| stepping[l]) {
+                    for l in (0..LANES).filter(|&l| update[l]) {
                         w[l] += dt * d[l];
                     }
                 }
@@ -865,23 +889,29 @@ impl Lockstep {
                 sim.acc.torque(h, [tau[0][l], tau[1][l]], c, [saturated[0][l], saturated[1][l]], power[l]);
             }
             let d = &self.stage_disturbance[2 * s..2 * s + 3];
-            (self.q, self.dq) = self.rk4_step(h, [d[0], d[1], d[2]], input);
+            (self.q, self.dq) = self.rk4_step(h, [d[0], d[1], d[2]], input, stepping);
         }
     }
 
     /// [`Plant::rk4_step`](crate::plant::Plant::rk4_step) on every lane, the actuator's input held.
     #[inline(always)]
-    fn rk4_step(&self, h: f64, dist: [[Lanes; 2]; 3], input: &[Lanes; 2]) -> ([Lanes; 2], [Lanes; 2]) {
+    fn rk4_step(
+        &self,
+        h: f64,
+        dist: [[Lanes; 2]; 3],
+        input: &[Lanes; 2],
+        stepping: &[bool; LANES],
+    ) -> ([Lanes; 2], [Lanes; 2]) {
         let [d_start, d_mid, d_end] = dist;
         let (q, dq) = (self.q, self.dq);
         let trig = TrigLanes::of(&q);
-        let a1 = self.acceleration(input, &d_start, &trig, &dq);
+        let a1 = self.acceleration(input, &d_start, &trig, &dq, stepping);
         let (q2, v2) = (axpy(&q, 0.5 * h, &dq), axpy(&dq, 0.5 * h, &a1));
-        let a2 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q2), &v2);
+        let a2 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q2), &v2, stepping);
         let (q3, v3) = (axpy(&q, 0.5 * h, &v2), axpy(&dq, 0.5 * h, &a2));
-        let a3 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q3), &v3);
+        let a3 = self.acceleration(input, &d_mid, &trig.shifted(&q, &q3), &v3, stepping);
         let (q4, v4) = (axpy(&q, h, &v3), axpy(&dq, h, &a3));
-        let a4 = self.acceleration(input, &d_end, &trig.shifted(&q, &q4), &v4);
+        let a4 = self.acceleration(input, &d_end, &trig.shifted(&q, &q4), &v4, stepping);
         let (mut q1, mut dq1) = ([[0.0; LANES]; 2], [[0.0; LANES]; 2]);
         let c = h / 6.0;
         for i in 0..2 {
@@ -895,11 +925,21 @@ impl Lockstep {
 
     /// q̈ on every lane at velocity `v` with the actuator input held and disturbance `d`.
     #[inline(always)]
-    fn acceleration(&self, input: &[Lanes; 2], d: &[Lanes; 2], trig: &TrigLanes, v: &[Lanes; 2]) -> [Lanes; 2] {
+    fn acceleration(
+        &self,
+        input: &[Lanes; 2],
+        d: &[Lanes; 2],
+        trig: &TrigLanes,
+        v: &[Lanes; 2],
+        stepping: &[bool; LANES],
+    ) -> [Lanes; 2] {
         let mut arg = [[0.0; LANES]; 2];
         for l in 0..LANES {
             for i in 0..2 {
-                arg[i][l] = self.plant.get(l).coulomb_argument(at(v, l), i);
+                // A lane whose step is thrown away (idle, ended, refused) takes a saturated
+                // argument, so that it does not keep the others off tanh's saturated shortcut:
+                // idle lanes made a batch of 3–7 rollouts 1.4× slower than one of 8.
+                arg[i][l] = if stepping[l] { self.plant.get(l).coulomb_argument(at(v, l), i) } else { f64::INFINITY };
             }
         }
         let tanh = [math::tanh_lanes(&arg[0]), math::tanh_lanes(&arg[1])];

@@ -215,6 +215,21 @@ class Interrupting(InProcess):
         return super().__call__(job_id, job, cells)
 
 
+class Signalling(InProcess):
+    """Sends this process a real SIGINT at its `at`-th batch, then gives the main thread (which
+    waits in Rust, checking Python's signals every 50 ms) time to see it before evaluating."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__(chunk=64)
+        self.at = at
+
+    def __call__(self, job_id: str, job: str, cells: list[str]) -> list[str]:
+        if len(self.calls) + 1 == self.at:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+        return super().__call__(job_id, job, cells)
+
+
 def _local_tune(tmp_path) -> tuple[Path, bytes]:
     config = tmp_path / "tune.toml"
     config.write_text(TUNE_TOML)
@@ -232,14 +247,12 @@ def test_ctrl_c_stops_a_tune_between_batches_and_it_resumes(tmp_path):
     assert (out / "checkpoint.json").exists() and not (out / "result.json").exists()
     assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
     assert (out / "checkpoint.json").read_bytes() == reference
-    # A real SIGINT to this process while the command runs (the main thread waits in Rust).
+    # A real SIGINT to this process while the command runs (the main thread waits in Rust),
+    # sent at a batch rather than after a delay: a timer raced the tune, which got faster.
     out = tmp_path / "signalled"
-    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
-    timer.start()
     with pytest.raises(KeyboardInterrupt):
-        _core.tune_main(["tune", "--config", str(config), "--out", str(out)], InProcess(chunk=64))
-    timer.join()
-    assert not (out / "result.json").exists(), "the run ended before the signal: make it longer"
+        _core.tune_main(["tune", "--config", str(config), "--out", str(out)], Signalling(at=3))
+    assert (out / "checkpoint.json").exists() and not (out / "result.json").exists()
     assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
     assert (out / "checkpoint.json").read_bytes() == reference
 
