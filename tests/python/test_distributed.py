@@ -250,8 +250,14 @@ def test_ctrl_c_stops_a_tune_between_batches_and_it_resumes(tmp_path):
     # A real SIGINT to this process while the command runs (the main thread waits in Rust),
     # sent at a batch rather than after a delay: a timer raced the tune, which got faster.
     out = tmp_path / "signalled"
-    with pytest.raises(KeyboardInterrupt):
-        _core.tune_main(["tune", "--config", str(config), "--out", str(out)], Signalling(at=3))
+    # Python's Ctrl-C handler, which a process started in the background (`cmd &` in a script)
+    # lacks: such a process inherits SIGINT ignored, and Python then installs none.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _core.tune_main(["tune", "--config", str(config), "--out", str(out)], Signalling(at=3))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert (out / "checkpoint.json").exists() and not (out / "result.json").exists()
     assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
     assert (out / "checkpoint.json").read_bytes() == reference
