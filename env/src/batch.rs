@@ -654,9 +654,10 @@ impl Lockstep {
     }
 
     /// Give the lanes no rollout holds lane 0's parameters and state; their results are never
-    /// read. Left at zero, their mass matrix is zero and their arithmetic NaN, which sends every
-    /// sin/cos of the tick down its scalar path: a batch of 3–7 rollouts took 1.4× as long as
-    /// one of 8 (BENCHMARKS.md).
+    /// read. Left at zero, their mass matrix is zero and their arithmetic NaN, which sends
+    /// sin/cos down its scalar path. With this, the weight update below and the saturated
+    /// friction argument of `acceleration`, a batch of 7 costs what one of 8 does; before, it
+    /// took 1.4× as long (BENCHMARKS.md; the three were measured together).
     fn pad(&mut self) {
         let Some((i, first)) = self.lanes[0].take() else { return };
         for l in 1..LANES {
@@ -937,8 +938,8 @@ impl Lockstep {
         for l in 0..LANES {
             for i in 0..2 {
                 // A lane whose step is thrown away (idle, ended, refused) takes a saturated
-                // argument, so that it does not keep the others off tanh's saturated shortcut:
-                // idle lanes made a batch of 3–7 rollouts 1.4× slower than one of 8.
+                // argument, so that it does not keep the others off tanh's saturated shortcut
+                // (see `pad`).
                 arg[i][l] = if stepping[l] { self.plant.get(l).coulomb_argument(at(v, l), i) } else { f64::INFINITY };
             }
         }

@@ -248,7 +248,7 @@ def test_ctrl_c_stops_a_tune_between_batches_and_it_resumes(tmp_path):
     assert _core.tune_main(["tune", "--resume", str(out)]) in (0, 3)
     assert (out / "checkpoint.json").read_bytes() == reference
     # A real SIGINT to this process while the command runs (the main thread waits in Rust),
-    # sent at a batch rather than after a delay: a timer raced the tune, which got faster.
+    # sent at a batch rather than after a delay, so that it cannot arrive after the run ended.
     out = tmp_path / "signalled"
     # Python's Ctrl-C handler, which a process started in the background (`cmd &` in a script)
     # lacks: such a process inherits SIGINT ignored, and Python then installs none.

@@ -615,8 +615,8 @@ impl Transcription {
             .tol_gap_rel(1e-7)
             .tol_feas(1e-7)
             // Iterative refinement of each KKT solve to 1e-10 (clarabel: 1e-13 relative, 1e-12
-            // absolute), three orders tighter than the tolerances above: it was 30 % of the
-            // solve time, and the benchmark's cost moves by 4e-7 relative.
+            // absolute), three orders tighter than the tolerances above: 13–18 % less time in
+            // clarabel, and the benchmark's cost moves by about 1e-8 relative.
             .iterative_refinement_reltol(1e-10)
             .iterative_refinement_abstol(1e-10)
             .build()
