@@ -3,7 +3,7 @@
 //! time of whole rollouts. Results with machine and commit go into BENCHMARKS.md.
 //!
 //! `batch_*` compares the batched engine with the scalar one on the same 64 perturbed rollouts
-//! (throughput in control ticks).
+//! (throughput in control ticks); `setup_*` times what a rollout costs before its first tick.
 //!
 //! Run: `cargo bench -p funnelbot-env --bench rollout`
 
@@ -11,7 +11,7 @@ use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use funnelbot_env::batch::{Instructions, simulate_batch_on};
-use funnelbot_env::{Config, Deviation, Resolved, SampledSim, Status, simulate, simulate_batch};
+use funnelbot_env::{Config, Deviation, Layers, Resolved, SampledSim, Status, simulate, simulate_batch};
 
 const TICKS: u64 = 10_000;
 
@@ -119,5 +119,43 @@ fn batch(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, ticks, rollouts, batch);
+/// The set-up of one rollout, which every rollout pays before its first tick: `layers` resolves a
+/// preset with four `key=value` overrides, as `funnelbot.rollout_batch` does for each of its
+/// items; `edit` varies a resolved config in place, as the tuner and the falsifier do for each
+/// candidate and scenario.
+fn setup(c: &mut Criterion) {
+    let mut g = c.benchmark_group("setup_bench-pcc-1khz");
+    g.bench_function("layers", |b| {
+        let mut i = 0u32;
+        b.iter(|| {
+            i += 1;
+            let u = (f64::from(i) * 0.618_034).fract();
+            let mut l = Layers::preset("bench-pcc-1khz").unwrap();
+            for o in [
+                format!("plant.payload={}", 0.4 * u),
+                format!("disturbance.scale={}", 2.0 * u),
+                format!("plant.perturbation.friction=[{},{}]", 0.5 + u, 1.5 - u),
+                format!("initial.error=[{},{}]", 0.02 * (u - 0.5), -0.02 * (u - 0.5)),
+                "sim.duration=2.0".to_string(),
+                "sim.log_period=0.0".to_string(),
+            ] {
+                l.set(&o).unwrap();
+            }
+            black_box(l.build().unwrap())
+        })
+    });
+    let base = Config::preset("bench-pcc-1khz").unwrap();
+    g.bench_function("edit", |b| {
+        let mut i = 0u32;
+        b.iter(|| {
+            i += 1;
+            let u = (f64::from(i) * 0.618_034).fract();
+            let dev = Deviation { payload: 0.4 * u, friction_scale: [0.5 + u, 1.5 - u], ..Deviation::none() };
+            black_box(base.edit(|c| dev.apply(c).unwrap()).unwrap())
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, ticks, rollouts, batch, setup);
 criterion_main!(benches);

@@ -60,10 +60,10 @@ impl ActuatorConfig {
                 }
             }
             ActuatorConfig::DcMotor { torque_constant, back_emf_constant, resistance, voltage_limit } => {
-                check::positive(&format!("{path}.torque_constant"), *torque_constant)?;
-                check::non_negative(&format!("{path}.back_emf_constant"), *back_emf_constant)?;
-                check::positive(&format!("{path}.resistance"), *resistance)?;
-                check::positive(&format!("{path}.voltage_limit"), *voltage_limit)?;
+                check::positive(format_args!("{path}.torque_constant"), *torque_constant)?;
+                check::non_negative(format_args!("{path}.back_emf_constant"), *back_emf_constant)?;
+                check::positive(format_args!("{path}.resistance"), *resistance)?;
+                check::positive(format_args!("{path}.voltage_limit"), *voltage_limit)?;
             }
         }
         Ok(())

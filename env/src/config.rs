@@ -14,6 +14,9 @@
 //! error inside an internally tagged table (`controller`, `funnel`, …), which serde reports
 //! without the key ("invalid length 3 … in `controller`"), is located to its full path.
 
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, PoisonError};
+
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
@@ -502,7 +505,7 @@ impl Layers {
     /// Start from a built-in preset.
     pub fn preset(name: &str) -> Result<Self, Error> {
         let mut l = Self::default();
-        l.push_table(expand(preset_table(name)?, 0)?)?;
+        l.push_table(expanded_preset(name)?)?;
         Ok(l)
     }
 
@@ -586,6 +589,24 @@ impl Layers {
         }
         Resolved::new(cfg)
     }
+}
+
+/// A built-in preset with its `extends` and `plant.preset` expanded, parsed once per process:
+/// every rollout of a batch starts from its preset, and parsing and expanding the TOML each time
+/// was a fifth of a rollout's set-up. The presets are compiled in, so the table of a name never
+/// changes; errors (an unknown name) are not kept.
+fn expanded_preset(name: &str) -> Result<Table, Error> {
+    static EXPANDED: Mutex<BTreeMap<String, Arc<Table>>> = Mutex::new(BTreeMap::new());
+    let cached = EXPANDED.lock().unwrap_or_else(PoisonError::into_inner).get(name).cloned();
+    let table = match cached {
+        Some(t) => t,
+        None => {
+            let t = Arc::new(expand(preset_table(name)?, 0)?);
+            EXPANDED.lock().unwrap_or_else(PoisonError::into_inner).insert(name.to_string(), Arc::clone(&t));
+            t
+        }
+    };
+    Ok(Table::clone(&table))
 }
 
 fn preset_table(name: &str) -> Result<Table, Error> {

@@ -83,12 +83,12 @@ fn default_varsigma() -> f64 {
 
 impl AdaptationConfig {
     fn validate(&self, path: &str) -> Result<(), Error> {
-        check::non_negative(&format!("{path}.gamma"), self.gamma)?;
-        check::non_negative(&format!("{path}.eta"), self.eta)?;
-        check::non_negative(&format!("{path}.eta_sigma"), self.eta_sigma)?;
-        check::non_negative(&format!("{path}.eta_sigma_prime"), self.eta_sigma_prime)?;
-        check::positive(&format!("{path}.varsigma"), self.varsigma)?;
-        check::non_negative(&format!("{path}.sigma_hat0"), self.sigma_hat0)?;
+        check::non_negative(format_args!("{path}.gamma"), self.gamma)?;
+        check::non_negative(format_args!("{path}.eta"), self.eta)?;
+        check::non_negative(format_args!("{path}.eta_sigma"), self.eta_sigma)?;
+        check::non_negative(format_args!("{path}.eta_sigma_prime"), self.eta_sigma_prime)?;
+        check::positive(format_args!("{path}.varsigma"), self.varsigma)?;
+        check::non_negative(format_args!("{path}.sigma_hat0"), self.sigma_hat0)?;
         Ok(())
     }
 }
@@ -258,32 +258,33 @@ impl ControllerConfig {
     }
 
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
-        let per_joint = |name: &str, v: &[f64; 2], f: fn(&str, f64) -> Result<(), Error>| -> Result<(), Error> {
-            f(&format!("{path}.{name}[1]"), v[0])?;
-            f(&format!("{path}.{name}[2]"), v[1])
+        type Check = fn(std::fmt::Arguments<'_>, f64) -> Result<(), Error>;
+        let per_joint = |name: &str, v: &[f64; 2], f: Check| -> Result<(), Error> {
+            f(format_args!("{path}.{name}[1]"), v[0])?;
+            f(format_args!("{path}.{name}[2]"), v[1])
         };
         match self {
             ControllerConfig::Pcc { c, k, funnel, .. } => {
-                per_joint("c", c, check::positive)?;
-                per_joint("k", k, check::positive)?;
+                per_joint("c", c, |f, v| check::positive(f, v))?;
+                per_joint("k", k, |f, v| check::positive(f, v))?;
                 if let Some(f) = funnel {
                     f.validate(&format!("{path}.funnel"))?;
                 }
             }
             ControllerConfig::Smc { c, k, switching_gain, boundary_layer, .. } => {
-                per_joint("c", c, check::positive)?;
-                per_joint("k", k, check::positive)?;
-                per_joint("switching_gain", switching_gain, check::non_negative)?;
-                per_joint("boundary_layer", boundary_layer, check::positive)?;
+                per_joint("c", c, |f, v| check::positive(f, v))?;
+                per_joint("k", k, |f, v| check::positive(f, v))?;
+                per_joint("switching_gain", switching_gain, |f, v| check::non_negative(f, v))?;
+                per_joint("boundary_layer", boundary_layer, |f, v| check::positive(f, v))?;
             }
             ControllerConfig::Fsmc { beta, gamma, zeta, k1, k2, .. } => {
-                per_joint("beta", beta, check::positive)?;
+                per_joint("beta", beta, |f, v| check::positive(f, v))?;
                 for i in 0..2 {
-                    check::open_interval(&format!("{path}.gamma[{}]", i + 1), gamma[i], 1.0, 2.0)?;
-                    check::open_interval(&format!("{path}.zeta[{}]", i + 1), zeta[i], 0.0, 1.0)?;
+                    check::open_interval(format_args!("{path}.gamma[{}]", i + 1), gamma[i], 1.0, 2.0)?;
+                    check::open_interval(format_args!("{path}.zeta[{}]", i + 1), zeta[i], 0.0, 1.0)?;
                 }
-                per_joint("k1", k1, check::positive)?;
-                per_joint("k2", k2, check::non_negative)?;
+                per_joint("k1", k1, |f, v| check::positive(f, v))?;
+                per_joint("k2", k2, |f, v| check::non_negative(f, v))?;
             }
             ControllerConfig::OpenLoop { torque_table, samples } => {
                 if samples.is_empty() {
@@ -294,7 +295,7 @@ impl ControllerConfig {
                     ));
                 }
                 for (row, s) in samples.iter().enumerate() {
-                    check::all_finite(&format!("{path}.torque_table row {}", row + 1), s)?;
+                    check::all_finite(format_args!("{path}.torque_table row {}", row + 1), s)?;
                     if row > 0 && !(s[0] > samples[row - 1][0]) {
                         return Err(Error::invalid(
                             format!("{path}.torque_table row {} t", row + 1),
@@ -314,7 +315,7 @@ impl ControllerConfig {
                 }
             }
             if let Some(mn) = common.nominal_inertia {
-                per_joint("nominal_inertia", mn, check::positive)?;
+                per_joint("nominal_inertia", mn, |f, v| check::positive(f, v))?;
             }
         }
         Ok(())

@@ -80,19 +80,19 @@ impl DisturbanceConfig {
     }
 
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
-        check::finite(&format!("{path}.scale"), self.scale)?;
+        check::finite(format_args!("{path}.scale"), self.scale)?;
         for (k, s) in self.sines.iter().enumerate() {
             if s.joint != 1 && s.joint != 2 {
                 return Err(Error::invalid(format!("{path}.sines[{}].joint", k + 1), s.joint, "1 or 2"));
             }
-            check::finite(&format!("{path}.sines[{}].amplitude", k + 1), s.amplitude)?;
-            check::finite(&format!("{path}.sines[{}].omega", k + 1), s.omega)?;
-            check::finite(&format!("{path}.sines[{}].phase", k + 1), s.phase)?;
+            check::finite(format_args!("{path}.sines[{}].amplitude", k + 1), s.amplitude)?;
+            check::finite(format_args!("{path}.sines[{}].omega", k + 1), s.omega)?;
+            check::finite(format_args!("{path}.sines[{}].phase", k + 1), s.phase)?;
         }
         if let Some(n) = &self.noise {
-            check::non_negative(&format!("{path}.noise.std[1]"), n.std[0])?;
-            check::non_negative(&format!("{path}.noise.std[2]"), n.std[1])?;
-            check::positive(&format!("{path}.noise.bandwidth_hz"), n.bandwidth_hz)?;
+            check::non_negative(format_args!("{path}.noise.std[1]"), n.std[0])?;
+            check::non_negative(format_args!("{path}.noise.std[2]"), n.std[1])?;
+            check::positive(format_args!("{path}.noise.bandwidth_hz"), n.bandwidth_hz)?;
             if n.tones == 0 || n.tones > 4096 {
                 return Err(Error::invalid(format!("{path}.noise.tones"), n.tones, "1..=4096"));
             }

@@ -183,7 +183,7 @@ impl EnvelopeConfig {
     fn validate(&self, path: &str) -> Result<(), Error> {
         for i in 0..2 {
             let j = i + 1;
-            check::positive(&format!("{path}.rho_inf[{j}]"), self.rho_inf[i])?;
+            check::positive(format_args!("{path}.rho_inf[{j}]"), self.rho_inf[i])?;
             if !(self.rho0[i] >= self.rho_inf[i] && self.rho0[i].is_finite()) {
                 return Err(Error::invalid(
                     format!("{path}.rho0[{j}]"),
@@ -191,7 +191,7 @@ impl EnvelopeConfig {
                     format!("finite and ≥ rho_inf[{j}] = {}", self.rho_inf[i]),
                 ));
             }
-            check::positive(&format!("{path}.decay[{j}]"), self.decay[i])?;
+            check::positive(format_args!("{path}.decay[{j}]"), self.decay[i])?;
         }
         Ok(())
     }

@@ -16,6 +16,8 @@
 //! F_f,i = F_v,i q̇_i + F_c,i tanh(q̇_i / ε)
 //! ```
 
+use std::sync::OnceLock;
+
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -108,21 +110,21 @@ impl PlantConfig {
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
         for i in 0..2 {
             let j = i + 1;
-            check::positive(&format!("{path}.length[{j}]"), self.length[i])?;
-            check::positive(&format!("{path}.mass[{j}]"), self.mass[i])?;
-            check::in_range(&format!("{path}.com[{j}]"), self.com[i], 0.0, self.length[i])?;
-            check::non_negative(&format!("{path}.inertia[{j}]"), self.inertia[i])?;
-            check::non_negative(&format!("{path}.viscous_friction[{j}]"), self.viscous_friction[i])?;
-            check::non_negative(&format!("{path}.coulomb_friction[{j}]"), self.coulomb_friction[i])?;
-            check::positive(&format!("{path}.gear_ratio[{j}]"), self.gear_ratio[i])?;
-            check::positive(&format!("{path}.perturbation.mass[{j}]"), self.perturbation.mass[i])?;
-            check::positive(&format!("{path}.perturbation.inertia[{j}]"), self.perturbation.inertia[i])?;
-            check::non_negative(&format!("{path}.perturbation.friction[{j}]"), self.perturbation.friction[i])?;
+            check::positive(format_args!("{path}.length[{j}]"), self.length[i])?;
+            check::positive(format_args!("{path}.mass[{j}]"), self.mass[i])?;
+            check::in_range(format_args!("{path}.com[{j}]"), self.com[i], 0.0, self.length[i])?;
+            check::non_negative(format_args!("{path}.inertia[{j}]"), self.inertia[i])?;
+            check::non_negative(format_args!("{path}.viscous_friction[{j}]"), self.viscous_friction[i])?;
+            check::non_negative(format_args!("{path}.coulomb_friction[{j}]"), self.coulomb_friction[i])?;
+            check::positive(format_args!("{path}.gear_ratio[{j}]"), self.gear_ratio[i])?;
+            check::positive(format_args!("{path}.perturbation.mass[{j}]"), self.perturbation.mass[i])?;
+            check::positive(format_args!("{path}.perturbation.inertia[{j}]"), self.perturbation.inertia[i])?;
+            check::non_negative(format_args!("{path}.perturbation.friction[{j}]"), self.perturbation.friction[i])?;
         }
-        check::non_negative(&format!("{path}.gravity"), self.gravity)?;
-        check::positive(&format!("{path}.coulomb_smoothing"), self.coulomb_smoothing)?;
-        check::non_negative(&format!("{path}.payload"), self.payload)?;
-        check::non_negative(&format!("{path}.rotor_inertia"), self.rotor_inertia)?;
+        check::non_negative(format_args!("{path}.gravity"), self.gravity)?;
+        check::positive(format_args!("{path}.coulomb_smoothing"), self.coulomb_smoothing)?;
+        check::non_negative(format_args!("{path}.payload"), self.payload)?;
+        check::non_negative(format_args!("{path}.rotor_inertia"), self.rotor_inertia)?;
         Ok(())
     }
 }
@@ -194,7 +196,12 @@ impl Plant {
 
     /// Inertia matrix M(q).
     pub fn mass_matrix(&self, q: Vector2<f64>) -> Matrix2<f64> {
-        let c2 = math::sin_cos(q[1]).1;
+        self.mass_matrix_at(math::sin_cos(q[1]).1)
+    }
+
+    /// M as a function of c2 = cos q2 (M depends on nothing else).
+    #[inline]
+    fn mass_matrix_at(&self, c2: f64) -> Matrix2<f64> {
         let off = self.a3 + self.a2 * c2;
         Matrix2::new(self.a1 + 2.0 * self.a2 * c2 + self.rotor[0], off, off, self.a3 + self.rotor[1])
     }
@@ -318,10 +325,13 @@ impl Plant {
     /// is the motor's back-EMF damping B_e. M depends on q2 only; a 1° grid plus the
     /// stretched and folded poses bounds it.
     pub fn stiffest_rate(&self, extra_damping: [f64; 2]) -> f64 {
+        // cos q2 on the grid, once per process: every resolved config asks for this rate.
+        static COS_GRID: OnceLock<[f64; 361]> = OnceLock::new();
+        let grid = COS_GRID.get_or_init(|| std::array::from_fn(|k| math::sin_cos((k as f64).to_radians()).1));
         let d = [0, 1].map(|i| self.fv[i] + self.fc[i] * self.inv_eps + extra_damping[i]);
-        (0..=360)
-            .map(|k| {
-                let m = self.mass_matrix(Vector2::new(0.0, (k as f64).to_radians()));
+        grid.iter()
+            .map(|&c2| {
+                let m = self.mass_matrix_at(c2);
                 // det(D − λM) = 0: a λ² − b λ + c = 0.
                 let a = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(0, 1)];
                 let b = d[0] * m[(1, 1)] + d[1] * m[(0, 0)];

@@ -69,10 +69,10 @@ impl RbfLayout {
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
         match self {
             RbfLayout::Grid { centres_q, centres_dq, width_q, width_dq } => {
-                check::positive(&format!("{path}.width_q"), *width_q)?;
-                check::positive(&format!("{path}.width_dq"), *width_dq)?;
-                check::all_finite(&format!("{path}.centres_q"), centres_q)?;
-                check::all_finite(&format!("{path}.centres_dq"), centres_dq)?;
+                check::positive(format_args!("{path}.width_q"), *width_q)?;
+                check::positive(format_args!("{path}.width_dq"), *width_dq)?;
+                check::all_finite(format_args!("{path}.centres_q"), centres_q)?;
+                check::all_finite(format_args!("{path}.centres_dq"), centres_dq)?;
                 if centres_q.is_empty() || centres_dq.is_empty() {
                     return Err(Error::invalid(format!("{path}.centres_q"), "[]", "at least one centre per input"));
                 }
@@ -86,9 +86,9 @@ impl RbfLayout {
                     ));
                 }
                 for (u, (c, w)) in centres.iter().zip(widths).enumerate() {
-                    check::all_finite(&format!("{path}.centres[{u}]"), c)?;
-                    check::positive(&format!("{path}.widths[{u}][0]"), w[0])?;
-                    check::positive(&format!("{path}.widths[{u}][1]"), w[1])?;
+                    check::all_finite(format_args!("{path}.centres[{u}]"), c)?;
+                    check::positive(format_args!("{path}.widths[{u}][0]"), w[0])?;
+                    check::positive(format_args!("{path}.widths[{u}][1]"), w[1])?;
                 }
             }
         }

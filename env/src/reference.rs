@@ -6,6 +6,8 @@
 //!   accelerations q̈_d = J⁻¹ (Ÿ_d − J̇ q̇_d).
 //! - `point_to_point`: a quintic minimum-jerk move s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ between two poses.
 
+use std::cell::Cell;
+
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -79,6 +81,25 @@ pub enum ReferenceConfig {
         /// Duration of the move (s).
         move_time: f64,
     },
+}
+
+impl ReferenceConfig {
+    /// The variant and the bits of every parameter: two configs with the same bits are the same
+    /// function of time (f64's `==` would take −0 for +0).
+    fn bits(&self) -> [u64; 9] {
+        let b = f64::to_bits;
+        match self {
+            Self::Sine { amplitude: a, omega: w, phase: p, offset: o } => {
+                [0, b(a[0]), b(a[1]), b(w[0]), b(w[1]), b(p[0]), b(p[1]), b(o[0]), b(o[1])]
+            }
+            Self::Circle { centre: c, radius, omega, phase, elbow } => {
+                [1, b(c[0]), b(c[1]), b(*radius), b(*omega), b(*phase), *elbow as u64, 0, 0]
+            }
+            Self::PointToPoint { start: s, end: e, t_start, move_time } => {
+                [2, b(s[0]), b(s[1]), b(e[0]), b(e[1]), b(*t_start), b(*move_time), 0, 0]
+            }
+        }
+    }
 }
 
 /// An evaluable reference.
@@ -197,6 +218,27 @@ impl Reference {
     /// s = 0..=n (T = `duration`): `(low, high)`, each `[joint][q_d, q̇_d]`. The span the RBF
     /// layout is derived from.
     pub fn extent(&self, duration: f64, n: usize) -> ([[f64; 2]; 2], [[f64; 2]; 2]) {
+        // Every resolved config scans its reference, and the rollouts of a batch, a tuner's
+        // candidates and a falsifier's scenarios mostly share one: the last scan of each thread
+        // is kept, keyed by the bits of everything it depends on.
+        type Key = ([u64; 9], [u64; 2], u64, usize);
+        type Span = ([[f64; 2]; 2], [[f64; 2]; 2]);
+        thread_local! {
+            static LAST: Cell<Option<(Key, Span)>> = const { Cell::new(None) };
+        }
+        let key = (self.cfg.bits(), self.length.map(f64::to_bits), duration.to_bits(), n);
+        if let Some((k, span)) = LAST.get()
+            && k == key
+        {
+            return span;
+        }
+        let span = self.scan(duration, n);
+        LAST.set(Some((key, span)));
+        span
+    }
+
+    /// [`Reference::extent`], computed.
+    fn scan(&self, duration: f64, n: usize) -> ([[f64; 2]; 2], [[f64; 2]; 2]) {
         let mut scan = Extent { duration, n, low: [[f64::INFINITY; 2]; 2], high: [[f64::NEG_INFINITY; 2]; 2] };
         if matches!(self.cfg, ReferenceConfig::Sine { .. }) {
             // Eight instants at a time on SIMD lanes (the same bits as `eval`): every resolved
@@ -265,16 +307,16 @@ impl Reference {
     pub(crate) fn validate(cfg: &ReferenceConfig, length: [f64; 2], path: &str) -> Result<(), Error> {
         match cfg {
             ReferenceConfig::Sine { amplitude, omega, phase, offset } => {
-                check::all_finite(&format!("{path}.amplitude"), amplitude)?;
-                check::all_finite(&format!("{path}.omega"), omega)?;
-                check::all_finite(&format!("{path}.phase"), phase)?;
-                check::all_finite(&format!("{path}.offset"), offset)?;
+                check::all_finite(format_args!("{path}.amplitude"), amplitude)?;
+                check::all_finite(format_args!("{path}.omega"), omega)?;
+                check::all_finite(format_args!("{path}.phase"), phase)?;
+                check::all_finite(format_args!("{path}.offset"), offset)?;
             }
             ReferenceConfig::Circle { centre, radius, omega, phase, .. } => {
-                check::all_finite(&format!("{path}.centre"), centre)?;
-                check::positive(&format!("{path}.radius"), *radius)?;
-                check::finite(&format!("{path}.omega"), *omega)?;
-                check::finite(&format!("{path}.phase"), *phase)?;
+                check::all_finite(format_args!("{path}.centre"), centre)?;
+                check::positive(format_args!("{path}.radius"), *radius)?;
+                check::finite(format_args!("{path}.omega"), *omega)?;
+                check::finite(format_args!("{path}.phase"), *phase)?;
                 let d = (centre[0] * centre[0] + centre[1] * centre[1]).sqrt();
                 let (lo, hi) = ((length[0] - length[1]).abs(), length[0] + length[1]);
                 // Keep a margin from the workspace boundary, where J is singular.
@@ -293,10 +335,10 @@ impl Reference {
                 }
             }
             ReferenceConfig::PointToPoint { start, end, t_start, move_time } => {
-                check::all_finite(&format!("{path}.start"), start)?;
-                check::all_finite(&format!("{path}.end"), end)?;
-                check::non_negative(&format!("{path}.t_start"), *t_start)?;
-                check::positive(&format!("{path}.move_time"), *move_time)?;
+                check::all_finite(format_args!("{path}.start"), start)?;
+                check::all_finite(format_args!("{path}.end"), end)?;
+                check::non_negative(format_args!("{path}.t_start"), *t_start)?;
+                check::positive(format_args!("{path}.move_time"), *move_time)?;
             }
         }
         Ok(())

@@ -33,9 +33,9 @@ pub enum SensorConfig {
 impl SensorConfig {
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
         if let SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } = self {
-            check::positive(&format!("{path}.resolution"), *resolution)?;
-            check::positive(&format!("{path}.velocity_cutoff_hz"), *velocity_cutoff_hz)?;
-            check::non_negative(&format!("{path}.noise_std"), *noise_std)?;
+            check::positive(format_args!("{path}.resolution"), *resolution)?;
+            check::positive(format_args!("{path}.velocity_cutoff_hz"), *velocity_cutoff_hz)?;
+            check::non_negative(format_args!("{path}.noise_std"), *noise_std)?;
         }
         Ok(())
     }

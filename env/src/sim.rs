@@ -393,8 +393,8 @@ impl SampledSim {
     /// adaptive states are kept. Errors for another controller or gains that are not > 0.
     pub fn set_pcc_gains(&mut self, c: [f64; 2], k: [f64; 2]) -> Result<(), Error> {
         for i in 0..2 {
-            crate::check::positive(&format!("controller.c[{}]", i + 1), c[i])?;
-            crate::check::positive(&format!("controller.k[{}]", i + 1), k[i])?;
+            crate::check::positive(format_args!("controller.c[{}]", i + 1), c[i])?;
+            crate::check::positive(format_args!("controller.k[{}]", i + 1), k[i])?;
         }
         let not_pcc = || Error::invalid("controller.kind", "not pcc", "pcc (gain scheduling needs a PCC)");
         let Control::Feedback(joints) = &mut self.parts.control else { return Err(not_pcc()) };

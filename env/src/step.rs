@@ -271,7 +271,7 @@ impl Stepper {
         let w = spec.weights;
         for (name, x) in [("track", w.track), ("torque", w.torque), ("rate", w.rate), ("breach", w.breach)] {
             // Named as the env arguments are (`w_track`, ...), the only place a user sets them.
-            check::non_negative(&format!("w_{name}"), x)?;
+            check::non_negative(format_args!("w_{name}"), x)?;
         }
         let dt = base.sim.sample_period;
         ticks_within("agent_period", spec.agent_period, dt, MAX_TICKS_PER_STEP, "use a shorter agent_period")?;

@@ -227,8 +227,8 @@ impl Uncertainty {
                 "in [0, π] rad (the largest |initial error| per joint)",
             ));
         }
-        check::non_negative(&format!("{path}.encoder_resolution"), self.encoder_resolution)?;
-        check::positive(&format!("{path}.velocity_cutoff_hz"), self.velocity_cutoff_hz)?;
+        check::non_negative(format_args!("{path}.encoder_resolution"), self.encoder_resolution)?;
+        check::positive(format_args!("{path}.velocity_cutoff_hz"), self.velocity_cutoff_hz)?;
         range("encoder_noise", self.encoder_noise, "≥ 0")?;
         range("reference_amplitude_scale", self.reference_amplitude_scale, "> 0")?;
         range("reference_offset", self.reference_offset, "")?;
@@ -559,7 +559,7 @@ impl Deviation {
             ("reference_frequency_scale", self.reference_frequency_scale),
         ] {
             for (i, x) in v.iter().enumerate() {
-                check::positive(&format!("{name}[{}]", i + 1), *x)?;
+                check::positive(format_args!("{name}[{}]", i + 1), *x)?;
             }
         }
         check::all_finite("reference_offset", &self.reference_offset)?;

@@ -800,15 +800,53 @@ proptest! {
         n in 1usize..300,
     ) {
         let r = Reference::new(&ReferenceConfig::Sine { amplitude, omega, phase, offset }, PAPER_LENGTH);
-        let (mut lo, mut hi) = ([[f64::INFINITY; 2]; 2], [[f64::NEG_INFINITY; 2]; 2]);
-        for s in 0..=n {
-            let v = r.eval(duration * s as f64 / n as f64);
-            for i in 0..2 {
-                lo[i] = [lo[i][0].min(v[i].q), lo[i][1].min(v[i].dq)];
-                hi[i] = [hi[i][0].max(v[i].q), hi[i][1].max(v[i].dq)];
-            }
-        }
-        let bits = |b: ([[f64; 2]; 2], [[f64; 2]; 2])| [b.0, b.1].map(|x| x.map(|j| j.map(f64::to_bits)));
-        prop_assert_eq!(bits(r.extent(duration, n)), bits((lo, hi)));
+        prop_assert_eq!(extent_bits(r.extent(duration, n)), extent_bits(scan_of_eval(&r, duration, n)));
     }
+
+    /// Each thread keeps its last extent: asked for a reference that differs from the last one
+    /// in a single bit (a signed zero, the next float, the duration, the grid, a link length) and
+    /// then for the first again, it answers each with its own scan.
+    #[test]
+    fn the_kept_reference_extent_is_the_one_asked_for(
+        amplitude in uniform2(prop_oneof![Just(0.0), -2.0..2.0f64]),
+        omega in uniform2(-20.0..20.0f64),
+        phase in uniform2(prop_oneof![Just(0.0), -7.0..7.0f64]),
+        duration in 0.01..40.0f64,
+        n in 1usize..300,
+        change in 0usize..6,
+    ) {
+        let sine = |amplitude: [f64; 2], omega: [f64; 2], phase: [f64; 2]| {
+            ReferenceConfig::Sine { amplitude, omega, phase, offset: [0.0; 2] }
+        };
+        let flip = |x: f64| if x == 0.0 { -x } else { f64::from_bits(x.to_bits() + 1) };
+        let a = (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), duration, n);
+        let b = match change {
+            0 => (Reference::new(&sine([flip(amplitude[0]), amplitude[1]], omega, phase), PAPER_LENGTH), duration, n),
+            1 => (Reference::new(&sine(amplitude, [omega[0], flip(omega[1])], phase), PAPER_LENGTH), duration, n),
+            2 => (Reference::new(&sine(amplitude, omega, [flip(phase[0]), phase[1]]), PAPER_LENGTH), duration, n),
+            3 => (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), flip(duration), n),
+            4 => (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), duration, n + 1),
+            _ => (Reference::new(&sine(amplitude, omega, phase), [PAPER_LENGTH[0], flip(PAPER_LENGTH[1])]), duration, n),
+        };
+        for (r, duration, n) in [&a, &b, &a, &a] {
+            prop_assert_eq!(extent_bits(r.extent(*duration, *n)), extent_bits(scan_of_eval(r, *duration, *n)));
+        }
+    }
+}
+
+/// The least and greatest q_d, q̇_d over `eval` at T s / n, s = 0..=n, one instant at a time.
+fn scan_of_eval(r: &Reference, duration: f64, n: usize) -> ([[f64; 2]; 2], [[f64; 2]; 2]) {
+    let (mut lo, mut hi) = ([[f64::INFINITY; 2]; 2], [[f64::NEG_INFINITY; 2]; 2]);
+    for s in 0..=n {
+        let v = r.eval(duration * s as f64 / n as f64);
+        for i in 0..2 {
+            lo[i] = [lo[i][0].min(v[i].q), lo[i][1].min(v[i].dq)];
+            hi[i] = [hi[i][0].max(v[i].q), hi[i][1].max(v[i].dq)];
+        }
+    }
+    (lo, hi)
+}
+
+fn extent_bits(b: ([[f64; 2]; 2], [[f64; 2]; 2])) -> [[[u64; 2]; 2]; 2] {
+    [b.0, b.1].map(|x| x.map(|j| j.map(f64::to_bits)))
 }
