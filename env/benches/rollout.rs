@@ -122,7 +122,7 @@ fn batch(c: &mut Criterion) {
 /// The set-up of one rollout, which every rollout pays before its first tick: `layers` resolves a
 /// preset with four `key=value` overrides, as `funnelbot.rollout_batch` does for each of its
 /// items; `edit` varies a resolved config in place, as the tuner and the falsifier do for each
-/// candidate and scenario.
+/// candidate and scenario; `one_tick_rollout` is the rest.
 fn setup(c: &mut Criterion) {
     let mut g = c.benchmark_group("setup_bench-pcc-1khz");
     g.bench_function("layers", |b| {
@@ -154,6 +154,10 @@ fn setup(c: &mut Criterion) {
             black_box(base.edit(|c| dev.apply(c).unwrap()).unwrap())
         })
     });
+    // A rollout of one tick from a resolved config: building the engine's state (controllers,
+    // RBF networks, disturbance, sensor) and the metrics, what a rollout costs besides its ticks.
+    let one_tick = base.edit(|c| c.sim.duration = c.sim.sample_period).unwrap();
+    g.bench_function("one_tick_rollout", |b| b.iter(|| black_box(simulate(&one_tick).unwrap())));
     g.finish();
 }
 
