@@ -26,7 +26,7 @@ import sys
 import time
 
 
-def perturbed(n: int) -> list[dict[str, object]]:
+def perturbed(n: int) -> list[dict[str, list[str]]]:
     items = []
     for i in range(n):
         u = (i * 0.618034) % 1.0
@@ -59,7 +59,9 @@ def measure(scale: float) -> dict[str, float]:
     out["rollout_batch_ticks"] = float(table.columns["steps"].sum())
 
     venv = funnelbot.ScorbotVecEnv(num_envs=256, threads=1)
-    actions = np.zeros(venv.action_space.shape, dtype=np.float32)
+    shape = venv.action_space.shape
+    assert shape is not None, "a Box action space"
+    actions = np.zeros(shape, dtype=np.float32)
     steps = max(5, int(100 * scale))
     venv.reset(seed=0)
     t0 = time.perf_counter()

@@ -47,10 +47,16 @@ SETUP_OVERRIDES = ["sim.duration=0.001", "sim.log_period=0.0"]  # one tick: set-
 Run = Callable[[], tuple[float, float]]
 
 
+def zero_action(space: gymnasium.Space[np.ndarray]) -> np.ndarray:
+    """The all-zero action of a Box space (the benchmarks step with it)."""
+    assert space.shape is not None, "a Box action space"
+    return np.zeros(space.shape, dtype=np.float32)
+
+
 def single_env(env_id: str, steps: int) -> Run:
     env = gymnasium.make(env_id)
     env.reset(seed=0)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    action = zero_action(env.action_space)
 
     def run() -> tuple[float, float]:
         env.reset(seed=0)
@@ -66,7 +72,7 @@ def single_env(env_id: str, steps: int) -> Run:
 
 def vector_env(num_envs: int, steps: int, threads: int) -> Run:
     venv = funnelbot.ScorbotVecEnv(num_envs=num_envs, threads=threads)
-    actions = np.zeros(venv.action_space.shape, dtype=np.float32)
+    actions = zero_action(venv.action_space)
 
     def run() -> tuple[float, float]:
         venv.reset(seed=0)
@@ -80,7 +86,7 @@ def vector_env(num_envs: int, steps: int, threads: int) -> Run:
 
 def sync_vector(num_envs: int, steps: int) -> Run:
     venv = gymnasium.make_vec("funnelbot/ScorbotResidual-v0", num_envs=num_envs, vectorization_mode="sync")
-    actions = np.zeros(venv.action_space.shape, dtype=np.float32)
+    actions = zero_action(venv.action_space)
 
     def run() -> tuple[float, float]:
         venv.reset(seed=0)
@@ -124,7 +130,7 @@ def main() -> None:
     # One repeat runs these in this order; each ratio pairs rows that run next to each other.
     runs: dict[str, Run] = {}
     try:
-        import mujoco  # noqa: F401
+        import mujoco  # type: ignore[import-untyped]  # noqa: F401
 
         runs["reacher"] = single_env("Reacher-v5", int(5000 * scale))
     except ImportError:
