@@ -22,11 +22,13 @@ to the in-process one.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import statistics
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -79,13 +81,15 @@ def main() -> None:
             auto = ev.chunk_for(len(batch))
             reference = funnelbot.rollout_batch(batch, preset=PRESET, threads=2)
             ticks = float(np.sum(reference.columns["steps"]))
-            rows = {
+            rows: dict[str, Callable[[], funnelbot.MetricsTable]] = {
                 "in process, 2 threads": lambda: funnelbot.rollout_batch(batch, preset=PRESET, threads=2),
                 "in process, 1 thread": lambda: funnelbot.rollout_batch(batch, preset=PRESET, threads=1),
             }
             for b in (1, 4, 16, auto):
                 label = f"cluster, chunk {b}" + (" (auto)" if b == auto else "")
-                rows[label] = lambda b=b: distributed.rollout_batch(batch, preset=PRESET, chunk_size=b, evaluator=ev)
+                rows[label] = functools.partial(
+                    distributed.rollout_batch, batch, preset=PRESET, chunk_size=b, evaluator=ev
+                )
             times: dict[str, list[float]] = {k: [] for k in rows}
             for _ in range(args.repeats):
                 for label, run in rows.items():

@@ -20,7 +20,7 @@ import os
 import time
 from pathlib import Path
 
-import cma
+import cma  # type: ignore[import-not-found,import-untyped]
 import numpy as np
 
 import funnelbot
