@@ -199,7 +199,7 @@ impl Plant {
         self.mass_matrix_at(math::sin_cos(q[1]).1)
     }
 
-    /// M as a function of c2 = cos q2 (M depends on nothing else).
+    /// M as a function of c2 = cos q2 (of the configuration, M depends on nothing else).
     #[inline]
     fn mass_matrix_at(&self, c2: f64) -> Matrix2<f64> {
         let off = self.a3 + self.a2 * c2;

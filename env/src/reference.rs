@@ -37,6 +37,16 @@ pub enum Elbow {
     Negative,
 }
 
+impl Elbow {
+    /// 0 for `Positive`, 1 for `Negative` (a cache key's word).
+    fn index(self) -> u64 {
+        match self {
+            Elbow::Positive => 0,
+            Elbow::Negative => 1,
+        }
+    }
+}
+
 fn zero2() -> [f64; 2] {
     [0.0; 2]
 }
@@ -93,7 +103,7 @@ impl ReferenceConfig {
                 [0, b(a[0]), b(a[1]), b(w[0]), b(w[1]), b(p[0]), b(p[1]), b(o[0]), b(o[1])]
             }
             Self::Circle { centre: c, radius, omega, phase, elbow } => {
-                [1, b(c[0]), b(c[1]), b(*radius), b(*omega), b(*phase), *elbow as u64, 0, 0]
+                [1, b(c[0]), b(c[1]), b(*radius), b(*omega), b(*phase), elbow.index(), 0, 0]
             }
             Self::PointToPoint { start: s, end: e, t_start, move_time } => {
                 [2, b(s[0]), b(s[1]), b(e[0]), b(e[1]), b(*t_start), b(*move_time), 0, 0]

@@ -465,8 +465,8 @@ fn diff(f: impl Fn(f64) -> f64, t: f64, h: f64) -> f64 {
 
 /// Checks q̇_d = dq_d/dt and q̈_d = dq̇_d/dt by central differences (h = 1e-5 s) to
 /// `tol · (1 + |value|)`.
-fn check_reference_derivatives(r: &Reference, t: f64, tol: f64) -> Result<(), TestCaseError> {
-    let h = 1e-5;
+/// q̇_d and q̈_d of `r` at `t` against central differences of step `h`, to `tol` relative.
+fn check_reference_derivatives(r: &Reference, t: f64, h: f64, tol: f64) -> Result<(), TestCaseError> {
     let now = r.eval(t);
     for i in 0..2 {
         let dq = diff(|s| r.eval(s)[i].q, t, h);
@@ -552,7 +552,7 @@ proptest! {
         prop_assert!((from_centre - radius).abs() <= 1e-12, "tip is {from_centre} m from the centre, R = {radius}");
         let on_branch = if elbow == Elbow::Positive { q[1] >= 0.0 } else { q[1] <= 0.0 };
         prop_assert!(on_branch, "branch {:?} but q2 = {}", elbow, q[1]);
-        check_reference_derivatives(&r, t, 1e-6)?;
+        check_reference_derivatives(&r, t, 1e-5, 1e-6)?;
     }
 
     /// Sine reference: q̇_d, q̈_d against central differences (relative 1e-6).
@@ -563,7 +563,7 @@ proptest! {
     ) {
         let cfg = ReferenceConfig::Sine { amplitude, omega, phase, offset };
         let r = Reference::new(&cfg, PAPER_LENGTH);
-        check_reference_derivatives(&r, t, 1e-6)?;
+        check_reference_derivatives(&r, t, 1e-5, 1e-6)?;
         let q0 = r.eval(0.0);
         for i in 0..2 {
             prop_assert!((q0[i].q - (offset[i] + amplitude[i] * phase[i].sin())).abs() <= 1e-15 * (1.0 + offset[i].abs()));
@@ -580,9 +580,12 @@ proptest! {
     ) {
         let cfg = ReferenceConfig::PointToPoint { start, end, t_start, move_time };
         let r = Reference::new(&cfg, PAPER_LENGTH);
-        // Keep the difference stencil inside the move.
+        // Keep the difference stencil inside the move. The stencil's own error is h²/6 of the
+        // next derivative: up to |Δq| 360/T⁴ ≈ 9e5 rad/s⁴ for q⁗ (a 4 rad move in 0.2 s), which
+        // at h = 1e-5 is 1.5e-5 and fails the 1e-6 test by itself; h = 1e-6 gives 1.5e-7 (and
+        // a rounding error of about ε |q̇| / h < 1e-8).
         let t = t_start + 1e-4 + s * (move_time - 2e-4);
-        check_reference_derivatives(&r, t, 1e-6)?;
+        check_reference_derivatives(&r, t, 1e-6, 1e-6)?;
         let before = r.eval(0.5 * t_start - 1e-3);
         let after = r.eval(t_start + move_time + 1e-3 + s);
         let mid = r.eval(t_start + 0.5 * move_time);
@@ -595,6 +598,18 @@ proptest! {
             let half = 0.5 * (start[i] + end[i]);
             prop_assert!((mid[i].q - half).abs() <= 1e-12, "midpoint {} vs {half}", mid[i].q);
         }
+    }
+}
+
+/// The hardest move the point-to-point test draws, 4 rad in 0.2 s, where q⁗ is largest (the
+/// start and the end of the move): the derivatives still match the difference stencil. (With
+/// h = 1e-5 the stencil's own error failed the test on a 1.85 rad move.)
+#[test]
+fn point_to_point_derivatives_of_a_short_long_move() {
+    let cfg = ReferenceConfig::PointToPoint { start: [-2.0, 2.0], end: [2.0, -2.0], t_start: 0.0, move_time: 0.2 };
+    let r = Reference::new(&cfg, PAPER_LENGTH);
+    for t in [1e-4, 0.05, 0.1, 0.2 - 1e-4] {
+        check_reference_derivatives(&r, t, 1e-6, 1e-6).unwrap();
     }
 }
 
@@ -804,29 +819,80 @@ proptest! {
     }
 
     /// Each thread keeps its last extent: asked for a reference that differs from the last one
-    /// in a single bit (a signed zero, the next float, the duration, the grid, a link length) and
-    /// then for the first again, it answers each with its own scan.
+    /// in a single parameter (by a signed zero or the next float; the elbow of a circle; the
+    /// link lengths, the duration or the grid) and then for the first again, it answers each
+    /// with its own scan. Sine, circle and point-to-point references alike.
     #[test]
     fn the_kept_reference_extent_is_the_one_asked_for(
-        amplitude in uniform2(prop_oneof![Just(0.0), -2.0..2.0f64]),
-        omega in uniform2(-20.0..20.0f64),
-        phase in uniform2(prop_oneof![Just(0.0), -7.0..7.0f64]),
+        sine in (
+            uniform2(prop_oneof![Just(0.0), -2.0..2.0f64]),
+            uniform2(-20.0..20.0f64),
+            uniform2(prop_oneof![Just(0.0), -7.0..7.0f64]),
+            uniform2(prop_oneof![Just(0.0), -1.0..1.0f64]),
+        ),
+        circle in circle(),
+        move_ in (uniform2(-2.0..2.0f64), uniform2(-2.0..2.0f64), 0.0..2.0f64, 0.2..5.0f64),
+        kind in 0usize..3,
         duration in 0.01..40.0f64,
         n in 1usize..300,
-        change in 0usize..6,
+        change in 0usize..8,
     ) {
-        let sine = |amplitude: [f64; 2], omega: [f64; 2], phase: [f64; 2]| {
-            ReferenceConfig::Sine { amplitude, omega, phase, offset: [0.0; 2] }
-        };
         let flip = |x: f64| if x == 0.0 { -x } else { f64::from_bits(x.to_bits() + 1) };
-        let a = (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), duration, n);
-        let b = match change {
-            0 => (Reference::new(&sine([flip(amplitude[0]), amplitude[1]], omega, phase), PAPER_LENGTH), duration, n),
-            1 => (Reference::new(&sine(amplitude, [omega[0], flip(omega[1])], phase), PAPER_LENGTH), duration, n),
-            2 => (Reference::new(&sine(amplitude, omega, [flip(phase[0]), phase[1]]), PAPER_LENGTH), duration, n),
-            3 => (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), flip(duration), n),
-            4 => (Reference::new(&sine(amplitude, omega, phase), PAPER_LENGTH), duration, n + 1),
-            _ => (Reference::new(&sine(amplitude, omega, phase), [PAPER_LENGTH[0], flip(PAPER_LENGTH[1])]), duration, n),
+        let flip_at = |mut v: [f64; 2], i: usize| {
+            v[i] = flip(v[i]);
+            v
+        };
+        let (amplitude, omega, phase, offset) = sine;
+        let (start, end, t_start, move_time) = move_;
+        let base = [
+            ReferenceConfig::Sine { amplitude, omega, phase, offset },
+            circle,
+            ReferenceConfig::PointToPoint { start, end, t_start, move_time },
+        ][kind]
+            .clone();
+        // One parameter of the reference changed, or None: the length, duration or grid is.
+        let changed = match (&base, change) {
+            (ReferenceConfig::Sine { amplitude, omega, phase, offset }, c) if c < 5 => {
+                let (mut a, mut w, mut p, mut o) = (*amplitude, *omega, *phase, *offset);
+                match c {
+                    0 => a = flip_at(a, 0),
+                    1 => w = flip_at(w, 1),
+                    2 => p = flip_at(p, 0),
+                    3 => o = flip_at(o, 1),
+                    _ => a = flip_at(a, 1),
+                }
+                Some(ReferenceConfig::Sine { amplitude: a, omega: w, phase: p, offset: o })
+            }
+            (ReferenceConfig::Circle { centre, radius, omega, phase, elbow }, c) if c < 5 => {
+                let (mut ce, mut r, mut w, mut p, mut e) = (*centre, *radius, *omega, *phase, *elbow);
+                match c {
+                    0 => ce = flip_at(ce, c),
+                    1 => r = flip(r),
+                    2 => w = flip(w),
+                    3 => p = flip(p),
+                    _ => e = if e == Elbow::Positive { Elbow::Negative } else { Elbow::Positive },
+                }
+                Some(ReferenceConfig::Circle { centre: ce, radius: r, omega: w, phase: p, elbow: e })
+            }
+            (ReferenceConfig::PointToPoint { start, end, t_start, move_time }, c) if c < 5 => {
+                let (mut s, mut e, mut t0, mut m) = (*start, *end, *t_start, *move_time);
+                match c {
+                    0 => s = flip_at(s, 0),
+                    1 => e = flip_at(e, 1),
+                    2 => t0 = flip(t0),
+                    3 => m = flip(m),
+                    _ => e = flip_at(e, 0),
+                }
+                Some(ReferenceConfig::PointToPoint { start: s, end: e, t_start: t0, move_time: m })
+            }
+            _ => None,
+        };
+        let a = (Reference::new(&base, PAPER_LENGTH), duration, n);
+        let b = match (changed, change) {
+            (Some(cfg), _) => (Reference::new(&cfg, PAPER_LENGTH), duration, n),
+            (None, 5) => (Reference::new(&base, flip_at(PAPER_LENGTH, 1)), duration, n),
+            (None, 6) => (Reference::new(&base, PAPER_LENGTH), flip(duration), n),
+            (None, _) => (Reference::new(&base, PAPER_LENGTH), duration, n + 1),
         };
         for (r, duration, n) in [&a, &b, &a, &a] {
             prop_assert_eq!(extent_bits(r.extent(*duration, *n)), extent_bits(scan_of_eval(r, *duration, *n)));
