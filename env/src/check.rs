@@ -14,11 +14,11 @@ use crate::error::Error;
 pub const MAX_SUBSTEPS: usize = 10_000;
 
 pub fn finite(field: impl Display, v: f64) -> Result<(), Error> {
-    if v.is_finite() { Ok(()) } else { Err(Error::invalid(field.to_string(), v, "a finite number")) }
+    if v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "a finite number")) }
 }
 
 pub fn positive(field: impl Display, v: f64) -> Result<(), Error> {
-    if v > 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field.to_string(), v, "> 0 and finite")) }
+    if v > 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "> 0 and finite")) }
 }
 
 /// Both joints' values > 0 and finite; the error names the joint (`field[1]`, `field[2]`).
@@ -29,16 +29,24 @@ pub fn positive2(field: impl Display, v: [f64; 2]) -> Result<(), Error> {
     Ok(())
 }
 
+/// Both joints' values ≥ 0 and finite; the error names the joint (`field[1]`, `field[2]`).
+pub fn non_negative2(field: impl Display, v: [f64; 2]) -> Result<(), Error> {
+    for (i, x) in v.iter().enumerate() {
+        non_negative(format_args!("{field}[{}]", i + 1), *x)?;
+    }
+    Ok(())
+}
+
 pub fn non_negative(field: impl Display, v: f64) -> Result<(), Error> {
-    if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field.to_string(), v, "≥ 0 and finite")) }
+    if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(Error::invalid(field, v, "≥ 0 and finite")) }
 }
 
 pub fn open_interval(field: impl Display, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
-    if v > lo && v < hi { Ok(()) } else { Err(Error::invalid(field.to_string(), v, format!("in ({lo}, {hi})"))) }
+    if v > lo && v < hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in ({lo}, {hi})"))) }
 }
 
 pub fn in_range(field: impl Display, v: f64, lo: f64, hi: f64) -> Result<(), Error> {
-    if v >= lo && v <= hi { Ok(()) } else { Err(Error::invalid(field.to_string(), v, format!("in [{lo}, {hi}]"))) }
+    if v >= lo && v <= hi { Ok(()) } else { Err(Error::invalid(field, v, format!("in [{lo}, {hi}]"))) }
 }
 
 pub fn all_finite(field: impl Display, v: &[f64]) -> Result<(), Error> {
@@ -50,11 +58,7 @@ pub fn all_finite(field: impl Display, v: &[f64]) -> Result<(), Error> {
 
 /// `sim.substeps` in `1..=MAX_SUBSTEPS`.
 pub fn substeps(field: impl Display, n: usize) -> Result<(), Error> {
-    if (1..=MAX_SUBSTEPS).contains(&n) {
-        Ok(())
-    } else {
-        Err(Error::invalid(field.to_string(), n, format!("1..={MAX_SUBSTEPS}")))
-    }
+    if (1..=MAX_SUBSTEPS).contains(&n) { Ok(()) } else { Err(Error::invalid(field, n, format!("1..={MAX_SUBSTEPS}"))) }
 }
 
 /// How many periods `v` spans when it is a whole multiple (≥ 1) of `period`, to a relative

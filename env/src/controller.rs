@@ -258,33 +258,28 @@ impl ControllerConfig {
     }
 
     pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
-        type Check = fn(std::fmt::Arguments<'_>, f64) -> Result<(), Error>;
-        let per_joint = |name: &str, v: &[f64; 2], f: Check| -> Result<(), Error> {
-            f(format_args!("{path}.{name}[1]"), v[0])?;
-            f(format_args!("{path}.{name}[2]"), v[1])
-        };
         match self {
             ControllerConfig::Pcc { c, k, funnel, .. } => {
-                per_joint("c", c, |f, v| check::positive(f, v))?;
-                per_joint("k", k, |f, v| check::positive(f, v))?;
+                check::positive2(format_args!("{path}.c"), *c)?;
+                check::positive2(format_args!("{path}.k"), *k)?;
                 if let Some(f) = funnel {
                     f.validate(&format!("{path}.funnel"))?;
                 }
             }
             ControllerConfig::Smc { c, k, switching_gain, boundary_layer, .. } => {
-                per_joint("c", c, |f, v| check::positive(f, v))?;
-                per_joint("k", k, |f, v| check::positive(f, v))?;
-                per_joint("switching_gain", switching_gain, |f, v| check::non_negative(f, v))?;
-                per_joint("boundary_layer", boundary_layer, |f, v| check::positive(f, v))?;
+                check::positive2(format_args!("{path}.c"), *c)?;
+                check::positive2(format_args!("{path}.k"), *k)?;
+                check::non_negative2(format_args!("{path}.switching_gain"), *switching_gain)?;
+                check::positive2(format_args!("{path}.boundary_layer"), *boundary_layer)?;
             }
             ControllerConfig::Fsmc { beta, gamma, zeta, k1, k2, .. } => {
-                per_joint("beta", beta, |f, v| check::positive(f, v))?;
+                check::positive2(format_args!("{path}.beta"), *beta)?;
                 for i in 0..2 {
                     check::open_interval(format_args!("{path}.gamma[{}]", i + 1), gamma[i], 1.0, 2.0)?;
                     check::open_interval(format_args!("{path}.zeta[{}]", i + 1), zeta[i], 0.0, 1.0)?;
                 }
-                per_joint("k1", k1, |f, v| check::positive(f, v))?;
-                per_joint("k2", k2, |f, v| check::non_negative(f, v))?;
+                check::positive2(format_args!("{path}.k1"), *k1)?;
+                check::non_negative2(format_args!("{path}.k2"), *k2)?;
             }
             ControllerConfig::OpenLoop { torque_table, samples } => {
                 if samples.is_empty() {
@@ -315,7 +310,7 @@ impl ControllerConfig {
                 }
             }
             if let Some(mn) = common.nominal_inertia {
-                per_joint("nominal_inertia", mn, |f, v| check::positive(f, v))?;
+                check::positive2(format_args!("{path}.nominal_inertia"), *mn)?;
             }
         }
         Ok(())

@@ -25,8 +25,8 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn invalid(field: impl Into<String>, value: impl Display, expected: impl Into<String>) -> Self {
-        Error::InvalidField { field: field.into(), value: value.to_string(), expected: expected.into() }
+    pub(crate) fn invalid(field: impl Display, value: impl Display, expected: impl Into<String>) -> Self {
+        Error::InvalidField { field: field.to_string(), value: value.to_string(), expected: expected.into() }
     }
 
     /// The config field the error is about, when there is one.
