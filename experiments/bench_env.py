@@ -129,12 +129,12 @@ def main() -> None:
     sizes = (64, 256, 1024)
     # One repeat runs these in this order; each ratio pairs rows that run next to each other.
     runs: dict[str, Run] = {}
+    reacher_missing = ""
     try:
-        import mujoco  # type: ignore[import-untyped]  # noqa: F401
-
+        # gymnasium's MuJoCo envs import mujoco and imageio: say which one is missing.
         runs["reacher"] = single_env("Reacher-v5", int(5000 * scale))
-    except ImportError:
-        pass
+    except ImportError as e:
+        reacher_missing = f"not measured: {e} (pip install mujoco imageio)"
     runs["single"] = single_env("funnelbot/ScorbotResidual-v0", int(10000 * scale))
     runs["scalar1"] = rollouts(single_count, 1, CORE_OVERRIDES, one_at_a_time=True)
     runs["scalar1_setup"] = rollouts(single_count, 1, SETUP_OVERRIDES, one_at_a_time=True)
@@ -174,7 +174,7 @@ def main() -> None:
         rows.append(("Reacher-v5, gymnasium.make (steps/s)", f"{med(reacher):,.0f}"))
         rows.append(("single env / Reacher-v5", f"{ratio(single, reacher):.2f}x"))
     else:
-        rows.append(("Reacher-v5 (steps/s)", "not measured: mujoco not installed"))
+        rows.append(("Reacher-v5 (steps/s)", reacher_missing))
     ceiling = [r / TICKS_PER_STEP for r in core_rates("scalar1", "scalar1_setup")]
     rows.append(("ceiling: scalar core on 1 thread, ticks/s / 10 (steps/s)", f"{med(ceiling):,.0f}"))
     if "reacher" in runs:

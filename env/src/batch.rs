@@ -168,8 +168,9 @@ pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Resul
     Ok(run(arch, cfgs))
 }
 
-/// The fewest rollouts of one shape worth a lockstep batch: eight lanes advance at 3–5× the
-/// scalar engine's ticks/s (BENCHMARKS.md), so one or two rollouts finish sooner one at a time
+/// The fewest rollouts of one shape worth a lockstep batch: eight lanes advance at 2.8–4.8× the
+/// scalar engine's ticks/s (BENCHMARKS.md), so one or two rollouts finish sooner one at a time,
+/// and three (at 3/8 of the lanes' rate, 1.05–1.8× the scalar engine's) are worth the lanes
 /// (the same bits either way). The same holds at the end of a batch: when the queue is empty
 /// and fewer than this many rollouts are left in the lanes, they finish on the scalar engine.
 const MIN_GROUP: usize = 3;
