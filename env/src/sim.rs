@@ -21,7 +21,7 @@
 use nalgebra::Vector2;
 
 use crate::actuator::{Actuator, Drive};
-use crate::config::{Config, Mode, Resolved};
+use crate::config::{CONTINUOUS_STEPS_FLOOR, CONTINUOUS_STEPS_PER_SECOND, Config, Mode, Resolved};
 use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
 use crate::disturbance::Disturbance;
 use crate::error::Error;
@@ -702,7 +702,21 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
     let mut next_log = 0.0;
     let mut log_index = 0u64;
     let mut t = 0.0;
+    let budget = CONTINUOUS_STEPS_FLOOR + CONTINUOUS_STEPS_PER_SECOND * duration;
     while t < duration {
+        let taken = dp.accepted + dp.rejected;
+        if taken as f64 >= budget {
+            acc.divergence = Some(Divergence {
+                t,
+                joint: 0,
+                reason: format!(
+                    "the continuous integrator took {taken} steps by t = {t:.6} s (mean step {:.1e} s), its budget for \
+                     sim.duration = {duration} s: a loop this stiff needs sim.mode = \"sampled\" or smaller gains",
+                    t / taken as f64
+                ),
+            });
+            break;
+        }
         let mut aux1 = Aux::default();
         let step = dp.step(t, &mut y, duration, |tt, yy, dy| sys.rhs(tt, yy, dy).map(|a| aux1 = a));
         let h = match step {

@@ -143,6 +143,49 @@ fn a_huge_adaptation_rate_diverges_with_a_finite_trajectory() {
     assert_diverges_with_a_finite_trajectory(&["controller.adaptation.gamma=1e300"]);
 }
 
+/// A gain of 10⁸ in continuous mode takes nanosecond steps: without the step budget this 0.2 s
+/// rollout (a case a random search found) ran for hours. Now it stops at the budget, 10⁵ + 10⁶
+/// steps per simulated second, with a divergence that says so, and its outputs stay finite.
+#[test]
+fn a_continuous_loop_too_stiff_to_integrate_stops_at_its_step_budget() {
+    for duration in ["0.05", "0.2014433824722181"] {
+        let mut layers = Layers::preset("paper-sim-pcc-k5").expect("preset");
+        for s in [
+            format!("sim.duration={duration}"),
+            "sim.log_period=0.0".into(),
+            "plant.payload=1.4206740992512825".into(),
+            "disturbance.scale=50.024961362789355".into(),
+            "controller.k=[100000000.0,1000.0]".into(),
+        ] {
+            layers.set(&s).expect("a legal override");
+        }
+        let cfg = layers.build().expect("a legal config");
+        let budget = funnelbot_env::config::CONTINUOUS_STEPS_FLOOR
+            + funnelbot_env::config::CONTINUOUS_STEPS_PER_SECOND * cfg.sim.duration;
+        let m = simulate(&cfg).expect("rollout").metrics;
+        let d = m.divergence.as_ref().unwrap_or_else(|| panic!("{duration} s: {m:?}"));
+        assert!(d.reason.contains("steps by t =") && d.reason.contains("sim.mode = \"sampled\""), "{d:?}");
+        assert!(d.t.is_finite() && d.t > 0.0 && d.t < cfg.sim.duration, "{d:?}");
+        assert!(m.steps as f64 <= budget, "{} accepted steps, budget {budget}", m.steps);
+        assert!(m.rms_torque.iter().chain(&m.tracking_rmse).all(|x| x.is_finite()), "{m:?}");
+    }
+}
+
+/// The §4.1 presets stay far inside the budget: each of them runs to its end.
+#[test]
+fn the_continuous_presets_run_well_inside_the_step_budget() {
+    for p in ["paper-sim-pcc-k15", "paper-sim-smc-k15", "paper-sim-fsmc-k15"] {
+        let cfg = Layers::preset(p).and_then(|mut l| {
+            l.set("sim.log_period=0.0")?;
+            l.build()
+        });
+        let m = simulate(&cfg.expect("preset")).expect("rollout").metrics;
+        let budget = funnelbot_env::config::CONTINUOUS_STEPS_PER_SECOND * m.duration;
+        assert!(m.completed && m.divergence.is_none(), "{p}: {m:?}");
+        assert!((m.steps as f64) < budget / 100.0, "{p}: {} steps for {} s", m.steps, m.duration);
+    }
+}
+
 fn spec(mode: ActionMode) -> StepSpec {
     StepSpec {
         mode,
