@@ -100,7 +100,10 @@ def main() -> None:
         for name, path in builds.items():
             samples[name].append(run_worker(path, scale))
     keys = ["rollout_batch_rollouts_per_s", "vec256_env_steps_per_s"]
-    print(f"funnelbot batched paths, one thread, medians of {args.repeats} alternating repeats")
+    import funnelbot
+
+    lanes = funnelbot.lane_instructions()  # this build's; an older one may not say
+    print(f"funnelbot batched paths, one thread, lanes on {lanes}, medians of {args.repeats} alternating repeats")
     for key in keys:
         for name in builds:
             print(f"{key:<32} {name:<8} {statistics.median(s[key] for s in samples[name]):>12,.0f}")

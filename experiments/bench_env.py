@@ -198,7 +198,10 @@ def main() -> None:
         )
 
     width = max(len(k) for k, _ in rows)
-    print(f"funnelbot env benchmark, {threads} threads, medians of {reps} interleaved repeats (ratios: of paired repeats)")
+    print(
+        f"funnelbot env benchmark, {threads} threads, lanes on {funnelbot.lane_instructions()}, "
+        f"medians of {reps} interleaved repeats (ratios: of paired repeats)"
+    )
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
 

@@ -42,7 +42,8 @@ def main() -> None:
             assert (table.columns["torque_sq_integral"] == reference).all(), "results depend on the thread count"
             rates[threads].append(len(items) / seconds[threads])
         ratios.append(seconds[1] / seconds[2])
-    print(f"rollout_batch, 256 rollouts, medians of {args.repeats} interleaved repeats")
+    lanes = funnelbot.lane_instructions()
+    print(f"rollout_batch, 256 rollouts, lanes on {lanes}, medians of {args.repeats} interleaved repeats")
     print(f"1 thread   {statistics.median(rates[1]):8,.0f} rollouts/s")
     print(f"2 threads  {statistics.median(rates[2]):8,.0f} rollouts/s")
     print(f"ratio      {statistics.median(ratios):8.2f}x (per repeat {min(ratios):.2f}–{max(ratios):.2f})")

@@ -151,6 +151,31 @@ pub enum Instructions {
     Scalar,
 }
 
+impl Instructions {
+    /// What [`Instructions::Best`] runs on this CPU: [`Instructions::Avx512`],
+    /// [`Instructions::Avx2`], or [`Instructions::Scalar`] (also off x86-64, where the lanes take
+    /// `pulp`'s choice for the target).
+    pub fn detected() -> Self {
+        match Arch::new() {
+            #[cfg(target_arch = "x86_64")]
+            Arch::V4(_) => Instructions::Avx512,
+            #[cfg(target_arch = "x86_64")]
+            Arch::V3(_) => Instructions::Avx2,
+            _ => Instructions::Scalar,
+        }
+    }
+
+    /// Lower-case name: "avx512", "avx2" or "scalar" ("best" for [`Instructions::Best`]).
+    pub fn name(self) -> &'static str {
+        match self {
+            Instructions::Best => "best",
+            Instructions::Avx512 => "avx512",
+            Instructions::Avx2 => "avx2",
+            Instructions::Scalar => "scalar",
+        }
+    }
+}
+
 /// [`simulate_batch`] on chosen instructions (to compare them, or to check they agree: the
 /// results are the same bits on all). Errors when this CPU lacks them.
 pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Result<Vec<Result<Rollout, Error>>, Error> {

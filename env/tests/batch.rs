@@ -35,6 +35,18 @@ fn assert_batch_equals_scalar(cfgs: &[Resolved]) {
     }
 }
 
+/// `Instructions::detected` names what `Best` runs: the sets this CPU can run are exactly those
+/// at or below it.
+#[test]
+fn the_detected_instructions_are_the_best_this_cpu_runs() {
+    let detected = Instructions::detected();
+    let runs = |isa| simulate_batch_on(isa, &[]).is_ok();
+    assert!(runs(Instructions::Scalar) && runs(Instructions::Best));
+    assert_eq!(runs(Instructions::Avx512), detected == Instructions::Avx512, "{detected:?}");
+    assert_eq!(runs(Instructions::Avx2), detected != Instructions::Scalar, "{detected:?}");
+    assert_eq!(detected.name(), format!("{detected:?}").to_lowercase());
+}
+
 #[test]
 fn every_preset_runs_in_a_batch_as_alone() {
     let cfgs: Vec<Resolved> = funnelbot_env::presets::names()

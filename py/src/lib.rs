@@ -653,11 +653,19 @@ impl Core {
     }
 }
 
+/// The vector instructions the batched engine's lanes use on this CPU: "avx512", "avx2" or
+/// "scalar" (detected at run time; the results are the same bits on all).
+#[pyfunction]
+fn lane_instructions() -> &'static str {
+    funnelbot_env::batch::Instructions::detected().name()
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_batch, m)?)?;
     m.add_function(wrap_pyfunction!(check_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(lane_instructions, m)?)?;
     m.add_function(wrap_pyfunction!(episode_options, m)?)?;
     m.add_function(wrap_pyfunction!(deprecated_episode_options, m)?)?;
     m.add_class::<Core>()?;

@@ -81,6 +81,23 @@ def test_rollout_batch_matches_simulate_for_any_thread_count() -> None:
         funnelbot.rollout_batch([{}, {"overrides": ["sim.duration=0"]}], **shared)
 
 
+def test_lane_instructions_match_the_cpu() -> None:
+    """The lanes use AVX-512 where the CPU has pulp's x86-64-v4 level, else AVX2 with FMA (v3),
+    else no vector instructions; checked against the flags /proc/cpuinfo lists (every x86 CPU
+    with AVX2 also has LZCNT, which Linux lists as `abm`, so it is not asked for here)."""
+    name = funnelbot.lane_instructions()
+    assert name in ("avx512", "avx2", "scalar")
+    cpuinfo = Path("/proc/cpuinfo")
+    if os.uname().machine != "x86_64" or not cpuinfo.exists():
+        return
+    lines = [line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")]
+    flags = set(lines[0].split(":", 1)[1].split()) if lines else set()
+    v3 = {"avx", "avx2", "fma", "bmi1", "bmi2", "popcnt"}
+    v4 = v3 | {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"}
+    expected = "avx512" if v4 <= flags else "avx2" if v3 <= flags else "scalar"
+    assert name == expected, (name, sorted(f for f in flags if f.startswith(("avx", "fma", "bmi"))))
+
+
 # --- property tests ---------------------------------------------------------------------------
 
 finite = st.floats(-10, 10, allow_nan=False)

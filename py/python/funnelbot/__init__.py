@@ -2,7 +2,8 @@
 
 - `simulate(preset=..., config=..., overrides=[...])`: one rollout, numpy trajectory + metrics dict
   (the same names as the `simulate` CLI's JSON line).
-- `rollout_batch([...])`: many rollouts in parallel (rayon), a metrics table.
+- `rollout_batch([...])`: many rollouts in parallel (rayon), a metrics table; eight at a time on
+  SIMD lanes (`lane_instructions()` says which instructions this CPU gives them).
 - Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
   `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`); where funnelbot
   is not imported first (a Ray worker), `funnelbot:funnelbot/ScorbotResidual-v0`.
@@ -35,6 +36,7 @@ __all__ = [
     "ScorbotEnv",
     "ScorbotVecEnv",
     "SimResult",
+    "lane_instructions",
     "rollout_batch",
     "simulate",
 ]
@@ -117,6 +119,12 @@ def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         cols.setdefault("breach_joint", []).append(0 if b is None else b["joint"])
         cols.setdefault("diverged", []).append(row.get("divergence") is not None)
     return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def lane_instructions() -> str:
+    """The vector instructions `rollout_batch` and `ScorbotVecEnv` run their lanes on here:
+    "avx512", "avx2" or "scalar" (detected at run time; the results are the same bits on all)."""
+    return _core.lane_instructions()
 
 
 def rollout_batch(

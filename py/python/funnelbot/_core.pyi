@@ -15,6 +15,7 @@ __all__ = [
     "check_batch",
     "episode_options",
     "falsify_main",
+    "lane_instructions",
     "rollout_batch",
     "simulate",
     "tune_main",
@@ -38,6 +39,10 @@ def rollout_batch(
     configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
 ) -> list[str]:
     """Many rollouts in parallel; one metrics JSON per config, in order."""
+
+def lane_instructions() -> str:
+    """The vector instructions the batched engine's lanes use on this CPU: "avx512", "avx2" or
+    "scalar" (detected at run time; the results are the same bits on all)."""
 
 def check_batch(configs: list[tuple[str | None, str | None, str | None, list[str]]]) -> None:
     """Check a batch as `rollout_batch` would (ValueError naming the config), without running it."""
