@@ -62,13 +62,19 @@ pub const MAX_SIM_TICKS: u64 = 1_000_000_000;
 /// Most rows of a logged trajectory (each row is about 30 numbers: 2.4 GB at this bound).
 pub const MAX_LOG_ROWS: u64 = 10_000_000;
 /// The continuous integrator's step budget is this many steps (accepted and rejected) per
-/// simulated second, plus [`CONTINUOUS_STEPS_FLOOR`]: 200–500 times what the §4.1 presets take
-/// (1,900–5,400 accepted steps per second), about 4 s of computing per simulated second. A loop
-/// stiffer than that (a gain of 10⁸, say: nanosecond steps, hours for a second) stops with a
-/// divergence record instead of running on.
+/// simulated second, plus [`CONTINUOUS_STEPS_FLOOR`] ([`continuous_step_budget`]): about
+/// 200–1,300 times what the §4.1 presets take (790–5,400 accepted steps per second), about 4 s of
+/// computing per simulated second. A loop stiffer than that (a gain of 10⁸, say: nanosecond
+/// steps, hours for a second) stops with a divergence record instead of running on.
 pub const CONTINUOUS_STEPS_PER_SECOND: f64 = 1e6;
 /// See [`CONTINUOUS_STEPS_PER_SECOND`].
 pub const CONTINUOUS_STEPS_FLOOR: f64 = 1e5;
+
+/// The most integrator steps (accepted and rejected) a continuous run of `duration` seconds takes
+/// before it stops with a divergence (see [`CONTINUOUS_STEPS_PER_SECOND`]).
+pub fn continuous_step_budget(duration: f64) -> f64 {
+    CONTINUOUS_STEPS_FLOOR + CONTINUOUS_STEPS_PER_SECOND * duration
+}
 
 /// `[sim]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

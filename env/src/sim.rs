@@ -21,7 +21,7 @@
 use nalgebra::Vector2;
 
 use crate::actuator::{Actuator, Drive};
-use crate::config::{CONTINUOUS_STEPS_FLOOR, CONTINUOUS_STEPS_PER_SECOND, Config, Mode, Resolved};
+use crate::config::{Config, Mode, Resolved, continuous_step_budget};
 use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
 use crate::disturbance::Disturbance;
 use crate::error::Error;
@@ -702,7 +702,7 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
     let mut next_log = 0.0;
     let mut log_index = 0u64;
     let mut t = 0.0;
-    let budget = CONTINUOUS_STEPS_FLOOR + CONTINUOUS_STEPS_PER_SECOND * duration;
+    let budget = continuous_step_budget(duration);
     while t < duration {
         let taken = dp.accepted + dp.rejected;
         if taken as f64 >= budget {

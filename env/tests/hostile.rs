@@ -3,7 +3,7 @@
 //! bound, or a rollout whose outputs are all finite and whose metrics say why it ended. The
 //! property tests at the end throw random dotted paths and values at the layers.
 
-use funnelbot_env::config::MAX_PATH_DEPTH;
+use funnelbot_env::config::{CONTINUOUS_STEPS_PER_SECOND, MAX_PATH_DEPTH, continuous_step_budget};
 use funnelbot_env::step::{
     ActionMode, MAX_EPISODE_TICKS, MAX_TICKS_PER_STEP, MAX_TORQUE_SCALE, OBS_DIM, RewardWeights, StepRecord, StepSpec,
     Stepper,
@@ -160,8 +160,7 @@ fn a_continuous_loop_too_stiff_to_integrate_stops_at_its_step_budget() {
             layers.set(&s).expect("a legal override");
         }
         let cfg = layers.build().expect("a legal config");
-        let budget = funnelbot_env::config::CONTINUOUS_STEPS_FLOOR
-            + funnelbot_env::config::CONTINUOUS_STEPS_PER_SECOND * cfg.sim.duration;
+        let budget = continuous_step_budget(cfg.sim.duration);
         let m = simulate(&cfg).expect("rollout").metrics;
         let d = m.divergence.as_ref().unwrap_or_else(|| panic!("{duration} s: {m:?}"));
         assert!(d.reason.contains("steps by t =") && d.reason.contains("sim.mode = \"sampled\""), "{d:?}");
@@ -180,7 +179,7 @@ fn the_continuous_presets_run_well_inside_the_step_budget() {
             l.build()
         });
         let m = simulate(&cfg.expect("preset")).expect("rollout").metrics;
-        let budget = funnelbot_env::config::CONTINUOUS_STEPS_PER_SECOND * m.duration;
+        let budget = CONTINUOUS_STEPS_PER_SECOND * m.duration;
         assert!(m.completed && m.divergence.is_none(), "{p}: {m:?}");
         assert!((m.steps as f64) < budget / 100.0, "{p}: {} steps for {} s", m.steps, m.duration);
     }
