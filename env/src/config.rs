@@ -189,7 +189,7 @@ impl Config {
 
     /// Deserialize a merged table, resolve and validate.
     pub fn from_table(table: Table) -> Result<Resolved, Error> {
-        Resolved::new(deserialize(table)?)
+        Resolved::new(deserialize(&table)?)
     }
 
     /// The resolved config as TOML (every value explicit); reloading it gives the same config.
@@ -403,8 +403,9 @@ fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
     Ok(())
 }
 
-fn deserialize(table: Table) -> Result<Config, Error> {
-    try_deserialize(table.clone()).map_err(|message| Error::Parse { message: locate(&table, message) })
+/// serde consumes what it reads, so this takes a copy; `table` stays for the error's location.
+fn deserialize(table: &Table) -> Result<Config, Error> {
+    try_deserialize(table.clone()).map_err(|message| Error::Parse { message: locate(table, message) })
 }
 
 fn try_deserialize(table: Table) -> Result<Config, String> {
@@ -509,6 +510,19 @@ fn parse_error(e: impl std::fmt::Display) -> Error {
     Error::Parse { message }
 }
 
+/// An override's value read as TOML, or `raw` itself as a string when it is not valid TOML: the
+/// value of a `v = raw` document. Read as a lone value first, which skips building the document
+/// (every `rollout_batch` item pays for a few overrides; with one table copy fewer in `build`,
+/// `cargo bench -p funnelbot-env --bench rollout -- setup_bench-pcc-1khz/layers` went from 33 to
+/// 20 µs); the document is read when the lone value is not valid (a trailing `# comment`, say),
+/// and a test holds the two readings equal.
+fn override_value(raw: &str) -> Value {
+    raw.parse::<Value>().ok().unwrap_or_else(|| match format!("v = {raw}").parse::<Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
+        Err(_) => Value::String(raw.into()),
+    })
+}
+
 /// A config under construction: TOML tables merged in order.
 #[derive(Clone, Debug, Default)]
 pub struct Layers {
@@ -553,10 +567,7 @@ impl Layers {
         if raw.contains(['\n', '\r']) {
             return Err(Error::invalid(path, format!("{raw:?}"), "a value on one line (no newline)"));
         }
-        let value = match format!("v = {raw}").parse::<Table>() {
-            Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
-            Err(_) => Value::String(raw.into()),
-        };
+        let value = override_value(raw);
         if keys.iter().any(|k| k.is_empty()) {
             return Err(Error::Parse { message: format!("override path `{path}` has an empty key") });
         }
@@ -588,7 +599,7 @@ impl Layers {
     /// the caller that read the file or array), so it is attached between deserialisation and
     /// validation. Every front end (CLI, Python) builds its config here.
     pub fn build_with_torque_table(&self, torque_table: Option<Vec<[f64; 3]>>) -> Result<Resolved, Error> {
-        let mut cfg = deserialize(self.table.clone())?;
+        let mut cfg = deserialize(&self.table)?;
         if let Some(rows) = torque_table {
             match &mut cfg.controller {
                 ControllerConfig::OpenLoop { samples, .. } => *samples = rows,
@@ -693,4 +704,69 @@ fn clipped(text: &str) -> String {
     }
     let head: String = text.chars().take(60).collect();
     format!("{head}… ({} characters)", text.chars().count())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The rule [`override_value`] must keep: the value of `v = raw` read as a TOML document, or
+    /// `raw` as a string when that is not valid TOML.
+    fn as_document(raw: &str) -> Value {
+        match format!("v = {raw}").parse::<Table>() {
+            Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
+            Err(_) => Value::String(raw.into()),
+        }
+    }
+
+    /// Same kind and same value; floats by their bits (NaN included), which `==` cannot do.
+    fn same(a: &Value, b: &Value) -> bool {
+        match (a, b) {
+            (Value::Float(x), Value::Float(y)) => x.to_bits() == y.to_bits(),
+            (Value::Array(x), Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(x, y)| same(x, y)),
+            (Value::Table(x), Value::Table(y)) => {
+                x.len() == y.len() && x.iter().zip(y).all(|((kx, x), (ky, y))| kx == ky && same(x, y))
+            }
+            _ => a == b,
+        }
+    }
+
+    #[rustfmt::skip] // a table, not one value per line
+    const VALUES: &[&str] = &[
+        "5", "-0.0", "+1.5", "1e3", "1E-300", "1_000", "0x1F", "0o17", "0b101", "01", "1.", ".5", "1e",
+        "inf", "+inf", "-inf", "nan", "-nan", "9223372036854775807", "9223372036854775808", "true",
+        "false", "True", "\"pcc\"", "'literal'", "\"\"", "\"unterminated", "smc", "open_loop", "a b",
+        "[1, 2]", "[1,2,]", "[ 1 , 2 ]", "[[1, 2], [3, 4]]", "[1, \"a\"]", "[]", "[", "]", "{}",
+        "{ kind = \"symmetric\" }", "{a=1,b=[2]}", "{a=1,}", "1979-05-27", "1979-05-27T07:32:00Z",
+        "07:32:00", "5 # a comment", "[1, 2] # note", "\"a\" \"b\"", "5, x = 3", "=", "", " ", "#",
+        "\"tab\tinside\"", "1 2", "-", "+", "0.1e+2", "3.14_15",
+    ];
+
+    #[test]
+    fn an_override_value_reads_as_its_document_would() {
+        for raw in VALUES {
+            let (got, want) = (override_value(raw), as_document(raw));
+            assert!(same(&got, &want), "{raw:?}: {got:?} against the document's {want:?}");
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+        /// Random strings of TOML's punctuation, digits and letters, and random joins of the
+        /// values above, read the same both ways.
+        #[test]
+        fn random_override_values_read_as_their_documents_would(
+            raw in prop_oneof![
+                "[-+0-9a-fnixobe_.,:# \\[\\]{}=\"'tT]{0,12}",
+                prop::collection::vec(prop::sample::select(VALUES), 1..4).prop_map(|v| v.join(" ")),
+                prop::collection::vec(prop::sample::select(VALUES), 1..4).prop_map(|v| format!("[{}]", v.join(","))),
+            ]
+        ) {
+            let raw = raw.trim();
+            let (got, want) = (override_value(raw), as_document(raw));
+            prop_assert!(same(&got, &want), "{:?}: {:?} against the document's {:?}", raw, got, want);
+        }
+    }
 }

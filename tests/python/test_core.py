@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -79,6 +80,38 @@ def test_rollout_batch_matches_simulate_for_any_thread_count() -> None:
     assert t1.columns["rms_torque_1"].shape == (3,) and not t1.columns["breached"].any()
     with pytest.raises(ValueError, match="config 1"):
         funnelbot.rollout_batch([{}, {"overrides": ["sim.duration=0"]}], **shared)
+
+
+#: The controller's own funnel, narrower than the spec's: the rollout ends at its wall.
+NARROW = 'controller.funnel={kind="symmetric", rho0=[0.1, 0.1], rho_inf=[0.001, 0.001], decay=[50.0, 50.0]}'
+
+#: Rollouts that end each way a rollout can: completed, breached (the spec funnel; the
+#: controller's own funnel), diverged on the lanes and off them (sampled adaptation blowing up;
+#: the continuous integrator's step budget), and the other laws and funnels.
+ENDINGS: list[dict[str, Any]] = [
+    {"preset": "paper-exp-sine-pcc"},
+    {"preset": "paper-exp-sine-pcc", "overrides": ["disturbance.scale=500"]},
+    {"preset": "paper-exp-sine-pcc", "overrides": [NARROW]},
+    {"preset": "paper-exp-sine-pcc", "overrides": ["controller.adaptation.gamma=1e300"]},
+    {"preset": "paper-sim-pcc-k5", "overrides": ["controller.k=[1e8, 1e3]", "sim.duration=0.002"]},
+    {"preset": "paper-exp-asym-pcc"},
+    {"preset": "paper-exp-sine-smc"},
+    {"preset": "paper-exp-circle-fsmc"},
+]
+
+
+def test_rollout_batch_matches_simulate_however_a_rollout_ends() -> None:
+    """Each row of a batch is the metrics `simulate` gives of that config alone, to the type
+    (also compared as JSON, where 1 and 1.0 differ), for rollouts that end every way."""
+    shared = ["sim.duration=0.3", "sim.log_period=0"]
+    table = funnelbot.rollout_batch(ENDINGS, overrides=shared, threads=1)
+    endings = set()
+    for item, row in zip(ENDINGS, table.rows, strict=True):
+        one = funnelbot.simulate(preset=item["preset"], overrides=[*shared, *item.get("overrides", [])])
+        assert row == one.metrics and json.dumps(row) == json.dumps(one.metrics), item
+        breach, divergence = row["breach"], row["divergence"]
+        endings.add("diverged" if divergence else breach["funnel"] if breach else "completed")
+    assert endings == {"completed", "spec", "controller", "diverged"}, endings
 
 
 def test_lane_instructions_match_the_cpu() -> None:
