@@ -510,17 +510,22 @@ fn parse_error(e: impl std::fmt::Display) -> Error {
     Error::Parse { message }
 }
 
-/// An override's value read as TOML, or `raw` itself as a string when it is not valid TOML: the
-/// value of a `v = raw` document. Read as a lone value first, which skips building the document
-/// (every `rollout_batch` item pays for a few overrides; with one table copy fewer in `build`,
-/// `cargo bench -p funnelbot-env --bench rollout -- setup_bench-pcc-1khz/layers` went from 33 to
-/// 20 µs); the document is read when the lone value is not valid (a trailing `# comment`, say),
-/// and a test holds the two readings equal.
+/// An override's value: [`document_value`], read as a lone TOML value first, which skips
+/// building the document (every `rollout_batch` item pays for a few overrides; with one table
+/// copy fewer in `build`, `cargo bench -p funnelbot-env --bench rollout --
+/// setup_bench-pcc-1khz/layers` went from 33 to 20 µs). The document is read when the lone value
+/// is not valid (a trailing `# comment`, say), and a test holds the two readings equal.
 fn override_value(raw: &str) -> Value {
-    raw.parse::<Value>().ok().unwrap_or_else(|| match format!("v = {raw}").parse::<Table>() {
+    raw.parse::<Value>().ok().unwrap_or_else(|| document_value(raw))
+}
+
+/// The rule for an override's value: the value of a `v = raw` TOML document, or `raw` itself as a
+/// string when that is not valid TOML.
+fn document_value(raw: &str) -> Value {
+    match format!("v = {raw}").parse::<Table>() {
         Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
         Err(_) => Value::String(raw.into()),
-    })
+    }
 }
 
 /// A config under construction: TOML tables merged in order.
@@ -711,15 +716,6 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// The rule [`override_value`] must keep: the value of `v = raw` read as a TOML document, or
-    /// `raw` as a string when that is not valid TOML.
-    fn as_document(raw: &str) -> Value {
-        match format!("v = {raw}").parse::<Table>() {
-            Ok(mut t) => t.remove("v").unwrap_or(Value::String(raw.into())),
-            Err(_) => Value::String(raw.into()),
-        }
-    }
-
     /// Same kind and same value; floats by their bits (NaN included), which `==` cannot do.
     fn same(a: &Value, b: &Value) -> bool {
         match (a, b) {
@@ -748,7 +744,7 @@ mod tests {
     #[test]
     fn an_override_value_reads_as_its_document_would() {
         for raw in VALUES {
-            let (got, want) = (override_value(raw), as_document(raw));
+            let (got, want) = (override_value(raw), document_value(raw));
             assert!(same(&got, &want), "{raw:?}: {got:?} against the document's {want:?}");
         }
     }
@@ -767,7 +763,7 @@ mod tests {
             ]
         ) {
             let raw = raw.trim();
-            let (got, want) = (override_value(raw), as_document(raw));
+            let (got, want) = (override_value(raw), document_value(raw));
             prop_assert!(same(&got, &want), "{:?}: {:?} against the document's {:?}", raw, got, want);
         }
     }
