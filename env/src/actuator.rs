@@ -10,9 +10,9 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::Lanes;
 use crate::check;
 use crate::error::Error;
+use crate::lanes::Lanes;
 
 fn unlimited() -> [f64; 2] {
     [f64::INFINITY; 2]

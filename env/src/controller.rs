@@ -347,7 +347,7 @@ impl From<&AdaptationConfig> for Adaptation {
     }
 }
 
-crate::batch::soa! {
+crate::lanes::soa! {
     /// [`Adaptation`]s on SIMD lanes.
     pub(crate) struct AdaptationLanes of Adaptation { gamma, eta, eta_sigma, eta_sigma_prime, varsigma; pairs: }
 }

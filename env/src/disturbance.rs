@@ -11,9 +11,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::{LANES, Lanes, Vectors};
 use crate::check;
 use crate::error::Error;
+use crate::lanes::{LANES, Lanes, Vectors};
 use crate::math;
 
 /// One term A sin(ω t + φ) on one joint.

@@ -6,9 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::batch::{LANES, Lanes};
 use crate::check;
 use crate::error::Error;
+use crate::lanes::{LANES, Lanes};
 use crate::math;
 
 /// One exponential bound F(t) = (ρ0 − ρ∞) e^{−a t} + ρ∞.
@@ -59,7 +59,7 @@ impl Envelope {
     }
 }
 
-crate::batch::soa! {
+crate::lanes::soa! {
     /// [`Envelope`]s on SIMD lanes.
     pub(crate) struct EnvelopeLanes of Envelope { rho0, rho_inf, decay; pairs: }
 }

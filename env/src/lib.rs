@@ -25,7 +25,8 @@
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`math`]: the simulation's own exp, tanh and sin_cos (about 1 ulp; plain arithmetic a vector version can repeat bit for bit).
 //! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
-//! - [`batch`]: many sampled rollouts in lockstep on SIMD lanes, bit for bit as one alone.
+//! - [`batch`]: many sampled rollouts in lockstep on SIMD lanes, bit for bit as one alone;
+//!   [`lanes`]: its vocabulary (a leaf the physics modules build their lane mirrors from).
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
 //! - [`uncertainty`]: the box of perturbations and how one point of it changes a config.
 //! - [`config`]: the TOML schema, layering, and [`Resolved`], the one resolved and validated form
@@ -39,6 +40,7 @@ pub mod controller;
 pub mod disturbance;
 mod error;
 pub mod funnel;
+pub mod lanes;
 pub mod math;
 pub mod metrics;
 pub mod ode;

@@ -348,7 +348,7 @@ impl Plant {
     }
 }
 
-crate::batch::soa! {
+crate::lanes::soa! {
     /// [`Plant`]s on SIMD lanes, one column per lane.
     pub(crate) struct PlantLanes of Plant { a1, a2, a3, g1, g2, inv_eps; pairs: rotor, fv, fc, length }
 }

@@ -15,7 +15,7 @@ use crate::check;
 use crate::error::Error;
 use pulp::Simd;
 
-use crate::batch::{LANES, Lanes, Vectors};
+use crate::lanes::{LANES, Lanes, Vectors};
 use crate::math;
 
 /// The RBF layout of one joint, fully explicit (what `--dump-config` prints).

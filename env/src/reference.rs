@@ -11,9 +11,9 @@ use std::cell::Cell;
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::batch::{LANES, Lanes};
 use crate::check;
 use crate::error::Error;
+use crate::lanes::{LANES, Lanes};
 use crate::math;
 
 /// Reference of one joint at one instant.

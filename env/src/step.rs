@@ -40,12 +40,13 @@
 
 use pulp::{Simd, WithSimd};
 
-use crate::batch::{LANES, Lockstep, Shape, Vectors};
+use crate::batch::{Lockstep, Shape};
 use crate::check;
 use crate::config::{Mode, Resolved};
 use crate::controller::ControllerConfig;
 use crate::error::Error;
 use crate::funnel::Funnel;
+use crate::lanes::{LANES, Vectors};
 use crate::metrics::{Breach, Divergence, FunnelKind};
 use crate::reference::Reference;
 use crate::sensor::Measurement;

@@ -2,9 +2,10 @@
 //! random batches of perturbed scenarios whose lanes end early (breaches, shorter runs,
 //! divergences) and are refilled mid-batch.
 
-use funnelbot_env::batch::{Instructions, LANES, runs_on_lanes, simulate_batch_on};
+use funnelbot_env::batch::{Instructions, runs_on_lanes, simulate_batch_on};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::disturbance::NoiseConfig;
+use funnelbot_env::lanes::LANES;
 use funnelbot_env::{Config, Deviation, Resolved, Rollout, simulate, simulate_batch};
 use proptest::prelude::*;
 

@@ -9,7 +9,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use funnelbot_env::batch::{LANES, runs_on_lanes};
+use funnelbot_env::batch::runs_on_lanes;
+use funnelbot_env::lanes::LANES;
 use funnelbot_env::{Config, Resolved, simulate, simulate_batch};
 
 struct Counting;

@@ -2,7 +2,9 @@
 //! figure per link), Fig. 6 (asymmetric funnel), Fig. 7 (end-point circle).
 
 use funnelbot_env::Trajectory;
-use funnelbot_tuner::plot::{Figure, Legend, Panel, Series, write_png};
+use funnelbot_plot::{Figure, Legend, Panel, Series};
+
+use crate::common::write_png;
 
 use crate::common::{Ctx, ExpError, Outputs, Run, traj, window};
 

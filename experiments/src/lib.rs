@@ -14,9 +14,11 @@
 //! the job on the progress bar; independent rollouts run in parallel with rayon.
 
 mod common;
+mod jobs;
 
 pub mod claims;
 pub mod figures;
 pub mod studies;
 
-pub use common::{Ctx, ExpError, Job, Options, Outputs, QUICK_DURATION, Run, run};
+pub use common::{Ctx, ExpError, Outputs, QUICK_DURATION, Run};
+pub use jobs::{Job, Options, run};

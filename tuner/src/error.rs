@@ -45,9 +45,9 @@ pub enum TunerError {
     /// An output could not be serialised (a bug, not bad input).
     #[error("could not serialise {what}: {message}")]
     Serialize { what: &'static str, message: String },
-    /// A figure could not be drawn or encoded (the error names the file).
-    #[error(transparent)]
-    Plot(#[from] crate::plot::PlotError),
+    /// A figure could not be drawn or encoded.
+    #[error("plot {}: {source}", path.display())]
+    Plot { path: PathBuf, source: funnelbot_plot::PlotError },
     /// The optimiser or the benchmark's QP solver failed numerically.
     #[error("optimiser: {0}")]
     Optimiser(String),
@@ -62,6 +62,13 @@ pub enum TunerError {
     /// stands and `--resume` continues from it.
     #[error("interrupted (Ctrl-C); a tune continues from its last checkpoint with --resume DIR")]
     Interrupted,
+}
+
+/// argmin's own failures (not the batch function's, which keep their kind) are optimiser failures.
+impl From<argmin::core::Error> for TunerError {
+    fn from(e: argmin::core::Error) -> Self {
+        TunerError::Optimiser(e.to_string())
+    }
 }
 
 impl TunerError {

@@ -88,6 +88,13 @@ pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
     Ok(rows)
 }
 
+/// Render `fig` and write it to `path` with [`write_atomic`].
+pub fn write_png(path: &Path, fig: &funnelbot_plot::Figure) -> Result<(), TunerError> {
+    let png =
+        funnelbot_plot::render_png(fig).map_err(|source| TunerError::Plot { path: path.to_path_buf(), source })?;
+    write_atomic(path, &png)
+}
+
 /// Write bytes to `path` atomically: a temporary file beside it, flushed to disk, then renamed
 /// over it, and the directory flushed too, so a killed run leaves either the old file or the new
 /// one, never half of one. Only regular files are written: a path that names a directory, a

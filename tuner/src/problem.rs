@@ -22,10 +22,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
-use crate::cmaes::Fitness;
 use crate::error::TunerError;
 use crate::evaluator::{Candidate, Cell, Evaluator, Local, ScenarioSet, scenario_results};
 pub use crate::tune_config::*;
+use funnelbot_cmaes::Fitness;
 
 /// A controller funnel must admit this multiple of the largest initial error of the uncertainty
 /// set: room for the encoder's quantisation and noise on the first measurement (the measured
@@ -180,7 +180,7 @@ impl Problem {
                 format!("one per search parameter ({})", params.len()),
             ));
         }
-        let lambda = c.search.population.unwrap_or_else(|| crate::cmaes::default_population_size(params.len(), 4));
+        let lambda = c.search.population.unwrap_or_else(|| funnelbot_cmaes::default_population_size(params.len(), 4));
         let largest = (lambda as u64).saturating_mul(1 << c.search.restarts);
         let limit = c.limits.population as u64;
         if largest > limit {

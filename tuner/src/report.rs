@@ -8,13 +8,14 @@ use std::path::Path;
 use funnelbot_env::{Config, Resolved, Trajectory};
 use serde::Serialize;
 
-use crate::cmaes::{CmaEs, Fitness, Generation};
 use crate::error::TunerError;
 use crate::io::write_atomic;
+use crate::io::write_png;
 use crate::mintorque::{MinTorque, minimum_torque};
-use crate::plot::{Figure, Panel, Series, write_png};
 use crate::problem::{Problem, TuneConfig};
 use crate::run::Evaluation;
+use funnelbot_cmaes::{CmaEs, Fitness, Generation};
+use funnelbot_plot::{Figure, Panel, Series};
 
 /// One searched parameter in the result.
 #[derive(Clone, Debug, Serialize)]

@@ -39,11 +39,11 @@ use std::sync::Mutex;
 use argmin::core::Executor;
 use serde::{Deserialize, Serialize};
 
-use crate::cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 use crate::error::TunerError;
 use crate::evaluator::{Candidate, Cell, Evaluator, ScenarioSet, scenario_results};
 use crate::io::write_atomic;
 use crate::problem::{Problem, ScenarioResult, TuneConfig, fitness_of};
+use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 
 /// Format version of `checkpoint.json`; a checkpoint of any other version is refused.
 /// 1 (unversioned): hand-written RNG form, no config hash. 2: rand_chacha's RNG form, the solver's

@@ -173,7 +173,7 @@ pub struct SearchConfig {
     /// IPOP restarts (λ doubles each).
     pub restarts: usize,
     /// `deb` (feasibility rules) or `augmented_lagrangian`.
-    pub ranking: crate::cmaes::Ranking,
+    pub ranking: funnelbot_cmaes::Ranking,
     /// Parameters; empty = the family's default set.
     pub params: Vec<Param>,
     /// PCC's default set: whether its own funnel is searched too (`searched`: ρ0, ρ∞ and the
@@ -217,8 +217,8 @@ impl Default for ConvergedConfig {
 
 impl ConvergedConfig {
     /// The solver's rule; `None` when switched off.
-    pub fn rule(&self) -> Option<crate::cmaes::Converged> {
-        (self.window > 0).then_some(crate::cmaes::Converged {
+    pub fn rule(&self) -> Option<funnelbot_cmaes::Converged> {
+        (self.window > 0).then_some(funnelbot_cmaes::Converged {
             window: self.window,
             tolerance: self.tolerance,
             sigma: self.sigma,
@@ -234,7 +234,7 @@ impl Default for SearchConfig {
             population: None,
             sigma0: 2.5,
             restarts: 2,
-            ranking: crate::cmaes::Ranking::Deb,
+            ranking: funnelbot_cmaes::Ranking::Deb,
             params: Vec::new(),
             funnel: FunnelSearch::Spec,
             x0: None,
@@ -479,8 +479,8 @@ impl TuneConfig {
         if !(c.sigma.is_finite() && c.sigma > 0.0) {
             return Err(TunerError::invalid("search.converged.sigma", c.sigma, "finite and > 0 (σ/σ0)"));
         }
-        if s.restarts > crate::cmaes::MAX_IPOP_RESTARTS {
-            let expected = format!("at most {} (λ doubles at each restart)", crate::cmaes::MAX_IPOP_RESTARTS);
+        if s.restarts > funnelbot_cmaes::MAX_IPOP_RESTARTS {
+            let expected = format!("at most {} (λ doubles at each restart)", funnelbot_cmaes::MAX_IPOP_RESTARTS);
             return Err(TunerError::invalid("search.restarts", s.restarts, expected));
         }
         let mut seen = std::collections::HashSet::new();

@@ -49,7 +49,7 @@ fn fixture() -> &'static Fixture {
 }
 
 /// Writes `doc` as a checkpoint and resumes it on the fixture's problem.
-fn resume_text(text: &str) -> (Scratch, Result<funnelbot_tuner::cmaes::CmaEs, TunerError>) {
+fn resume_text(text: &str) -> (Scratch, Result<funnelbot_cmaes::CmaEs, TunerError>) {
     let dir = fresh_dir();
     std::fs::write(dir.join("checkpoint.json"), text).unwrap();
     let r = resume_solver(&fixture().problem, &dir);
@@ -301,7 +301,7 @@ fn mutate(doc: &Value, m: &Mutation) -> String {
 }
 
 /// Runs one more generation from an accepted checkpoint in `dir`: it must not panic either.
-fn continue_run(dir: &Path, solver: funnelbot_tuner::cmaes::CmaEs) {
+fn continue_run(dir: &Path, solver: funnelbot_cmaes::CmaEs) {
     let next = solver.generations() + 1;
     let problem = &fixture().problem;
     let after = optimise(problem, &Local, solver, dir, Some(next), &mut |_| {}).unwrap();

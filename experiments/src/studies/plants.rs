@@ -4,7 +4,9 @@
 use std::fmt::Write as _;
 
 use funnelbot_env::Trajectory;
-use funnelbot_tuner::plot::{Figure, Panel, Series, write_png};
+use funnelbot_plot::{Figure, Panel, Series};
+
+use crate::common::write_png;
 
 use super::{metrics_header, metrics_row};
 use crate::common::{Ctx, ExpError, Outputs, Run, failed, traj};

@@ -10,8 +10,10 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use funnelbot_env::Config;
+use funnelbot_plot::Heatmap;
 use funnelbot_tuner::evaluator::Local;
-use funnelbot_tuner::plot::{Heatmap, write_heatmap_png};
+
+use crate::common::write_heatmap_png;
 use funnelbot_tuner::problem::{Problem, Scenario, TuneConfig, draw_scenarios};
 use funnelbot_tuner::report::best_point;
 use funnelbot_tuner::run::{new_solver, optimise};

@@ -10,7 +10,9 @@
 use std::fmt::Write as _;
 
 use funnelbot_env::plant::Plant;
-use funnelbot_tuner::plot::{Heatmap, write_heatmap_png};
+use funnelbot_plot::Heatmap;
+
+use crate::common::write_heatmap_png;
 use nalgebra::Vector2;
 
 use crate::common::{Ctx, ExpError, Outputs, Run, fail_time, failed};

@@ -7,11 +7,12 @@ use std::process::ExitCode;
 use clap::{Parser, ValueEnum};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::simulate;
+use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::cli::{self, ConfigArgs};
 use funnelbot_tuner::io::write_atomic;
+use funnelbot_tuner::io::write_png;
 use funnelbot_tuner::mintorque::{MinTorqueSettings, gap, minimum_torque};
-use funnelbot_tuner::plot::{Figure, Panel, Series, write_png};
 use serde_json::json;
 
 /// Where the SCP starts.
@@ -121,7 +122,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         let fig =
             Figure::new(panels).with_title(format!("minimum-torque benchmark: ∫‖τ*‖²dt = {:.4} N²·m²·s", bound.cost));
         let png = dir.join("tau_star.png");
-        write_png(&png, &fig).map_err(|e| TunerError::Optimiser(format!("plot: {e}")))?;
+        write_png(&png, &fig)?;
     }
     println!("{line}");
     Ok(true)

@@ -10,7 +10,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::TunerError;
 use crate::cli::ThreadArgs;
-use crate::cmaes::CmaEs;
 use crate::evaluator::Evaluator;
 use crate::falsify::{Falsification, FalsifySettings, falsify};
 use crate::problem::{Family, Problem, TuneConfig};
@@ -19,6 +18,7 @@ use crate::rounds::{
     FalsifySummary, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
 };
 use crate::run::{Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
+use funnelbot_cmaes::CmaEs;
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 #[derive(Parser, Debug)]

@@ -70,10 +70,10 @@ pub use corners::{all_corners, covering_design};
 pub(crate) use evaluate::SEED_DIMENSION;
 pub use output::{WrittenOutputs, write_outputs};
 
-use crate::cmaes::default_population_size;
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
 pub use evaluate::Context;
+use funnelbot_cmaes::default_population_size;
 
 /// Settings of one falsification. Every field has a default ([`Default`]); [`falsify`] checks
 /// them ([`FalsifySettings::validate`]).

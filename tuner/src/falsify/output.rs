@@ -14,7 +14,8 @@ use super::evaluate::SEED_DIMENSION;
 use super::{BreachKind, Evaluation, Falsification, FalsifySettings, counterexample_config};
 use crate::error::TunerError;
 use crate::io::write_atomic;
-use crate::plot::{Figure, Panel, Series, write_png};
+use crate::io::write_png;
+use funnelbot_plot::{Figure, Panel, Series};
 
 /// Log period of the worst case's re-simulation when the config logs nothing (s).
 const PLOT_LOG_PERIOD: f64 = 0.005;

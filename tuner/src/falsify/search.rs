@@ -10,9 +10,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::evaluate::Context;
 use super::{Evaluation, Falsification, Method, MethodSummary};
-use crate::cmaes::{Batched, CmaEs, Fitness, Settings as CmaesSettings};
 use crate::error::TunerError;
 use crate::evaluator::{Cell, Evaluator, point_results};
+use funnelbot_cmaes::{Batched, CmaEs, Fitness, Settings as CmaesSettings};
 
 /// What every method searches with: the box and where its points run.
 #[derive(Clone, Copy)]

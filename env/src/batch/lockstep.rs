@@ -1,253 +1,32 @@
-//! Many sampled rollouts in lockstep on SIMD lanes.
-//!
-//! [`simulate_batch`] runs its configs [`LANES`] at a time through the sampled loop of
-//! [`SampledSim::tick`]: each lane is one rollout, and every step of the tick (the controller
-//! with its RBF network and adaptive laws, the actuator, the RK4 plant) is a loop over the lanes
-//! that the compiler turns into vector instructions. The state and the parameters the loops
-//! read are stored struct-of-arrays (one `[f64; LANES]` per quantity, the `*Lanes` mirrors of
-//! the scalar types), so a loop's loads are contiguous.
-//!
-//! **The same numbers as one rollout alone.** A lane computes with the scalar engine's own
-//! functions (the control law, the plant's acceleration, the RBF recurrence, the elementary
-//! functions of [`math`]) in the same order; IEEE arithmetic gives a vector lane
-//! the bits of the scalar operation, and Rust never contracts `a * b + c` into a fused
-//! multiply-add. Where the scalar code branches, the lane loops compute the branch-free form
-//! ([`math::tanh_lanes`], the series of [`Trig::shifted`]) and fix up the rare lane that needs the
-//! other path (an angle beyond the sine's reduction range, a stage shift beyond the series'
-//! reach, an RBF input far outside its grid) with the scalar call. The sine references, the
-//! spec funnels and the disturbance run on the lanes too; the parts that are branchy per
-//! rollout (other references, the breach and divergence tests, the sensor, the metrics) run per
-//! lane with the scalar code. FSMC's sig(x)^p calls libm's `powf`, so its law runs lane by lane
-//! (the rest of its tick is on the lanes). `tests/batch.rs` checks batch = scalar bit for bit;
-//! `math`'s tests check the lane functions against the scalar ones on any input.
-//!
-//! **Lanes stay busy.** A lane whose rollout ends (a PCC breach, a divergence, the end of a
-//! shorter scenario) is refilled from the queue at once, mid-batch.
-//!
-//! **One binary, every machine.** `pulp` detects the CPU at run time and compiles the batch
-//! loop three times: AVX-512 (8 `f64` lanes per instruction), AVX2 + FMA (4; two instructions
-//! per lane group) and a scalar fallback. `pulp` rather than `wide` + `multiversion` because its
-//! dispatch needs no `unsafe` in this crate (which forbids it) and the loops stay plain Rust
-//! over arrays, so the scalar and the vector path are one text.
-//!
-//! What goes through the lanes: sampled rollouts of a feedback controller (PCC, SMC, FSMC) with
-//! evenly spaced grid RBF networks (every sampled preset and tuning scenario), metrics only. Others
-//! (continuous time, open-loop torque tables, general RBF layouts, logged trajectories) run on
-//! the scalar engine inside the same call, with the same results either way.
+//! The lockstep engine: one [`Shape`] of rollouts, their state and parameters struct-of-arrays,
+//! and the tick that advances all lanes at once (see the module docs of [`crate::batch`]).
 
 use nalgebra::Vector2;
-use pulp::{Arch, Simd, WithSimd};
+use pulp::{Simd, WithSimd};
 
 use crate::actuator::ActuatorLanes;
-use crate::config::{Mode, Resolved};
 use crate::controller::{AdaptationLanes, JointSignals, Law, LawOutput, SdotVariant, law_output, sigma_rate};
 use crate::disturbance::DisturbanceLanes;
-use crate::error::Error;
 use crate::funnel::SidesLanes;
 use crate::funnel::{EnvelopeLanes, Funnel};
+use crate::lanes::{LANES, Lanes, Vectors};
 use crate::math;
 use crate::metrics::{Breach, FunnelKind};
 use crate::plant::{PlantLanes, Trig};
 use crate::rbf::GridLanes;
 use crate::reference::{JointRef, SineLanes};
-use crate::sim::{Control, Rollout, SampledSim, breach_of, divergence_of, simulate};
-
-/// Rollouts per lockstep batch: one AVX-512 register of `f64`, two AVX2 registers.
-pub const LANES: usize = 8;
-
-/// One `f64` per lane.
-pub type Lanes = [f64; LANES];
-
-/// A struct-of-arrays mirror of a `Copy` struct: one `[f64; LANES]` per `f64` field and two
-/// per `[f64; 2]` field (`pairs`), so that a loop over lanes loads each field contiguously;
-/// `get(l)` rebuilds lane `l`'s value and `set(l, v)` stores one. The struct literal in `get`
-/// names every field, so a field added to the original and not here is a compile error.
-macro_rules! soa {
-    ($(#[$m:meta])* $vis:vis struct $name:ident of $src:ident { $($f:ident),* $(,)? ; pairs: $($p:ident),* $(,)? }) => {
-        $(#[$m])*
-        #[derive(Clone, Debug, Default)]
-        $vis struct $name {
-            $(pub(crate) $f: $crate::batch::Lanes,)*
-            $(pub(crate) $p: [$crate::batch::Lanes; 2],)*
-        }
-
-        impl $name {
-            #[inline(always)]
-            pub(crate) fn get(&self, l: usize) -> $src {
-                $src { $($f: self.$f[l],)* $($p: [self.$p[0][l], self.$p[1][l]],)* }
-            }
-
-            pub(crate) fn set(&mut self, l: usize, v: &$src) {
-                $(self.$f[l] = v.$f;)*
-                $((self.$p[0][l], self.$p[1][l]) = (v.$p[0], v.$p[1]);)*
-            }
-        }
-    };
-}
-pub(crate) use soa;
-
-/// Whole-[`Lanes`] arithmetic on the CPU's vectors (`S` is what `pulp` detected: one AVX-512
-/// register holds the 8 lanes, AVX2 two, the fallback 8 scalars), IEEE operations one by one
-/// (no fused multiply-add). For the loops over RBF units and RK4 stages: a plain loop over
-/// lanes nested in those would be vectorised along the units, with gathers.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Vectors<S>(pub S);
-
-impl<S: Simd> Vectors<S> {
-    #[inline(always)]
-    fn zip(self, a: &Lanes, b: &Lanes, op: impl Fn(S, S::f64s, S::f64s) -> S::f64s) -> Lanes {
-        let mut out = [0.0; LANES];
-        let (o, rest) = S::as_mut_simd_f64s(&mut out);
-        debug_assert!(rest.is_empty(), "LANES is a multiple of every vector width");
-        let (a, _) = S::as_simd_f64s(a);
-        let (b, _) = S::as_simd_f64s(b);
-        for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
-            *o = op(self.0, *a, *b);
-        }
-        out
-    }
-
-    #[inline(always)]
-    pub(crate) fn add(self, a: &Lanes, b: &Lanes) -> Lanes {
-        self.zip(a, b, |s, a, b| s.add_f64s(a, b))
-    }
-
-    #[inline(always)]
-    pub(crate) fn sub(self, a: &Lanes, b: &Lanes) -> Lanes {
-        self.zip(a, b, |s, a, b| s.sub_f64s(a, b))
-    }
-
-    #[inline(always)]
-    pub(crate) fn mul(self, a: &Lanes, b: &Lanes) -> Lanes {
-        self.zip(a, b, |s, a, b| s.mul_f64s(a, b))
-    }
-}
-
-/// Run every config as [`simulate`] does and return the results in order, bit for bit the same;
-/// the sampled rollouts without a trajectory (see the module docs) go [`LANES`] at a time
-/// through the lockstep engine. Single-threaded: callers split work across threads (the
-/// results do not depend on how).
-pub fn simulate_batch(cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
-    run(Arch::new(), cfgs)
-}
-
-/// How many of `n` rollouts to give each [`simulate_batch`] call when `threads` threads share
-/// them: one chunk per thread, in whole batches of [`LANES`] (a chunk's last batch may be
-/// partly idle, so fewer, larger chunks keep the lanes fuller). Results do not depend on it.
-pub fn chunk_len(n: usize, threads: usize) -> usize {
-    n.div_ceil(threads.max(1)).div_ceil(LANES).max(1) * LANES
-}
-
-/// The vector instructions the lanes run on.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Instructions {
-    /// The best this CPU has (what [`simulate_batch`] uses).
-    Best,
-    /// AVX-512 (x86-64 v4): one instruction per 8 lanes.
-    Avx512,
-    /// AVX2 + FMA (x86-64 v3): two instructions per 8 lanes.
-    Avx2,
-    /// No vector instructions: a lane at a time.
-    Scalar,
-}
-
-impl Instructions {
-    /// What [`Instructions::Best`] runs on this CPU: [`Instructions::Avx512`],
-    /// [`Instructions::Avx2`], or [`Instructions::Scalar`] (also off x86-64, where the lanes take
-    /// `pulp`'s choice for the target).
-    pub fn detected() -> Self {
-        match Arch::new() {
-            #[cfg(target_arch = "x86_64")]
-            Arch::V4(_) => Instructions::Avx512,
-            #[cfg(target_arch = "x86_64")]
-            Arch::V3(_) => Instructions::Avx2,
-            _ => Instructions::Scalar,
-        }
-    }
-
-    /// Lower-case name: "avx512", "avx2" or "scalar" ("best" for [`Instructions::Best`]).
-    pub fn name(self) -> &'static str {
-        match self {
-            Instructions::Best => "best",
-            Instructions::Avx512 => "avx512",
-            Instructions::Avx2 => "avx2",
-            Instructions::Scalar => "scalar",
-        }
-    }
-}
-
-/// [`simulate_batch`] on chosen instructions (to compare them, or to check they agree: the
-/// results are the same bits on all). Errors when this CPU lacks them.
-pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Result<Vec<Result<Rollout, Error>>, Error> {
-    let missing = || Error::invalid("instructions", format!("{instructions:?}"), "instructions this CPU has");
-    let arch = match instructions {
-        Instructions::Best => Arch::new(),
-        Instructions::Scalar => Arch::Scalar,
-        #[cfg(target_arch = "x86_64")]
-        Instructions::Avx512 => Arch::V4(pulp::x86::V4::try_new().ok_or_else(missing)?),
-        #[cfg(target_arch = "x86_64")]
-        Instructions::Avx2 => Arch::V3(pulp::x86::V3::try_new().ok_or_else(missing)?),
-        #[cfg(not(target_arch = "x86_64"))]
-        Instructions::Avx512 | Instructions::Avx2 => return Err(missing()),
-    };
-    Ok(run(arch, cfgs))
-}
+use crate::sim::{Control, Rollout, SampledSim, breach_of, divergence_of};
 
 /// The fewest rollouts of one shape worth a lockstep batch: eight lanes advance at 2.8–4.8× the
 /// scalar engine's ticks/s (BENCHMARKS.md), so one or two rollouts finish sooner one at a time,
 /// and three (at 3/8 of the lanes' rate, 1.05–1.8× the scalar engine's) are worth the lanes
 /// (the same bits either way). The same holds at the end of a batch: when the queue is empty
 /// and fewer than this many rollouts are left in the lanes, they finish on the scalar engine.
-const MIN_GROUP: usize = 3;
+pub(super) const MIN_GROUP: usize = 3;
 
 /// A rollout of a batch (its index) waiting for a lane or in one; boxed, so that the queue, the
 /// lanes and a vector env's sub-envs move it without copying it.
-type Queued = (usize, Box<SampledSim>);
-
-fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {
-    let mut out: Vec<Option<Result<Rollout, Error>>> = (0..cfgs.len()).map(|_| None).collect();
-    let mut groups: Vec<(Shape, Vec<Queued>)> = Vec::new();
-    for (i, cfg) in cfgs.iter().enumerate() {
-        if cfg.sim.mode != Mode::Sampled {
-            out[i] = Some(simulate(cfg));
-            continue;
-        }
-        let sim = match SampledSim::new(cfg) {
-            Ok(sim) => sim,
-            Err(e) => {
-                out[i] = Some(Err(e));
-                continue;
-            }
-        };
-        match Shape::of(&sim) {
-            None => out[i] = Some(Ok(sim.run())),
-            Some(shape) => match groups.iter_mut().find(|(s, _)| *s == shape) {
-                Some((_, members)) => members.push((i, Box::new(sim))),
-                None => groups.push((shape, vec![(i, Box::new(sim))])),
-            },
-        }
-    }
-    for (shape, members) in groups {
-        if members.len() < MIN_GROUP {
-            for (i, sim) in members {
-                out[i] = Some(Ok(sim.run()));
-            }
-            continue;
-        }
-        for (i, rollout) in arch.dispatch(Lockstep::new(shape, members)) {
-            out[i] = Some(Ok(rollout));
-        }
-    }
-    out.into_iter().map(|r| r.expect("every config answered")).collect()
-}
-
-/// Whether [`simulate_batch`] can run `cfg` on the lanes (otherwise on the scalar engine, with
-/// the same results): a sampled rollout of a feedback controller with evenly spaced grid RBF
-/// networks and no trajectory. It does when the batch holds at least three such rollouts of
-/// the same shape (period, substeps, laws, grid sizes, motor); one or two run one at a time.
-pub fn runs_on_lanes(cfg: &Resolved) -> bool {
-    cfg.sim.mode == Mode::Sampled && SampledSim::new(cfg).is_ok_and(|sim| Shape::of(&sim).is_some())
-}
+pub(super) type Queued = (usize, Box<SampledSim>);
 
 /// The kind of a joint's law, with what a lane loop must not vary.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -611,7 +390,7 @@ impl Lockstep {
         true
     }
 
-    fn new(shape: Shape, members: Vec<Queued>) -> Self {
+    pub(super) fn new(shape: Shape, members: Vec<Queued>) -> Self {
         let joint = |i: usize| {
             let n = shape.grids[i][0] * shape.grids[i][1];
             JointLanes {

@@ -1,25 +1,18 @@
-//! Figures written end to end: size, colours present, errors that name the field.
+//! Figures rendered end to end: size, colours present, errors that name the field.
 //! `FUNNELBOT_PLOT_KEEP=<dir>` keeps the pictures for a look.
 
-use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::*;
 
-fn test_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("funnelbot-plot-{name}-{}", std::process::id()));
-    fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn keep(path: &Path) {
+fn keep(name: &str, png: &[u8]) {
     if let Ok(dir) = std::env::var("FUNNELBOT_PLOT_KEEP") {
-        fs::copy(path, Path::new(&dir).join(path.file_name().unwrap())).unwrap();
+        std::fs::write(Path::new(&dir).join(name), png).unwrap();
     }
 }
 
-fn load(path: &Path) -> image::RgbImage {
-    image::open(path).unwrap().to_rgb8()
+fn load(png: &[u8]) -> image::RgbImage {
+    image::load_from_memory_with_format(png, image::ImageFormat::Png).unwrap().to_rgb8()
 }
 
 fn count(img: &image::RgbImage, (r, g, b): (u8, u8, u8)) -> usize {
@@ -62,27 +55,21 @@ fn demo_figure() -> Figure {
 
 #[test]
 fn a_figure_has_its_grid_size_and_draws_every_palette_colour_it_uses() {
-    let dir = test_dir("fig");
-    let path = dir.join("figure.png");
     let fig = demo_figure();
-    write_png(&path, &fig).unwrap();
-    let img = load(&path);
+    let png = render_png(&fig).unwrap();
+    let img = load(&png);
     assert_eq!((img.width(), img.height()), fig.pixel_size());
     assert_eq!(img.width(), 1280);
     for c in [PALETTE[0], PALETTE[1], PALETTE[6]] {
         assert!(count(&img, c) > 200, "colour {c:?} drawn on {} pixels", count(&img, c));
     }
-    // Overwriting goes through the atomic writer and leaves no temporary file.
-    write_png(&path, &fig).unwrap();
-    let left: Vec<_> = fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.path() != path).collect();
-    assert!(left.is_empty(), "left behind: {left:?}");
-    keep(&path);
-    fs::remove_dir_all(&dir).unwrap();
+    // The same figure renders to the same bytes.
+    assert!(render_png(&fig).unwrap() == png, "rendering is deterministic");
+    keep("figure.png", &png);
 }
 
 #[test]
 fn a_heat_map_shows_both_ends_of_viridis_and_its_missing_cells_in_grey() {
-    let dir = test_dir("heat");
     let x: Vec<f64> = (0..8).map(|i| 10f64.powf(f64::from(i) * 0.25)).collect();
     let y: Vec<f64> = (0..6).map(|j| 0.1 * f64::from(j + 1)).collect();
     let z: Vec<Vec<f64>> = y
@@ -107,42 +94,38 @@ fn a_heat_map_shows_both_ends_of_viridis_and_its_missing_cells_in_grey() {
     ] {
         let map =
             map.with_colorbar_label("cost [-]").with_marks(mark.clone(), "breach").with_log_x().with_annotations();
-        let path = dir.join(name);
-        write_heatmap_png(&path, &map).unwrap();
-        let img = load(&path);
+        let png = render_heatmap_png(&map).unwrap();
+        let img = load(&png);
         assert_eq!((img.width(), img.height()), map.size);
         let (lo, hi) = (ViridisRGB::get_color(0.0), ViridisRGB::get_color(1.0));
         assert!(count(&img, (lo.0, lo.1, lo.2)) > 50, "{name}: darkest viridis missing");
         assert!(count(&img, (hi.0, hi.1, hi.2)) > 50, "{name}: brightest viridis missing");
         assert!(count(&img, (0xC8, 0xC8, 0xC8)) > 100, "{name}: no-data grey missing");
-        keep(&path);
+        keep(name, &png);
     }
-    fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn bad_input_names_the_field_and_what_is_allowed() {
-    let path = Path::new("unused.png");
     let fig = Figure::new(vec![Panel::new("p", "x", "y").with_series(Series::line("s", vec![1.0, 2.0], vec![1.0]))]);
-    let e = write_png(path, &fig).unwrap_err().to_string();
+    let e = render_png(&fig).unwrap_err().to_string();
     assert!(e.contains("series `s`") && e.contains("2 x values but 1 y values"), "{e}");
 
     let fig = Figure::new(vec![Panel::new("p", "x", "y").with_y_range(0.0, 1.0).with_log_y()]);
-    let e = write_png(path, &fig).unwrap_err().to_string();
+    let e = render_png(&fig).unwrap_err().to_string();
     assert!(e.contains("y_range = (0, 1)") && e.contains("0 < lo < hi"), "{e}");
 
     let fig = Figure::new(vec![Panel::new("p", "x", "y")]).with_panel_size(10, 400);
-    let e = write_png(path, &fig).unwrap_err().to_string();
+    let e = render_png(&fig).unwrap_err().to_string();
     assert!(e.contains("picture size = 10x400 pixels"), "{e}");
 
     let map = Heatmap::new("h", "x", "y", vec![1.0, 1.0], vec![1.0], vec![vec![0.0, 0.0]]);
-    let e = write_heatmap_png(path, &map).unwrap_err().to_string();
+    let e = render_heatmap_png(&map).unwrap_err().to_string();
     assert!(e.contains("x[1] = 1") && e.contains("strictly increasing"), "{e}");
 
     let map = Heatmap::new("h", "x", "y", vec![1.0, 2.0], vec![1.0], vec![vec![0.0]]);
-    let e = write_heatmap_png(path, &map).unwrap_err().to_string();
+    let e = render_heatmap_png(&map).unwrap_err().to_string();
     assert!(e.contains("z[0] length = 1") && e.contains("2 (one per x centre)"), "{e}");
-    assert!(!path.exists());
 }
 
 #[test]

@@ -7,7 +7,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::{
-    AXIS_GREY, Area, Fail, OrDraw, PALETTE, R, bold_font, decades, fitting, font, invalid, px, rgb, scale_for,
+    AXIS_GREY, Area, OrDraw, PALETTE, PlotError, R, bold_font, decades, fitting, font, invalid, px, rgb, scale_for,
     text_width, tick_label,
 };
 
@@ -242,7 +242,7 @@ fn validate(fig: &Figure) -> R<()> {
         for (si, s) in p.series.iter().enumerate() {
             if s.x.len() != s.y.len() {
                 let series = if s.label.is_empty() { format!("#{si}") } else { s.label.clone() };
-                return Err(Fail::Mismatch { panel, series, x_len: s.x.len(), y_len: s.y.len() });
+                return Err(PlotError::LengthMismatch { panel, series, x_len: s.x.len(), y_len: s.y.len() });
             }
         }
         for (name, r) in [("x_range", p.x_range), ("y_range", p.y_range)] {

@@ -6,33 +6,42 @@ use std::sync::Mutex;
 use argmin::core::{CostFunction, Error as ArgminError};
 
 use super::Fitness;
-use crate::error::TunerError;
 
-/// The fitness of a batch of points, or the error that stops the run.
-pub type BatchFn<'a> = dyn Fn(&[&[f64]]) -> Result<Vec<Fitness>, TunerError> + Sync + 'a;
+/// The fitness of a batch of points, or the caller's error `E` that stops the run.
+pub type BatchFn<'a, E> = dyn Fn(&[&[f64]]) -> Result<Vec<Fitness>, E> + Sync + 'a;
 
 /// An argmin problem evaluating a whole generation with one call of `batch`. Its error is kept
 /// in `error` for the caller ([`Batched::error_of`]): argmin's error type would lose the
-/// [`TunerError`] and with it the exit code.
-#[derive(Clone, Copy)]
-pub struct Batched<'a> {
-    batch: &'a BatchFn<'a>,
-    error: &'a Mutex<Option<TunerError>>,
+/// caller's error (and with it, say, an exit code).
+pub struct Batched<'a, E> {
+    batch: &'a BatchFn<'a, E>,
+    error: &'a Mutex<Option<E>>,
 }
 
-impl<'a> Batched<'a> {
-    pub fn new(batch: &'a BatchFn<'a>, error: &'a Mutex<Option<TunerError>>) -> Self {
+impl<E> Clone for Batched<'_, E> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<E> Copy for Batched<'_, E> {}
+
+impl<'a, E> Batched<'a, E> {
+    pub fn new(batch: &'a BatchFn<'a, E>, error: &'a Mutex<Option<E>>) -> Self {
         Self { batch, error }
     }
 
-    /// The error that ended a run of this problem: the batch's own, or argmin's as an optimiser
-    /// failure.
-    pub fn error_of(&self, e: ArgminError) -> TunerError {
-        self.error.lock().unwrap_or_else(|p| p.into_inner()).take().unwrap_or(TunerError::Optimiser(e.to_string()))
+    /// The error that ended a run of this problem: the batch's own, or argmin's own failure
+    /// (`E::from` it).
+    pub fn error_of(&self, e: ArgminError) -> E
+    where
+        E: From<ArgminError>,
+    {
+        self.error.lock().unwrap_or_else(|p| p.into_inner()).take().unwrap_or_else(|| E::from(e))
     }
 }
 
-impl CostFunction for Batched<'_> {
+impl<E: std::fmt::Display + Send> CostFunction for Batched<'_, E> {
     type Param = Vec<f64>;
     type Output = Fitness;
 

@@ -12,10 +12,10 @@
 //! * tick labels (`tick_label`) short enough for the label areas, and whole-decade log
 //!   ranges, because plotters' log axis puts no tick on a range that holds no power of ten.
 //!
-//! The two entry points, [`write_png`] and [`write_heatmap_png`], register the bundled
+//! The two entry points, [`render_png`] and [`render_heatmap_png`], register the bundled
 //! DejaVu Sans font (plotters' `ab_glyph` backend needs no system fonts), draw into an
-//! in-memory buffer, encode the PNG and write it with the crate's one atomic writer
-//! ([`crate::io::write_atomic`]): a killed run leaves the old picture or the new one.
+//! in-memory buffer and return the encoded PNG. Writing it is the caller's: this crate does no
+//! file I/O, so every picture goes through the caller's one output writer.
 //!
 //! Non-finite points (and non-positive ones on a log axis) are skipped and break the line;
 //! a series left without data keeps its legend entry, suffixed "(no data)". A panic inside
@@ -24,9 +24,8 @@
 //!
 //! # Example
 //!
-//! ```no_run
-//! use funnelbot_tuner::plot::{write_png, Figure, Panel, Series};
-//! use std::path::Path;
+//! ```
+//! use funnelbot_plot::{render_png, Figure, Panel, Series};
 //!
 //! let t: Vec<f64> = (0..1000).map(|i| f64::from(i) * 1e-3).collect();
 //! let e: Vec<f64> = t.iter().map(|t| 0.2 * (-5.0 * t).exp() * (20.0 * t).cos()).collect();
@@ -41,15 +40,15 @@
 //! ])
 //! .with_title("Run 42")
 //! .with_columns(2);
-//! write_png(Path::new("report/run42.png"), &fig)?;
-//! # Ok::<(), funnelbot_tuner::plot::PlotError>(())
+//! let png: Vec<u8> = render_png(&fig)?;
+//! assert!(png.starts_with(b"\x89PNG"));
+//! # Ok::<(), funnelbot_plot::PlotError>(())
 //! ```
 
 mod heatmap;
 mod line;
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use image::ImageEncoder;
@@ -57,8 +56,6 @@ use plotters::prelude::*;
 
 pub use heatmap::Heatmap;
 pub use line::{Figure, Legend, LineStyle, Panel, Series};
-
-use crate::TunerError;
 
 /// Okabe-Ito colour-blind-safe palette (RGB), indexed by [`Series::with_color`].
 /// Yellow comes last because it is hard to see on white.
@@ -76,51 +73,41 @@ pub const PALETTE: [(u8, u8, u8); 8] = [
 /// Largest accepted picture side in pixels.
 pub const MAX_SIDE: u32 = 16_384;
 
-/// Errors of this module; every variant names the output file.
+/// The crate's one error type. The caller, which writes the picture, names its file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PlotError {
     /// A series has different numbers of x and y values.
-    #[error("plot {}: series `{series}` of panel `{panel}` has {x_len} x values but {y_len} y values", path.display())]
-    LengthMismatch { path: PathBuf, panel: String, series: String, x_len: usize, y_len: usize },
+    #[error("series `{series}` of panel `{panel}` has {x_len} x values but {y_len} y values")]
+    LengthMismatch { panel: String, series: String, x_len: usize, y_len: usize },
     /// A field of the figure description is out of range.
-    #[error("plot {}: {field} = {value}, expected {expected}", path.display())]
-    Invalid { path: PathBuf, field: String, value: String, expected: String },
-    /// The bundled font could not be registered with plotters.
-    #[error("plot {}: could not register the bundled DejaVu font with plotters", path.display())]
-    Font { path: PathBuf },
-    /// Plotters failed (or panicked) while drawing.
-    #[error("plot {}: drawing failed: {reason}", path.display())]
-    Draw { path: PathBuf, reason: String },
-    /// PNG encoding failed.
-    #[error("plot {}: PNG encoding failed: {source}", path.display())]
-    Encode { path: PathBuf, source: image::ImageError },
-    /// Writing the file failed.
-    #[error(transparent)]
-    Write(Box<TunerError>),
-}
-
-/// Renders `fig` and writes it atomically as a PNG to `path`.
-pub fn write_png(path: &Path, fig: &Figure) -> Result<(), PlotError> {
-    write(path, fig.pixel_size(), |area| line::draw_figure(area, fig))
-}
-
-/// Renders `map` and writes it atomically as a PNG to `path`.
-pub fn write_heatmap_png(path: &Path, map: &Heatmap) -> Result<(), PlotError> {
-    write(path, map.size, |area| heatmap::draw(area, map))
-}
-
-/// A failure without the path, which only the entry points know.
-enum Fail {
-    Mismatch { panel: String, series: String, x_len: usize, y_len: usize },
+    #[error("{field} = {value}, expected {expected}")]
     Invalid { field: String, value: String, expected: String },
-    Draw(String),
+    /// The bundled font could not be registered with plotters.
+    #[error("could not register the bundled DejaVu font with plotters")]
+    Font,
+    /// Plotters failed (or panicked) while drawing.
+    #[error("drawing failed: {reason}")]
+    Draw { reason: String },
+    /// PNG encoding failed.
+    #[error("PNG encoding failed: {source}")]
+    Encode { source: image::ImageError },
 }
 
-type R<T> = Result<T, Fail>;
+/// Renders `fig` as a PNG file's bytes.
+pub fn render_png(fig: &Figure) -> Result<Vec<u8>, PlotError> {
+    render(fig.pixel_size(), |area| line::draw_figure(area, fig))
+}
 
-fn invalid(field: impl Into<String>, value: impl std::fmt::Display, expected: impl Into<String>) -> Fail {
-    Fail::Invalid { field: field.into(), value: value.to_string(), expected: expected.into() }
+/// Renders `map` as a PNG file's bytes.
+pub fn render_heatmap_png(map: &Heatmap) -> Result<Vec<u8>, PlotError> {
+    render(map.size, |area| heatmap::draw(area, map))
+}
+
+type R<T> = Result<T, PlotError>;
+
+fn invalid(field: impl Into<String>, value: impl std::fmt::Display, expected: impl Into<String>) -> PlotError {
+    PlotError::Invalid { field: field.into(), value: value.to_string(), expected: expected.into() }
 }
 
 /// `?` for plotters' results.
@@ -130,28 +117,18 @@ trait OrDraw<T> {
 
 impl<T, E: std::fmt::Display> OrDraw<T> for Result<T, E> {
     fn dr(self) -> R<T> {
-        self.map_err(|e| Fail::Draw(e.to_string()))
+        self.map_err(|e| PlotError::Draw { reason: e.to_string() })
     }
 }
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 
-fn write(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area<'_>) -> R<()>) -> Result<(), PlotError> {
-    let at = |f: Fail| {
-        let path = path.to_path_buf();
-        match f {
-            Fail::Mismatch { panel, series, x_len, y_len } => {
-                PlotError::LengthMismatch { path, panel, series, x_len, y_len }
-            }
-            Fail::Invalid { field, value, expected } => PlotError::Invalid { path, field, value, expected },
-            Fail::Draw(reason) => PlotError::Draw { path, reason },
-        }
-    };
+fn render((w, h): (u32, u32), draw: impl FnOnce(&Area<'_>) -> R<()>) -> Result<Vec<u8>, PlotError> {
     if !(64..=MAX_SIDE).contains(&w) || !(64..=MAX_SIDE).contains(&h) {
-        return Err(at(invalid("picture size", format!("{w}x{h} pixels"), format!("64..={MAX_SIDE} per side"))));
+        return Err(invalid("picture size", format!("{w}x{h} pixels"), format!("64..={MAX_SIDE} per side")));
     }
     if !fonts_registered() {
-        return Err(PlotError::Font { path: path.to_path_buf() });
+        return Err(PlotError::Font);
     }
     let mut rgb = vec![255u8; w as usize * h as usize * 3];
     // Plotters panics on some degenerate inputs; a figure must not end the run that draws it.
@@ -166,14 +143,14 @@ fn write(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area<'_>) -> R<()>)
             .map(|s| (*s).to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
             .unwrap_or_default();
-        Err(Fail::Draw(format!("plotters panicked: {msg}")))
+        Err(PlotError::Draw { reason: format!("plotters panicked: {msg}") })
     });
-    drawn.map_err(at)?;
+    drawn?;
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&rgb, w, h, image::ColorType::Rgb8)
-        .map_err(|source| PlotError::Encode { path: path.to_path_buf(), source })?;
-    crate::io::write_atomic(path, &png).map_err(|e| PlotError::Write(Box::new(e)))
+        .map_err(|source| PlotError::Encode { source })?;
+    Ok(png)
 }
 
 // ---------------------------------------------------------------------------
