@@ -1,5 +1,9 @@
 //! Closed-loop rollouts in two time semantics.
 //!
+//! Why one file: both semantics share the rollout's parts, its breach and divergence records and
+//! its metrics, and differ only in where the controller is evaluated; side by side, a change to
+//! one is seen against the other.
+//!
 //! **Sampled** (what a real loop does): at t_k = k T_s the sensor is read, each joint's
 //! controller computes u_i from its own signals, the adaptive laws advance by one Euler step,
 //! the actuator holds its input (torque, or voltage for the DC motor) and the plant is

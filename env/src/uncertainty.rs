@@ -4,6 +4,10 @@
 //! `reset(options=...)` ([`Deviation::set`], [`DEVIATION_OPTIONS`]) and worst-case searches over
 //! the box ([`Uncertainty::dimensions`], [`Uncertainty::at`]).
 //!
+//! Why one file: the box, its dimensions, its draws and the point they produce are one definition
+//! (the names, order and ranges that `dimensions` lists are what `at` and `draw` read, and what
+//! `Deviation::apply` applies); split, each part would have to be read with the others open.
+//!
 //! # How a deviation is applied ([`Deviation::apply`])
 //! A deviation is *relative to the base config*:
 //! - factors multiply the base's own factors: `plant.perturbation.{friction, mass, inertia}[i] *=

@@ -3,7 +3,8 @@
 //! bound, or a rollout whose outputs are all finite and whose metrics say why it ended. The
 //! property tests at the end throw random dotted paths and values at the layers.
 
-use funnelbot_env::config::{CONTINUOUS_STEPS_PER_SECOND, MAX_PATH_DEPTH, continuous_step_budget};
+use funnelbot_env::config::path::MAX_PATH_DEPTH;
+use funnelbot_env::config::{CONTINUOUS_STEPS_PER_SECOND, continuous_step_budget};
 use funnelbot_env::step::{
     ActionMode, MAX_EPISODE_TICKS, MAX_TICKS_PER_STEP, MAX_TORQUE_SCALE, OBS_DIM, RewardWeights, StepRecord, StepSpec,
     Stepper,

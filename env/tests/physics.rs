@@ -2,6 +2,9 @@
 //! eq. (1), the funnels (8)-(13), the references and kinematics (53), the RBF layer (14)-(15) and
 //! the Dormand–Prince integrator behind the continuous rollouts.
 //!
+//! Why one file: one fixture set (the plant presets, the tolerances and their reasons) serves
+//! every identity; the checks are independent and each reads alone.
+//!
 //! Every tolerance is written next to its check, with the reason for its size. Finite
 //! differences are central, so their truncation error is O(h²); the step sizes are chosen so
 //! that truncation and round-off are both well below the tolerance.

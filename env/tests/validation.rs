@@ -659,3 +659,24 @@ fn every_preset_round_trips_through_toml() {
         assert_eq!(back.to_toml(), text, "{name}: second print differs");
     }
 }
+
+/// One grammar of config paths: an override may end in a 1-based index and then sets that element
+/// of an array the layers hold; an index out of range or a key that is not there is refused naming
+/// the path, never turned into a new key.
+#[test]
+fn an_indexed_override_sets_one_array_element() {
+    let mut layers = Layers::preset("paper-exp-sine-pcc").unwrap();
+    layers.set("controller.k[2]=20").unwrap();
+    let cfg = layers.build().unwrap();
+    let ControllerConfig::Pcc { k, .. } = &cfg.controller else { panic!("a PCC preset") };
+    assert!(k == &[10.0, 20.0], "{k:?}");
+    for (bad, expected) in [
+        ("controller.k[3]=1", "an index in 1..=2"),
+        ("controller.k[0]=1", "1-based index"),
+        ("controller.nope[1]=1", "it has no `nope` in `controller`"),
+        ("controller.k[x]=1", "1-based index"),
+    ] {
+        let e = Layers::preset("paper-exp-sine-pcc").unwrap().set(bad).map(|_| ()).expect_err(bad).to_string();
+        assert!(e.contains("`config path`") && e.contains(expected), "{bad}: {e}");
+    }
+}

@@ -12,7 +12,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::evaluator::{Cell, CellResult, Evaluator, JobRef, Local, Worker, decode_results, encode_cells};
+use funnelbot_tuner::evaluator::{Batch, Evaluator, Local};
+use funnelbot_tuner::jobs::Worker;
 
 /// Hands each batch to a Python callable `evaluator(job_id, job, cells) -> answers`: the job's
 /// id and TOML text, the cells' JSON texts; one answer per cell back, in order (the JSON texts
@@ -23,9 +24,9 @@ struct PyEvaluator<'a> {
 }
 
 impl Evaluator for PyEvaluator<'_> {
-    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
-        let (id, text) = job.job().encode()?;
-        let texts = encode_cells(cells)?;
+    fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
+        let (id, text) = batch.job()?;
+        let texts = batch.cells()?;
         let results = Python::attach(|py| -> Result<Vec<String>, TunerError> {
             let returned = self.callable.bind(py).call1((id, text, texts)).map_err(|e| {
                 if e.is_instance_of::<PyKeyboardInterrupt>(py) {
@@ -39,7 +40,7 @@ impl Evaluator for PyEvaluator<'_> {
                 TunerError::Evaluator(format!("the evaluator must return a list of str, one per cell: {e}"))
             })
         })?;
-        decode_results(cells, &results)
+        batch.answer(&results)
     }
 }
 
@@ -51,11 +52,11 @@ struct Interruptible<'a> {
 }
 
 impl Evaluator for Interruptible<'_> {
-    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
+    fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
         if self.interrupted.load(Ordering::Relaxed) {
             return Err(TunerError::Interrupted);
         }
-        self.inner.evaluate(job, cells)
+        self.inner.evaluate(batch)
     }
 }
 

@@ -167,8 +167,9 @@ def test_a_cell_worker_pickles_and_refuses_bad_input(tmp_path):
         _core.CellWorker(job, 0)
     with pytest.raises(ValueError, match="`cell`"):
         worker.evaluate(["{not json"])
-    tune_cell = json.dumps({"kind": "scenario", "candidate": {"kind": "paper"}, "set": "training", "index": 0})
-    with pytest.raises(ValueError, match="`cell.kind`"):
+    # A tuning job's cell given to a falsification's worker.
+    tune_cell = json.dumps({"gains": {"kind": "paper"}, "set": "training", "index": 0})
+    with pytest.raises(ValueError, match="`cell` = unknown field `gains`"):
         worker.evaluate([tune_cell])
 
 

@@ -9,7 +9,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use funnelbot_tuner::mintorque::{MinTorqueSettings, minimum_torque};
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::tune_config::TuneConfig;
 
 fn bound(c: &mut Criterion) {
     let problem = Problem::new(TuneConfig::default()).unwrap();

@@ -7,7 +7,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::tune_config::TuneConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;

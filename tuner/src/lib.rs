@@ -5,7 +5,8 @@
 //!   problem: parameters, scenario sets drawn from env's uncertainty box, feasibility; [`run`]:
 //!   optimisation, checkpoints, held-out evaluation.
 //! - [`evaluator`]: where the rollouts run: cells of a job, evaluated locally with rayon or
-//!   by the workers of a cluster (`funnelbot.distributed`), with the same results.
+//!   by the workers of a cluster (`funnelbot.distributed`), with the same results; [`jobs`]:
+//!   the jobs a worker can rebuild.
 //! - [`falsify`]: the worst-case search of an uncertainty box for funnel breaches (robustness,
 //!   corners, covering designs, local and broad CMA-ES); [`rounds`]: counterexample-guided
 //!   tuning, CMA-ES and falsification in turn until the falsifier finds nothing.
@@ -21,6 +22,7 @@ mod error;
 pub mod evaluator;
 pub mod falsify;
 pub mod io;
+pub mod jobs;
 pub mod mintorque;
 pub mod problem;
 pub mod report;

@@ -12,6 +12,7 @@
 //! and a candidate outside the spec is infeasible.
 
 use argmin::core::{CostFunction, Error as ArgminError};
+use funnelbot_env::config::path;
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::funnel::FunnelConfig;
 use funnelbot_env::{
@@ -23,8 +24,8 @@ use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
 use crate::error::TunerError;
-use crate::evaluator::{Candidate, Cell, Evaluator, Local, ScenarioSet, scenario_results};
-pub use crate::tune_config::*;
+use crate::evaluator::{Evaluator, Job, Local, evaluate};
+use crate::tune_config::{Family, FunnelSearch, Objective, Param, ScenarioConfig, TuneConfig};
 use funnelbot_cmaes::Fitness;
 
 /// A controller funnel must admit this multiple of the largest initial error of the uncertainty
@@ -148,9 +149,9 @@ impl Problem {
             ctrl.insert("funnel".into(), Value::Table(f));
         }
         // Metrics only, with the constraint margin in the graded violation.
-        set_path(&mut base, "sim.log_period", Value::Float(0.0))?;
-        set_path(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
-        set_path(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
+        path::set(&mut base, "sim.log_period", Value::Float(0.0))?;
+        path::set(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
+        path::set(&mut base, "sim.stop_on_breach", Value::Boolean(true))?;
         let sc = &c.scenarios;
         // The box must fit the base: e.g. a circle reference takes one amplitude and frequency
         // factor for both joints. A probe point with a different coordinate in every dimension
@@ -171,7 +172,7 @@ impl Problem {
         };
         for p in &params {
             let mut probe = base.clone();
-            set_path(&mut probe, &p.path, Value::Float(p.lo))?;
+            path::set(&mut probe, &p.path, Value::Float(p.lo))?;
         }
         if let Some(x0) = c.search.x0.as_ref().filter(|x0| x0.len() != params.len()) {
             return Err(TunerError::invalid(
@@ -210,7 +211,7 @@ impl Problem {
     /// The paper's gains in box coordinates (clamped into the box).
     pub fn paper_point(&self) -> Vec<f64> {
         let table = Table::try_from(&self.paper).unwrap_or_default();
-        self.params.iter().map(|p| get_path(&table, &p.path).map_or(5.0, |v| p.encode(v))).collect()
+        self.params.iter().map(|p| path::get(&table, &p.path).map_or(5.0, |v| p.encode(v))).collect()
     }
 
     /// Physical parameter values of a box point.
@@ -222,7 +223,7 @@ impl Problem {
     pub fn candidate_config(&self, x: &[f64]) -> Result<Config, TunerError> {
         let mut t = self.base.clone();
         for (p, v) in self.params.iter().zip(self.decode(x)) {
-            set_path(&mut t, &p.path, Value::Float(v))?;
+            path::set(&mut t, &p.path, Value::Float(v))?;
         }
         let cfg = Config::from_table(t)?.into_inner();
         if let ControllerConfig::Pcc { funnel: Some(f), .. } = &cfg.controller {
@@ -322,19 +323,15 @@ impl Problem {
         // (and no chunk of the results below).
         let valid: Vec<bool> = xs.iter().map(|x| self.candidate_config(x).is_ok()).collect();
         let n = self.scenarios.len();
-        let cells: Vec<Cell> = xs
+        let cells: Vec<ScenarioCell> = xs
             .iter()
             .zip(&valid)
             .filter(|(_, ok)| **ok)
             .flat_map(|(x, _)| {
-                (0..n).map(|index| Cell::Scenario {
-                    candidate: Candidate::Point(x.to_vec()),
-                    set: ScenarioSet::Training,
-                    index,
-                })
+                (0..n).map(|index| ScenarioCell { gains: Gains::Point(x.to_vec()), set: ScenarioSet::Training, index })
             })
             .collect();
-        let runs = scenario_results(evaluator, self, &cells)?;
+        let runs = evaluate(evaluator, self, &cells)?;
         // n ≥ 1: the training set always holds the nominal scenario.
         let mut chunks = runs.chunks(n.max(1));
         Ok(valid
@@ -501,90 +498,94 @@ fn default_params(
     Ok(out)
 }
 
-/// Split `a.b.c[2]` into keys and an optional 1-based index.
-pub(crate) fn parse_path(path: &str) -> Result<(Vec<&str>, Option<usize>), TunerError> {
-    let bad = || {
-        TunerError::invalid("config path", path, "a dotted path with an optional 1-based index, like controller.k[1]")
-    };
-    let (keys, index) = match path.split_once('[') {
-        None => (path, None),
-        Some((k, rest)) => {
-            let i: usize = rest.strip_suffix(']').ok_or_else(bad)?.parse().map_err(|_| bad())?;
-            if i == 0 {
-                return Err(bad());
-            }
-            (k, Some(i))
-        }
-    };
-    let keys: Vec<&str> = keys.split('.').collect();
-    if keys.iter().any(|k| k.is_empty()) {
-        return Err(bad());
-    }
-    if keys.len() > funnelbot_env::config::MAX_PATH_DEPTH {
-        let max = funnelbot_env::config::MAX_PATH_DEPTH;
-        return Err(TunerError::invalid("config path", format!("{} keys", keys.len()), format!("at most {max} keys")));
-    }
-    Ok((keys, index))
+/// Which gains a [`ScenarioCell`] runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "x", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Gains {
+    /// The base config's own gains.
+    Paper,
+    /// A point of the search box [0, 10]ⁿ.
+    Point(Vec<f64>),
 }
 
-/// Set a value at a config path, creating tables on the way; array elements must exist. An
-/// indexed path names an element of the base, so a key missing on the way is reported as
-/// unknown (with the keys there are), not as "not an array".
-pub fn set_path(table: &mut Table, path: &str, value: Value) -> Result<(), TunerError> {
-    let (keys, index) = parse_path(path)?;
-    let (last, parents) = keys.split_last().expect("non-empty");
-    let unknown = |key: &str, within: &str, t: &Table| {
-        let known: Vec<&str> = t.keys().map(String::as_str).collect();
-        TunerError::invalid(
-            "config path",
-            path,
-            format!("a path of the base config: it has no `{key}`{within} (there: {})", known.join(", ")),
-        )
-    };
-    let mut t = table;
-    let mut within = String::new();
-    for (depth, k) in parents.iter().enumerate() {
-        if index.is_some() && !t.contains_key(*k) {
-            return Err(unknown(k, &within, t));
+/// Which scenario set a [`ScenarioCell`] indexes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScenarioSet {
+    Training,
+    HeldOut,
+}
+
+impl ScenarioSet {
+    /// The scenarios of this set in `problem`.
+    pub fn of(self, problem: &Problem) -> &[Scenario] {
+        match self {
+            ScenarioSet::Training => &problem.scenarios,
+            ScenarioSet::HeldOut => &problem.held_out,
         }
-        let entry = t.entry(k.to_string()).or_insert_with(|| Value::Table(Table::new()));
-        t = entry.as_table_mut().ok_or_else(|| {
-            TunerError::invalid("config path", path, format!("a path through tables (`{k}` is a value)"))
+    }
+}
+
+/// One cell of a tuning problem: `gains` on scenario `index` of a set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioCell {
+    pub gains: Gains,
+    pub set: ScenarioSet,
+    pub index: usize,
+}
+
+impl Job for Problem {
+    type Cell = ScenarioCell;
+    type Output = ScenarioResult;
+
+    fn describe(&self) -> Result<String, TunerError> {
+        #[derive(Serialize)]
+        struct Description<'a> {
+            kind: &'static str,
+            config: &'a TuneConfig,
+        }
+        toml::to_string(&Description { kind: "tune", config: &self.config })
+            .map_err(|e| TunerError::serialize("a tuning job", e))
+    }
+
+    fn evaluate_many(&self, cells: &[ScenarioCell]) -> Result<Vec<ScenarioResult>, TunerError> {
+        let runs = cells.iter().map(|cell| self.cell_run(cell)).collect::<Result<Vec<_>, _>>()?;
+        let runs: Vec<(&Config, &Scenario)> = runs.iter().map(|(c, s)| (c, *s)).collect();
+        Ok(self.run_scenarios(&runs))
+    }
+
+    fn check(&self, cell: &ScenarioCell, r: &ScenarioResult) -> Result<(), String> {
+        if !cell.set.of(self).get(cell.index).is_some_and(|sc| sc.name == r.scenario) {
+            return Err(format!("it is the result of scenario `{}`", r.scenario));
+        }
+        Ok(())
+    }
+}
+
+impl Problem {
+    /// The candidate config and scenario a cell runs.
+    fn cell_run(&self, cell: &ScenarioCell) -> Result<(Config, &Scenario), TunerError> {
+        let ScenarioCell { gains, set, index } = cell;
+        let scenarios = set.of(self);
+        let scenario = scenarios.get(*index).ok_or_else(|| {
+            TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
         })?;
-        within = format!(" in `{}`", keys[..=depth].join("."));
-    }
-    match index {
-        None => {
-            t.insert(last.to_string(), value);
-        }
-        Some(i) => {
-            if !t.contains_key(*last) {
-                return Err(unknown(last, &within, t));
+        let cfg = match gains {
+            Gains::Paper => self.paper.clone(),
+            Gains::Point(x) => {
+                if x.len() != self.params.len() || !x.iter().all(|v| (0.0..=10.0).contains(v)) {
+                    return Err(TunerError::invalid(
+                        "cell.gains",
+                        format!("{x:?}"),
+                        format!("{} coordinates in [0, 10], one per search parameter", self.params.len()),
+                    ));
+                }
+                self.candidate_config(x)?
             }
-            let arr = t.get_mut(*last).and_then(Value::as_array_mut).ok_or_else(|| {
-                TunerError::invalid("config path", path, format!("`{last}` to be an array in the base config"))
-            })?;
-            let n = arr.len();
-            let slot = arr
-                .get_mut(i - 1)
-                .ok_or_else(|| TunerError::invalid("config path", path, format!("an index in 1..={n}")))?;
-            *slot = value;
-        }
+        };
+        Ok((cfg, scenario))
     }
-    Ok(())
-}
-
-/// Read a number at a config path.
-pub fn get_path(table: &Table, path: &str) -> Option<f64> {
-    let (keys, index) = parse_path(path).ok()?;
-    let mut v = table.get(keys[0])?;
-    for k in &keys[1..] {
-        v = v.get(k)?;
-    }
-    if let Some(i) = index {
-        v = v.as_array()?.get(i - 1)?;
-    }
-    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
 }
 
 #[cfg(test)]

@@ -12,8 +12,9 @@ use crate::error::TunerError;
 use crate::io::write_atomic;
 use crate::io::write_png;
 use crate::mintorque::{MinTorque, minimum_torque};
-use crate::problem::{Problem, TuneConfig};
-use crate::run::Evaluation;
+use crate::problem::Problem;
+use crate::run::SetResults;
+use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{CmaEs, Fitness, Generation};
 use funnelbot_plot::{Figure, Panel, Series};
 
@@ -33,8 +34,8 @@ pub struct ParamResult {
 /// Training and held-out results of one controller.
 #[derive(Clone, Debug, Serialize)]
 pub struct Assessment {
-    pub training: Evaluation,
-    pub held_out: Evaluation,
+    pub training: SetResults,
+    pub held_out: SetResults,
 }
 
 /// `result.json`.
@@ -204,7 +205,7 @@ pub fn assemble(
         .map(|((p, value), decoded)| ParamResult {
             path: p.path.clone(),
             value,
-            paper: crate::problem::get_path(&table, &p.path).unwrap_or(decoded),
+            paper: funnelbot_env::config::path::get(&table, &p.path).unwrap_or(decoded),
             lo: p.lo,
             hi: p.hi,
             log: p.log,

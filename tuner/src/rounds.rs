@@ -37,64 +37,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::TunerError;
 use crate::falsify::{BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary};
 use crate::io::write_atomic;
-use crate::problem::{Counterexample, Problem, TuneConfig};
-
-/// `[rounds]` of `tune.toml`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RoundsConfig {
-    /// Most rounds (1 ..= 100); 0 switches the falsifier off (one CMA-ES run, as before
-    /// counterexample rounds existed). Default 6.
-    pub max: usize,
-    /// Counterexamples added to the training set after a round: the worst distinct ones
-    /// (1 ..= 100). Default 12.
-    pub add: usize,
-    /// CMA-ES evaluations of every round after the first (the first uses `search.budget`).
-    /// Default 120: the warm start is near, and the default run stays under 3 minutes
-    /// (a larger budget buys a little less torque).
-    pub budget: u64,
-    /// Simulations of a round's first, screening falsification (1 ..= falsify.budget; default
-    /// 1000). A round whose screening finds counterexamples goes on with them; one whose
-    /// screening finds nothing gets the full `falsify.budget` search, and only that decides
-    /// "robust". Rounds with counterexamples (most of them) thus cost a third of a full search.
-    pub screen_budget: u64,
-    /// σ0 of the warm start of later rounds, in box units (the box is [0, 10] per parameter), in
-    /// (0, 10]. Default 1.0: near the last round's point, which the new scenarios moved only a
-    /// little.
-    pub sigma0: f64,
-}
-
-impl Default for RoundsConfig {
-    fn default() -> Self {
-        Self { max: 6, add: 12, budget: 120, screen_budget: 1000, sigma0: 1.0 }
-    }
-}
-
-impl RoundsConfig {
-    /// Check every field; errors name `rounds.<field>`.
-    pub fn validate(&self) -> Result<(), TunerError> {
-        if self.max > 100 {
-            return Err(TunerError::invalid("rounds.max", self.max, "0..=100 (0 switches the falsifier off)"));
-        }
-        if !(1..=100).contains(&self.add) {
-            return Err(TunerError::invalid("rounds.add", self.add, "1..=100 counterexamples per round"));
-        }
-        if self.budget == 0 {
-            return Err(TunerError::invalid("rounds.budget", 0, "at least 1 evaluation"));
-        }
-        if self.screen_budget == 0 {
-            return Err(TunerError::invalid(
-                "rounds.screen_budget",
-                0,
-                "at least 1 simulation (at most falsify.budget)",
-            ));
-        }
-        if !(self.sigma0 > 0.0 && self.sigma0 <= 10.0) {
-            return Err(TunerError::invalid("rounds.sigma0", self.sigma0, "in (0, 10], box units"));
-        }
-        Ok(())
-    }
-}
+use crate::problem::Problem;
+use crate::tune_config::{Counterexample, TuneConfig};
 
 /// How the rounds ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -346,6 +290,7 @@ pub fn next_round(config: &TuneConfig, round: usize, x: &[f64], f: &Falsificatio
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tune_config::RoundsConfig;
 
     #[test]
     fn bad_round_settings_name_the_field() {

@@ -40,9 +40,10 @@ use argmin::core::Executor;
 use serde::{Deserialize, Serialize};
 
 use crate::error::TunerError;
-use crate::evaluator::{Candidate, Cell, Evaluator, ScenarioSet, scenario_results};
+use crate::evaluator::Evaluator;
 use crate::io::write_atomic;
-use crate::problem::{Problem, ScenarioResult, TuneConfig, fitness_of};
+use crate::problem::{Gains, Problem, ScenarioCell, ScenarioResult, ScenarioSet, fitness_of};
+use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 
 /// Format version of `checkpoint.json`; a checkpoint of any other version is refused.
@@ -240,12 +241,12 @@ pub fn resume_solver(problem: &Problem, dir: &Path) -> Result<CmaEs, TunerError>
 
 /// One controller's results on a scenario set.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Evaluation {
+pub struct SetResults {
     pub fitness: Fitness,
     pub scenarios: Vec<ScenarioResult>,
 }
 
-impl Evaluation {
+impl SetResults {
     pub fn breaches(&self) -> usize {
         self.scenarios.iter().filter(|s| !s.feasible).count()
     }
@@ -257,14 +258,14 @@ pub fn evaluate(
     evaluator: &dyn Evaluator,
     x: &[f64],
     held_out: bool,
-) -> Result<Evaluation, TunerError> {
+) -> Result<SetResults, TunerError> {
     problem.candidate_config(x)?;
-    assess(problem, evaluator, Candidate::Point(x.to_vec()), held_out)
+    assess(problem, evaluator, Gains::Point(x.to_vec()), held_out)
 }
 
 /// The paper's gains on a scenario set.
-pub fn evaluate_paper(problem: &Problem, evaluator: &dyn Evaluator, held_out: bool) -> Result<Evaluation, TunerError> {
-    assess(problem, evaluator, Candidate::Paper, held_out)
+pub fn evaluate_paper(problem: &Problem, evaluator: &dyn Evaluator, held_out: bool) -> Result<SetResults, TunerError> {
+    assess(problem, evaluator, Gains::Paper, held_out)
 }
 
 /// One candidate on every scenario of a set. The objective averages over every held-out
@@ -273,19 +274,19 @@ pub fn evaluate_paper(problem: &Problem, evaluator: &dyn Evaluator, held_out: bo
 fn assess(
     problem: &Problem,
     evaluator: &dyn Evaluator,
-    candidate: Candidate,
+    gains: Gains,
     held_out: bool,
-) -> Result<Evaluation, TunerError> {
+) -> Result<SetResults, TunerError> {
     let (set, objective_runs) = if held_out {
         (ScenarioSet::HeldOut, problem.held_out.len())
     } else {
         (ScenarioSet::Training, problem.objective_scenarios)
     };
     let n = set.of(problem).len();
-    let cells: Vec<Cell> = (0..n).map(|index| Cell::Scenario { candidate: candidate.clone(), set, index }).collect();
-    let runs = scenario_results(evaluator, problem, &cells)?;
+    let cells: Vec<ScenarioCell> = (0..n).map(|index| ScenarioCell { gains: gains.clone(), set, index }).collect();
+    let runs = crate::evaluator::evaluate(evaluator, problem, &cells)?;
     let fitness = fitness_of(&runs, objective_runs, problem.config.objective, problem.config.margin);
-    Ok(Evaluation { fitness, scenarios: runs })
+    Ok(SetResults { fitness, scenarios: runs })
 }
 
 /// The files a `tune` run writes into its directory (what `--fresh` deletes).

@@ -14,8 +14,9 @@ use std::time::{Duration, Instant};
 
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Local;
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::run::{CHECKPOINT_VERSION, config_hash, load_checkpoint, new_solver, optimise, resume_solver};
+use funnelbot_tuner::tune_config::TuneConfig;
 use proptest::prelude::*;
 use serde_json::{Value, json};
 

@@ -12,12 +12,12 @@ use std::sync::Mutex;
 use funnelbot_env::actuator::ActuatorConfig;
 use funnelbot_env::{Layers, Uncertainty};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::evaluator::{
-    Candidate, Cell, CellResult, Evaluator, JobRef, Local, ScenarioSet, Worker, decode_results, encode_cells,
-};
+use funnelbot_tuner::evaluator::{Batch, Evaluator, Job, Local, evaluate};
 use funnelbot_tuner::falsify::{FalsifySettings, falsify};
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::jobs::Worker;
+use funnelbot_tuner::problem::{Gains, Problem, ScenarioCell, ScenarioSet};
 use funnelbot_tuner::run::{new_solver, optimise};
+use funnelbot_tuner::tune_config::TuneConfig;
 
 /// A cluster in one process: chunks of `chunk` cells, the last chunk first, each on a worker
 /// rebuilt from the job's JSON.
@@ -28,18 +28,18 @@ struct Remote {
 }
 
 impl Evaluator for Remote {
-    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
-        let (_id, text) = job.job().encode()?;
+    fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
+        let (_id, text) = batch.job()?;
         let worker = Worker::from_text(&text)?;
-        let texts = encode_cells(cells)?;
+        let texts = batch.cells()?;
         let mut out: Vec<Option<Vec<String>>> = vec![None; texts.len().div_ceil(self.chunk)];
         for (k, chunk) in texts.chunks(self.chunk).enumerate().rev() {
             out[k] = Some(worker.evaluate_json(chunk)?);
         }
         let mut seen = self.seen.lock().unwrap();
-        seen.0 += cells.len();
+        seen.0 += texts.len();
         seen.1 += 1;
-        decode_results(cells, &out.into_iter().flatten().flatten().collect::<Vec<_>>())
+        batch.answer(&out.into_iter().flatten().flatten().collect::<Vec<_>>())
     }
 }
 
@@ -101,21 +101,49 @@ fn a_job_with_an_unlimited_torque_crosses_to_workers() {
     both_falsifications("paper-sim-pcc-k10");
 }
 
-/// An evaluator that returns results for other cells: in reverse order, or one result repeated.
+/// An evaluator that returns results for other cells: in reverse order, or one result repeated
+/// (each answer still naming the cell it was computed for, as a worker's would).
 struct Shuffled {
     repeat: bool,
 }
 
 impl Evaluator for Shuffled {
-    fn evaluate(&self, job: JobRef<'_>, cells: &[Cell]) -> Result<Vec<CellResult>, TunerError> {
-        let mut r = Local.evaluate(job, cells)?;
+    fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
+        let worker = Worker::from_text(&batch.job()?.1)?;
+        let mut r = worker.evaluate_json(&batch.cells()?)?;
         if self.repeat {
             let first = r[0].clone();
             r.iter_mut().for_each(|x| *x = first.clone());
         } else {
             r.reverse();
         }
-        Ok(r)
+        batch.answer(&r)
+    }
+}
+
+/// A forger: answers that name their cell but carry another cell's result (the scenario name,
+/// or the falsification point, changed).
+struct Forged;
+
+impl Evaluator for Forged {
+    fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
+        let worker = Worker::from_text(&batch.job()?.1)?;
+        let cells = batch.cells()?;
+        let answers = worker.evaluate_json(&cells)?;
+        let forged: Vec<String> = answers
+            .iter()
+            .map(|a| {
+                let mut v: serde_json::Value = serde_json::from_str(a).unwrap();
+                let result = &mut v["result"];
+                if result.get("scenario").is_some() {
+                    result["scenario"] = serde_json::Value::String("forged".into());
+                } else {
+                    result["u"][0] = serde_json::json!(0.123_456);
+                }
+                v.to_string()
+            })
+            .collect();
+        batch.answer(&forged)
     }
 }
 
@@ -130,10 +158,15 @@ fn results_for_other_cells_are_refused() {
         let bad = Shuffled { repeat };
         let dir = temp(&format!("shuffled-{repeat}"));
         let e = optimise(&problem, &bad, new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {}).unwrap_err();
-        assert!(e.to_string().contains("is not the result of cell"), "{e}");
+        assert!(e.to_string().contains("answers another cell"), "{e}");
         let e = falsify(&box_config, &Uncertainty::default(), &settings, &bad, &mut |_| {}).unwrap_err();
-        assert!(e.to_string().contains("is not the result of cell"), "{e}");
+        assert!(e.to_string().contains("answers another cell"), "{e}");
     }
+    let dir = temp("forged");
+    let e = optimise(&problem, &Forged, new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("is not the result of cell 0") && e.to_string().contains("`forged`"), "{e}");
+    let e = falsify(&box_config, &Uncertainty::default(), &settings, &Forged, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("is not the result of cell 0"), "{e}");
 }
 
 /// What a worker is given is checked as input: a job or a cell that is not one, or a cell of
@@ -144,26 +177,34 @@ fn a_worker_refuses_what_is_not_its_job() {
     assert!(bad.to_string().contains("`job`"), "{bad}");
     let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
     let problem = Problem::new(config).unwrap();
-    let worker = Worker::new(&JobRef::Tune(&problem).job()).unwrap();
-    let short = "{\"kind\": \"scenario\", \"candidate\": {\"kind\": \"point\", \"x\": [1.0]}, \"set\": \"training\", \"index\": 0}";
+    let worker = Worker::from_text(&problem.describe().unwrap()).unwrap();
+    let short = "{\"gains\": {\"kind\": \"point\", \"x\": [1.0]}, \"set\": \"training\", \"index\": 0}";
     for (cell, field) in [
-        (short, "`cell.candidate`"),
+        (short, "`cell.gains`"),
         ("{\"kind\": \"nonsense\"}", "`cell`"),
-        ("{\"kind\": \"point\", \"method\": \"random\", \"u\": [0.5]}", "`cell.kind`"),
-        (
-            "{\"kind\": \"scenario\", \"candidate\": {\"kind\": \"paper\"}, \"set\": \"training\", \"index\": 99}",
-            "`cell.index`",
-        ),
+        // A falsification's cell given to a tuning job.
+        ("{\"method\": \"random\", \"u\": [0.5]}", "`cell`"),
+        ("{\"gains\": {\"kind\": \"paper\"}, \"set\": \"training\", \"index\": 99}", "`cell.index`"),
     ] {
         let e = worker.evaluate_json(&[cell.to_string()]).expect_err("refused");
         assert!(e.to_string().contains(field), "{cell}: {e}");
     }
-    let cell = Cell::Scenario { candidate: Candidate::Paper, set: ScenarioSet::Training, index: 0 };
-    let other = Cell::Scenario { candidate: Candidate::Paper, set: ScenarioSet::Training, index: 1 };
-    let garbage = decode_results(std::slice::from_ref(&cell), &["not json".to_string()]).expect_err("refused");
+    let cell = ScenarioCell { gains: Gains::Paper, set: ScenarioSet::Training, index: 0 };
+    let other = ScenarioCell { gains: Gains::Paper, set: ScenarioSet::Training, index: 1 };
+    /// Hands the batch fixed answers.
+    struct Answers(Vec<String>);
+    impl Evaluator for Answers {
+        fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
+            batch.answer(&self.0)
+        }
+    }
+    let run = |answers: Vec<String>| evaluate(&Answers(answers), &problem, std::slice::from_ref(&cell));
+    let garbage = run(vec!["not json".to_string()]).expect_err("refused");
     assert!(garbage.to_string().contains("does not parse"), "{garbage}");
     // A worker's answer for another cell than the one in its place.
-    let answer = worker.evaluate_json(&encode_cells(std::slice::from_ref(&other)).unwrap()).unwrap();
-    let e = decode_results(std::slice::from_ref(&cell), &answer).expect_err("refused");
+    let answer = worker.evaluate_json(&[serde_json::to_string(&other).unwrap()]).unwrap();
+    let e = run(answer).expect_err("refused");
     assert!(e.to_string().contains("answers another cell"), "{e}");
+    let e = run(Vec::new()).expect_err("refused");
+    assert!(e.to_string().contains("0 results for 1 cells"), "{e}");
 }

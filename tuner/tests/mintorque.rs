@@ -15,7 +15,8 @@ use funnelbot_env::reference::Reference;
 use funnelbot_env::{Config, Resolved, simulate};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::mintorque::{MinTorque, MinTorqueSettings, gap, minimum_torque};
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::tune_config::TuneConfig;
 use nalgebra::Vector2;
 
 /// The tuner's default problem, nominal scenario, shortened to `duration`.

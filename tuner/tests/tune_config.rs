@@ -5,7 +5,8 @@
 use std::time::{Duration, Instant};
 
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::problem::{Problem, TuneConfig};
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::tune_config::TuneConfig;
 
 /// The error `Problem::new` (or the parse) gives for `toml`; the table's rows expect one.
 fn error_of(toml: &str) -> String {

@@ -1,5 +1,8 @@
 //! The lockstep engine: one [`Shape`] of rollouts, their state and parameters struct-of-arrays,
 //! and the tick that advances all lanes at once (see the module docs of [`crate::batch`]).
+//!
+//! Why one file: the tick is one loop over the lanes whose order must be the scalar tick's, step
+//! for step (that is what keeps the bits equal); its parts read in that order, top to bottom.
 
 use nalgebra::Vector2;
 use pulp::{Simd, WithSimd};

@@ -12,12 +12,13 @@ use crate::TunerError;
 use crate::cli::ThreadArgs;
 use crate::evaluator::Evaluator;
 use crate::falsify::{Falsification, FalsifySettings, falsify};
-use crate::problem::{Family, Problem, TuneConfig};
+use crate::problem::Problem;
 use crate::report::{Assessment, Robustness, assemble, benchmark, best_point, fair_comparison, write_all};
 use crate::rounds::{
     FalsifySummary, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
 };
 use crate::run::{Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
+use crate::tune_config::{Family, TuneConfig};
 use funnelbot_cmaes::CmaEs;
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.

@@ -6,14 +6,53 @@ use funnelbot_env::{
     Config, Deviation, Error as EnvError, FunnelKind, Metrics, Resolved, Rollout, Uncertainty, simulate_batch,
 };
 
+use serde::{Deserialize, Serialize};
+
 use super::{BreachKind, Evaluation, Method};
 use crate::error::TunerError;
+use crate::evaluator::Job;
+
+/// One cell of a falsification: a point `u` of the unit cube, found by `method`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointCell {
+    pub method: Method,
+    pub u: Vec<f64>,
+}
+
+impl Job for Context {
+    type Cell = PointCell;
+    type Output = Evaluation;
+
+    fn describe(&self) -> Result<String, TunerError> {
+        #[derive(Serialize)]
+        struct Description<'a> {
+            kind: &'static str,
+            config: &'a Config,
+            uncertainty: &'a Uncertainty,
+        }
+        let d = Description { kind: "falsify", config: &self.config, uncertainty: &self.uncertainty };
+        toml::to_string(&d).map_err(|e| TunerError::serialize("a falsification job", e))
+    }
+
+    fn evaluate_many(&self, cells: &[PointCell]) -> Result<Vec<Evaluation>, TunerError> {
+        let points: Vec<(Method, &[f64])> = cells.iter().map(|c| (c.method, c.u.as_slice())).collect();
+        self.evaluate_points(&points)
+    }
+
+    fn check(&self, cell: &PointCell, e: &Evaluation) -> Result<(), String> {
+        if e.method != cell.method || e.u != cell.u {
+            return Err("it is the evaluation of another point".into());
+        }
+        Ok(())
+    }
+}
 
 /// The name [`Uncertainty::dimensions`] gives the noise seed: not a corner dimension.
 pub(crate) const SEED_DIMENSION: &str = "seed";
 
-/// What every evaluation of one falsification shares: the base config and the box (a
-/// [`crate::evaluator::Job::Falsify`], as a worker rebuilds it).
+/// What every evaluation of one falsification shares: the base config and the box. A [`Job`]
+/// whose cells are points of the box ([`PointCell`]).
 #[derive(Clone, Debug)]
 pub struct Context {
     config: Config,
@@ -55,7 +94,7 @@ impl Context {
 
     /// Simulate points of the unit cube, in order: their rollouts in one batch of the lockstep
     /// engine ([`simulate_batch`], the same bits as one `simulate` each).
-    pub fn evaluate_many(&self, points: &[(Method, &[f64])]) -> Result<Vec<Evaluation>, TunerError> {
+    pub fn evaluate_points(&self, points: &[(Method, &[f64])]) -> Result<Vec<Evaluation>, TunerError> {
         let mut deviations = Vec::with_capacity(points.len());
         let mut configs = Vec::with_capacity(points.len());
         // Per point: its config's index in `configs`, or why it did not resolve.

@@ -72,7 +72,7 @@ pub use output::{WrittenOutputs, write_outputs};
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
-pub use evaluate::Context;
+pub use evaluate::{Context, PointCell};
 use funnelbot_cmaes::default_population_size;
 
 /// Settings of one falsification. Every field has a default ([`Default`]); [`falsify`] checks

@@ -8,10 +8,10 @@ use argmin::core::Executor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::evaluate::Context;
+use super::evaluate::{Context, PointCell};
 use super::{Evaluation, Falsification, Method, MethodSummary};
 use crate::error::TunerError;
-use crate::evaluator::{Cell, Evaluator, point_results};
+use crate::evaluator::{Evaluator, evaluate};
 use funnelbot_cmaes::{Batched, CmaEs, Fitness, Settings as CmaesSettings};
 
 /// What every method searches with: the box and where its points run.
@@ -56,8 +56,8 @@ impl Log {
 
     /// Evaluate `points` (in parallel, by the evaluator), append them in order.
     fn run(&mut self, search: Search<'_>, method: Method, points: Vec<Vec<f64>>) -> Result<&[Evaluation], TunerError> {
-        let cells: Vec<Cell> = points.into_iter().map(|u| Cell::Point { method, u }).collect();
-        let done = point_results(search.evaluator, search.ctx, &cells)?;
+        let cells: Vec<PointCell> = points.into_iter().map(|u| PointCell { method, u }).collect();
+        let done = evaluate(search.evaluator, search.ctx, &cells)?;
         let from = self.evaluations.len();
         self.evaluations.extend(done);
         Ok(&self.evaluations[from..])

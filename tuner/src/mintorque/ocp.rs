@@ -428,7 +428,8 @@ mod tests {
     use super::super::transcription::{QP_TOLERANCES, Transcription, clarabel_solve};
     use super::super::{MinTorqueSettings, scp::smoothing_schedule};
     use super::*;
-    use crate::problem::{Problem, TuneConfig};
+    use crate::problem::Problem;
+    use crate::tune_config::TuneConfig;
 
     /// f at a solution: Σ ½ h ‖u‖² + gᵀu + μᵀs.
     fn objective(qp: &Ocp, u: &[Vector2<f64>], s: &[f64]) -> f64 {

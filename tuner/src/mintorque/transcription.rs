@@ -2,6 +2,9 @@
 //! ([`Model`], the env's own sampled integrator), the actuator limits as rows, the merit, the
 //! linearisation, the LQR feedback of the closed-loop rollout and the convex subproblem (a QP
 //! for clarabel). The method is stated in the parent module's docs.
+//!
+//! Why one file: the map, its linearisation and the subproblem's rows are built from the same
+//! grid indices; apart, an index convention would live in two places.
 
 use std::time::Instant;
 

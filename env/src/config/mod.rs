@@ -32,12 +32,9 @@ use crate::presets;
 use crate::rbf::RbfLayout;
 use crate::reference::{Reference, ReferenceConfig};
 use crate::sensor::SensorConfig;
+use path::MAX_PATH_DEPTH;
 
-/// The most keys a config path may have, in a `--set` path, a file or a dict (array levels count
-/// as keys): far above the schema's own nesting, at most 6 levels as in
-/// `controller.rbf.joints[1].centres_q[1]`. Deeper input is refused before it is merged:
-/// the merge and serde recurse once per level, so a path of 50 000 keys would overflow the stack.
-pub const MAX_PATH_DEPTH: usize = 32;
+pub mod path;
 
 /// The most worker threads a front end accepts (the CLIs' `--threads`, Python's `threads=`): more
 /// only adds contention on any machine this tool runs on, and an unbounded count can exhaust the
@@ -558,6 +555,8 @@ impl Layers {
 
     /// Apply one `key.path=value` override; the value is read as TOML (`5`, `[1, 2]`, `true`,
     /// `"text"`), and as a bare string when it is not valid TOML (`--set controller.kind=smc`).
+    /// A path may end in a 1-based index (`controller.k[2]=20`, the grammar of [`path`]): it sets
+    /// one element of an array the layers already hold.
     /// The path has at most [`MAX_PATH_DEPTH`] keys; the value is one line (after a newline TOML
     /// would read another key, which would be dropped or, worse, set).
     pub fn set(&mut self, assignment: &str) -> Result<&mut Self, Error> {
@@ -573,6 +572,11 @@ impl Layers {
             return Err(Error::invalid(path, format!("{raw:?}"), "a value on one line (no newline)"));
         }
         let value = override_value(raw);
+        if path.contains('[') {
+            // An element of an array the layers already hold: `controller.k[2]=20`.
+            path::set(&mut self.table, path, value)?;
+            return Ok(self);
+        }
         if keys.iter().any(|k| k.is_empty()) {
             return Err(Error::Parse { message: format!("override path `{path}` has an empty key") });
         }
