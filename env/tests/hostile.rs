@@ -413,3 +413,26 @@ fn a_huge_malformed_override_gives_a_short_message() {
     let e = Layers::preset(SAMPLED).unwrap().set(&huge).map(|_| ()).expect_err("refused").to_string();
     assert!(e.len() < 300 && e.contains("100000 characters") && e.contains("key.path=value"), "{e}");
 }
+
+/// A table wider than any of the schema's is refused at once, naming it (the error's location
+/// used to take one trial deserialisation per key: minutes for 50,000 keys).
+#[test]
+fn a_table_with_thousands_of_unknown_keys_is_refused_at_once() {
+    let mut text = String::from("[controller]\n");
+    for i in 0..50_000 {
+        text.push_str(&format!("unknown_{i} = {i}\n"));
+    }
+    let mut layers = Layers::preset("paper-exp-sine-pcc").unwrap();
+    layers.push_toml(&text).unwrap();
+    let err = layers.build().map(|_| ()).expect_err("refused").to_string();
+    assert!(err.contains("`controller` = a table of 50") && err.contains("at most 256 keys"), "{err}");
+    // At the limit the key is still located by name.
+    let mut text = String::from("[sim]\n");
+    for i in 0..200 {
+        text.push_str(&format!("unknown_{i} = {i}\n"));
+    }
+    let mut layers = Layers::preset("paper-exp-sine-pcc").unwrap();
+    layers.push_toml(&text).unwrap();
+    let err = layers.build().map(|_| ()).expect_err("refused").to_string();
+    assert!(err.contains("unknown field `unknown_"), "{err}");
+}

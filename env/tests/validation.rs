@@ -669,7 +669,7 @@ fn an_indexed_override_sets_one_array_element() {
     layers.set("controller.k[2]=20").unwrap();
     let cfg = layers.build().unwrap();
     let ControllerConfig::Pcc { k, .. } = &cfg.controller else { panic!("a PCC preset") };
-    assert!(k == &[10.0, 20.0], "{k:?}");
+    assert!(k.map(f64::to_bits) == [10.0, 20.0].map(f64::to_bits), "{k:?}");
     for (bad, expected) in [
         ("controller.k[3]=1", "an index in 1..=2"),
         ("controller.k[0]=1", "1-based index"),

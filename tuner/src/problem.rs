@@ -556,7 +556,7 @@ impl Job for Problem {
     }
 
     fn check(&self, cell: &ScenarioCell, r: &ScenarioResult) -> Result<(), String> {
-        if !cell.set.of(self).get(cell.index).is_some_and(|sc| sc.name == r.scenario) {
+        if cell.set.of(self).get(cell.index).is_none_or(|sc| sc.name != r.scenario) {
             return Err(format!("it is the result of scenario `{}`", r.scenario));
         }
         Ok(())

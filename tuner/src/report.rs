@@ -418,7 +418,7 @@ fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), T
         "Minimum-torque benchmark vs tuned controller (nominal): ∫‖τ*‖²dt = {:.3} N²·m²·s",
         b.cost
     ));
-    Ok(write_png(&dir.join("benchmark.png"), &fig)?)
+    write_png(&dir.join("benchmark.png"), &fig)
 }
 
 /// ", 12.3 s" for a falsification this process ran, nothing for one before a `--resume`.

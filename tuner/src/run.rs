@@ -426,8 +426,24 @@ fn lock_dir(dir: &Path) -> Result<DirLock, TunerError> {
     // A file deleted by its holder between our open and our lock is not the lock any more:
     // try again on the path's current file.
     for _ in 0..8 {
-        let mut file =
-            fs::OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+        // Never through a symbolic link, nor into anything but a regular file: the lock is
+        // truncated and written, and a link would aim that at any file the user can write.
+        if let Ok(m) = fs::symlink_metadata(&path)
+            && !m.file_type().is_file()
+        {
+            return Err(TunerError::OutputDir {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "{} is not a regular file (a symbolic link, a directory or a device); funnelbot locks and writes only its own regular file there: remove it",
+                    path.display()
+                ),
+            });
+        }
+        let mut options = fs::OpenOptions::new();
+        options.read(true).write(true).create(true).truncate(false);
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, libc::O_NOFOLLOW);
+        let mut file = options.open(&path).map_err(io)?;
         let mut previous = String::new();
         match file.try_lock() {
             Ok(()) => {}
@@ -479,7 +495,7 @@ fn same_file(file: &fs::File, path: &Path) -> bool {
     #[cfg(unix)]
     {
         use std::os::unix::fs::MetadataExt;
-        match (file.metadata(), fs::metadata(path)) {
+        match (file.metadata(), fs::symlink_metadata(path)) {
             (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
             _ => false,
         }

@@ -123,3 +123,62 @@ fn bad_input_exits_2() {
     let preset = falsify(&["--preset", "no-such-preset", "--budget", "3"]);
     assert_eq!(code(&preset), Some(2), "{}", text(&preset));
 }
+
+/// Nothing of the user's in the output directory is removed or replaced: a config of theirs in
+/// `counterexamples/` survives a run; a file there with one of falsify's own names that no earlier
+/// run wrote, and a `counterexamples` that is a symbolic link, are refused before the search.
+#[test]
+fn the_users_files_in_the_output_directory_are_never_deleted() {
+    let out_dir = dir("users-files");
+    let cx = out_dir.join("counterexamples");
+    std::fs::create_dir_all(&cx).unwrap();
+    std::fs::write(cx.join("my-case.toml"), "# mine\n").unwrap();
+    let args = |out: &Path| {
+        let o = out.to_str().unwrap().to_string();
+        vec![
+            "--preset".to_string(),
+            "paper-exp-sine-pcc".into(),
+            "--set".into(),
+            "sim.duration=2".into(),
+            "--set".into(),
+            "funnel.decay=[2.6, 2.6]".into(),
+            "--budget".into(),
+            "20".into(),
+            "--out".into(),
+            o,
+        ]
+    };
+    let run = |out: &Path| {
+        let a = args(out);
+        falsify(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let first = run(&out_dir);
+    assert!(matches!(code(&first), Some(0 | 3)), "{}", text(&first));
+    assert_eq!(std::fs::read_to_string(cx.join("my-case.toml")).unwrap(), "# mine\n");
+    // A second run replaces only the first run's own files.
+    let second = run(&out_dir);
+    assert!(matches!(code(&second), Some(0 | 3)), "{}", text(&second));
+    assert_eq!(std::fs::read_to_string(cx.join("my-case.toml")).unwrap(), "# mine\n");
+
+    let taken = dir("users-001");
+    std::fs::create_dir_all(taken.join("counterexamples")).unwrap();
+    std::fs::write(taken.join("counterexamples/001.toml"), "# mine too\n").unwrap();
+    let refused = run(&taken);
+    assert_eq!(code(&refused), Some(2), "{}", text(&refused));
+    assert!(text(&refused).contains("not a file of an earlier `falsify` run"), "{}", text(&refused));
+    assert_eq!(std::fs::read_to_string(taken.join("counterexamples/001.toml")).unwrap(), "# mine too\n");
+    assert!(!taken.join("falsify.json").exists(), "refused before the search");
+
+    #[cfg(unix)]
+    {
+        let linked = dir("users-link");
+        let elsewhere = dir("users-elsewhere");
+        std::fs::create_dir_all(&linked).unwrap();
+        std::fs::write(elsewhere.join("keep.toml"), "# keep\n").unwrap();
+        std::os::unix::fs::symlink(&*elsewhere, linked.join("counterexamples")).unwrap();
+        let refused = run(&linked);
+        assert_eq!(code(&refused), Some(2), "{}", text(&refused));
+        assert!(text(&refused).contains("is not a directory"), "{}", text(&refused));
+        assert_eq!(std::fs::read_to_string(elsewhere.join("keep.toml")).unwrap(), "# keep\n");
+    }
+}

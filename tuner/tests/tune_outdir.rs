@@ -159,3 +159,22 @@ fn a_typo_in_a_path_names_the_unknown_key() {
     let cfg = config(&work, "set = [\"controler.k[1]=2\"]\n");
     refused(&tune(&["--config", &cfg, "--dump-config"]), &["controler"]);
 }
+
+/// `DIR/lock` a symbolic link to a file of the user's: refused before anything is written, and
+/// the file it points to is untouched (the lock is truncated and written, so a followed link
+/// would overwrite it).
+#[cfg(unix)]
+#[test]
+fn a_symlinked_lock_is_refused_and_its_target_untouched() {
+    let work = dir("symlock");
+    let out = work.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let precious = work.join("precious.txt");
+    std::fs::write(&precious, "mine\n").unwrap();
+    std::os::unix::fs::symlink(&precious, out.join("lock")).unwrap();
+    let cfg = config(&work, TINY);
+    let o = tune(&["--config", &cfg, "--out", out.to_str().unwrap(), "--stop-after-generations", "1"]);
+    refused(&o, &["lock", "not a regular file"]);
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "mine\n");
+    assert!(!out.join("checkpoint.json").exists(), "nothing written");
+}

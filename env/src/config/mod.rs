@@ -400,9 +400,44 @@ fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
     Ok(())
 }
 
+/// The most keys any table of a config may have: several times the widest table of the schema
+/// (about 20 keys). A wider table cannot be a config, and refusing it at once keeps the error's
+/// location ([`locate`], one trial per key) linear in the input's size.
+pub const MAX_TABLE_KEYS: usize = 256;
+
 /// serde consumes what it reads, so this takes a copy; `table` stays for the error's location.
 fn deserialize(table: &Table) -> Result<Config, Error> {
+    check_width(table)?;
     try_deserialize(table.clone()).map_err(|message| Error::Parse { message: locate(table, message) })
+}
+
+/// Refuse a table (at any depth, in arrays too) with more than [`MAX_TABLE_KEYS`] keys, naming
+/// its path. Iterative, like [`check_depth`].
+fn check_width(table: &Table) -> Result<(), Error> {
+    let wide = |path: &str, n: usize| {
+        Error::invalid(
+            if path.is_empty() { "config" } else { path },
+            format!("a table of {n} keys"),
+            format!("at most {MAX_TABLE_KEYS} keys (MAX_TABLE_KEYS; no table of the schema has more than about 20)"),
+        )
+    };
+    if table.len() > MAX_TABLE_KEYS {
+        return Err(wide("", table.len()));
+    }
+    let mut stack: Vec<(String, &Value)> = table.iter().map(|(k, v)| (k.clone(), v)).collect();
+    while let Some((path, value)) = stack.pop() {
+        match value {
+            Value::Table(t) => {
+                if t.len() > MAX_TABLE_KEYS {
+                    return Err(wide(&path, t.len()));
+                }
+                stack.extend(t.iter().map(|(k, v)| (format!("{path}.{k}"), v)));
+            }
+            Value::Array(a) => stack.extend(a.iter().enumerate().map(|(i, v)| (format!("{path}[{}]", i + 1), v))),
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 fn try_deserialize(table: Table) -> Result<Config, String> {

@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::TunerError;
 use crate::cli::{ConfigArgs, ThreadArgs};
 use crate::evaluator::Evaluator;
-use crate::falsify::{FalsifySettings, falsify, write_outputs};
+use crate::falsify::{FalsifySettings, check_output_dir, falsify, write_outputs};
 
 /// How many of the worst counterexamples are written as configs.
 const SAVED_COUNTEREXAMPLES: usize = 10;
@@ -71,6 +71,8 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
     settings.budget = args.budget.unwrap_or(settings.budget);
     settings.seed = args.seed.unwrap_or(settings.seed);
     settings.validate()?;
+    // Before the search: a directory falsify may not write into fails now, not after it.
+    check_output_dir(&args.out, SAVED_COUNTEREXAMPLES)?;
     let pool = args.threads.pool()?;
     let start = Instant::now();
     let bar = ProgressBar::new(settings.budget).with_style(

@@ -68,7 +68,7 @@ use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use corners::{all_corners, covering_design};
 pub(crate) use evaluate::SEED_DIMENSION;
-pub use output::{WrittenOutputs, write_outputs};
+pub use output::{WrittenOutputs, check_output_dir, write_outputs};
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;

@@ -32,6 +32,71 @@ struct Json<'a> {
     worst: &'a Evaluation,
     methods: &'a [super::MethodSummary],
     counterexamples: &'a [Evaluation],
+    /// The counterexample configs this run wrote (relative to the output directory): the only
+    /// files of `counterexamples/` the next run into the same directory may replace or remove.
+    counterexample_files: &'a [String],
+}
+
+/// The directory of the counterexample configs, inside the output directory.
+const COUNTEREXAMPLE_DIR: &str = "counterexamples";
+
+/// The name of the `i`-th (1-based) counterexample config, relative to the output directory.
+fn counterexample_name(i: usize) -> String {
+    format!("{COUNTEREXAMPLE_DIR}/{i:03}.toml")
+}
+
+/// The counterexample configs the last run wrote into `dir` (its `falsify.json`'s
+/// `counterexample_files`); none when there is no readable one. Only names of our own form count.
+fn previous_counterexamples(dir: &Path) -> Vec<String> {
+    let json = dir.join("falsify.json");
+    let regular = std::fs::symlink_metadata(&json).is_ok_and(|m| m.file_type().is_file() && m.len() < 1 << 30);
+    let Some(doc) = regular
+        .then(|| std::fs::read_to_string(&json).ok())
+        .flatten()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    let names = doc.get("counterexample_files").and_then(|v| v.as_array()).cloned().unwrap_or_default();
+    names
+        .iter()
+        .filter_map(|v| v.as_str())
+        .filter(|n| (1..=999).any(|i| *n == counterexample_name(i)))
+        .map(str::to_string)
+        .collect()
+}
+
+/// Check that `falsify` may write its outputs into `dir` before any work: `counterexamples/` is a
+/// real directory (not a link), and each of the `keep` counterexample names it may write is free
+/// or was written by the last run there. Nothing of the user's is replaced or removed.
+pub fn check_output_dir(dir: &Path, keep: usize) -> Result<(), TunerError> {
+    let refuse = |message: String| TunerError::OutputDir { path: dir.to_path_buf(), message };
+    if let Ok(m) = std::fs::symlink_metadata(dir)
+        && !m.is_dir()
+    {
+        return Err(refuse("it exists and is not a directory".into()));
+    }
+    let cx_dir = dir.join(COUNTEREXAMPLE_DIR);
+    match std::fs::symlink_metadata(&cx_dir) {
+        Ok(m) if !m.is_dir() => {
+            return Err(refuse(format!(
+                "{} is not a directory (a symbolic link or a file); falsify writes only into its own directory there",
+                cx_dir.display()
+            )));
+        }
+        _ => {}
+    }
+    let previous = previous_counterexamples(dir);
+    for name in (1..=keep).map(counterexample_name) {
+        let path = dir.join(&name);
+        if std::fs::symlink_metadata(&path).is_ok() && !previous.contains(&name) {
+            return Err(refuse(format!(
+                "{} is not a file of an earlier `falsify` run here (its falsify.json does not list it); move it or choose another --out",
+                path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The files written.
@@ -45,7 +110,9 @@ pub struct WrittenOutputs {
 }
 
 /// Write the outputs of `f` into `dir`: the JSON, the `keep` worst counterexamples as configs
-/// (older `counterexamples/*.toml` are removed first), the plot and the note.
+/// (the last run's counterexample files, as its `falsify.json` lists them, are replaced or
+/// removed; nothing else in `counterexamples/` is touched: [`check_output_dir`]), the plot and
+/// the note.
 pub fn write_outputs(
     dir: &Path,
     config: &Config,
@@ -58,8 +125,11 @@ pub fn write_outputs(
         let path = path.to_path_buf();
         move |source| TunerError::Io { path, source }
     };
+    check_output_dir(dir, keep)?;
+    let previous = previous_counterexamples(dir);
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let json = dir.join("falsify.json");
+    let files: Vec<String> = (1..=f.counterexamples.len().min(keep)).map(counterexample_name).collect();
     let doc = Json {
         settings,
         uncertainty,
@@ -70,23 +140,24 @@ pub fn write_outputs(
         worst: &f.worst,
         methods: &f.methods,
         counterexamples: &f.counterexamples,
+        counterexample_files: &files,
     };
     let text = serde_json::to_string_pretty(&doc).map_err(|e| TunerError::serialize("falsify.json", e))?;
-    write_atomic(&json, text.as_bytes())?;
-
-    let cx_dir = dir.join("counterexamples");
-    if cx_dir.is_dir() {
-        for entry in std::fs::read_dir(&cx_dir).map_err(io(&cx_dir))? {
-            let path = entry.map_err(io(&cx_dir))?.path();
-            if path.extension().is_some_and(|x| x == "toml") {
-                std::fs::remove_file(&path).map_err(io(&path))?;
-            }
+    // The last run's counterexamples that this one does not replace: its own files only, never
+    // through a link.
+    for name in previous.iter().filter(|n| !files.contains(n)) {
+        let path = dir.join(name);
+        if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
+            std::fs::remove_file(&path).map_err(io(&path))?;
         }
     }
+    write_atomic(&json, text.as_bytes())?;
+
+    let cx_dir = dir.join(COUNTEREXAMPLE_DIR);
     let mut written = Vec::new();
     for (i, e) in f.counterexamples.iter().take(keep).enumerate() {
         std::fs::create_dir_all(&cx_dir).map_err(io(&cx_dir))?;
-        let path = cx_dir.join(format!("{:03}.toml", i + 1));
+        let path = dir.join(counterexample_name(i + 1));
         let cfg = counterexample_config(config, e)?;
         // Resolved where it can be (every derived value explicit); a rejected initial condition
         // cannot be, and `simulate --config` reproduces its refusal.
