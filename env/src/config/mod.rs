@@ -402,7 +402,7 @@ fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
 
 /// The most keys any table of a config may have: several times the widest table of the schema
 /// (about 20 keys). A wider table cannot be a config, and refusing it at once keeps the error's
-/// location ([`locate`], one trial per key) linear in the input's size.
+/// location (one trial deserialisation per key) linear in the input's size.
 pub const MAX_TABLE_KEYS: usize = 256;
 
 /// serde consumes what it reads, so this takes a copy; `table` stays for the error's location.
