@@ -5,15 +5,23 @@ VENV ?= .venv
 PYTHON ?= python3
 
 # The test command builds the workspace once in the dev profile (dependencies at opt-level 2, see
-# Cargo.toml) and the Python module from the same artifacts: maturin sets these two variables for
-# pyo3's build script, so cargo must see the same values or it rebuilds pyo3 and everything above it.
-export PYO3_BUILD_EXTENSION_MODULE := 1
-export PYO3_ENVIRONMENT_SIGNATURE := $(shell $(PYTHON) -c 'import platform, sys; print(f"{sys.implementation.name}-{sys.version_info[0]}.{sys.version_info[1]}-{platform.architecture()[0]}")')
+# Cargo.toml) and the Python module from the same artifacts: maturin sets two variables for
+# pyo3's build script, so cargo must see the same values or it rebuilds pyo3 and everything above
+# it. `.cargo/config.toml` gives plain `cargo` this project's values; on a machine whose Python
+# differs, make exports that Python's signature (and plain cargo there rebuilds pyo3 once).
+PYO3_SIGNATURE := $(shell $(PYTHON) -c 'import platform, sys; print(f"{sys.implementation.name}-{sys.version_info[0]}.{sys.version_info[1]}-{platform.architecture()[0]}")')
+ifneq ($(PYO3_SIGNATURE),cpython-3.11-64bit)
+export PYO3_ENVIRONMENT_SIGNATURE := $(PYO3_SIGNATURE)
+endif
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
 
 test: lint test-rust test-py ## Everything CI runs: fmt, clippy, rustdoc (-D warnings), Rust and Python tests, stub check
+
+test-fast: py-dev ## The inner loop: every crate's unit tests and the Python tests but the cluster and SB3 ones
+	$(CARGO) test --workspace --lib
+	$(VENV)/bin/python -m pytest tests/python -q -x --ignore=tests/python/test_distributed.py --ignore=tests/python/test_sb3.py
 
 lint: ## cargo fmt --check, clippy -D warnings, rustdoc -D warnings
 	$(CARGO) fmt --all -- --check
@@ -36,7 +44,7 @@ repro: ## Regenerate every figure and table into experiments/results/
 fmt: ## Format the code
 	$(CARGO) fmt --all
 
-.PHONY: help test test-rust lint tune bench repro fmt
+.PHONY: help test test-fast test-rust lint tune bench repro fmt
 
 PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*"
 

@@ -442,8 +442,9 @@ pub const DEVIATION_OPTIONS: [(&str, OptionKind); 13] = [
     ("substeps", OptionKind::Integer),
 ];
 
-/// Old option names still accepted, with the name that replaced them.
-pub const DEPRECATED_OPTIONS: [(&str, &str); 1] = [("sensor_noise_std", "encoder_noise")];
+/// Renamed options: (old name, new name). The old names are not read; they are only known so
+/// that [`Deviation::option_kind`] refuses them with an error naming the new name.
+pub const RENAMED_OPTIONS: [(&str, &str); 1] = [("sensor_noise_std", "encoder_noise")];
 
 /// A value given for one option.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -473,24 +474,26 @@ impl Deviation {
         }
     }
 
-    /// The kind of the option `name` (deprecated names included), or an error listing the known ones.
+    /// The kind of the option `name`, or an error: naming the new name of a renamed option (see
+    /// [`RENAMED_OPTIONS`]), listing the known ones for any other unknown name.
     pub fn option_kind(name: &str) -> Result<OptionKind, Error> {
         if name == "seed" {
             return Ok(OptionKind::Integer);
         }
-        let name = DEPRECATED_OPTIONS.iter().find(|(old, _)| *old == name).map_or(name, |(_, new)| *new);
+        if let Some((_, new)) = RENAMED_OPTIONS.iter().find(|(old, _)| *old == name) {
+            return Err(Error::invalid("option", name, format!("`{new}` (renamed; the old name is not read)")));
+        }
         DEVIATION_OPTIONS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k).ok_or_else(|| {
             let known: Vec<&str> = DEVIATION_OPTIONS.iter().map(|(n, _)| *n).collect();
             Error::invalid("option", name, format!("one of seed, {}", known.join(", ")))
         })
     }
 
-    /// Set one field by its option name (see [`DEVIATION_OPTIONS`]; also `seed`, and the
-    /// deprecated names of [`DEPRECATED_OPTIONS`]). `Numbers` holds one value per joint; for a
-    /// [`OptionKind::Number`] option its first value is used.
+    /// Set one field by its option name (see [`DEVIATION_OPTIONS`]; also `seed`). Unknown and
+    /// renamed names are errors (see [`Deviation::option_kind`]). `Numbers` holds one value per
+    /// joint; for a [`OptionKind::Number`] option its first value is used.
     pub fn set(&mut self, name: &str, value: OptionValue) -> Result<(), Error> {
         let kind = Self::option_kind(name)?;
-        let name = DEPRECATED_OPTIONS.iter().find(|(old, _)| *old == name).map_or(name, |(_, new)| *new);
         let expected = match kind {
             OptionKind::Integer => "an integer ≥ 0",
             OptionKind::Number => "a number",
@@ -809,9 +812,27 @@ mod tests {
             d.set(name, v).unwrap();
         }
         assert_ne!(d, Deviation::none());
-        d.set("sensor_noise_std", OptionValue::Numbers([2e-5; 2])).unwrap();
-        assert_eq!(d.encoder_noise, Some(2e-5));
         assert!(d.set("bogus", OptionValue::Numbers([1.0; 2])).unwrap_err().to_string().contains("bogus"));
         assert!(d.set("payload", OptionValue::Integer(1)).is_err());
+    }
+
+    #[test]
+    fn renamed_options_are_refused_naming_the_new_name() {
+        for (old, new) in RENAMED_OPTIONS {
+            let mut d = Deviation::none();
+            let e = d.set(old, OptionValue::Numbers([2e-5; 2])).unwrap_err();
+            let msg = e.to_string();
+            assert!(msg.contains(&format!("`{new}`")) && msg.contains("renamed"), "{msg}");
+            assert_eq!(d, Deviation::none(), "the old name sets nothing");
+            assert_eq!(Deviation::option_kind(old).unwrap_err(), e);
+            assert!(
+                DEVIATION_OPTIONS.iter().any(|(n, _)| *n == new) && DEVIATION_OPTIONS.iter().all(|(n, _)| *n != old)
+            );
+        }
+        let e = Deviation::none().set("sensor_noise_std", OptionValue::Numbers([2e-5; 2])).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "invalid `option` = sensor_noise_std: expected `encoder_noise` (renamed; the old name is not read)"
+        );
     }
 }

@@ -189,7 +189,7 @@ pub(crate) fn write_text(path: &Path, text: &str) -> Result<(), ExpError> {
 }
 
 fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), ExpError> {
-    funnelbot_tuner::io::write_atomic(path, bytes).map_err(|e| match e {
+    funnelbot_tuner::files::write_atomic(path, bytes).map_err(|e| match e {
         TunerError::Io { path, source } => ExpError::Io { path, source },
         other => ExpError::Tuner(other),
     })

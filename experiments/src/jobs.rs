@@ -52,17 +52,21 @@ impl Job {
         }
     }
 
-    /// Parse an `--only` name (also `study1`..`study4`, `fig4`, `fig5`).
+    /// Parse an `--only` name; the names jobs had before a rename (`fig4`, `fig5`, `study1` ..
+    /// `study4`) are refused naming the current one.
     pub fn parse(name: &str) -> Result<Job, ExpError> {
-        let alias = match name {
-            "fig4" | "fig5" => "fig45",
-            "study1" => "sampling",
-            "study2" => "sdot",
-            "study3" => "plants",
-            "study4" => "robustness",
-            other => other,
+        let renamed = match name {
+            "fig4" | "fig5" => Some("fig45"),
+            "study1" => Some("sampling"),
+            "study2" => Some("sdot"),
+            "study3" => Some("plants"),
+            "study4" => Some("robustness"),
+            _ => None,
         };
-        Job::ALL.into_iter().find(|j| j.name() == alias).ok_or_else(|| {
+        if let Some(new) = renamed {
+            return Err(ExpError::Usage(format!("--only {name}: renamed `{new}` (the old name is not read)")));
+        }
+        Job::ALL.into_iter().find(|j| j.name() == name).ok_or_else(|| {
             let names: Vec<_> = Job::ALL.iter().map(|j| j.name()).collect();
             ExpError::Usage(format!("--only {name}: unknown; expected one of {}", names.join(", ")))
         })

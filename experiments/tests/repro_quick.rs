@@ -68,5 +68,8 @@ fn quick_reproduction_writes_every_output() {
 fn unknown_job_is_a_usage_error() {
     let e = funnelbot_experiments::Job::parse("fig3").expect_err("no Fig. 3");
     assert_eq!(e.exit_code(), 2);
-    assert_eq!(funnelbot_experiments::Job::parse("study4").expect("alias").name(), "robustness");
+    assert_eq!(funnelbot_experiments::Job::parse("robustness").unwrap().name(), "robustness");
+    // A name from before a rename is refused naming the current one.
+    let e = funnelbot_experiments::Job::parse("study4").expect_err("renamed");
+    assert!(e.to_string().contains("renamed `robustness`") && e.exit_code() == 2, "{e}");
 }

@@ -4,6 +4,8 @@
 //! Rust buffers (the actions, records and masks live in the `Core`).
 
 mod cluster;
+#[cfg(feature = "commands")]
+mod driver;
 mod info;
 
 use numpy::ndarray::ArrayView2;
@@ -18,11 +20,15 @@ use pyo3::types::PyDict;
 use rayon::prelude::*;
 
 use funnelbot_env::config::MAX_THREADS;
+
+/// The most sub-envs one vector env may hold: each keeps a rollout of its own (some tens of kB),
+/// so 65,536 of them take a few GB; more would exhaust memory before a single step.
+const MAX_NUM_ENVS: usize = 65_536;
 use funnelbot_env::step::{
     ActionMode, Bounds2, INFO_DIM, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord, StepSpec,
     Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
-use funnelbot_env::uncertainty::{DEPRECATED_OPTIONS, DEVIATION_OPTIONS, OptionKind, OptionValue};
+use funnelbot_env::uncertainty::{DEVIATION_OPTIONS, OptionKind, OptionValue, RENAMED_OPTIONS};
 use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
@@ -201,12 +207,22 @@ fn number(field: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     v.extract::<f64>().map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number")))
 }
 
-/// A [`Deviation`] from an episode dict: `seed` and the options of [`DEVIATION_OPTIONS`] (the
-/// deprecated names too); unknown keys are errors naming the known ones.
+/// A renamed option ([`RENAMED_OPTIONS`]) is refused with the env crate's error, which names its
+/// new name; any other name passes.
+fn refuse_renamed(name: &str) -> PyResult<()> {
+    if RENAMED_OPTIONS.iter().any(|(old, _)| *old == name) {
+        Deviation::option_kind(name).map_err(value_error)?;
+    }
+    Ok(())
+}
+
+/// A [`Deviation`] from an episode dict: `seed` and the options of [`DEVIATION_OPTIONS`]; unknown
+/// keys are errors naming the known ones, renamed ones errors naming the new name.
 fn deviation(d: &Bound<'_, PyDict>) -> PyResult<Deviation> {
     let mut dev = Deviation::none();
     for (k, v) in d.iter() {
         let key: String = k.extract()?;
+        refuse_renamed(&key)?;
         let kind = Deviation::option_kind(&key).map_err(|_| {
             let known: Vec<&str> = DEVIATION_OPTIONS.iter().map(|(n, _)| *n).collect();
             PyValueError::new_err(format!("unknown episode option `{key}`; known: seed, {}", known.join(", ")))
@@ -241,10 +257,11 @@ fn episode_options() -> Vec<(&'static str, &'static str)> {
         .collect()
 }
 
-/// Deprecated episode option names: (old, new).
+/// Refuse a renamed episode option (the old names are not read): a `ValueError` naming its new
+/// name. Any other name, known or not, passes.
 #[pyfunction]
-fn deprecated_episode_options() -> Vec<(&'static str, &'static str)> {
-    DEPRECATED_OPTIONS.to_vec()
+fn check_renamed_option(name: &str) -> PyResult<()> {
+    refuse_renamed(name)
 }
 
 /// `a` has shape `expected` and is C-contiguous: the buffer is read or written as flat rows, and
@@ -390,8 +407,8 @@ impl Core {
         weights: (f64, f64, f64, f64),
         threads: usize,
     ) -> PyResult<Self> {
-        if num_envs == 0 {
-            return Err(PyValueError::new_err("invalid `num_envs` = 0: expected ≥ 1"));
+        if !(1..=MAX_NUM_ENVS).contains(&num_envs) {
+            return Err(PyValueError::new_err(format!("invalid `num_envs` = {num_envs}: expected 1..={MAX_NUM_ENVS}")));
         }
         if !(1..=MAX_THREADS).contains(&threads) {
             return Err(PyValueError::new_err(format!("invalid `threads` = {threads}: expected 1..={MAX_THREADS}")));
@@ -667,13 +684,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_batch, m)?)?;
     m.add_function(wrap_pyfunction!(lane_instructions, m)?)?;
     m.add_function(wrap_pyfunction!(episode_options, m)?)?;
-    m.add_function(wrap_pyfunction!(deprecated_episode_options, m)?)?;
+    m.add_function(wrap_pyfunction!(check_renamed_option, m)?)?;
     m.add_class::<Core>()?;
-    m.add_function(wrap_pyfunction!(cluster::tune_main, m)?)?;
-    m.add_function(wrap_pyfunction!(cluster::falsify_main, m)?)?;
+    #[cfg(feature = "commands")]
+    m.add_function(wrap_pyfunction!(driver::tune_main, m)?)?;
+    #[cfg(feature = "commands")]
+    m.add_function(wrap_pyfunction!(driver::falsify_main, m)?)?;
     m.add_class::<cluster::CellWorker>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
     m.add("MAX_THREADS", MAX_THREADS)?;
+    m.add("MAX_NUM_ENVS", MAX_NUM_ENVS)?;
     Ok(())
 }

@@ -171,7 +171,7 @@ OPTION = {
     "disturbance_scale": anyfloat,
     "reference_amplitude_scale": anyfloat,
     "reference_frequency_scale": anyfloat,
-    "sensor_noise_std": st.one_of(st.floats(0, 1e-3), anyfloat),
+    "encoder_noise": st.one_of(st.floats(0, 1e-3), anyfloat),
     "bogus": st.just(1.0),
 }
 
@@ -228,17 +228,31 @@ def test_specific_rejections() -> None:
 
 
 def test_episode_options_come_from_the_core() -> None:
-    """The option list is the Rust `Deviation`'s; the old name `sensor_noise_std` still works,
-    with a DeprecationWarning, and gives the same episode as `encoder_noise`."""
+    """The option list is the Rust `Deviation`'s; the old name `sensor_noise_std` of
+    `encoder_noise` is not an alias: it is refused with a ValueError naming the new name, by
+    `reset(options=...)`, by `randomize=` and by the core itself."""
     from funnelbot import _common
 
     assert _common.EPISODE_OPTIONS == tuple(name for name, _ in _core.episode_options())
-    assert _common.DEPRECATED_OPTIONS == {"sensor_noise_std": "encoder_noise"}
-    new, old = funnelbot.ScorbotEnv(), funnelbot.ScorbotEnv()
-    obs_new, _ = new.reset(seed=4, options={"encoder_noise": 1e-4, "reference_offset": [0.05, 0.0]})
-    with pytest.warns(DeprecationWarning, match="encoder_noise"):
-        obs_old, _ = old.reset(seed=4, options={"sensor_noise_std": 1e-4, "reference_offset": [0.05, 0.0]})
-    np.testing.assert_array_equal(obs_new, obs_old)
-    for _ in range(5):
-        a = np.zeros(2, np.float32)
-        assert new.step(a)[1] == old.step(a)[1]
+    assert "encoder_noise" in _common.EPISODE_OPTIONS and "sensor_noise_std" not in _common.EPISODE_OPTIONS
+    renamed = r"`encoder_noise` \(renamed; the old name is not read\)"
+    env = funnelbot.ScorbotEnv()
+    with pytest.raises(ValueError, match=renamed):
+        env.reset(seed=4, options={"sensor_noise_std": 1e-4})
+    obs, _ = env.reset(seed=4, options={"encoder_noise": 1e-4})  # the env stays usable
+    assert np.all(np.isfinite(obs))
+    with pytest.raises(ValueError, match=renamed):
+        funnelbot.ScorbotEnv(randomize={"sensor_noise_std": (0.0, 1e-4)})
+    with pytest.raises(ValueError, match=renamed):
+        funnelbot.ScorbotVecEnv(num_envs=2, randomize={"sensor_noise_std": (0.0, 1e-4)})
+    with pytest.raises(ValueError, match=renamed):
+        _core.check_renamed_option("sensor_noise_std")
+    for name in ("encoder_noise", "bogus"):
+        assert _core.check_renamed_option(name) is None
+    # The core refuses it too, past the Python checks.
+    core = _common.build_core(1, _common.DEFAULT_SETTINGS)
+    mask, out = np.ones(1, bool), np.zeros((1, _core.OBS_DIM), np.float32)
+    with pytest.raises(ValueError, match=renamed):
+        core.reset(mask, [{"seed": 0, "sensor_noise_std": 1e-4}], out)
+    with pytest.raises(ValueError, match="unknown episode option `bogus`"):
+        core.reset(mask, [{"seed": 0, "bogus": 1.0}], out)

@@ -311,3 +311,14 @@ def test_any_action_is_refused_or_stepped_finite(action):
         return
     assert len(action) == 4
     assert all_finite(obs) and math.isfinite(r) and all_finite(info)
+
+
+def test_a_huge_num_envs_is_a_value_error_naming_it():
+    """`num_envs` beyond what memory could hold (10**9 aborted the interpreter; larger values raised
+    a PanicException) is refused naming the argument and its limit, through every entry point."""
+    limit = funnelbot._core.MAX_NUM_ENVS
+    for n in (0, -1, limit + 1, 10**9, 10**30, 2.5, True, "4"):
+        with pytest.raises(ValueError, match=rf"`num_envs` = .*1\.\.={limit}"):
+            ScorbotVecEnv(num_envs=n, preset=PRESET, **SHORT)
+    with pytest.raises(ValueError, match="`num_envs`"):
+        gymnasium.make_vec("funnelbot/ScorbotResidual-v0", num_envs=10**9, vectorization_mode="vector_entry_point")

@@ -37,11 +37,11 @@ def test_constructor_records_its_settings(cls: type) -> None:
 
 def test_sb3_adapter_takes_the_dataclass_defaults() -> None:
     pytest.importorskip("stable_baselines3")
-    from funnelbot.sb3 import DEFAULT_MAX_EPISODE_STEPS, ScorbotSB3VecEnv
+    from funnelbot.sb3 import ScorbotSB3VecEnv
 
     venv = ScorbotSB3VecEnv(num_envs=2)
     assert venv.venv.settings == DEFAULT_SETTINGS
-    assert venv.venv.max_episode_steps == DEFAULT_MAX_EPISODE_STEPS == funnelbot.MAX_EPISODE_STEPS
+    assert venv.venv.max_episode_steps == funnelbot.MAX_EPISODE_STEPS
 
 
 def test_registered_time_limit_is_the_package_constant(env_id: str) -> None:

@@ -55,7 +55,7 @@ def test_vector_deterministic_across_thread_counts(autoreset: AutoresetMode) -> 
     def run(threads: int):
         venv = funnelbot.ScorbotVecEnv(
             num_envs=N, mode="torque", threads=threads, max_episode_steps=7, autoreset_mode=autoreset,
-            randomize={"friction_scale": (0.5, 1.5), "sensor_noise_std": (0.0, 1e-4)},
+            randomize={"friction_scale": (0.5, 1.5), "encoder_noise": (0.0, 1e-4)},
         )
         out = [venv.reset(seed=3)[0]]
         for a in actions:

@@ -45,9 +45,9 @@ pub enum TunerError {
     /// An output could not be serialised (a bug, not bad input).
     #[error("could not serialise {what}: {message}")]
     Serialize { what: &'static str, message: String },
-    /// A figure could not be drawn or encoded.
-    #[error("plot {}: {source}", path.display())]
-    Plot { path: PathBuf, source: funnelbot_plot::PlotError },
+    /// A figure could not be drawn or encoded (the drawing library's message).
+    #[error("plot {}: {message}", path.display())]
+    Figure { path: PathBuf, message: String },
     /// The optimiser or the benchmark's QP solver failed numerically.
     #[error("optimiser: {0}")]
     Optimiser(String),

@@ -128,9 +128,6 @@ impl Problem {
         }
         let paper = layers.build()?.into_inner();
         check_rollout_steps(c, &paper)?;
-        if c.benchmark.enabled {
-            crate::mintorque::check(&paper, &c.benchmark.settings(c.margin))?;
-        }
         if paper.controller.name() != c.controller.name() {
             return Err(TunerError::invalid(
                 "controller",
@@ -624,18 +621,18 @@ mod tests {
         assert_ne!(tuned.plant, problem.paper.plant, "the scenario perturbs the plant");
     }
 
-    /// `[bound]`, the benchmark table's old name, reads as `[benchmark]` with a warning; both at
-    /// once is an error naming the new name.
+    /// `[bound]`, the benchmark table's old name, is refused naming `[benchmark]`; an unknown key
+    /// names the file.
     #[test]
-    fn the_deprecated_bound_table_reads_as_benchmark() {
+    fn the_old_bound_table_is_refused_naming_benchmark() {
         let path = std::path::Path::new("tune.toml");
-        let (old, warnings) = TuneConfig::from_toml("[bound]\nenabled = false\ndt = 0.02\n", path).unwrap();
-        let (new, none) = TuneConfig::from_toml("[benchmark]\nenabled = false\ndt = 0.02\n", path).unwrap();
-        assert_eq!(old, new);
-        assert!(!old.benchmark.enabled && none.is_empty());
-        assert!(warnings.len() == 1 && warnings[0].contains("[benchmark]"), "{warnings:?}");
-        let e = TuneConfig::from_toml("[bound]\nenabled = false\n[benchmark]\nenabled = true\n", path).unwrap_err();
-        assert!(e.to_string().contains("[benchmark]"), "{e}");
+        let new = TuneConfig::from_toml("[benchmark]\nenabled = false\ndt = 0.02\n", path).unwrap();
+        assert!(!new.benchmark.enabled);
+        for text in ["[bound]\nenabled = false\n", "[bound]\nenabled = false\n[benchmark]\nenabled = true\n"] {
+            let e = TuneConfig::from_toml(text, path).unwrap_err();
+            assert!(e.to_string().contains("`bound`") && e.to_string().contains("[benchmark]"), "{e}");
+            assert_eq!(e.exit_code(), 2);
+        }
         let e = TuneConfig::from_toml("[benchmark]\nenable = false\n", path).unwrap_err();
         assert!(e.to_string().contains("tune.toml") && e.to_string().contains("enable"), "{e}");
     }

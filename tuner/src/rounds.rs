@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::TunerError;
 use crate::falsify::{BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary};
-use crate::io::write_atomic;
+use crate::files::write_atomic;
 use crate::problem::Problem;
 use crate::tune_config::{Counterexample, TuneConfig};
 
@@ -187,7 +187,7 @@ impl RoundsState {
         if !path.exists() {
             return Ok(Self::new(config.clone()));
         }
-        let text = crate::io::read_input(&path, "the rounds.json of a `tune --out DIR` run")?;
+        let text = crate::files::read_input(&path, "the rounds.json of a `tune --out DIR` run")?;
         serde_json::from_str(&text).map_err(|e| TunerError::Parse { path, message: e.to_string() })
     }
 

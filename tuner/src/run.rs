@@ -41,7 +41,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
-use crate::io::write_atomic;
+use crate::files::write_atomic;
 use crate::problem::{Gains, Problem, ScenarioCell, ScenarioResult, ScenarioSet, fitness_of};
 use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
@@ -174,7 +174,7 @@ pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
     if size > MAX_CHECKPOINT_BYTES {
         return Err(refuse("(file size)", format!("{size} bytes"), format!("at most {MAX_CHECKPOINT_BYTES} bytes")));
     }
-    let text = crate::io::read_input(&path, expected)?;
+    let text = crate::files::read_input(&path, expected)?;
     // The version first, so that an old or future file gets that message rather than a list
     // of fields that do not match.
     #[derive(Deserialize)]
@@ -237,6 +237,17 @@ pub fn resume_solver(problem: &Problem, dir: &Path) -> Result<CmaEs, TunerError>
         },
     })?;
     Ok(ck.solver)
+}
+
+/// The best feasible point, else the least violating one.
+pub fn best_point(solver: &CmaEs) -> (Vec<f64>, Fitness, bool) {
+    if let Some((x, f)) = solver.best_feasible() {
+        return (x.to_vec(), Fitness::feasible(f), true);
+    }
+    match solver.least_violating() {
+        Some((x, f)) => (x.to_vec(), f, false),
+        None => (solver.mean(), Fitness::diverged(), false),
+    }
 }
 
 /// One controller's results on a scenario set.
@@ -394,11 +405,10 @@ fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerErro
     let mut out = Vec::new();
     for name in ["checkpoint.json", "result.json"] {
         let path = dir.join(name);
-        let text = match fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(source) => return Err(TunerError::Io { path, source }),
-        };
+        if fs::symlink_metadata(&path).is_err() {
+            continue;
+        }
+        let text = crate::files::read_input(&path, "a file of a `tune` run")?;
         let (hash, id) = match serde_json::from_str::<Saved>(&text) {
             Ok(saved) => {
                 let hash = config_hash(&saved.config)?;
@@ -414,7 +424,7 @@ fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerErro
 
 /// The config hash a run with rounds started from (its `rounds.json`), if there is one.
 fn started_from(dir: &Path) -> Option<String> {
-    let text = fs::read_to_string(dir.join(crate::rounds::ROUNDS_FILE)).ok()?;
+    let text = crate::files::read_input(&dir.join(crate::rounds::ROUNDS_FILE), "a rounds.json").ok()?;
     let state: crate::rounds::RoundsState = serde_json::from_str(&text).ok()?;
     config_hash(&state.original).ok()
 }

@@ -280,9 +280,8 @@ pub struct TuneConfig {
     pub search: SearchConfig,
     pub scenarios: ScenarioConfig,
     pub validation: ValidationConfig,
-    /// The minimum-torque benchmark; `[bound]`, its old name, is read with a deprecation
-    /// warning ([`TuneConfig::from_toml`]).
-    #[serde(alias = "bound")]
+    /// The minimum-torque benchmark (`[bound]`, its old name, is refused naming this one:
+    /// [`TuneConfig::from_toml`]).
     pub benchmark: BenchmarkConfig,
     /// Ceilings on the job's size; written out only when raised, so a default config (and its
     /// checkpoint's hash) reads as before the table existed.
@@ -342,7 +341,7 @@ impl Limits {
     }
 }
 
-/// The minimum-torque benchmark ([`crate::mintorque`]) on the nominal scenario, solved after tuning
+/// The minimum-torque benchmark (the crate `funnelbot-mintorque`) on the nominal scenario, solved after tuning
 /// and reported beside the tuned and the paper's gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -359,34 +358,21 @@ impl Default for BenchmarkConfig {
     }
 }
 
-impl BenchmarkConfig {
-    /// The benchmark's settings for a problem with margin `margin` (the tuner's own).
-    pub fn settings(&self, margin: f64) -> crate::mintorque::MinTorqueSettings {
-        crate::mintorque::MinTorqueSettings { dt: self.dt, margin, ..Default::default() }
-    }
-}
-
 impl TuneConfig {
-    /// Parse `tune.toml` text. Deprecated keys are read under their new name, each with a
-    /// warning in the returned list: `[bound]` is now `[benchmark]` (giving both is an error).
-    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<(Self, Vec<String>), TunerError> {
+    /// Parse `tune.toml` text; a table under a name it had before a rename (`[bound]`, now
+    /// `[benchmark]`) is refused with an error naming the new one.
+    pub fn from_toml(text: &str, path: &std::path::Path) -> Result<Self, TunerError> {
         let parse =
             |message: String| TunerError::Parse { path: path.to_path_buf(), message: message.trim().to_string() };
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse(e.to_string()))?;
-        let mut warnings = Vec::new();
-        if let Some(old) = table.remove("bound") {
-            if table.contains_key("benchmark") {
-                return Err(TunerError::invalid(
-                    "bound",
-                    "a [bound] table beside [benchmark]",
-                    "only [benchmark] ([bound] is its deprecated name)",
-                ));
-            }
-            warnings.push("`[bound]` in tune.toml is deprecated: rename it to `[benchmark]` (same keys)".to_string());
-            table.insert("benchmark".into(), old);
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse(e.to_string()))?;
+        if table.contains_key("bound") {
+            return Err(TunerError::invalid(
+                "bound",
+                "a [bound] table",
+                "[benchmark]: the table was renamed (same keys) and the old name is not read",
+            ));
         }
-        let config = Self::deserialize(table).map_err(|e| parse(e.to_string()))?;
-        Ok((config, warnings))
+        Self::deserialize(table).map_err(|e| parse(e.to_string()))
     }
 
     /// The same problem for another controller family: that family's base preset and default

@@ -16,8 +16,7 @@ struct Args {
     /// Short horizons and coarse grids (what the test runs); the numbers are not the paper's.
     #[arg(long)]
     quick: bool,
-    /// Run one job: fig2, fig45 (alias fig4, fig5), fig6, fig7, claims, sampling (study1), sdot
-    /// (study2), plants (study3), robustness (study4).
+    /// Run one job: fig2, fig45, fig6, fig7, claims, sampling, sdot, plants, robustness.
     #[arg(long, value_name = "NAME")]
     only: Option<String>,
     /// Worker threads (default: all cores).

@@ -15,8 +15,7 @@ use funnelbot_tuner::evaluator::Local;
 
 use crate::common::write_heatmap_png;
 use funnelbot_tuner::problem::{Problem, Scenario, draw_scenarios};
-use funnelbot_tuner::report::best_point;
-use funnelbot_tuner::run::{new_solver, optimise};
+use funnelbot_tuner::run::{best_point, new_solver, optimise};
 use funnelbot_tuner::tune_config::TuneConfig;
 
 use crate::common::{Ctx, ExpError, Outputs, QUICK_DURATION, failed, write_text};

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +23,6 @@ OBS_NAMES: list[str] = _core.Core.obs_names()
 #: drawn per joint) and "shared" (two values, drawn once for both joints).
 EPISODE_OPTION_KINDS: dict[str, str] = dict(_core.episode_options())
 EPISODE_OPTIONS = tuple(EPISODE_OPTION_KINDS)
-#: Renamed options, still accepted with a DeprecationWarning: old name -> new name.
-DEPRECATED_OPTIONS: dict[str, str] = dict(_core.deprecated_episode_options())
 
 #: Default torque scale (N·m per unit action) per mode.
 DEFAULT_TORQUE_SCALE = {"residual": 2.0, "gains": 2.0, "torque": 15.0}
@@ -57,6 +54,15 @@ def _finite(name: str, x: Any) -> float:
     return v
 
 
+def check_num_envs(x: Any) -> int:
+    """A sub-env count in 1..=MAX_NUM_ENVS, as an int: a huge or non-integer count is a ValueError
+    naming `num_envs`, not an abort or an OverflowError of the conversion."""
+    whole = isinstance(x, (int, np.integer)) or (isinstance(x, float) and x.is_integer())
+    if isinstance(x, bool) or not whole or not 1 <= x <= _core.MAX_NUM_ENVS:
+        raise ValueError(f"invalid `num_envs` = {x!r}: expected an integer in 1..={_core.MAX_NUM_ENVS}")
+    return int(x)
+
+
 def check_threads(x: Any, zero_ok: bool = False) -> int:
     """A thread count in 1..=MAX_THREADS (0 too when `zero_ok`: one per core), as an int; the
     check is here so a negative or huge count is a ValueError naming `threads`, not an
@@ -68,15 +74,6 @@ def check_threads(x: Any, zero_ok: bool = False) -> int:
     return int(x)
 
 
-def _canonical(key: str, what: str) -> str:
-    """The current name of an option, warning once per call site for a deprecated one."""
-    new = DEPRECATED_OPTIONS.get(key)
-    if new is None:
-        return key
-    warnings.warn(f"{what} option `{key}` is deprecated; use `{new}`", DeprecationWarning, stacklevel=4)
-    return new
-
-
 def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
     """Ranges of domain randomisation: each option is a number (fixed) or (low, high) (uniform)."""
     out: dict[str, tuple[float, float]] = {}
@@ -85,8 +82,8 @@ def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[floa
     if not isinstance(randomize, Mapping):
         raise ValueError(f"invalid `randomize` = {randomize!r}: expected a dict of option -> (low, high)")
     for key, value in randomize.items():
-        key = _canonical(key, "randomize")
         if key not in EPISODE_OPTIONS:
+            _core.check_renamed_option(key)  # a renamed option: a ValueError naming the new name
             raise ValueError(f"unknown randomize option `{key}`; known: {', '.join(EPISODE_OPTIONS)}")
         if isinstance(value, (int, float, np.floating, np.integer)):
             lo = hi = _finite(f"randomize.{key}", value)
@@ -112,8 +109,8 @@ def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
     for key, value in options.items():
         if key == "reset_mask":
             continue
-        key = _canonical(key, "reset")
         if key not in EPISODE_OPTIONS:
+            _core.check_renamed_option(key)  # a renamed option: a ValueError naming the new name
             raise ValueError(f"unknown reset option `{key}`; known: {', '.join(EPISODE_OPTIONS)}, reset_mask")
         kind = EPISODE_OPTION_KINDS[key]
         if kind == "integer":

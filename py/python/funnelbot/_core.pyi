@@ -9,10 +9,11 @@ __all__ = [
     "CellWorker",
     "Core",
     "INFO_DIM",
+    "MAX_NUM_ENVS",
     "MAX_THREADS",
     "OBS_DIM",
-    "deprecated_episode_options",
     "check_batch",
+    "check_renamed_option",
     "episode_options",
     "falsify_main",
     "lane_instructions",
@@ -23,6 +24,8 @@ __all__ = [
 
 OBS_DIM: int
 INFO_DIM: int
+#: The most sub-envs of one `Core` (and so of a `ScorbotVecEnv`).
+MAX_NUM_ENVS: int
 #: The most worker threads of `rollout_batch` and `Core` (the CLIs' `--threads` bound too).
 MAX_THREADS: int
 
@@ -69,8 +72,9 @@ class CellWorker:
 def episode_options() -> list[tuple[str, str]]:
     """The episode options in draw order: (name, kind), kind in number, integer, per_joint, shared."""
 
-def deprecated_episode_options() -> list[tuple[str, str]]:
-    """Deprecated episode option names: (old, new)."""
+def check_renamed_option(name: str) -> None:
+    """Refuse a renamed episode option (the old names are not read): a `ValueError` naming its new
+    name. Any other name, known or not, passes."""
 
 @final
 class Core:

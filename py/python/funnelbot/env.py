@@ -102,9 +102,9 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     `payload` (kg, added), `friction_scale`, `mass_scale`, `inertia_scale` (factors per joint),
     `disturbance_scale`, `reference_amplitude_scale`, `reference_frequency_scale` (factors),
     `reference_offset` (rad, added to a sine's offset), `encoder_noise` (rad; the sensor becomes
-    the encoder `encoder_resolution` = 1.54e-4 rad, `velocity_cutoff_hz` = 200 Hz with this noise;
-    `sensor_noise_std` is its deprecated name), `substeps` (RK4 substeps). Invalid values (e.g. an
-    initial error outside the funnel) raise `ValueError` naming the field.
+    the encoder `encoder_resolution` = 1.54e-4 rad, `velocity_cutoff_hz` = 200 Hz with this noise),
+    `substeps` (RK4 substeps). Invalid values (e.g. an initial error outside the funnel) raise
+    `ValueError` naming the field; an unknown option too, and a renamed one names its new name.
 
     ## Episode End
     - Termination: the true error leaves the spec funnel (`info["breach"]` = {t, joint, error,

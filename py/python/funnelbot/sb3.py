@@ -20,10 +20,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, Vec
 from funnelbot._common import MAX_EPISODE_STEPS
 from funnelbot.vector import ScorbotVecEnv
 
-#: Registered episode length (agent steps) used when `max_episode_steps` is not given; the same
-#: object as `funnelbot.MAX_EPISODE_STEPS` (kept under this name: public).
-DEFAULT_MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
-
 
 class ScorbotSB3VecEnv(VecEnv):
     """`num_envs` Scorbot envs stepped by one call into Rust, with SB3's same-step reset.
@@ -33,7 +29,7 @@ class ScorbotSB3VecEnv(VecEnv):
     defaults from there; `max_episode_steps` defaults to the registered 500 (5 s).
     """
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = DEFAULT_MAX_EPISODE_STEPS, **kwargs: Any):
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = MAX_EPISODE_STEPS, **kwargs: Any):
         if "autoreset_mode" in kwargs:
             raise ValueError("ScorbotSB3VecEnv always resets in the same step (SB3's convention)")
         self.venv = ScorbotVecEnv(

@@ -18,6 +18,7 @@ from funnelbot._common import (
     EnvSettings,
     build_core,
     check_actions,
+    check_num_envs,
     check_threads,
     draw_episode,
     parse_options,
@@ -67,7 +68,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
-        self.num_envs = int(num_envs)
+        self.num_envs = check_num_envs(num_envs)
         #: The constructor's settings (defaults: `funnelbot._common.EnvSettings`).
         self.settings = EnvSettings(
             mode=mode,

@@ -49,7 +49,7 @@ impl Job for Context {
 }
 
 /// The name [`Uncertainty::dimensions`] gives the noise seed: not a corner dimension.
-pub(crate) const SEED_DIMENSION: &str = "seed";
+pub const SEED_DIMENSION: &str = "seed";
 
 /// What every evaluation of one falsification shares: the base config and the box. A [`Job`]
 /// whose cells are points of the box ([`PointCell`]).

@@ -54,7 +54,6 @@
 
 mod corners;
 mod evaluate;
-mod output;
 mod search;
 
 #[cfg(test)]
@@ -67,8 +66,7 @@ use serde::{Deserialize, Serialize};
 use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use corners::{all_corners, covering_design};
-pub(crate) use evaluate::SEED_DIMENSION;
-pub use output::{WrittenOutputs, check_output_dir, write_outputs};
+pub use evaluate::SEED_DIMENSION;
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;

@@ -335,8 +335,19 @@ def rollout_batch(
         return _metrics_table(run(ev))
 
 
+def command_entry(program: str) -> Any:
+    """`_core.tune_main` or `_core.falsify_main`; a clear error when this build of the module was
+    made without the commands (`maturin develop --no-default-features`)."""
+    run = getattr(_core, f"{program}_main", None)
+    if run is None:
+        raise RuntimeError(
+            f"this build of funnelbot._core has no `{program}` command: it was built without the Rust "
+            "feature `commands` (rebuild with the default features, e.g. `maturin develop -m py/Cargo.toml`)"
+        )
+    return run
+
+
 def _command(
-    run: Any,
     program: str,
     config: str | Path | None,
     out: str | Path | None,
@@ -344,7 +355,8 @@ def _command(
     address: str | None,
     evaluator: RayEvaluator | None,
 ) -> int:
-    """`program --config CONFIG --out OUT ARGS...` through `run` (a `_core.*_main`) on the cluster."""
+    """`program --config CONFIG --out OUT ARGS...` through its `_core.*_main` on the cluster."""
+    run = command_entry(program)
     if isinstance(args, (str, bytes)):
         raise ValueError("invalid `args`: expected a list of command-line arguments, not one string")
     argv = [program]
@@ -367,7 +379,7 @@ def tune(
     """Run `tune --config CONFIG --out OUT ARGS...` with every rollout on the cluster; returns
     tune's exit code (0 feasible and robust, 1 no feasible point, 2 bad input, 3 counterexamples
     remain). `args` are tune's own flags (`["--resume", "out/tune"]`, `["--budget", "600"]`)."""
-    return _command(_core.tune_main, "tune", config, out, args, address, evaluator)
+    return _command("tune", config, out, args, address, evaluator)
 
 
 def falsify(
@@ -381,4 +393,4 @@ def falsify(
     """Run `falsify --config CONFIG --out OUT ARGS...` (`--uncertainty`, `--budget`, `--seed`,
     ...) with every rollout on the cluster; returns falsify's exit code (0 none found, 3 found,
     2 bad input)."""
-    return _command(_core.falsify_main, "falsify", config, out, args, address, evaluator)
+    return _command("falsify", config, out, args, address, evaluator)

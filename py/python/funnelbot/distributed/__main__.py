@@ -11,8 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from funnelbot import _core
-from funnelbot.distributed import _with_evaluator, check_settings
+from funnelbot.distributed import _with_evaluator, check_settings, command_entry
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unrecognized arguments before the command: {' '.join(rest)}")
         parser.print_help()
         return 0 if ours.help else 2
-    run = _core.tune_main if ours.command == "tune" else _core.falsify_main
+    run = command_entry(ours.command)
     if ours.help:
         parser.print_help()
         print(f"\n{ours.command}'s own flags:\n", flush=True)

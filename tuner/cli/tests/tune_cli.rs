@@ -57,7 +57,7 @@ fn interrupted_and_resumed_run_matches_uninterrupted_run() {
     // The minimum-torque benchmark: below the tuned controller, with the gap that says by how much.
     let r: serde_json::Value = serde_json::from_str(&reference).unwrap();
     let b = &r["benchmark"];
-    assert_eq!(r["bound"], *b, "the deprecated `bound` field is a copy of `benchmark`");
+    assert!(r.get("bound").is_none(), "`bound`, the benchmark's old key, is gone from result.json");
     let (cost, tuned, gap) =
         (b["cost"].as_f64().unwrap(), b["tuned_cost"].as_f64().unwrap(), b["gap"].as_f64().unwrap());
     assert!(cost > 0.0 && cost < tuned, "benchmark {cost} vs tuned {tuned}");

@@ -10,10 +10,12 @@ use clap::Parser;
 use funnelbot_env::Uncertainty;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::TunerError;
 use crate::cli::{ConfigArgs, ThreadArgs};
-use crate::evaluator::Evaluator;
-use crate::falsify::{FalsifySettings, check_output_dir, falsify, write_outputs};
+use funnelbot_tuner::TunerError;
+use funnelbot_tuner::evaluator::Evaluator;
+use funnelbot_tuner::falsify::{FalsifySettings, falsify};
+
+use crate::falsify_output::{check_output_dir, write_outputs};
 
 /// How many of the worst counterexamples are written as configs.
 const SAVED_COUNTEREXAMPLES: usize = 10;
@@ -47,7 +49,7 @@ struct Args {
 
 fn read_uncertainty(path: &Path) -> Result<Uncertainty, TunerError> {
     let path = path.to_path_buf();
-    let text = crate::io::read_input(&path, "an uncertainty box (the keys of tune.toml's [scenarios])")?;
+    let text = funnelbot_tuner::files::read_input(&path, "an uncertainty box (the keys of tune.toml's [scenarios])")?;
     let u: Uncertainty =
         toml::from_str(&text).map_err(|e| TunerError::Parse { path: path.clone(), message: e.to_string() })?;
     u.validate("uncertainty").map_err(|source| TunerError::InFile { path: path.clone(), source })?;
@@ -63,7 +65,8 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
     };
     let mut settings = match &args.settings {
         Some(path) => {
-            let text = crate::io::read_input(path, "falsifier settings (the keys of tune.toml's [falsify])")?;
+            let text =
+                funnelbot_tuner::files::read_input(path, "falsifier settings (the keys of tune.toml's [falsify])")?;
             toml::from_str(&text).map_err(|e| TunerError::Parse { path: path.clone(), message: e.to_string() })?
         }
         None => FalsifySettings::default(),

@@ -8,18 +8,21 @@ use std::time::Instant;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::TunerError;
 use crate::cli::ThreadArgs;
-use crate::evaluator::Evaluator;
-use crate::falsify::{Falsification, FalsifySettings, falsify};
-use crate::problem::Problem;
-use crate::report::{Assessment, Robustness, assemble, benchmark, best_point, fair_comparison, write_all};
-use crate::rounds::{
+use crate::report::{Assessment, Robustness, assemble, benchmark, fair_comparison, write_all};
+use funnelbot_cmaes::CmaEs;
+use funnelbot_tuner::TunerError;
+use funnelbot_tuner::evaluator::Evaluator;
+use funnelbot_tuner::falsify::{Falsification, FalsifySettings, falsify};
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::rounds::{
     FalsifySummary, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
 };
-use crate::run::{Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver};
-use crate::tune_config::{Family, TuneConfig};
-use funnelbot_cmaes::CmaEs;
+use funnelbot_tuner::run::best_point;
+use funnelbot_tuner::run::{
+    Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver,
+};
+use funnelbot_tuner::tune_config::{Family, TuneConfig};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 #[derive(Parser, Debug)]
@@ -87,12 +90,8 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
     let mut cfg = match &args.config {
         None => TuneConfig::default(),
         Some(path) => {
-            let text = crate::io::read_input(path, "a tune.toml (TOML tuning config)")?;
-            let (cfg, warnings) = TuneConfig::from_toml(&text, path)?;
-            for w in warnings {
-                eprintln!("warning: {}: {w}", path.display());
-            }
-            cfg
+            let text = funnelbot_tuner::files::read_input(path, "a tune.toml (TOML tuning config)")?;
+            TuneConfig::from_toml(&text, path)?
         }
     };
     if let Some(c) = args.controller {
@@ -233,12 +232,12 @@ fn tune_one(
     let mut state =
         if claim == Claim::Resume { RoundsState::load_or_new(dir, &config)? } else { RoundsState::new(config.clone()) };
     let mut resume = claim == Claim::Resume;
-    let mut problem = Problem::new(config)?;
+    let mut problem = crate::benchmark::problem(config)?;
     let _lock = claim_dir(dir, &problem, claim)?;
     // Killed between a round's end and the next round's first checkpoint: the checkpoint is
     // the finished round's, rounds.json holds the next round's config.
     if let Some(next) = state.next.as_ref().filter(|next| resume && **next != problem.config) {
-        problem = Problem::new(next.clone())?;
+        problem = crate::benchmark::problem(next.clone())?;
         resume = false;
     }
     // Killed after the last round was recorded: report it (the checkpoint holds its best point).
@@ -298,7 +297,7 @@ fn tune_one(
             );
             record.added = added;
             state.rounds.push(record);
-            problem = Problem::new(next)?;
+            problem = crate::benchmark::problem(next)?;
             state.next = Some(problem.config.clone());
             state.save(dir)?;
             if stop.after_round == Some(round) {
@@ -415,7 +414,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
     }
     let config = load(&args)?;
     if args.dump_config {
-        let problem = Problem::new(config)?;
+        let problem = crate::benchmark::problem(config)?;
         let mut c = problem.config.clone();
         c.search.params = problem.params.clone();
         print!("{}", toml::to_string(&c).map_err(|e| TunerError::serialize("the tuning config", e))?);
@@ -457,7 +456,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
             r.gap.map_or("—".into(), |g| format!("{:+.1} %", 100.0 * g))
         ));
     }
-    crate::io::write_atomic(&dir.join("compare.md"), md.as_bytes())?;
+    funnelbot_tuner::files::write_atomic(&dir.join("compare.md"), md.as_bytes())?;
     print!("{md}");
     // The best any family did: 0 when one is feasible and robust.
     Ok(rows.iter().map(Summary::exit_code).min().unwrap_or(1))

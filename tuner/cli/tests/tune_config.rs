@@ -12,7 +12,7 @@ use funnelbot_tuner::tune_config::TuneConfig;
 fn error_of(toml: &str) -> String {
     match toml::from_str::<TuneConfig>(toml) {
         Err(e) => format!("parse: {e}"),
-        Ok(config) => match Problem::new(config) {
+        Ok(config) => match funnelbot_cli::benchmark::problem(config) {
             Ok(_) => "accepted".into(),
             Err(e) => {
                 assert_eq!(e.exit_code(), 2, "{toml}: {e} is not an input error");
@@ -100,7 +100,7 @@ const ROWS: &[(&str, &str, &str)] = &[
     ("validation.substeps", "[validation]\nsubsteps = 20000", "invalid `validation.substeps` = 20000"),
     ("validation.substeps", "[validation]\nsubsteps = 0", "invalid `validation.substeps` = 0"),
     ("benchmark.dt", "[benchmark]\ndt = -0.01", "benchmark.dt"),
-    ("benchmark (plant)", "set = [\"plant.payload=1e300\"]", "invalid `plant` = a plant whose dynamics are not finite"),
+    ("plant", "set = [\"plant.payload=1e300\"]", "the plant's dynamics are not finite"),
     ("benchmark.dt", "[benchmark]\ndt = 0.0015", "benchmark.dt"),
     ("search.x0", "[search]\nx0 = [11.0]", "invalid `search.x0[1]` = 11"),
     ("search.x0", "[search]\nx0 = [1.0, 2.0]", "invalid `search.x0` = 2 coordinates"),

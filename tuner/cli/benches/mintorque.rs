@@ -8,7 +8,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use funnelbot_tuner::mintorque::{MinTorqueSettings, minimum_torque};
+use funnelbot_mintorque::{MinTorqueSettings, minimum_torque};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::TuneConfig;
 

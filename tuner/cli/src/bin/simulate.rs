@@ -4,10 +4,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use funnelbot_cli::cli::{self, ConfigArgs};
+use funnelbot_cli::io::trajectory_csv;
 use funnelbot_env::{presets, simulate};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::cli::{self, ConfigArgs};
-use funnelbot_tuner::io::{trajectory_csv, write_atomic};
+use funnelbot_tuner::files::write_atomic;
 
 /// Simulate the Scorbot arm under PCC / SMC / FSMC (or a torque table) and print its metrics.
 #[derive(Parser, Debug)]

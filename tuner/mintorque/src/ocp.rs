@@ -425,11 +425,10 @@ mod tests {
     use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector6};
     use proptest::prelude::*;
 
-    use super::super::transcription::{QP_TOLERANCES, Transcription, clarabel_solve};
-    use super::super::{MinTorqueSettings, scp::smoothing_schedule};
     use super::*;
-    use crate::problem::Problem;
-    use crate::tune_config::TuneConfig;
+    use crate::transcription::{QP_TOLERANCES, Transcription, clarabel_solve};
+    use crate::{MinTorqueSettings, scp::smoothing_schedule};
+    use funnelbot_env::Layers;
 
     /// f at a solution: Σ ½ h ‖u‖² + gᵀu + μᵀs.
     fn objective(qp: &Ocp, u: &[Vector2<f64>], s: &[f64]) -> f64 {
@@ -476,14 +475,12 @@ mod tests {
         Ok(())
     }
 
-    /// The subproblems the benchmark solves first on the tuner's default problem (shortened
-    /// to 1 s), on every continuation stage: violated limits (slacks), the DC motor's rows
-    /// that reach into the next interval, and the unstable arm.
+    /// The subproblems the benchmark solves first on the tuner's default problem's preset (the
+    /// §4.2 sine experiment, shortened to 1 s), on every continuation stage: violated limits
+    /// (slacks), the DC motor's rows that reach into the next interval, and the unstable arm.
     #[test]
     fn riccati_and_clarabel_agree_on_the_benchmarks_subproblems() {
-        let problem = Problem::new(TuneConfig::default()).unwrap();
-        let mut cfg = problem.paper.clone();
-        problem.scenarios[0].apply(&mut cfg).unwrap();
+        let mut cfg = Layers::preset("paper-exp-sine-pcc").unwrap().build().unwrap().into_inner();
         cfg.sim.duration = 1.0;
         let settings = MinTorqueSettings::default();
         for eps in smoothing_schedule(cfg.plant.coulomb_smoothing) {

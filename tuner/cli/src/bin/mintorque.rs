@@ -5,14 +5,15 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
+use funnelbot_cli::benchmark::tuner_error;
+use funnelbot_cli::cli::{self, ConfigArgs};
+use funnelbot_cli::io::write_png;
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::simulate;
+use funnelbot_mintorque::{MinTorqueSettings, gap, minimum_torque};
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::cli::{self, ConfigArgs};
-use funnelbot_tuner::io::write_atomic;
-use funnelbot_tuner::io::write_png;
-use funnelbot_tuner::mintorque::{MinTorqueSettings, gap, minimum_torque};
+use funnelbot_tuner::files::write_atomic;
 use serde_json::json;
 
 /// Where the SCP starts.
@@ -62,7 +63,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         verbose: args.verbose,
         ..Default::default()
     };
-    settings.validate()?;
+    settings.validate().map_err(tuner_error)?;
     // The config's own controller on the same scenario, for the gap and the warm start.
     let rollout = if matches!(cfg.controller, ControllerConfig::OpenLoop { .. }) {
         None
@@ -73,7 +74,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
         WarmStart::Reference => None,
         WarmStart::Controller => rollout.as_ref().and_then(|r| r.trajectory.as_ref()),
     };
-    let bound = match minimum_torque(&cfg, warm, &settings) {
+    let bound = match minimum_torque(&cfg, warm, &settings).map_err(tuner_error) {
         Ok(b) => b,
         Err(e @ TunerError::Infeasible(_)) => {
             println!("{}", json!({ "status": "infeasible", "message": e.to_string() }));

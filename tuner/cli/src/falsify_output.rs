@@ -10,12 +10,13 @@ use serde::Serialize;
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::{Config, Resolved, Uncertainty, simulate};
 
-use super::evaluate::SEED_DIMENSION;
-use super::{BreachKind, Evaluation, Falsification, FalsifySettings, counterexample_config};
-use crate::error::TunerError;
-use crate::io::write_atomic;
 use crate::io::write_png;
 use funnelbot_plot::{Figure, Panel, Series};
+use funnelbot_tuner::TunerError;
+use funnelbot_tuner::falsify::{
+    BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION, counterexample_config,
+};
+use funnelbot_tuner::files::write_atomic;
 
 /// Log period of the worst case's re-simulation when the config logs nothing (s).
 const PLOT_LOG_PERIOD: f64 = 0.005;
@@ -30,7 +31,7 @@ struct Json<'a> {
     worst_robustness: f64,
     counterexample_count: usize,
     worst: &'a Evaluation,
-    methods: &'a [super::MethodSummary],
+    methods: &'a [MethodSummary],
     counterexamples: &'a [Evaluation],
     /// The counterexample configs this run wrote (relative to the output directory): the only
     /// files of `counterexamples/` the next run into the same directory may replace or remove.

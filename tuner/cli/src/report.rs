@@ -8,15 +8,15 @@ use std::path::Path;
 use funnelbot_env::{Config, Resolved, Trajectory};
 use serde::Serialize;
 
-use crate::error::TunerError;
-use crate::io::write_atomic;
 use crate::io::write_png;
-use crate::mintorque::{MinTorque, minimum_torque};
-use crate::problem::Problem;
-use crate::run::SetResults;
-use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{CmaEs, Fitness, Generation};
+use funnelbot_mintorque::{MinTorque, minimum_torque};
 use funnelbot_plot::{Figure, Panel, Series};
+use funnelbot_tuner::TunerError;
+use funnelbot_tuner::files::write_atomic;
+use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::run::{SetResults, best_point};
+use funnelbot_tuner::tune_config::TuneConfig;
 
 /// One searched parameter in the result.
 #[derive(Clone, Debug, Serialize)]
@@ -59,11 +59,11 @@ pub struct TuneResult {
     pub paper: Assessment,
     pub history: Vec<Generation>,
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
-    pub scenarios: Vec<crate::problem::Scenario>,
-    pub held_out_scenarios: Vec<crate::problem::Scenario>,
+    pub scenarios: Vec<funnelbot_tuner::problem::Scenario>,
+    pub held_out_scenarios: Vec<funnelbot_tuner::problem::Scenario>,
     /// The counterexample rounds, in order (empty with `rounds.max = 0`). `config` is the last
     /// round's (with the counterexamples it added); `rounds.json` keeps the one the run began with.
-    pub rounds: Vec<crate::rounds::Round>,
+    pub rounds: Vec<funnelbot_tuner::rounds::Round>,
     /// How the rounds ended and the falsifications of the tuned and the paper's gains.
     pub robustness: Robustness,
     /// Initial errors e(0) (rad) each controller admits, per joint, as open intervals (lo, hi):
@@ -71,22 +71,18 @@ pub struct TuneResult {
     pub admissible_initial_error: Admissible,
     /// The minimum-torque benchmark on the nominal scenario (`None` when `benchmark.enabled = false`).
     pub benchmark: Option<BenchmarkSummary>,
-    /// Deprecated copy of `benchmark` under its old name (the benchmark is not a certified lower
-    /// bound); kept for scripts written against earlier versions, to be removed.
-    #[serde(rename = "bound")]
-    pub deprecated_bound: Option<BenchmarkSummary>,
 }
 
 /// The robustness section of `result.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct Robustness {
-    pub outcome: crate::rounds::Outcome,
-    /// The box the falsifier searched ([`crate::rounds::falsification_box`]).
+    pub outcome: funnelbot_tuner::rounds::Outcome,
+    /// The box the falsifier searched ([`funnelbot_tuner::rounds::falsification_box`]).
     pub falsification_box: funnelbot_env::Uncertainty,
     /// The last round's falsification of the tuned point.
-    pub tuned: Option<crate::rounds::FalsifySummary>,
+    pub tuned: Option<funnelbot_tuner::rounds::FalsifySummary>,
     /// The same falsification of the paper's gains.
-    pub paper: Option<crate::rounds::FalsifySummary>,
+    pub paper: Option<funnelbot_tuner::rounds::FalsifySummary>,
 }
 
 /// Admissible initial errors of the tuned and the paper's controller, and the largest |e(0)| the
@@ -138,7 +134,7 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
     if !bc.enabled {
         return Ok(None);
     }
-    let settings = bc.settings(problem.config.margin);
+    let settings = crate::benchmark::settings(bc, problem.config.margin);
     let started = std::time::Instant::now();
     let mut tuned = tuned_config(problem, x)?;
     tuned.sim.log_period = tuned.sim.sample_period;
@@ -162,23 +158,24 @@ pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, Tune
         dt: settings.dt,
         margin: settings.margin,
     };
-    let solution = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings) {
-        Ok(b) => {
-            summary.status = b.status.name().into();
-            summary.cost = Some(b.cost);
-            summary.rms_torque = Some(b.rms_torque);
-            summary.gap = tuned_cost.map(|c| crate::mintorque::gap(&b, c));
-            summary.paper_gap = paper_cost.map(|c| crate::mintorque::gap(&b, c));
-            summary.iterations = b.iterations.len();
-            Some(b)
-        }
-        Err(e @ TunerError::InvalidField { .. }) => return Err(e),
-        Err(e) => {
-            summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
-            summary.message = Some(e.to_string());
-            None
-        }
-    };
+    let solution =
+        match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(crate::benchmark::tuner_error) {
+            Ok(b) => {
+                summary.status = b.status.name().into();
+                summary.cost = Some(b.cost);
+                summary.rms_torque = Some(b.rms_torque);
+                summary.gap = tuned_cost.map(|c| funnelbot_mintorque::gap(&b, c));
+                summary.paper_gap = paper_cost.map(|c| funnelbot_mintorque::gap(&b, c));
+                summary.iterations = b.iterations.len();
+                Some(b)
+            }
+            Err(e @ TunerError::InvalidField { .. }) => return Err(e),
+            Err(e) => {
+                summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
+                summary.message = Some(e.to_string());
+                None
+            }
+        };
     Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
 }
 
@@ -189,7 +186,7 @@ pub fn assemble(
     tuned: Assessment,
     paper: Assessment,
     benchmark: Option<BenchmarkSummary>,
-    rounds: Vec<crate::rounds::Round>,
+    rounds: Vec<funnelbot_tuner::rounds::Round>,
     robustness: Robustness,
 ) -> TuneResult {
     let (x, fitness, feasible) = best_point(solver);
@@ -233,23 +230,11 @@ pub fn assemble(
         rounds,
         robustness,
         admissible_initial_error: Admissible {
-            tuned: problem.candidate_config(&x).ok().map(|c| crate::problem::admissible_initial_error(&c)),
-            paper: crate::problem::admissible_initial_error(&problem.paper),
+            tuned: problem.candidate_config(&x).ok().map(|c| funnelbot_tuner::problem::admissible_initial_error(&c)),
+            paper: funnelbot_tuner::problem::admissible_initial_error(&problem.paper),
             uncertainty: problem.max_initial_error(),
         },
-        deprecated_bound: benchmark.clone(),
         benchmark,
-    }
-}
-
-/// The best feasible point, else the least violating one.
-pub fn best_point(solver: &CmaEs) -> (Vec<f64>, Fitness, bool) {
-    if let Some((x, f)) = solver.best_feasible() {
-        return (x.to_vec(), Fitness::feasible(f), true);
-    }
-    match solver.least_violating() {
-        Some((x, f)) => (x.to_vec(), f, false),
-        None => (solver.mean(), Fitness::diverged(), false),
     }
 }
 
@@ -265,7 +250,7 @@ pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> 
     Ok(cfg)
 }
 
-fn breach_text(r: &crate::problem::ScenarioResult) -> String {
+fn breach_text(r: &funnelbot_tuner::problem::ScenarioResult) -> String {
     match (&r.metrics.breach, &r.metrics.divergence) {
         (Some(b), _) => format!("joint {} at {:.3} s", b.joint, b.t),
         (None, Some(d)) => format!("diverged at {:.3} s", d.t),
@@ -454,8 +439,9 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
     );
     // Each round's torque against round 1's, in percent (both feasible).
     let first = r.rounds.first().filter(|a| a.feasible).map(|a| a.objective);
-    let change =
-        |round: &crate::rounds::Round| first.filter(|_| round.feasible).map(|a| 100.0 * (round.objective / a - 1.0));
+    let change = |round: &funnelbot_tuner::rounds::Round| {
+        first.filter(|_| round.feasible).map(|a| 100.0 * (round.objective / a - 1.0))
+    };
     for round in &r.rounds {
         let _ = writeln!(
             s,

@@ -1,6 +1,6 @@
 //! The `tune` and `falsify` commands as library functions, so that one definition of their flags,
 //! outputs and exit codes serves both the binaries (which call them with
-//! [`crate::evaluator::Local`]) and `python -m funnelbot.distributed` (with a Ray cluster's
+//! [`funnelbot_tuner::evaluator::Local`]) and `python -m funnelbot.distributed` (with a Ray cluster's
 //! evaluator).
 
 pub mod falsify;
@@ -10,7 +10,7 @@ use std::ffi::OsString;
 
 /// Parse `argv` (clap's help, version or usage error printed, exit code 0 or 2) and run the
 /// command; its error is printed and mapped to its exit code (2 bad input, 1 failure).
-fn run<A, I, T>(argv: I, command: impl FnOnce(A) -> Result<u8, crate::TunerError>) -> u8
+fn run<A, I, T>(argv: I, command: impl FnOnce(A) -> Result<u8, funnelbot_tuner::TunerError>) -> u8
 where
     A: clap::Parser,
     I: IntoIterator<Item = T>,

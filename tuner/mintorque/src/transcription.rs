@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use super::ocp::{Ocp, Row, Solution, Tolerances};
 use super::{Iteration, MinTorque, MinTorqueSettings, MinTorqueStatus};
-use crate::error::TunerError;
+use crate::MinTorqueError;
 
 /// The one-interval map Φ_k and everything it needs.
 pub(super) struct Model {
@@ -187,7 +187,7 @@ pub(super) struct Transcription {
 }
 
 impl Transcription {
-    pub(super) fn new(cfg: &Config, settings: &MinTorqueSettings) -> Result<Self, TunerError> {
+    pub(super) fn new(cfg: &Config, settings: &MinTorqueSettings) -> Result<Self, MinTorqueError> {
         settings.validate()?;
         let duration = cfg.sim.duration;
         let dt = settings.dt;
@@ -196,7 +196,7 @@ impl Transcription {
                 let ts = cfg.sim.sample_period;
                 let ns = (dt / ts).round();
                 if ns < 1.0 || (ns * ts - dt).abs() > 1e-9 * dt {
-                    return Err(TunerError::invalid(
+                    return Err(MinTorqueError::invalid(
                         "benchmark.dt (mintorque --dt)",
                         dt,
                         format!("a whole multiple of sim.sample_period = {ts} (the replay holds τ per period)"),
@@ -212,7 +212,7 @@ impl Transcription {
         let step = samples as f64 * period;
         let n = (duration / step).round();
         if n < 1.0 || (n * step - duration).abs() > 1e-9 * duration {
-            return Err(TunerError::invalid(
+            return Err(MinTorqueError::invalid(
                 "benchmark.dt (mintorque --dt)",
                 dt,
                 format!("a divisor of sim.duration = {duration}"),
@@ -220,7 +220,7 @@ impl Transcription {
         }
         let n = n as usize;
         if n > 200_000 {
-            return Err(TunerError::invalid(
+            return Err(MinTorqueError::invalid(
                 "benchmark.dt (mintorque --dt)",
                 dt,
                 format!("at most 200000 intervals (this is {n})"),
@@ -248,7 +248,7 @@ impl Transcription {
         for i in 0..2 {
             if !(e0[i] < upper[i][0] && -e0[i] < lower[i][0]) {
                 let side = if e0[i] >= 0.0 { upper[i][0] } else { lower[i][0] };
-                return Err(TunerError::Infeasible(format!(
+                return Err(MinTorqueError::Infeasible(format!(
                     "initial error e{} = {} rad is outside the funnel with margin: |e| must be < (1 − {}) F(0) = {} rad",
                     i + 1,
                     e0[i],
@@ -273,7 +273,7 @@ impl Transcription {
             let det = plant.mass_matrix(q).determinant();
             let ddq = plant.acceleration(q, dq, Vector2::zeros());
             if !(det.is_finite() && det > 0.0) || ddq.iter().any(|a| !a.is_finite()) {
-                return Err(TunerError::invalid(
+                return Err(MinTorqueError::invalid(
                     "plant",
                     format!("a plant whose dynamics are not finite on the reference at t = {} s", t[k]),
                     "masses, inertias, payload and friction of a physical arm",
@@ -445,7 +445,7 @@ impl Transcription {
     }
 
     /// Time-varying discrete LQR gains of the linearisation (backward Riccati recursion).
-    pub(super) fn lqr_gains(&self, lin: &[Linear]) -> Result<Vec<Matrix2x4<f64>>, TunerError> {
+    pub(super) fn lqr_gains(&self, lin: &[Linear]) -> Result<Vec<Matrix2x4<f64>>, MinTorqueError> {
         let q = Matrix4::from_diagonal(&LQR_STATE_WEIGHT.into());
         let mut p = q;
         let mut gains = vec![Matrix2x4::zeros(); lin.len()];
@@ -458,13 +458,13 @@ impl Transcription {
                     // Non-finite dynamics are the plant's fault (an absurd mass, payload or
                     // friction overflows), not the solver's.
                     if l.a.iter().chain(l.b.iter()).chain(p.iter()).any(|v| !v.is_finite()) {
-                        TunerError::invalid(
+                        MinTorqueError::invalid(
                             "plant",
                             format!("a plant whose linearised dynamics overflow at interval {k}"),
                             "masses, inertias, payload and friction of a physical arm (finite dynamics)",
                         )
                     } else {
-                        TunerError::Optimiser(format!("LQR: R + BᵀPB is not positive definite at interval {k}"))
+                        MinTorqueError::Optimiser(format!("LQR: R + BᵀPB is not positive definite at interval {k}"))
                     }
                 })?
                 .solve(&(bt_p * l.a));
@@ -502,7 +502,7 @@ impl Transcription {
 
     /// Build and solve the convex subproblem around the exact iterate `it`: by the Riccati
     /// interior-point method of [`super::ocp`], or by clarabel when that one does not converge.
-    pub(super) fn subproblem(&self, it: &Iterate, lin: &[Linear], rho: f64, mu: f64) -> Result<Step, TunerError> {
+    pub(super) fn subproblem(&self, it: &Iterate, lin: &[Linear], rho: f64, mu: f64) -> Result<Step, MinTorqueError> {
         let qp = self.convex_subproblem(it, lin, rho, mu);
         let (sol, solved, by_clarabel) = match qp.solve(&QP_TOLERANCES) {
             Some(sol) => (sol, true, false),
@@ -701,7 +701,7 @@ pub(super) const QP_TOLERANCES: Tolerances = Tolerances { gap_abs: 1e-7, gap_rel
 /// Solve `qp` with clarabel, as a general sparse QP (the states as variables, the dynamics as
 /// equality rows): the fallback when the Riccati method does not converge, and its check.
 /// Also whether clarabel solved it to the tolerances.
-pub(super) fn clarabel_solve(qp: &Ocp, dt: f64) -> Result<(Solution, bool), TunerError> {
+pub(super) fn clarabel_solve(qp: &Ocp, dt: f64) -> Result<(Solution, bool), MinTorqueError> {
     let n = qp.a.len();
     let nx = 4 * (n + 1);
     let ntau = 2 * n;
@@ -770,9 +770,9 @@ pub(super) fn clarabel_solve(qp: &Ocp, dt: f64) -> Result<(Solution, bool), Tune
         .iterative_refinement_reltol(1e-10)
         .iterative_refinement_abstol(1e-10)
         .build()
-        .map_err(|e| TunerError::Optimiser(format!("clarabel settings: {e:?}")))?;
+        .map_err(|e| MinTorqueError::Optimiser(format!("clarabel settings: {e:?}")))?;
     let mut solver = DefaultSolver::new(&p, &c, &a, &b, &cones, settings)
-        .map_err(|e| TunerError::Optimiser(format!("clarabel setup: {e:?}")))?;
+        .map_err(|e| MinTorqueError::Optimiser(format!("clarabel setup: {e:?}")))?;
     solver.solve();
     let sol = &solver.solution;
     // δ = 0 with the current violations as slacks is always feasible, so the QP cannot be
@@ -782,10 +782,13 @@ pub(super) fn clarabel_solve(qp: &Ocp, dt: f64) -> Result<(Solution, bool), Tune
     let solved = match sol.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => true,
         SolverStatus::InsufficientProgress | SolverStatus::MaxIterations | SolverStatus::NumericalError => false,
-        s => return Err(TunerError::Optimiser(format!("clarabel stopped with status {s:?}"))),
+        s => return Err(MinTorqueError::Optimiser(format!("clarabel stopped with status {s:?}"))),
     };
     if !sol.x.iter().all(|v| v.is_finite()) {
-        return Err(TunerError::Optimiser(format!("clarabel returned a non-finite step (status {:?})", sol.status)));
+        return Err(MinTorqueError::Optimiser(format!(
+            "clarabel returned a non-finite step (status {:?})",
+            sol.status
+        )));
     }
     let d = &sol.x;
     let x = (0..=n).map(|k| Vector4::from_fn(|j, _| d[col(k, j)])).collect();

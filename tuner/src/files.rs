@@ -1,98 +1,41 @@
-//! Files in and out, kept out of the pure env library: layered configs from presets, files
-//! and `--set` overrides; torque tables for the open-loop controller; trajectory CSVs; atomic
-//! writes (a killed run never leaves a half-written file).
+//! The one reader of input files and the one writer of outputs: text inputs read with a clear
+//! error for what is not one, and atomic writes (a killed run never leaves a half-written file).
 
 use std::fs;
-use std::path::{Path, PathBuf};
-
-use funnelbot_env::{Layers, Resolved, Trajectory};
+use std::path::Path;
 
 use crate::error::TunerError;
 
-/// Build a config from an optional preset, config files merged in order, and `key=value`
-/// overrides; loads the open-loop torque table (relative paths are relative to the config file
-/// that names it, else to the working directory). Resolution and validation are the env's
-/// ([`Layers::build_with_torque_table`]), as for every front end.
-pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> Result<Resolved, TunerError> {
-    if preset.is_none() && files.is_empty() {
-        return Err(TunerError::Usage("give a --preset NAME or a --config FILE (see --list-presets)".into()));
-    }
-    let mut layers = match preset {
-        Some(name) => Layers::preset(name)?,
-        None => Layers::default(),
-    };
-    let mut table_dir = PathBuf::from(".");
-    for f in files {
-        let text = read_input(f, "a TOML config file (--config)")?;
-        layers.push_toml(&text).map_err(|e| TunerError::InFile { path: f.clone(), source: e })?;
-        table_dir = f.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-    }
-    for s in sets {
-        layers.set(s)?;
-    }
-    let controller = layers.table().get("controller");
-    let needs_table = controller.and_then(|c| c.get("kind")).and_then(|k| k.as_str()).is_some_and(|k| k == "open_loop");
-    if !needs_table {
-        return Ok(layers.build()?);
-    }
-    // The open-loop table is data, not config: read it here and hand it to the library.
-    let path = controller.and_then(|c| c.get("torque_table")).and_then(|p| p.as_str()).unwrap_or_default();
-    if path.is_empty() {
-        return Err(TunerError::Usage(
-            "controller.kind = \"open_loop\" needs controller.torque_table = \"file.csv\"".into(),
-        ));
-    }
-    let full = if Path::new(path).is_absolute() { PathBuf::from(path) } else { table_dir.join(path) };
-    let samples = read_torque_table(&full)?;
-    Ok(layers.build_with_torque_table(Some(samples))?)
-}
+/// The largest input file read (bytes): far above any config, checkpoint or `rounds.json` a run
+/// writes, far below what would exhaust memory.
+pub const MAX_INPUT_BYTES: u64 = 256 << 20;
 
-/// Read an input text file; a missing, unreadable or non-text file, or a directory, is
-/// [`TunerError::Input`] (exit code 2) naming the path and `expected`, what it should be.
+/// Read an input text file: a regular file (a symbolic link to one is followed) of at most
+/// [`MAX_INPUT_BYTES`]. A missing, unreadable, non-text or too large file, a directory, a device,
+/// a FIFO or a socket is [`TunerError::Input`] (exit code 2) naming the path and `expected`, what
+/// it should be; none of them is read, so `/dev/zero` cannot fill the memory nor a FIFO block.
 pub fn read_input(path: &Path, expected: &str) -> Result<String, TunerError> {
-    if path.is_dir() {
-        return Err(TunerError::Input {
-            path: path.to_path_buf(),
-            problem: "it is a directory".into(),
-            expected: expected.into(),
-        });
+    let refuse = |problem: String| TunerError::Input { path: path.to_path_buf(), problem, expected: expected.into() };
+    let meta = fs::metadata(path).map_err(|e| TunerError::input(path, &e, expected))?;
+    if !meta.is_file() {
+        return Err(refuse(format!("it is {}, not a regular file", file_kind(&meta.file_type()))));
     }
-    fs::read_to_string(path).map_err(|e| TunerError::input(path, &e, expected))
-}
-
-/// Read a CSV with a header row and columns t,tau1,tau2 (s, N·m, N·m).
-pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
-    let bad = |line: usize, message: String| TunerError::Table { path: path.to_path_buf(), line, message };
-    let mut reader =
-        csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| bad(0, e.to_string()))?;
-    let header: Vec<String> = reader.headers().map_err(|e| bad(1, e.to_string()))?.iter().map(str::to_string).collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| bad(1, format!("missing column `{name}` (need t,tau1,tau2)")))
-    };
-    let idx = [col("t")?, col("tau1")?, col("tau2")?];
-    let mut rows = Vec::new();
-    for (n, rec) in reader.records().enumerate() {
-        let line = n + 2;
-        let rec = rec.map_err(|e| bad(line, e.to_string()))?;
-        let mut row = [0.0; 3];
-        for (k, &i) in idx.iter().enumerate() {
-            let field = rec.get(i).unwrap_or("");
-            row[k] =
-                field.parse().map_err(|_| bad(line, format!("`{field}` in column `{}` is not a number", header[i])))?;
-        }
-        rows.push(row);
+    if meta.len() > MAX_INPUT_BYTES {
+        return Err(refuse(format!("it has {} bytes, more than the {MAX_INPUT_BYTES} an input may have", meta.len())));
     }
-    Ok(rows)
-}
-
-/// Render `fig` and write it to `path` with [`write_atomic`].
-pub fn write_png(path: &Path, fig: &funnelbot_plot::Figure) -> Result<(), TunerError> {
-    let png =
-        funnelbot_plot::render_png(fig).map_err(|source| TunerError::Plot { path: path.to_path_buf(), source })?;
-    write_atomic(path, &png)
+    let file = fs::File::open(path).map_err(|e| TunerError::input(path, &e, expected))?;
+    // The path may have been replaced between the check and the open: check what was opened.
+    let opened = file.metadata().map_err(|e| TunerError::input(path, &e, expected))?;
+    if !opened.is_file() {
+        return Err(refuse(format!("it is {}, not a regular file", file_kind(&opened.file_type()))));
+    }
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, MAX_INPUT_BYTES + 1), &mut bytes)
+        .map_err(|e| TunerError::input(path, &e, expected))?;
+    if bytes.len() as u64 > MAX_INPUT_BYTES {
+        return Err(refuse(format!("it grew past the {MAX_INPUT_BYTES} bytes an input may have")));
+    }
+    String::from_utf8(bytes).map_err(|_| refuse("not UTF-8 text".into()))
 }
 
 /// Write bytes to `path` atomically: a temporary file beside it, flushed to disk, then renamed
@@ -175,33 +118,10 @@ fn file_kind(t: &fs::FileType) -> &'static str {
     }
 }
 
-/// The trajectory as CSV (SI units): `t`, then every per-joint column of
-/// [`Trajectory::joint_columns`] as `{name}1,{name}2` (q, q̇, q_d, q̇_d, e, the active spec bound
-/// and both sides, applied and commanded torque, voltage (with a DC motor only), r, ‖Ŵ‖, σ̂).
-pub fn trajectory_csv(tr: &Trajectory) -> String {
-    let mut names = vec!["t".to_string()];
-    let mut cols: Vec<&[f64]> = vec![&tr.t];
-    for (name, joints) in tr.joint_columns() {
-        if joints[0].len() != tr.len() {
-            continue; // not logged (voltage without a DC motor)
-        }
-        for (j, col) in joints.iter().enumerate() {
-            names.push(format!("{name}{}", j + 1));
-            cols.push(col);
-        }
-    }
-    let mut out = names.join(",");
-    out.push('\n');
-    for k in 0..tr.len() {
-        let row: Vec<String> = cols.iter().map(|c| format!("{}", c[k])).collect();
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
+    use std::path::PathBuf;
+
     use super::*;
 
     fn leftovers(dir: &Path) -> Vec<String> {
@@ -247,6 +167,36 @@ mod tests {
         assert!(msg.contains("checkpoint.json") && msg.contains("No space left on device"), "{msg}");
         assert_eq!(fs::read(&path).unwrap(), b"old");
         assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+        fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Inputs that are not regular files are refused without being read: a device that never
+    /// ends, a FIFO that would block, a link to either, a directory.
+    #[cfg(unix)]
+    #[test]
+    fn special_files_are_refused_as_inputs_without_reading_them() {
+        let dir = scratch("inputs");
+        let cases = [("/dev/zero", "a device"), ("/dev/null", "a device")];
+        for (path, kind) in cases {
+            let e = read_input(Path::new(path), "a config").unwrap_err().to_string();
+            assert!(e.contains(kind) && e.contains("not a regular file"), "{e}");
+        }
+        let fifo = dir.join("pipe");
+        if std::process::Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success()) {
+            let e = read_input(&fifo, "a config").unwrap_err().to_string();
+            assert!(e.contains("a FIFO"), "{e}");
+            let link = dir.join("to-pipe");
+            std::os::unix::fs::symlink(&fifo, &link).unwrap();
+            let e = read_input(&link, "a config").unwrap_err().to_string();
+            assert!(e.contains("a FIFO"), "{e}");
+        }
+        let e = read_input(&dir, "a config").unwrap_err().to_string();
+        assert!(e.contains("a directory"), "{e}");
+        fs::write(dir.join("ok.toml"), "a = 1\n").unwrap();
+        assert_eq!(read_input(&dir.join("ok.toml"), "a config").unwrap(), "a = 1\n");
+        fs::write(dir.join("bin"), [0xff, 0xfe]).unwrap();
+        let e = read_input(&dir.join("bin"), "a config").unwrap_err().to_string();
+        assert!(e.contains("not UTF-8"), "{e}");
         fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use super::transcription::{Iterate, Step, Transcription};
 use super::{Iteration, MinTorqueSettings, MinTorqueStatus};
-use crate::error::TunerError;
+use crate::MinTorqueError;
 
 /// Friction smoothing ε (rad/s) of the first continuation stage: tanh(q̇/ε) is gentle enough
 /// there that the linear model holds over large steps.
@@ -46,7 +46,7 @@ impl Scp<'_> {
         guess: &Iterate,
         smoothing: f64,
         last: bool,
-    ) -> Result<(Iterate, MinTorqueStatus), TunerError> {
+    ) -> Result<(Iterate, MinTorqueStatus), MinTorqueError> {
         let tol = self.settings.tol;
         let budget = if last {
             self.settings.max_iterations
@@ -57,7 +57,7 @@ impl Scp<'_> {
         let gains = problem.lqr_gains(&problem.linearise(guess))?;
         let mut it = problem
             .rollout(guess, &gains)
-            .ok_or_else(|| TunerError::Optimiser("the closed-loop rollout of the first plan diverged".into()))?;
+            .ok_or_else(|| MinTorqueError::Optimiser("the closed-loop rollout of the first plan diverged".into()))?;
         let mut rho = self.radius.unwrap_or(settings.trust_radius);
         let max_radius = 100.0 * settings.trust_radius;
         let (mut j, mut violation) = problem.merit(&it, self.mu);
@@ -132,7 +132,7 @@ impl Scp<'_> {
                     return Ok((it, if converged { MinTorqueStatus::Converged } else { MinTorqueStatus::Stalled }));
                 }
                 if self.mu >= settings.max_penalty {
-                    return Err(TunerError::Infeasible(format!(
+                    return Err(MinTorqueError::Infeasible(format!(
                         "the constraint violation stays at {violation:.3e} (fraction of the funnel or limit) with \
                          the largest penalty μ = {mu:e}: no trajectory keeps the error inside the funnel (margin {}) \
                          within the actuator limits (a local certificate from SCP, not a proof)",
@@ -145,7 +145,7 @@ impl Scp<'_> {
             }
         }
         if last && violation > settings.violation_tol {
-            return Err(TunerError::Optimiser(format!(
+            return Err(MinTorqueError::Optimiser(format!(
                 "{} SCP iterations without removing the constraint violation ({violation:.3e} > {:e}); raise \
                  max_iterations",
                 self.iterations.len(),

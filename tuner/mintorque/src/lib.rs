@@ -68,12 +68,12 @@ use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::{Config, Trajectory};
 use serde::{Deserialize, Serialize};
 
-use crate::error::TunerError;
-
+mod error;
 mod ocp;
 mod scp;
 mod transcription;
 
+pub use error::MinTorqueError;
 use scp::{Scp, smoothing_schedule};
 use transcription::Transcription;
 
@@ -128,8 +128,8 @@ impl Default for MinTorqueSettings {
 
 impl MinTorqueSettings {
     /// Check every field; errors name the field, its value and the allowed range.
-    pub fn validate(&self) -> Result<(), TunerError> {
-        let bad = |name: &str, v: f64, range: &str| Err(TunerError::invalid(format!("benchmark.{name}"), v, range));
+    pub fn validate(&self) -> Result<(), MinTorqueError> {
+        let bad = |name: &str, v: f64, range: &str| Err(MinTorqueError::invalid(format!("benchmark.{name}"), v, range));
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return bad("dt", self.dt, "> 0 (s)");
         }
@@ -319,9 +319,9 @@ pub fn gap(bound: &MinTorque, rollout_cost: f64) -> f64 {
 
 /// Check `settings` against the scenario `cfg` (grid, ranges) without solving: usage errors
 /// only, so that a tuning run fails before it starts rather than after.
-pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerError> {
+pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), MinTorqueError> {
     match Transcription::new(cfg, settings) {
-        Err(e @ TunerError::InvalidField { .. }) => Err(e),
+        Err(e @ MinTorqueError::InvalidField { .. }) => Err(e),
         _ => Ok(()),
     }
 }
@@ -338,15 +338,15 @@ pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), TunerErro
 ///
 /// `warm_start`: a logged rollout of `cfg` (e.g. the tuned controller's, `sim.log_period > 0`)
 /// or `None` for a guess built from the reference; either is only the plan of the first
-/// closed-loop rollout. Errors: [`TunerError::InvalidField`] for bad settings,
-/// [`TunerError::Infeasible`] when the initial error is outside the funnel with margin or the
-/// constraint violation cannot be removed with the largest penalty; [`TunerError::Optimiser`]
+/// closed-loop rollout. Errors: [`MinTorqueError::InvalidField`] for bad settings,
+/// [`MinTorqueError::Infeasible`] when the initial error is outside the funnel with margin or the
+/// constraint violation cannot be removed with the largest penalty; [`MinTorqueError::Optimiser`]
 /// for numerical failures.
 pub fn minimum_torque(
     cfg: &Config,
     warm_start: Option<&Trajectory>,
     settings: &MinTorqueSettings,
-) -> Result<MinTorque, TunerError> {
+) -> Result<MinTorque, MinTorqueError> {
     let started = Instant::now();
     let problem = Transcription::new(cfg, settings)?;
     let mut plan = match warm_start {

@@ -13,8 +13,8 @@ use funnelbot_env::funnel::FunnelConfig;
 use funnelbot_env::plant::Plant;
 use funnelbot_env::reference::Reference;
 use funnelbot_env::{Config, Resolved, simulate};
-use funnelbot_tuner::TunerError;
-use funnelbot_tuner::mintorque::{MinTorque, MinTorqueSettings, gap, minimum_torque};
+use funnelbot_mintorque::MinTorqueError;
+use funnelbot_mintorque::{MinTorque, MinTorqueSettings, gap, minimum_torque};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::TuneConfig;
 use nalgebra::Vector2;
@@ -149,7 +149,7 @@ fn initial_error_outside_the_funnel_is_infeasible() {
     let mut cfg = nominal(1.0);
     cfg.initial.error = [-0.05, 0.199]; // inside F(0) = 0.2, outside (1 − 0.02) F(0) = 0.196
     match minimum_torque(&cfg, None, &settings(0.02, 0.02)) {
-        Err(TunerError::Infeasible(msg)) => assert!(msg.contains("e2"), "{msg}"),
+        Err(MinTorqueError::Infeasible(msg)) => assert!(msg.contains("e2"), "{msg}"),
         other => panic!("expected Infeasible, got {other:?}"),
     }
 }
@@ -166,7 +166,7 @@ fn limits_too_tight_are_infeasible() {
     }
     let s = MinTorqueSettings { max_iterations: 200, ..settings(0.02, 0.02) };
     match minimum_torque(&cfg, None, &s) {
-        Err(TunerError::Infeasible(_)) => {}
+        Err(MinTorqueError::Infeasible(_)) => {}
         other => panic!("expected Infeasible, got {other:?}"),
     }
 }
@@ -183,9 +183,9 @@ fn bad_settings_are_usage_errors() {
         (MinTorqueSettings { accept_ratio: 0.5, ..settings(0.02, 0.02) }, "accept_ratio"),
     ] {
         match minimum_torque(&cfg, None, &s) {
-            Err(e @ TunerError::InvalidField { .. }) => {
+            Err(e @ MinTorqueError::InvalidField { .. }) => {
                 assert!(e.to_string().contains(field), "{e}");
-                assert_eq!(e.exit_code(), 2);
+                assert_eq!(funnelbot_cli::benchmark::tuner_error(e).exit_code(), 2);
             }
             other => panic!("{field}: expected InvalidField, got {other:?}"),
         }
@@ -225,7 +225,7 @@ fn cli_prints_one_json_line_and_writes_files() {
     for key in ["status", "cost", "iterations", "solve_seconds", "gap", "controller_cost"] {
         assert!(v.get(key).is_some(), "missing {key}: {v}");
     }
-    let table = funnelbot_tuner::io::read_torque_table(&dir.join("tau_star.csv")).unwrap();
+    let table = funnelbot_cli::io::read_torque_table(&dir.join("tau_star.csv")).unwrap();
     assert_eq!(table.len(), 25);
     for f in ["q_star.csv", "tau_star.png", "iterations.json"] {
         assert!(dir.join(f).exists(), "{f}");
@@ -241,16 +241,14 @@ fn cli_prints_one_json_line_and_writes_files() {
     assert!(String::from_utf8_lossy(&infeasible.stdout).contains("infeasible"));
 }
 
-/// `bound`, the benchmark's old name, still runs it (same flags) and says it is deprecated; a
-/// negative value is read as a value, and refused by name.
+/// A negative value is read as a value (not as a flag), and refused by name.
 #[test]
-fn the_old_binary_name_still_works_and_says_so() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bound"))
+fn a_negative_value_is_refused_by_name() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mintorque"))
         .args(["--preset", "paper-exp-sine-pcc", "--dt", "-0.01"])
         .output()
-        .expect("run bound");
+        .expect("run mintorque");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("deprecated") && stderr.contains("mintorque"), "{stderr}");
     assert!(stderr.contains("dt") && stderr.contains("-0.01"), "{stderr}");
 }

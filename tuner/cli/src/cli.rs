@@ -7,8 +7,8 @@ use std::process::ExitCode;
 
 use funnelbot_env::Resolved;
 
-use crate::error::TunerError;
 use crate::io::load_config;
+use funnelbot_tuner::TunerError;
 
 /// The most worker threads a command accepts (the env's bound, shared with the Python binding).
 pub use funnelbot_env::config::MAX_THREADS;
