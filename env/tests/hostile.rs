@@ -392,7 +392,7 @@ proptest! {
 }
 
 /// A duration the machine cannot hold or finish is refused up front with the bound, not an abort
-/// on a failed allocation (found by experiments/hostile/run.py: `--set sim.duration=1e12`).
+/// on a failed allocation (found by experiments/scripts/hostile.py: `--set sim.duration=1e12`).
 #[test]
 fn an_absurd_duration_or_log_is_refused_with_the_bound() {
     use funnelbot_env::config::{MAX_LOG_ROWS, MAX_SIM_TICKS};

@@ -38,7 +38,7 @@ def rollout(env, seed: int, actions: np.ndarray):
 
 @pytest.fixture
 def train_module(monkeypatch: pytest.MonkeyPatch):
-    """`experiments/train` on sys.path as package `experiments_train` (the script is not installed)."""
+    """`experiments/scripts/train` on sys.path as package `experiments_train` (the script is not installed)."""
     import importlib.util
     import sys
     from pathlib import Path

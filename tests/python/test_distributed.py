@@ -305,7 +305,7 @@ def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
     assert code_far == code_local
     assert code_local in (0, 3), code_local
     assert all(s["cells"] > 0 for s in evaluator.stats()), "a node took no part"
-    rounds = json.loads((far / "rounds.json").read_text())["rounds"]
+    rounds = json.loads((far / "rounds.json").read_text())["state"]["rounds"]
     assert len(rounds) == 2 and rounds[0]["added"], "the first round's search found no counterexample to retune on"
     for name in ("checkpoint.json", "rounds.json", "result.json"):
         assert (far / name).exists(), name
@@ -317,14 +317,15 @@ def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
     assert distributed.tune(None, None, args=["--resume", str(lost)], evaluator=evaluator) == code_local
     assert (lost / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
     assert (far / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
-    # result.json and rounds.json differ only in the falsifications' wall times.
+    # result.json and rounds.json differ only in the falsifications' wall times (and so in the
+    # hash of rounds.json's content).
     for name in ("result.json", "rounds.json"):
         assert _timeless(json.loads((far / name).read_text())) == _timeless(json.loads((local / name).read_text()))
 
 
 def _timeless(doc):
     if isinstance(doc, dict):
-        return {k: _timeless(v) for k, v in doc.items() if k != "seconds"}
+        return {k: _timeless(v) for k, v in doc.items() if k not in ("seconds", "content_hash")}
     if isinstance(doc, list):
         return [_timeless(v) for v in doc]
     return doc

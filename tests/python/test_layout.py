@@ -177,7 +177,7 @@ DOCS = ["README.md", "BENCHMARKS.md", "CHANGELOG.md", *map(str, sorted((ROOT / "
         *map(str, sorted((ROOT / "experiments").rglob("*.md")))]
 TOP = ("env/", "tuner/", "py/", "experiments/", "tests/", "docs/", ".ci/")
 # Paths that runs create (outputs), not files of the repository.
-GENERATED = ("experiments/results", "experiments/train/runs")
+GENERATED = ("experiments/results",)
 
 
 def named_paths(text: str) -> set[str]:

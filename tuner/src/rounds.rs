@@ -138,7 +138,9 @@ pub struct Round {
     #[serde(default)]
     pub stop: String,
     pub feasible: bool,
-    /// The round's best feasible objective (the least-violating point's when not feasible).
+    /// The round's best feasible objective (the least-violating point's when not feasible);
+    /// infinite when nothing finite was found, written as `"inf"` like every non-finite number.
+    #[serde(with = "funnelbot_cmaes::real")]
     pub objective: f64,
     /// The falsification of the round's best point (`None` when there was nothing to falsify).
     pub falsification: Option<FalsifySummary>,
@@ -169,11 +171,34 @@ pub struct RoundsState {
     /// The next round's config, written with the round before it. A run killed between that
     /// write and the next round's first checkpoint resumes from this, not from the old
     /// checkpoint (whose round is done).
-    #[serde(default)]
     pub next: Option<TuneConfig>,
 }
 
+/// The file around a [`RoundsState`]: its format version and the hash of its content, both
+/// checked on `--resume` (an edited rounds.json would change the resumed run without a trace).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RoundsFile {
+    version: u32,
+    /// FNV-1a (64 bits, hex) of the state's compact JSON.
+    content_hash: String,
+    state: RoundsState,
+}
+
+/// Format version of `rounds.json`; a file of any other version is refused. 1: `{version,
+/// content_hash, state}` (before it, the bare state, without a version).
+pub const ROUNDS_VERSION: u32 = 1;
+
 pub const ROUNDS_FILE: &str = "rounds.json";
+
+/// FNV-1a (64 bits) of a state's compact JSON, as 16 hex digits.
+fn content_hash(state: &RoundsState) -> Result<String, TunerError> {
+    use std::hash::Hasher;
+    let json = serde_json::to_vec(state).map_err(|e| TunerError::serialize(ROUNDS_FILE, e))?;
+    let mut h = fnv::FnvHasher::default();
+    h.write(&json);
+    Ok(format!("{:016x}", h.finish()))
+}
 
 impl RoundsState {
     pub fn new(original: TuneConfig) -> Self {
@@ -181,18 +206,60 @@ impl RoundsState {
     }
 
     /// The state of an interrupted run, or a fresh one for `config` when the run had not
-    /// finished its first round.
+    /// finished its first round. The file is checked whole: its version, the hash of its whole
+    /// content (so an edit of `next`, of `original` or of a round is refused) and rounds numbered
+    /// 1..n; a mismatch is [`TunerError::Checkpoint`] naming the file and the field.
     pub fn load_or_new(dir: &Path, config: &TuneConfig) -> Result<Self, TunerError> {
         let path = dir.join(ROUNDS_FILE);
-        if !path.exists() {
+        if std::fs::symlink_metadata(&path).is_err() {
             return Ok(Self::new(config.clone()));
         }
-        let text = crate::files::read_input(&path, "the rounds.json of a `tune --out DIR` run")?;
-        serde_json::from_str(&text).map_err(|e| TunerError::Parse { path, message: e.to_string() })
+        Self::read(&path)
+    }
+
+    /// Read and check a `rounds.json` (see [`RoundsState::load_or_new`]).
+    pub fn read(path: &Path) -> Result<Self, TunerError> {
+        let refuse = |field: &str, value: String, expected: String| TunerError::Checkpoint {
+            path: path.to_path_buf(),
+            field: field.into(),
+            value,
+            expected,
+        };
+        let text = crate::files::read_input(path, "the rounds.json of a `tune --out DIR` run")?;
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| refuse("(document)", e.to_string(), "a JSON object written by `tune` (rounds.json)".into()))?;
+        let expected_version = format!("{ROUNDS_VERSION} (written by this `tune`; start a new run)");
+        match value.get("version") {
+            None => {
+                return Err(refuse("version", "missing (an unversioned, older rounds.json)".into(), expected_version));
+            }
+            Some(v) if v.as_u64() != Some(u64::from(ROUNDS_VERSION)) => {
+                return Err(refuse("version", v.to_string(), expected_version));
+            }
+            Some(_) => {}
+        }
+        let file: RoundsFile = serde_json::from_value(value)
+            .map_err(|e| refuse("(document)", e.to_string(), format!("a version {ROUNDS_VERSION} rounds.json")))?;
+        let hash = content_hash(&file.state)?;
+        if file.content_hash != hash {
+            return Err(refuse(
+                "content_hash",
+                file.content_hash,
+                format!("{hash}, the hash of the file's content: it was edited after `tune` wrote it"),
+            ));
+        }
+        let state = file.state;
+        for (k, r) in state.rounds.iter().enumerate() {
+            if r.round != k + 1 {
+                return Err(refuse(&format!("rounds[{}].round", k + 1), r.round.to_string(), format!("{}", k + 1)));
+            }
+        }
+        Ok(state)
     }
 
     pub fn save(&self, dir: &Path) -> Result<(), TunerError> {
-        let json = serde_json::to_vec_pretty(self).map_err(|e| TunerError::serialize(ROUNDS_FILE, e))?;
+        let file = RoundsFile { version: ROUNDS_VERSION, content_hash: content_hash(self)?, state: self.clone() };
+        let json = serde_json::to_vec_pretty(&file).map_err(|e| TunerError::serialize(ROUNDS_FILE, e))?;
         write_atomic(&dir.join(ROUNDS_FILE), &json)
     }
 }

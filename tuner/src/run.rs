@@ -424,8 +424,7 @@ fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerErro
 
 /// The config hash a run with rounds started from (its `rounds.json`), if there is one.
 fn started_from(dir: &Path) -> Option<String> {
-    let text = crate::files::read_input(&dir.join(crate::rounds::ROUNDS_FILE), "a rounds.json").ok()?;
-    let state: crate::rounds::RoundsState = serde_json::from_str(&text).ok()?;
+    let state = crate::rounds::RoundsState::read(&dir.join(crate::rounds::ROUNDS_FILE)).ok()?;
     config_hash(&state.original).ok()
 }
 

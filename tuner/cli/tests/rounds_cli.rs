@@ -56,7 +56,8 @@ fn counterexamples_join_the_training_set_and_the_next_round_holds_on_them() {
     let code = out.status.code();
     assert!(matches!(code, Some(0 | 3)), "exit {code:?}: {}", stderr(&out));
     let rounds = json(&d.join("rounds.json"));
-    let first = &rounds["rounds"][0];
+    assert_eq!(rounds["version"], 1, "{rounds}");
+    let first = &rounds["state"]["rounds"][0];
     let found = first["falsification"]["counterexamples"].as_u64().unwrap();
     assert!(found > 0, "round 1 must find counterexamples for this test to mean anything: {first}");
     let added: Vec<&str> = first["added"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
@@ -69,9 +70,9 @@ fn counterexamples_join_the_training_set_and_the_next_round_holds_on_them() {
         let s = training.iter().find(|s| s["scenario"] == *name).unwrap_or_else(|| panic!("{name} not trained on"));
         assert_eq!(s["feasible"], true, "{name}: {s}");
     }
-    assert_eq!(rounds["rounds"][1]["training_scenarios"], training.len());
+    assert_eq!(rounds["state"]["rounds"][1]["training_scenarios"], training.len());
     // The outcome, the exit code and the last round's falsification agree.
-    let last = rounds["rounds"][1]["falsification"]["counterexamples"].as_u64().unwrap();
+    let last = rounds["state"]["rounds"][1]["falsification"]["counterexamples"].as_u64().unwrap();
     let outcome = result["robustness"]["outcome"].as_str().unwrap();
     assert_eq!((outcome, code), if last == 0 { ("robust", Some(0)) } else { ("round_limit", Some(3)) });
     let report = std::fs::read_to_string(d.join("report.md")).unwrap();
@@ -101,7 +102,11 @@ fn a_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result() {
     let (reference, out) = run("whole", &config, &["--threads", "1"]);
     assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
     let expected = std::fs::read_to_string(reference.join("result.json")).unwrap();
-    assert_eq!(json(&reference.join("rounds.json"))["rounds"].as_array().unwrap().len(), 2, "needs a second round");
+    assert_eq!(
+        json(&reference.join("rounds.json"))["state"]["rounds"].as_array().unwrap().len(),
+        2,
+        "needs a second round"
+    );
 
     for (name, stop) in [
         ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "2"]),
@@ -115,4 +120,64 @@ fn a_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result() {
         assert!(matches!(out.status.code(), Some(0 | 3)), "{name}: {}", stderr(&out));
         assert_eq!(std::fs::read_to_string(d.join("result.json")).unwrap(), expected, "{name}: resumed result differs");
     }
+}
+
+/// Every edit of a rounds.json is refused on `--resume` (exit 2, naming the file and the field):
+/// its `next` config, a round, the original config, the version; a round whose objective is
+/// infinite is written as "inf" and read back.
+#[test]
+fn an_edited_rounds_json_is_refused_on_resume() {
+    let config = small(2);
+    // Stopped as if killed after round 1: a run `--resume` would continue.
+    let (d, out) = run("edited", &config, &["--threads", "2", "--stop-after-round", "1"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let path = d.join("rounds.json");
+    let pristine = std::fs::read_to_string(&path).unwrap();
+    let doc: serde_json::Value = serde_json::from_str(&pristine).unwrap();
+    let mut edits: Vec<(&str, serde_json::Value)> = Vec::new();
+    let mut e = doc.clone();
+    e["state"]["next"] = serde_json::json!(null);
+    edits.push(("content_hash", e));
+    let mut e = doc.clone();
+    e["state"]["original"]["controller"] = serde_json::json!("smc");
+    edits.push(("content_hash", e));
+    let mut e = doc.clone();
+    e["state"]["rounds"][0]["objective"] = serde_json::json!(0.5);
+    edits.push(("content_hash", e));
+    let mut e = doc.clone();
+    e["version"] = serde_json::json!(0);
+    edits.push(("version", e));
+    let mut e = doc.clone();
+    e.as_object_mut().unwrap().remove("version");
+    edits.push(("version", e));
+    for (field, edited) in edits {
+        std::fs::write(&path, serde_json::to_string_pretty(&edited).unwrap()).unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_tune"))
+            .args(["--resume", d.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{field}: {err}");
+        assert!(err.contains("rounds.json") && err.contains(&format!("`{field}`")), "{field}: {err}");
+    }
+    std::fs::write(&path, &pristine).unwrap();
+}
+
+/// Non-finite numbers are written one way (as `cmaes`'s `Fitness` writes them) and read back.
+#[test]
+fn an_infinite_round_objective_round_trips() {
+    let round = funnelbot_tuner::rounds::Round {
+        round: 1,
+        training_scenarios: 1,
+        evaluations: 1,
+        stop: "Budget".into(),
+        feasible: false,
+        objective: f64::INFINITY,
+        falsification: None,
+        added: Vec::new(),
+    };
+    let text = serde_json::to_string(&round).unwrap();
+    assert!(text.contains("\"objective\":\"inf\""), "{text}");
+    let back: funnelbot_tuner::rounds::Round = serde_json::from_str(&text).unwrap();
+    assert!(back.objective.is_infinite() && back.objective > 0.0);
 }

@@ -53,7 +53,7 @@ pub mod fitness;
 pub mod lagrangian;
 pub mod objective;
 pub mod rank;
-mod real;
+pub mod real;
 pub mod record;
 pub mod restart;
 pub mod settings;

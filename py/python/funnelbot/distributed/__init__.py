@@ -37,7 +37,7 @@ from funnelbot._common import check_threads
 __all__ = ["RayEvaluator", "check_settings", "connect", "falsify", "rollout_batch", "tune"]
 
 #: The smallest chunk: a task costs an actor about 2.5 ms beyond its rollouts, a 10 s rollout at
-#: 1 kHz about 6.3 ms on one core (experiments/bench_ray.py); from 16 rollouts a task the cluster
+#: 1 kHz about 6.3 ms on one core (experiments/scripts/bench_ray.py); from 16 rollouts a task the cluster
 #: ran at 90 % of the same cores in one process.
 MIN_CHUNK = 16
 #: Jobs (tuning rounds, falsifications) an actor keeps built.

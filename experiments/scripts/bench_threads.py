@@ -1,6 +1,6 @@
 """Scaling of the batched core from one thread to two, interleaved (not a test).
 
-    .venv/bin/python experiments/bench_threads.py [--repeats N]
+    .venv/bin/python experiments/scripts/bench_threads.py [--repeats N]
 
 `funnelbot.rollout_batch` of the 256 perturbed `bench-pcc-1khz` rollouts of `bench_batch.py`
 (2 s each, metrics only), on 1 and then on 2 threads, N times. Each repeat times both thread

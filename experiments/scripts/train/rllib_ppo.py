@@ -1,7 +1,7 @@
 """PPO from RLlib on funnelbot's native vector env, on a Ray cluster or on this machine.
 
     pip install "ray[rllib]==2.61.*" torch funnelbot   # RLlib pins its own gymnasium (1.2.2)
-    python experiments/train/rllib_ppo.py --iterations 20 [--address auto] [--env-runners 2]
+    python experiments/scripts/train/rllib_ppo.py --iterations 20 [--address auto] [--env-runners 2]
 
 Each env runner builds the env by its module-prefixed Gymnasium ID
 (`funnelbot:funnelbot/ScorbotResidual-v0`: Gymnasium imports funnelbot on the runner before the

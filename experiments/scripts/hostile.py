@@ -12,7 +12,7 @@ Each case is classified as
   lost   exit 0 where an error was due, or mixed / missing data;
   hang   no exit within the timeout (60 s).
 
-Usage: python3 experiments/hostile/run.py [--bin-dir target/debug] [--python PYTHON]
+Usage: python3 experiments/scripts/hostile.py [--bin-dir target/debug] [--python PYTHON]
 Build the binaries first (`cargo build -p funnelbot-tuner --bins`). Not part of `make test`:
 it takes a few minutes. Exit status 1 when any crash, nan, lost or hang is found.
 """

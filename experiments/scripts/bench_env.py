@@ -1,6 +1,6 @@
 """Speed of the Python side, measured side by side in one run (not a test).
 
-    .venv/bin/python experiments/bench_env.py [--quick] [--repeats N]
+    .venv/bin/python experiments/scripts/bench_env.py [--quick] [--repeats N]
 
 Every quantity is the median of N repeats (default 7). The repeats of all rows are interleaved
 (repeat 1 of every row, then repeat 2, ...), and each ratio is the median of per-repeat ratios of

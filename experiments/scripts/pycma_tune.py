@@ -2,7 +2,7 @@
 with `cargo run --release --bin tune` (not a test).
 
     cargo run --release --bin tune                       # writes out/tune/result.json
-    .venv/bin/python experiments/pycma_tune.py --result out/tune/result.json
+    .venv/bin/python experiments/scripts/pycma_tune.py --result out/tune/result.json
 
 The problem is read from that result.json: the searched parameters and their bounds, the base
 preset and overrides, the margin, and the drawn training scenarios. Each generation is one

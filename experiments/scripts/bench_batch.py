@@ -1,6 +1,6 @@
 """Speed of the batched paths on one thread, against another build of funnelbot (not a test).
 
-    .venv/bin/python experiments/bench_batch.py [--against DIR] [--repeats N] [--quick]
+    .venv/bin/python experiments/scripts/bench_batch.py [--against DIR] [--repeats N] [--quick]
 
 Three rows, each on one thread:
 

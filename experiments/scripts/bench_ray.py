@@ -1,6 +1,6 @@
 """Cluster efficiency of funnelbot.distributed, measured side by side in one run (not a test).
 
-    make py-release && .venv/bin/python experiments/bench_ray.py [--rollouts N] [--repeats R]
+    make py-release && .venv/bin/python experiments/scripts/bench_ray.py [--rollouts N] [--repeats R]
 
 Starts a real two-node Ray cluster on this machine (`ray.cluster_utils.Cluster`: a head on
 127.0.0.2 and a second node on 127.0.0.3, one CPU each, so the two nodes share this machine's

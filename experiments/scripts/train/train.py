@@ -1,6 +1,6 @@
 """Train PPO or SAC on a funnelbot env and compare the policy with the plain base controller.
 
-    .venv/bin/python experiments/train/train.py --algo ppo --mode residual --steps 200000 --out out/train/ppo
+    .venv/bin/python experiments/scripts/train/train.py --algo ppo --mode residual --steps 200000 --out out/train/ppo
 
 The base controller is `--preset` (default paper-exp-sine-pcc) with the optional TOML layer
 `--base-config` over it (e.g. the tuner's out/tune/tuned.toml); reward weights, torque scale and
