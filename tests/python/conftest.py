@@ -43,7 +43,7 @@ def train_module(monkeypatch: pytest.MonkeyPatch):
     import sys
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "experiments" / "train" / "train.py"
+    path = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "train" / "train.py"
     spec = importlib.util.spec_from_file_location("experiments_train.train", path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)

@@ -172,8 +172,8 @@ def test_the_circle_finder_finds_a_planted_circle(tmp_path):
     assert [sorted(p.name for p in scc) for scc in found] == [["a.rs", "b.rs"]]
 
 
-# Documents and the repository paths they name.
-DOCS = ["README.md", "BENCHMARKS.md", "CHANGELOG.md", *map(str, sorted((ROOT / "docs").glob("*.md"))),
+# Documents and the repository paths they name (not CHANGELOG.md, which records old paths).
+DOCS = ["README.md", "BENCHMARKS.md", *map(str, sorted((ROOT / "docs").glob("*.md"))),
         *map(str, sorted((ROOT / "experiments").rglob("*.md")))]
 TOP = ("env/", "tuner/", "py/", "experiments/", "tests/", "docs/", ".ci/")
 # Paths that runs create (outputs), not files of the repository.

@@ -150,7 +150,7 @@ def test_smoke_train_sac(tmp_path, train_module) -> None:
 def test_smoke_train_gains_on_a_base_config(tmp_path, train_module) -> None:
     from pathlib import Path
 
-    tuned = Path(__file__).resolve().parents[2] / "experiments" / "train" / "tuned-pcc.toml"
+    tuned = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "train" / "tuned-pcc.toml"
     table = _train(tmp_path, "ppo", 512, 2, mode="gains",
                    extra=("--base-config", str(tuned), "--w-breach", "100", "--compare-action", "1", "1", "1", "1"))
     assert "constant action [1.0, 1.0, 1.0, 1.0]" in table and "tuned-pcc.toml" in table

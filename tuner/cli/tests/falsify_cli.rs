@@ -1,6 +1,8 @@
 //! The `falsify` binary: exit code 3 and reproducible counterexample configs on a planted
 //! weakness, 0 on a wide margin, 2 on bad input.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

@@ -3,6 +3,8 @@
 //! Short horizons and coarse grids keep the file fast in debug builds; the 10 s problem is in
 //! `benches/mintorque.rs`.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

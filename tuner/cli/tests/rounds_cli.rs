@@ -3,6 +3,8 @@
 //! with counterexamples left is exit code 3 and a stated failure, and a run killed inside a later
 //! round, between two rounds or after the last one resumes to the uninterrupted run's result.json.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

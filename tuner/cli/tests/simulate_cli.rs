@@ -1,6 +1,8 @@
 //! The `simulate` binary: one JSON line, the CSV columns, `--dump-config` round trip, the
 //! open-loop torque table, and exit codes.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

@@ -2,6 +2,8 @@
 //! kill-and-resume gives the same result, outputs are complete and reproducible, bad input is
 //! exit code 2.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

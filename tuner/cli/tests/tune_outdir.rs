@@ -4,6 +4,8 @@
 //! run is named and taken over, and a missing, directory or unreadable input is exit code 2
 //! with the path and what was expected.
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;

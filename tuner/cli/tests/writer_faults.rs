@@ -4,6 +4,8 @@
 //! temporary file and no lock behind. (The in-process seam, an injected ENOSPC half-way through
 //! a write, is `io::tests::a_failed_write_leaves_the_old_file_and_no_temporary_file`.)
 
+// The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
+#[path = "../../tests/common/mod.rs"]
 mod common;
 
 use common::Scratch;
