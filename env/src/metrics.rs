@@ -80,6 +80,47 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// Whether every number in the metrics is finite, as a rollout reports them (an overflow is
+    /// ∓`f64::MAX`, never ±∞ or NaN): what a driver checks of metrics it did not compute itself.
+    pub fn is_finite(&self) -> bool {
+        // Destructured field by field, so a field added to `Metrics` must be added here.
+        let Metrics {
+            duration,
+            completed: _,
+            breach,
+            divergence,
+            rms_torque,
+            peak_torque,
+            torque_sq_integral,
+            rms_commanded_torque,
+            saturated_fraction,
+            max_error_ratio,
+            min_margin,
+            tracking_rmse,
+            final_max_error,
+            torque_variation,
+            electrical_energy,
+            violation,
+            steps: _,
+        } = self;
+        let scalars = [*duration, *torque_sq_integral, *electrical_energy, *violation];
+        let pairs = [
+            rms_torque,
+            peak_torque,
+            rms_commanded_torque,
+            saturated_fraction,
+            max_error_ratio,
+            min_margin,
+            tracking_rmse,
+            final_max_error,
+            torque_variation,
+        ];
+        let breach_ok = breach.is_none_or(|b| b.t.is_finite() && b.error.is_finite() && b.bound.is_finite());
+        scalars.iter().chain(pairs.iter().flat_map(|p| p.iter())).all(|v| v.is_finite())
+            && breach_ok
+            && divergence.as_ref().is_none_or(|d| d.t.is_finite())
+    }
+
     /// ‖(RMS τ_1, RMS τ_2)‖ (N·m): the one-number torque effort the reports and studies compare.
     pub fn rms_norm(&self) -> f64 {
         self.rms_torque[0].hypot(self.rms_torque[1])
@@ -357,5 +398,39 @@ impl Trajectory {
     /// True when nothing was logged.
     pub fn is_empty(&self) -> bool {
         self.t.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Any one non-finite number, in any field or in a breach or divergence, makes metrics not
+    /// finite; a rollout's own metrics are.
+    #[test]
+    fn one_non_finite_number_anywhere_is_caught() {
+        let good = Metrics {
+            breach: Some(Breach { t: 1.0, joint: 1, error: 0.1, bound: 0.2, funnel: FunnelKind::Spec }),
+            divergence: Some(Divergence { t: 2.0, joint: 2, reason: "r".into() }),
+            ..Metrics::default()
+        };
+        assert!(good.is_finite());
+        let edits: [fn(&mut Metrics); 8] = [
+            |m| m.duration = f64::NAN,
+            |m| m.rms_torque[1] = f64::INFINITY,
+            |m| m.min_margin[0] = f64::NEG_INFINITY,
+            |m| m.torque_variation[1] = f64::NAN,
+            |m| m.violation = f64::INFINITY,
+            |m| m.breach.as_mut().unwrap().bound = f64::NAN,
+            |m| m.breach.as_mut().unwrap().t = f64::INFINITY,
+            |m| m.divergence.as_mut().unwrap().t = f64::NAN,
+        ];
+        for (k, edit) in edits.iter().enumerate() {
+            let mut m = good.clone();
+            edit(&mut m);
+            assert!(!m.is_finite(), "edit {k}");
+        }
+        let run = crate::simulate(&crate::Config::preset("paper-sim-pcc-k5").unwrap()).unwrap();
+        assert!(run.metrics.is_finite());
     }
 }

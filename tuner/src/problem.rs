@@ -556,6 +556,14 @@ impl Job for Problem {
         if cell.set.of(self).get(cell.index).is_none_or(|sc| sc.name != r.scenario) {
             return Err(format!("it is the result of scenario `{}`", r.scenario));
         }
+        if !r.metrics.is_finite() {
+            return Err("its metrics hold a number that is not finite".into());
+        }
+        // Feasibility is a function of the metrics: a result that claims otherwise is forged or
+        // corrupt (a feasible one with a breach, say).
+        if r.feasible != self.feasible(&r.metrics) {
+            return Err(format!("`feasible` = {} does not follow from its metrics", r.feasible));
+        }
         Ok(())
     }
 }

@@ -121,9 +121,16 @@ impl Evaluator for Shuffled {
     }
 }
 
-/// A forger: answers that name their cell but carry another cell's result (the scenario name,
-/// or the falsification point, changed).
-struct Forged;
+/// A forger: answers that name their cell but carry a result changed in one way.
+#[derive(Clone, Copy)]
+enum Forgery {
+    /// Another scenario's name, or another point.
+    Identity,
+    /// A scenario's `feasible` flipped; a point's robustness moved.
+    Verdict,
+}
+
+struct Forged(Forgery);
 
 impl Evaluator for Forged {
     fn evaluate(&self, batch: &dyn Batch) -> Result<(), TunerError> {
@@ -135,10 +142,18 @@ impl Evaluator for Forged {
             .map(|a| {
                 let mut v: serde_json::Value = serde_json::from_str(a).unwrap();
                 let result = &mut v["result"];
-                if result.get("scenario").is_some() {
-                    result["scenario"] = serde_json::Value::String("forged".into());
-                } else {
-                    result["u"][0] = serde_json::json!(0.123_456);
+                let tune = result.get("scenario").is_some();
+                match (self.0, tune) {
+                    (Forgery::Identity, true) => result["scenario"] = serde_json::json!("forged"),
+                    (Forgery::Identity, false) => result["u"][0] = serde_json::json!(0.123_456),
+                    (Forgery::Verdict, true) => {
+                        let feasible = result["feasible"].as_bool().unwrap();
+                        result["feasible"] = serde_json::json!(!feasible);
+                    }
+                    (Forgery::Verdict, false) => {
+                        let rho = result["robustness"].as_f64().unwrap();
+                        result["robustness"] = serde_json::json!(rho + 0.5);
+                    }
                 }
                 v.to_string()
             })
@@ -162,11 +177,22 @@ fn results_for_other_cells_are_refused() {
         let e = falsify(&box_config, &Uncertainty::default(), &settings, &bad, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("answers another cell"), "{e}");
     }
-    let dir = temp("forged");
-    let e = optimise(&problem, &Forged, new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {}).unwrap_err();
-    assert!(e.to_string().contains("is not the result of cell 0") && e.to_string().contains("`forged`"), "{e}");
-    let e = falsify(&box_config, &Uncertainty::default(), &settings, &Forged, &mut |_| {}).unwrap_err();
-    assert!(e.to_string().contains("is not the result of cell 0"), "{e}");
+    // Forged values are refused too: every number of a result is checked against what its cell
+    // and its metrics imply.
+    for (forgery, tune_says, falsify_says) in [
+        (Forgery::Identity, "`forged`", "another point"),
+        (Forgery::Verdict, "does not follow from its metrics", "does not follow from its metrics"),
+    ] {
+        let dir = temp("forged");
+        let e = optimise(&problem, &Forged(forgery), new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is not the result of cell 0") && e.contains(tune_says), "{e}");
+        let e = falsify(&box_config, &Uncertainty::default(), &settings, &Forged(forgery), &mut |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is not the result of cell 0") && e.contains(falsify_says), "{e}");
+    }
 }
 
 /// What a worker is given is checked as input: a job or a cell that is not one, or a cell of

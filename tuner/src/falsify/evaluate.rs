@@ -44,6 +44,29 @@ impl Job for Context {
         if e.method != cell.method || e.u != cell.u {
             return Err("it is the evaluation of another point".into());
         }
+        // Everything but the rollout follows from the point: its deviation, and the
+        // robustness, kind and score from the metrics (bit for bit, as `conclude` makes them).
+        if self.uncertainty.at(&cell.u).ok().as_ref() != Some(&e.deviation) {
+            return Err("its deviation is not the one of its point".into());
+        }
+        if !e.metrics.is_finite() {
+            return Err("its metrics hold a number that is not finite".into());
+        }
+        let derived = match e.kind {
+            Some(BreachKind::RejectedInitial) => {
+                let ok = e.metrics == Metrics::default()
+                    && e.robustness <= 0.0
+                    && e.robustness.to_bits() == e.score.to_bits();
+                ok.then_some((e.robustness, e.kind, e.score))
+            }
+            _ => Some(classify(&e.metrics)),
+        };
+        let same = derived.is_some_and(|(rho, kind, score)| {
+            rho.to_bits() == e.robustness.to_bits() && kind == e.kind && score.to_bits() == e.score.to_bits()
+        });
+        if !same {
+            return Err("its robustness, kind or score does not follow from its metrics".into());
+        }
         Ok(())
     }
 }
