@@ -136,6 +136,7 @@ impl Problem {
             ));
         }
         check_box_corners(c, &paper, &base_name)?;
+        check_counterexamples(c, &paper, &base_name)?;
         let mut base = layers.table().clone();
         let spec = paper.funnel.clone();
         if c.controller == Family::Pcc
@@ -422,6 +423,24 @@ fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<
                     format!("every scenario a valid config of the base; there: {e}"),
                 ));
             }
+        }
+    }
+    Ok(())
+}
+
+/// Every `[[counterexamples]]` entry is a valid config of the base (applied, resolved, with
+/// finite dynamics): one that is not would make every candidate infeasible and be found only
+/// after the whole run, as "no feasible point".
+fn check_counterexamples(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<(), TunerError> {
+    for (k, cx) in c.counterexamples.iter().enumerate() {
+        let mut cfg = paper.clone();
+        let checked = cx.deviation.apply(&mut cfg).and_then(|()| Resolved::new(cfg)).map_err(|e| e.to_string());
+        if let Err(e) = checked.and_then(|r| finite_dynamics(&r)) {
+            return Err(TunerError::invalid(
+                format!("counterexamples[{}]", k + 1),
+                format!("`{}` on base `{base_name}`", cx.name),
+                format!("a deviation that makes a valid config of the base; there: {e}"),
+            ));
         }
     }
     Ok(())

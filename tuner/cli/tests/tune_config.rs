@@ -117,6 +117,11 @@ const ROWS: &[(&str, &str, &str)] = &[
         "counterexamples[1].payload",
     ),
     ("counterexamples", "[[counterexamples]]\nname = \"c\"\npayload = 1.0", "unknown field `payload`"),
+    (
+        "counterexamples (at start-up)",
+        "[[counterexamples]]\nname = \"c\"\ndeviation = { payload = 1e300 }",
+        "invalid `counterexamples[1]` = `c`",
+    ),
     ("counterexamples", "[[counterexamples]]\nname = \"c\"\ndeviation = { payloa = 1.0 }", "unknown field `payloa`"),
     ("limits", "[limits]\nthreads = 4", "unknown field `threads`"),
     ("limits.scenarios", "[limits]\nscenarios = 1\n[scenarios]\ncount = 2", "at most 1 (`limits.scenarios`"),
