@@ -2,7 +2,8 @@
 //! error for what is not one, and atomic writes (a killed run never leaves a half-written file).
 
 use std::fs;
-use std::path::Path;
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
 
 use crate::error::TunerError;
 
@@ -115,6 +116,110 @@ fn file_kind(t: &fs::FileType) -> &'static str {
         "a symbolic link"
     } else {
         "not a regular file"
+    }
+}
+
+/// `DIR/lock`, held for as long as this value lives; dropping it deletes the file and releases
+/// the lock.
+#[derive(Debug)]
+pub struct DirLock {
+    path: PathBuf,
+    _file: fs::File,
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        // Deleted while still locked, so no other run can lock this file after we let it go.
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+/// Lock `DIR/lock` (non-blocking) and write our pid and `command` into it: one run at a time
+/// writes into an output directory, whichever command it is (`tune`, `falsify`, `mintorque`).
+pub fn lock_dir(dir: &Path, command: &str) -> Result<DirLock, TunerError> {
+    let path = dir.join("lock");
+    let io = |source| TunerError::Io { path: path.clone(), source };
+    // A file deleted by its holder between our open and our lock is not the lock any more:
+    // try again on the path's current file.
+    for _ in 0..8 {
+        // Never through a symbolic link, nor into anything but a regular file: the lock is
+        // truncated and written, and a link would aim that at any file the user can write.
+        if let Ok(m) = fs::symlink_metadata(&path)
+            && !m.file_type().is_file()
+        {
+            return Err(TunerError::OutputDir {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "{} is not a regular file (a symbolic link, a directory or a device); funnelbot locks and writes only its own regular file there: remove it",
+                    path.display()
+                ),
+            });
+        }
+        let mut options = fs::OpenOptions::new();
+        options.read(true).write(true).create(true).truncate(false);
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, libc::O_NOFOLLOW);
+        let mut file = options.open(&path).map_err(io)?;
+        let mut previous = String::new();
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let _ = file.read_to_string(&mut previous);
+                return Err(TunerError::OutputDir {
+                    path: dir.to_path_buf(),
+                    message: format!(
+                        "another run is writing into it ({}, {}); wait for it to finish or choose another --out",
+                        holder(&previous),
+                        path.display()
+                    ),
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io(e)),
+        }
+        if !same_file(&file, &path) {
+            continue;
+        }
+        file.read_to_string(&mut previous).map_err(io)?;
+        if !previous.trim().is_empty() {
+            eprintln!(
+                "note: {} was left by a run that no longer holds it ({}, killed?); taking it over",
+                path.display(),
+                holder(&previous)
+            );
+        }
+        file.set_len(0).map_err(io)?;
+        file.rewind().map_err(io)?;
+        writeln!(file, "pid {} {command}", std::process::id()).map_err(io)?;
+        return Ok(DirLock { path, _file: file });
+    }
+    Err(TunerError::OutputDir {
+        path: dir.to_path_buf(),
+        message: format!("{} keeps being replaced by other runs; choose another --out", path.display()),
+    })
+}
+
+/// What a lock file says about its holder.
+fn holder(text: &str) -> String {
+    match text.trim() {
+        "" => "pid unknown".into(),
+        t => t.to_string(),
+    }
+}
+
+/// Whether the open `file` is still the file at `path` (not deleted or replaced since).
+fn same_file(file: &fs::File, path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (file.metadata(), fs::symlink_metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (file, path);
+        true
     }
 }
 

@@ -32,8 +32,7 @@
 
 use std::fs;
 use std::hash::Hasher;
-use std::io::{Read, Seek, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 
 use argmin::core::Executor;
@@ -41,7 +40,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
-use crate::files::write_atomic;
+use crate::files::{DirLock, write_atomic};
 use crate::problem::{Gains, Problem, ScenarioCell, ScenarioResult, ScenarioSet, fitness_of};
 use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
@@ -326,26 +325,11 @@ pub enum Claim {
     Resume,
 }
 
-/// `DIR/lock`, held for as long as this value lives; dropping it deletes the file and releases
-/// the lock.
-#[derive(Debug)]
-pub struct DirLock {
-    path: PathBuf,
-    _file: fs::File,
-}
-
-impl Drop for DirLock {
-    fn drop(&mut self) {
-        // Deleted while still locked, so no other run can lock this file after we let it go.
-        let _ = fs::remove_file(&self.path);
-    }
-}
-
 /// Take `dir` for the run of `problem` (see the module docs): create it, hold its lock, and
 /// check (or, with [`Claim::Fresh`], delete) the files of any other run in it.
 pub fn claim_dir(dir: &Path, problem: &Problem, claim: Claim) -> Result<DirLock, TunerError> {
     fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
-    let lock = lock_dir(dir)?;
+    let lock = crate::files::lock_dir(dir, "tune")?;
     let ours = config_hash(&problem.config)?;
     let mut found = run_identities(dir)?;
     // A run with counterexample rounds changes its config each round (the counterexamples
@@ -426,92 +410,4 @@ fn run_identities(dir: &Path) -> Result<Vec<(String, String, String)>, TunerErro
 fn started_from(dir: &Path) -> Option<String> {
     let state = crate::rounds::RoundsState::read(&dir.join(crate::rounds::ROUNDS_FILE)).ok()?;
     config_hash(&state.original).ok()
-}
-
-/// Lock `DIR/lock` (non-blocking) and write our pid into it.
-fn lock_dir(dir: &Path) -> Result<DirLock, TunerError> {
-    let path = dir.join("lock");
-    let io = |source| TunerError::Io { path: path.clone(), source };
-    // A file deleted by its holder between our open and our lock is not the lock any more:
-    // try again on the path's current file.
-    for _ in 0..8 {
-        // Never through a symbolic link, nor into anything but a regular file: the lock is
-        // truncated and written, and a link would aim that at any file the user can write.
-        if let Ok(m) = fs::symlink_metadata(&path)
-            && !m.file_type().is_file()
-        {
-            return Err(TunerError::OutputDir {
-                path: dir.to_path_buf(),
-                message: format!(
-                    "{} is not a regular file (a symbolic link, a directory or a device); funnelbot locks and writes only its own regular file there: remove it",
-                    path.display()
-                ),
-            });
-        }
-        let mut options = fs::OpenOptions::new();
-        options.read(true).write(true).create(true).truncate(false);
-        #[cfg(unix)]
-        std::os::unix::fs::OpenOptionsExt::custom_flags(&mut options, libc::O_NOFOLLOW);
-        let mut file = options.open(&path).map_err(io)?;
-        let mut previous = String::new();
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(fs::TryLockError::WouldBlock) => {
-                let _ = file.read_to_string(&mut previous);
-                return Err(TunerError::OutputDir {
-                    path: dir.to_path_buf(),
-                    message: format!(
-                        "another `tune` is writing into it ({}, {}); wait for it to finish or choose another --out",
-                        holder(&previous),
-                        path.display()
-                    ),
-                });
-            }
-            Err(fs::TryLockError::Error(e)) => return Err(io(e)),
-        }
-        if !same_file(&file, &path) {
-            continue;
-        }
-        file.read_to_string(&mut previous).map_err(io)?;
-        if !previous.trim().is_empty() {
-            eprintln!(
-                "note: {} was left by a run that no longer holds it ({}, killed?); taking it over",
-                path.display(),
-                holder(&previous)
-            );
-        }
-        file.set_len(0).map_err(io)?;
-        file.rewind().map_err(io)?;
-        writeln!(file, "pid {}", std::process::id()).map_err(io)?;
-        return Ok(DirLock { path, _file: file });
-    }
-    Err(TunerError::OutputDir {
-        path: dir.to_path_buf(),
-        message: format!("{} keeps being replaced by other runs; choose another --out", path.display()),
-    })
-}
-
-/// What a lock file says about its holder.
-fn holder(text: &str) -> String {
-    match text.trim() {
-        "" => "pid unknown".into(),
-        t => t.to_string(),
-    }
-}
-
-/// Whether the open `file` is still the file at `path` (not deleted or replaced since).
-fn same_file(file: &fs::File, path: &Path) -> bool {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::MetadataExt;
-        match (file.metadata(), fs::symlink_metadata(path)) {
-            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
-            _ => false,
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = (file, path);
-        true
-    }
 }

@@ -83,9 +83,15 @@ fn two_concurrent_runs_cannot_share_an_output_directory() {
     }
     let second = tune(&["--config", &cfg, "--out", out.to_str().unwrap()]);
     let pid = format!("pid {}", first.id());
+    refused(&second, &["another run is writing into it", &format!("{pid} tune"), "lock"]);
+    // The other commands take the same lock.
+    let falsify = Command::new(env!("CARGO_BIN_EXE_falsify"))
+        .args(["--preset", "paper-exp-sine-pcc", "--budget", "10", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    refused(&falsify, &["another run is writing into it", &pid]);
     let _ = first.kill();
     let _ = first.wait();
-    refused(&second, &["another `tune` is writing into it", &pid, "lock"]);
     // The killed run left its lock file: the next run on the directory names it and goes on.
     assert!(out.join("lock").exists());
     let resumed = tune(&["--resume", out.to_str().unwrap(), "--stop-after-generations", "2"]);
