@@ -323,9 +323,31 @@ impl Default for Limits {
     }
 }
 
+/// The largest values the `[limits]` ceilings may be raised to: each far above any job this
+/// machine class could run, and small enough that the allocations sized by them cannot overflow.
+const LIMITS_MAX: Limits =
+    Limits { scenarios: 100_000_000, budget: 1_000_000_000, population: 100_000_000, rollout_steps: 1_000_000_000_000 };
+
 impl Limits {
     fn is_default(&self) -> bool {
         *self == Self::default()
+    }
+
+    /// Every ceiling is at least 1 and at most [`LIMITS_MAX`]'s (a ceiling of 2⁶³ let a
+    /// scenario count through that aborted the run allocating it).
+    fn validate(&self) -> Result<(), TunerError> {
+        let m = &LIMITS_MAX;
+        for (key, value, max) in [
+            ("scenarios", self.scenarios as u64, m.scenarios as u64),
+            ("budget", self.budget, m.budget),
+            ("population", self.population as u64, m.population as u64),
+            ("rollout_steps", self.rollout_steps, m.rollout_steps),
+        ] {
+            if !(1..=max).contains(&value) {
+                return Err(TunerError::invalid(format!("limits.{key}"), value, format!("1..={max}")));
+            }
+        }
+        Ok(())
     }
 
     /// `value` (of `field`) is at most `limit` (the `limits.{key}` ceiling).
@@ -425,6 +447,7 @@ impl TuneConfig {
     /// the value and what is allowed. [`Problem::new`](crate::problem::Problem::new) calls it, then checks what depends on
     /// the base (parameter paths, the scenario box against the base, rollout length).
     pub fn validate(&self) -> Result<(), TunerError> {
+        self.limits.validate()?;
         let (s, lim) = (&self.search, &self.limits);
         self.falsify.validate()?;
         self.rounds.validate()?;

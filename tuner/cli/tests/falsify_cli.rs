@@ -184,3 +184,39 @@ fn the_users_files_in_the_output_directory_are_never_deleted() {
         assert_eq!(std::fs::read_to_string(elsewhere.join("keep.toml")).unwrap(), "# keep\n");
     }
 }
+
+/// The smallest budget runs one simulation (every method's share of a budget of 1 rounds down to
+/// nothing; it used to be refused as "budget = 0").
+#[test]
+fn a_budget_of_one_runs_one_simulation() {
+    let out_dir = dir("budget-1");
+    let out = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=1",
+        "--budget",
+        "1",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(matches!(code(&out), Some(0 | 3)), "{}", text(&out));
+    assert_eq!(json(&out_dir.join("falsify.json"))["evaluations"], 1);
+}
+
+/// A negative number is read as a value and refused naming its flag (clap used to call it an
+/// unexpected argument `-1`), by every command that takes a number.
+#[test]
+fn a_negative_number_is_refused_naming_its_flag() {
+    for (bin, args) in [
+        (env!("CARGO_BIN_EXE_falsify"), ["--preset", "paper-exp-sine-pcc", "--seed", "-1"]),
+        (env!("CARGO_BIN_EXE_tune"), ["--seed", "1", "--budget", "-1"]),
+        (env!("CARGO_BIN_EXE_mintorque"), ["--preset", "paper-exp-sine-pcc", "--max-iterations", "-1"]),
+    ] {
+        let flag = args[2];
+        let out = Command::new(bin).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bin} {flag}: {err}");
+        assert!(err.contains(&format!("invalid value '-1' for '{flag}")), "{bin} {flag}: {err}");
+    }
+}

@@ -124,6 +124,12 @@ const ROWS: &[(&str, &str, &str)] = &[
     ),
     ("counterexamples", "[[counterexamples]]\nname = \"c\"\ndeviation = { payloa = 1.0 }", "unknown field `payloa`"),
     ("limits", "[limits]\nthreads = 4", "unknown field `threads`"),
+    (
+        "limits.scenarios",
+        "[limits]\nscenarios = 9223372036854775807\n[scenarios]\ncount = 9223372036854775806",
+        "invalid `limits.scenarios` = 9223372036854775807: expected 1..=100000000",
+    ),
+    ("limits.budget", "[limits]\nbudget = 0", "invalid `limits.budget` = 0"),
     ("limits.scenarios", "[limits]\nscenarios = 1\n[scenarios]\ncount = 2", "at most 1 (`limits.scenarios`"),
 ];
 

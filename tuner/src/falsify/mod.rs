@@ -302,6 +302,11 @@ pub fn falsify(
     let centre = vec![0.5; ctx.dimension()];
     let seed = settings.seed.wrapping_add(1);
     search::cmaes(search, &mut log, Method::Broad, centre, settings.broad_sigma, broad_budget, seed, progress)?;
+    if log.len() == 0 {
+        // A budget too small for any share (`--budget 1`: every share rounds down to nothing)
+        // goes to random points, so that every budget of at least one simulation runs one.
+        search::random(search, &mut log, budget, &mut rng, progress)?;
+    }
     // The starts are chosen before the local phase, so each restart opens a different basin
     // rather than re-entering the one the previous restart deepened.
     // As many restarts as the budget left holds generations for, up to `local_restarts`.

@@ -22,7 +22,7 @@ const SAVED_COUNTEREXAMPLES: usize = 10;
 
 /// Search an uncertainty box around a config (e.g. `tune`'s tuned.toml) for funnel breaches.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(version, allow_negative_numbers = true)]
 struct Args {
     #[command(flatten)]
     config: ConfigArgs,

@@ -26,7 +26,7 @@ use funnelbot_tuner::tune_config::{Family, TuneConfig};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 #[derive(Parser, Debug)]
-#[command(version)]
+#[command(version, allow_negative_numbers = true)]
 struct Args {
     /// Tuning config (TOML; every key optional; `tune --dump-config` prints the defaults).
     #[arg(long, value_name = "tune.toml")]
