@@ -220,3 +220,22 @@ fn a_negative_number_is_refused_naming_its_flag() {
         assert!(err.contains(&format!("invalid value '-1' for '{flag}")), "{bin} {flag}: {err}");
     }
 }
+
+/// An uncertainty box whose ranges have too many elements is refused naming the key (the extra
+/// elements used to be dropped without a word).
+#[test]
+fn an_uncertainty_range_of_three_numbers_is_refused() {
+    let d = dir("u3");
+    let u = d.join("u.toml");
+    std::fs::write(&u, "payload = [0.0, 1.0, 2.0]\n").unwrap();
+    let out = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--uncertainty",
+        u.to_str().unwrap(),
+        "--out",
+        d.join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(code(&out), Some(2), "{}", text(&out));
+    assert!(text(&out).contains("invalid length 3"), "{}", text(&out));
+}

@@ -47,11 +47,19 @@ struct Args {
     out: PathBuf,
 }
 
+/// A TOML file's table into `T`, through a parsed table: `toml::from_str` straight into a
+/// fixed-size array takes its first elements and drops the rest (`payload = [0, 1, 2]` read as
+/// [0, 1]); deserialising the parsed value refuses the wrong length.
+fn from_toml<T: serde::de::DeserializeOwned>(text: &str, path: &Path) -> Result<T, TunerError> {
+    let parse = |message: String| TunerError::Parse { path: path.to_path_buf(), message: message.trim().to_string() };
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| parse(e.to_string()))?;
+    T::deserialize(table).map_err(|e| parse(e.to_string()))
+}
+
 fn read_uncertainty(path: &Path) -> Result<Uncertainty, TunerError> {
     let path = path.to_path_buf();
     let text = funnelbot_tuner::files::read_input(&path, "an uncertainty box (the keys of tune.toml's [scenarios])")?;
-    let u: Uncertainty =
-        toml::from_str(&text).map_err(|e| TunerError::Parse { path: path.clone(), message: e.to_string() })?;
+    let u: Uncertainty = from_toml(&text, &path)?;
     u.validate("uncertainty").map_err(|source| TunerError::InFile { path: path.clone(), source })?;
     Ok(u)
 }
