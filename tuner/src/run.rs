@@ -7,11 +7,12 @@
 //! continuation is bit-identical to an uninterrupted run.
 //!
 //! # The checkpoint is input, and is checked as input
-//! `checkpoint.json` is `{version, config_hash, config, solver}`. On `--resume`:
+//! `checkpoint.json` is `{version, config_hash, content_hash, config, solver}`. On `--resume`:
 //! [`load_checkpoint`] refuses a file larger than [`MAX_CHECKPOINT_BYTES`], a missing or other
 //! `version` than [`CHECKPOINT_VERSION`] (naming both), unknown keys, and a `config_hash` that
 //! is not the hash of the saved config's canonical form (so an edited config — a changed
-//! controller family, budget or scenario count — is refused before any work is done);
+//! controller family, budget or scenario count — is refused before any work is done), and a
+//! `content_hash` that is not the hash of the whole content (an edited solver state);
 //! [`resume_solver`] then checks the solver against a fresh one built from that config
 //! ([`CmaEs::check_resumable`]: settings, x0, bounds, dimensions, σ, C, λ, counters). Every
 //! refusal is [`TunerError::Checkpoint`] (field, value, expected; exit code 2).
@@ -48,8 +49,8 @@ use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, def
 /// Format version of `checkpoint.json`; a checkpoint of any other version is refused.
 /// 1 (unversioned): hand-written RNG form, no config hash. 2: rand_chacha's RNG form, the solver's
 /// `settings`, `run.distribution` / `run.keys`, and `version` / `config_hash`. 3: the config's
-/// `bound` table is named `benchmark`.
-pub const CHECKPOINT_VERSION: u32 = 3;
+/// `bound` table is named `benchmark`. 4: `content_hash`, over the whole content.
+pub const CHECKPOINT_VERSION: u32 = 4;
 
 /// Largest `checkpoint.json` read. A long run's checkpoint is dominated by its history (about
 /// 0.5 kB per generation) and key windows (at most 3 × 20 000 keys): tens of MB at most.
@@ -63,8 +64,22 @@ pub struct Checkpoint {
     pub version: u32,
     /// [`config_hash`] of `config`.
     pub config_hash: String,
+    /// [`checkpoint_hash`] of the three fields after it: an edited solver state (its mean, its
+    /// covariance, its RNG position, an early `stop`) is refused, not only one that breaks the
+    /// solver's invariants.
+    pub content_hash: String,
     pub config: TuneConfig,
     pub solver: CmaEs,
+}
+
+/// FNV-1a (64 bit) of a checkpoint's content (its config hash, config and solver, serialised as
+/// they are written), as 16 hex digits. It detects edits; it is not a cryptographic seal.
+pub fn checkpoint_hash(config_hash: &str, config: &TuneConfig, solver: &CmaEs) -> Result<String, TunerError> {
+    let bytes =
+        serde_json::to_vec(&(config_hash, config, solver)).map_err(|e| TunerError::serialize("checkpoint.json", e))?;
+    let mut h = fnv::FnvHasher::default();
+    h.write(&bytes);
+    Ok(format!("{:016x}", h.finish()))
 }
 
 /// FNV-1a (64 bit) of the config's canonical serialisation (serde_json, fields in declaration
@@ -142,6 +157,7 @@ pub fn optimise(
         solver = res.solver;
         let ck = Checkpoint {
             version: CHECKPOINT_VERSION,
+            content_hash: checkpoint_hash(&config_hash, &problem.config, &solver)?,
             config_hash: config_hash.clone(),
             config: problem.config.clone(),
             solver: solver.clone(),
@@ -198,6 +214,14 @@ pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
             "config_hash",
             ck.config_hash,
             format!("{hash}, the hash of the saved config: the config was edited after the run started"),
+        ));
+    }
+    let content = checkpoint_hash(&ck.config_hash, &ck.config, &ck.solver)?;
+    if ck.content_hash != content {
+        return Err(refuse(
+            "content_hash",
+            ck.content_hash,
+            format!("{content}, the hash of the file's content: it was edited after `tune` wrote it"),
         ));
     }
     Ok(ck)

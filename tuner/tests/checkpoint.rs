@@ -15,7 +15,9 @@ use std::time::{Duration, Instant};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Local;
 use funnelbot_tuner::problem::Problem;
-use funnelbot_tuner::run::{CHECKPOINT_VERSION, config_hash, load_checkpoint, new_solver, optimise, resume_solver};
+use funnelbot_tuner::run::{
+    CHECKPOINT_VERSION, checkpoint_hash, config_hash, load_checkpoint, new_solver, optimise, resume_solver,
+};
 use funnelbot_tuner::tune_config::TuneConfig;
 use proptest::prelude::*;
 use serde_json::{Value, json};
@@ -57,8 +59,8 @@ fn resume_text(text: &str) -> (Scratch, Result<funnelbot_cmaes::CmaEs, TunerErro
     (dir, r)
 }
 
-/// The fixture's checkpoint after `edit`; with `rehash`, its config hash is recomputed so the
-/// edit reaches the solver checks.
+/// The fixture's checkpoint after `edit`, with its content hash recomputed (as a deliberate
+/// edit would) so that the edit reaches the checks behind it; with `rehash`, its config hash too.
 fn edited(edit: impl FnOnce(&mut Value), rehash: bool) -> String {
     let mut doc = fixture().checkpoint.clone();
     edit(&mut doc);
@@ -66,7 +68,32 @@ fn edited(edit: impl FnOnce(&mut Value), rehash: bool) -> String {
         let config: TuneConfig = serde_json::from_value(doc["config"].clone()).unwrap();
         doc["config_hash"] = json!(config_hash(&config).unwrap());
     }
+    let config = serde_json::from_value::<TuneConfig>(doc["config"].clone());
+    let solver = serde_json::from_value::<funnelbot_cmaes::CmaEs>(doc["solver"].clone());
+    if let (Ok(config), Ok(solver), Some(hash)) = (config, solver, doc["config_hash"].as_str()) {
+        doc["content_hash"] = json!(checkpoint_hash(hash, &config, &solver).unwrap());
+    }
     serde_json::to_string(&doc).unwrap()
+}
+
+/// An edit that keeps every invariant of the solver (a moved mean, a changed RNG position, an
+/// early stop) is refused by the content hash: it would change the resumed run without a trace.
+#[test]
+fn an_edit_that_keeps_the_invariants_is_refused() {
+    let mut edits: Vec<fn(&mut Value)> = vec![
+        |d| {
+            let m = &mut d["solver"]["run"]["distribution"]["mean"][0];
+            *m = json!(m.as_f64().unwrap() + 1e-3);
+        },
+        |d| d["solver"]["run"]["distribution"]["sigma"] = json!(1e-3),
+    ];
+    edits.push(|d| d["config"]["search"]["budget"] = json!(17));
+    for (k, edit) in edits.into_iter().enumerate() {
+        let mut doc = fixture().checkpoint.clone();
+        edit(&mut doc);
+        let field = if k == 2 { "config_hash" } else { "content_hash" };
+        refused(serde_json::to_string(&doc).unwrap(), field, "was edited");
+    }
 }
 
 /// The edit is refused as a checkpoint error on `field` (exit code 2) with `needle` in the
@@ -317,7 +344,12 @@ proptest! {
         let text = mutate(&fixture().checkpoint, &m);
         let (dir, r) = resume_text(&text);
         match r {
-            Ok(solver) => continue_run(&dir, solver),
+            Ok(solver) => {
+                // An accepted edit changes nothing: the solver is the one that was written.
+                let written = serde_json::to_value(&fixture().checkpoint["solver"]).unwrap();
+                prop_assert_eq!(serde_json::to_value(&solver).unwrap(), written);
+                continue_run(&dir, solver)
+            }
             Err(e) => prop_assert_eq!(e.exit_code(), 2, "{}", e),
         }
         let _ = load_checkpoint(&dir);
