@@ -29,7 +29,7 @@ use funnelbot_env::step::{
     Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
 use funnelbot_env::uncertainty::{DEVIATION_OPTIONS, OptionKind, OptionValue, RENAMED_OPTIONS};
-use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory};
+use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory, Uncertainty};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
 /// One thread's share of a batch step: its envs, their rows of obs, of the records (as written
@@ -262,6 +262,92 @@ fn episode_options() -> Vec<(&'static str, &'static str)> {
 #[pyfunction]
 fn check_renamed_option(name: &str) -> PyResult<()> {
     refuse_renamed(name)
+}
+
+/// The path the box's errors name: the envs' `randomize=` argument.
+const BOX_PATH: &str = "randomize";
+
+fn box_error(msg: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(msg.to_string())
+}
+
+/// An [`Uncertainty`] from a JSON object of its fields (serde names); a field not given is
+/// [`Uncertainty::none`]'s, i.e. not randomised. Each field is read on its own first, so a wrong
+/// type or an unknown name is an error naming `randomize.<field>`; then the box's own
+/// validation. A renamed field is refused naming its new name.
+fn uncertainty(box_json: &Bound<'_, PyAny>) -> PyResult<Uncertainty> {
+    use serde_json::{Map, Value};
+    let text: &str = &box_json.extract::<String>().map_err(|_| box_error("box_json: expected a JSON text (str)"))?;
+    let given: Value = serde_json::from_str(text).map_err(|e| box_error(format!("invalid `{BOX_PATH}`: {e}")))?;
+    let Value::Object(given) = given else {
+        return Err(box_error(format!("invalid `{BOX_PATH}` = {given}: expected a dict of box fields")));
+    };
+    let Ok(Value::Object(mut merged)) = serde_json::to_value(Uncertainty::none()) else {
+        return Err(box_error("Uncertainty::none() did not serialise to an object"));
+    };
+    for (key, value) in given {
+        if let Some((_, new)) = RENAMED_OPTIONS.iter().find(|(old, _)| *old == key) {
+            return Err(box_error(format!(
+                "invalid `{BOX_PATH}.{key}`: expected `{new}` (renamed; the old name is not read)"
+            )));
+        }
+        let one = Value::Object(Map::from_iter([(key.clone(), value.clone())]));
+        serde_json::from_value::<Uncertainty>(one)
+            .map_err(|e| box_error(format!("invalid `{BOX_PATH}.{key}` = {value}: {e}")))?;
+        merged.insert(key, value);
+    }
+    let b: Uncertainty =
+        serde_json::from_value(Value::Object(merged)).map_err(|e| box_error(format!("invalid `{BOX_PATH}`: {e}")))?;
+    b.validate(BOX_PATH).map_err(value_error)?;
+    Ok(b)
+}
+
+/// The tuner's default box (`Uncertainty::default()`, the `[scenarios]` default) as JSON.
+#[pyfunction]
+fn default_box_json() -> PyResult<String> {
+    serde_json::to_string(&Uncertainty::default()).map_err(box_error)
+}
+
+/// The names of the box's varying dimensions, in the order of `Uncertainty::dimensions()` (the
+/// coordinates of `box_point`'s `u`). Fields not given are `Uncertainty::none()`'s.
+#[pyfunction]
+fn box_dimensions(box_json: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    Ok(uncertainty(box_json)?.dimensions().into_iter().map(|d| d.name).collect())
+}
+
+/// The deviation at the point `u` of the unit cube (`Uncertainty::at`), as an episode dict of
+/// `Core.reset`: `seed` and the options of [`DEVIATION_OPTIONS`] (in that order) whose value is
+/// not `None`.
+#[pyfunction]
+fn box_point<'py>(
+    py: Python<'py>,
+    box_json: &Bound<'py, PyAny>,
+    u: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let b = uncertainty(box_json)?;
+    let u: Vec<f64> = u.extract().map_err(|_| box_error(format!("invalid `u` = {u}: expected a list of numbers")))?;
+    let d = b.at(&u).map_err(value_error)?;
+    let out = PyDict::new(py);
+    out.set_item("seed", d.seed)?;
+    for (name, _) in DEVIATION_OPTIONS {
+        match name {
+            "initial_error" => d.initial_error.map(|v| out.set_item(name, v)).transpose()?,
+            "friction_scale" => Some(out.set_item(name, d.friction_scale)?),
+            "mass_scale" => Some(out.set_item(name, d.mass_scale)?),
+            "inertia_scale" => Some(out.set_item(name, d.inertia_scale)?),
+            "payload" => Some(out.set_item(name, d.payload)?),
+            "disturbance_scale" => Some(out.set_item(name, d.disturbance_scale)?),
+            "reference_amplitude_scale" => Some(out.set_item(name, d.reference_amplitude_scale)?),
+            "reference_frequency_scale" => Some(out.set_item(name, d.reference_frequency_scale)?),
+            "encoder_noise" => d.encoder_noise.map(|v| out.set_item(name, v)).transpose()?,
+            "reference_offset" => Some(out.set_item(name, d.reference_offset)?),
+            "encoder_resolution" => Some(out.set_item(name, d.encoder_resolution)?),
+            "velocity_cutoff_hz" => Some(out.set_item(name, d.velocity_cutoff_hz)?),
+            "substeps" => d.substeps.map(|v| out.set_item(name, v)).transpose()?,
+            other => return Err(box_error(format!("episode option `{other}` has no field of Deviation here"))),
+        };
+    }
+    Ok(out)
 }
 
 /// `a` has shape `expected` and is C-contiguous: the buffer is read or written as flat rows, and
@@ -685,6 +771,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lane_instructions, m)?)?;
     m.add_function(wrap_pyfunction!(episode_options, m)?)?;
     m.add_function(wrap_pyfunction!(check_renamed_option, m)?)?;
+    m.add_function(wrap_pyfunction!(default_box_json, m)?)?;
+    m.add_function(wrap_pyfunction!(box_dimensions, m)?)?;
+    m.add_function(wrap_pyfunction!(box_point, m)?)?;
     m.add_class::<Core>()?;
     #[cfg(feature = "commands")]
     m.add_function(wrap_pyfunction!(driver::tune_main, m)?)?;

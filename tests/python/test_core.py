@@ -196,9 +196,11 @@ def test_reset_options_accepted_or_value_error(options) -> None:
 
 @SETTINGS
 @given(randomize=st.dictionaries(
-    st.sampled_from(["payload", "friction_scale", "mass_scale", "disturbance_scale", "initial_error", "nope"]),
-    st.one_of(anyfloat, st.tuples(anyfloat, anyfloat)), max_size=3))
-def test_randomize_ranges_accepted_or_value_error(randomize) -> None:
+    st.sampled_from(["payload", "friction_scale", "mass_scale", "disturbance_scale", "initial_error",
+                     "encoder_noise", "encoder_resolution", "reference_offset", "substeps", "nope"]),
+    st.one_of(anyfloat, st.tuples(anyfloat, anyfloat), st.tuples(st.integers(-2, 20), st.integers(-2, 20)),
+              st.lists(anyfloat, max_size=3), st.text(max_size=2)), max_size=3))
+def test_randomize_box_accepted_or_value_error(randomize) -> None:
     try:
         env = funnelbot.ScorbotEnv(randomize=randomize)
         obs, _ = env.reset(seed=1)
@@ -242,9 +244,9 @@ def test_episode_options_come_from_the_core() -> None:
     obs, _ = env.reset(seed=4, options={"encoder_noise": 1e-4})  # the env stays usable
     assert np.all(np.isfinite(obs))
     with pytest.raises(ValueError, match=renamed):
-        funnelbot.ScorbotEnv(randomize={"sensor_noise_std": (0.0, 1e-4)})
+        funnelbot.ScorbotEnv(randomize={"sensor_noise_std": [0.0, 1e-4]})
     with pytest.raises(ValueError, match=renamed):
-        funnelbot.ScorbotVecEnv(num_envs=2, randomize={"sensor_noise_std": (0.0, 1e-4)})
+        funnelbot.ScorbotVecEnv(num_envs=2, randomize={"sensor_noise_std": [0.0, 1e-4]})
     with pytest.raises(ValueError, match=renamed):
         _core.check_renamed_option("sensor_noise_std")
     for name in ("encoder_noise", "bogus"):

@@ -39,7 +39,7 @@ def test_step_types_and_spaces(env_id: str) -> None:
 
 def test_same_seed_same_trajectory(env_id: str) -> None:
     actions = np.random.default_rng(3).uniform(-1, 1, (40, 4)).astype(np.float32)
-    kw = {"randomize": {"payload": (0.0, 0.3), "friction_scale": (0.8, 1.2), "encoder_noise": (0.0, 1e-4)}}
+    kw = {"randomize": {"payload": [0.0, 0.3], "friction_scale": [0.8, 1.2], "encoder_noise": [0.0, 1e-4]}}
     a = rollout(gym.make(env_id, **kw), 7, actions)
     b = rollout(gym.make(env_id, **kw), 7, actions)
     for x, y in zip(a, b):

@@ -40,13 +40,13 @@ def test_adapter_is_a_native_vec_env(env_id: str) -> None:
 
 
 def test_adapter_equals_single_envs_seeded_seed_plus_i() -> None:
-    venv = ScorbotSB3VecEnv(num_envs=2, mode="residual", randomize={"initial_error": (-0.05, 0.05)})
+    venv = ScorbotSB3VecEnv(num_envs=2, mode="residual", randomize={"initial_error": 0.05})
     venv.seed(10)
     vobs = venv.reset()
     actions = np.random.default_rng(0).uniform(-1, 1, (12, 2, 2)).astype(np.float32)
     steps = [venv.step(a) for a in actions]
     for i in range(2):
-        env = funnelbot.ScorbotEnv(mode="residual", randomize={"initial_error": (-0.05, 0.05)})
+        env = funnelbot.ScorbotEnv(mode="residual", randomize={"initial_error": 0.05})
         obs, _ = env.reset(seed=10 + i)
         np.testing.assert_array_equal(vobs[i], obs)
         for a, (o, r, d, _) in zip(actions[:, i], steps):
@@ -119,7 +119,7 @@ def test_attr_and_method_access() -> None:
 
 
 def test_seed_gives_reproducible_resets() -> None:
-    a, b = ScorbotSB3VecEnv(num_envs=2, randomize={"payload": (0, 1)}), ScorbotSB3VecEnv(num_envs=2, randomize={"payload": (0, 1)})
+    a, b = ScorbotSB3VecEnv(num_envs=2, randomize={"payload": [0, 1]}), ScorbotSB3VecEnv(num_envs=2, randomize={"payload": [0, 1]})
     a.seed(3)
     b.seed(3)
     np.testing.assert_array_equal(a.reset(), b.reset())

@@ -256,7 +256,7 @@ def test_bad_actions_on_an_autoreset_step_change_nothing() -> None:
     it was (the reset happens with the next valid step, with the same draws)."""
     runs, params = [], []
     for bad_first in (False, True):
-        venv = funnelbot.ScorbotVecEnv(num_envs=2, max_episode_steps=2, randomize={"payload": (0.0, 1.0)})
+        venv = funnelbot.ScorbotVecEnv(num_envs=2, max_episode_steps=2, randomize={"payload": [0.0, 1.0]})
         venv.reset(seed=5)
         venv.step(np.zeros((2, 2)))
         venv.step(np.zeros((2, 2)))  # both truncated: the next step resets them

@@ -34,7 +34,7 @@ def test_vector_entry_point_gets_time_limit_and_autoreset_metadata() -> None:
 
 def test_vector_equals_single_envs_seeded_seed_plus_i(env_id: str) -> None:
     mode = funnelbot.ENV_IDS[env_id]
-    kw = {"randomize": {"payload": (0.0, 0.3), "initial_error": (-0.05, 0.05)}}
+    kw = {"randomize": {"payload": [0.0, 0.3], "initial_error": 0.05}}
     venv = funnelbot.ScorbotVecEnv(num_envs=N, mode=mode, **kw)
     dim = venv.single_action_space.shape[0]
     actions = np.random.default_rng(1).uniform(-1, 1, (15, N, dim)).astype(np.float32)
@@ -55,7 +55,7 @@ def test_vector_deterministic_across_thread_counts(autoreset: AutoresetMode) -> 
     def run(threads: int):
         venv = funnelbot.ScorbotVecEnv(
             num_envs=N, mode="torque", threads=threads, max_episode_steps=7, autoreset_mode=autoreset,
-            randomize={"friction_scale": (0.5, 1.5), "encoder_noise": (0.0, 1e-4)},
+            randomize={"friction_scale": [0.5, 1.5], "encoder_noise": [0.0, 1e-4]},
         )
         out = [venv.reset(seed=3)[0]]
         for a in actions:
@@ -80,10 +80,10 @@ def _short(autoreset: AutoresetMode) -> funnelbot.ScorbotVecEnv:
 
 def test_next_step_autoreset() -> None:
     venv = funnelbot.ScorbotVecEnv(
-        num_envs=2, mode="torque", max_episode_steps=3, randomize={"initial_error": (-0.1, 0.1)}
+        num_envs=2, mode="torque", max_episode_steps=3, randomize={"initial_error": 0.1}
     )
     venv.reset(seed=0)
-    ref = funnelbot.ScorbotVecEnv(num_envs=2, mode="torque", randomize={"initial_error": (-0.1, 0.1)})
+    ref = funnelbot.ScorbotVecEnv(num_envs=2, mode="torque", randomize={"initial_error": 0.1})
     ref.reset(seed=0)
     a = np.zeros((2, 2), np.float32)
     for _ in range(2):
@@ -167,8 +167,8 @@ def test_vector_bad_actions() -> None:
 
 
 def test_seed_list() -> None:
-    a = funnelbot.ScorbotVecEnv(num_envs=2, randomize={"payload": (0, 1)})
-    b = funnelbot.ScorbotVecEnv(num_envs=2, randomize={"payload": (0, 1)})
+    a = funnelbot.ScorbotVecEnv(num_envs=2, randomize={"payload": [0, 1]})
+    b = funnelbot.ScorbotVecEnv(num_envs=2, randomize={"payload": [0, 1]})
     oa, _ = a.reset(seed=[5, 6])
     ob, _ = b.reset(seed=5)
     np.testing.assert_array_equal(oa, ob)

@@ -70,8 +70,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return a
 
 
-#: Domain randomisation for training and evaluation (the same distribution; different seeds).
-RANDOMIZE = {"initial_error": (-0.05, 0.05), "payload": (0.0, 0.3), "friction_scale": (0.8, 1.2)}
+#: Domain randomisation for training and evaluation (the same distribution; different seeds), in
+#: the tuner's box schema: each joint's initial error in [-0.05, 0.05] rad, payload 0-0.3 kg,
+#: friction ×0.8-1.2 (log-uniform, as the tuner draws it).
+RANDOMIZE = {"initial_error": 0.05, "payload": [0.0, 0.3], "friction_scale": [0.8, 1.2]}
 
 
 def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:

@@ -18,9 +18,9 @@ MODES = ("residual", "gains", "torque")
 
 OBS_NAMES: list[str] = _core.Core.obs_names()
 
-#: Episode options (keys of `reset(options=...)` and `randomize`) as the Rust core defines them,
-#: in the order they are drawn: name -> kind. Kinds: "number", "integer", "per_joint" (two values,
-#: drawn per joint) and "shared" (two values, drawn once for both joints).
+#: Episode options (keys of `reset(options=...)`: the fields of a deviation, exact values) as the
+#: Rust core defines them: name -> kind. Kinds: "number", "integer", "per_joint" (one value per
+#: joint) and "shared" (one value per joint; a circle or point-to-point reference takes one).
 EPISODE_OPTION_KINDS: dict[str, str] = dict(_core.episode_options())
 EPISODE_OPTIONS = tuple(EPISODE_OPTION_KINDS)
 
@@ -74,33 +74,71 @@ def check_threads(x: Any, zero_ok: bool = False) -> int:
     return int(x)
 
 
-def parse_randomize(randomize: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
-    """Ranges of domain randomisation: each option is a number (fixed) or (low, high) (uniform)."""
-    out: dict[str, tuple[float, float]] = {}
+#: The tuner's default uncertainty box (`Uncertainty::default()`) as JSON: `randomize="default"`.
+DEFAULT_BOX_JSON: str = _core.default_box_json()
+
+#: The fields of the Rust `Uncertainty` box (the keys of `randomize=`), in its order.
+BOX_FIELDS: tuple[str, ...] = (*json.loads(DEFAULT_BOX_JSON), "substeps")
+
+
+@dataclass(frozen=True)
+class RandomizeBox:
+    """A parsed `randomize=`: the Rust uncertainty box every episode's deviation is a point of."""
+
+    #: The box as JSON (keys of `Uncertainty`; a key not given is `Uncertainty::none()`'s).
+    json: str
+    #: Its varying dimensions in `Uncertainty::dimensions()` order (the coordinates of a draw).
+    dimensions: tuple[str, ...]
+    #: The keys given; `initial_error` not given keeps the config's own initial error.
+    given: frozenset[str]
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars and arrays as JSON-able Python values (`json.dumps`' `default`)."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not a number: {x!r}")
+
+
+def parse_randomize(randomize: Mapping[str, Any] | str | None) -> RandomizeBox:
+    """The box of `randomize=`: None (nothing randomised but the noise seed), "default" (the
+    tuner's default box) or a dict of `Uncertainty` fields merged over `Uncertainty::none()`.
+    Errors (ValueError) name `randomize.<key>`; the checks are the Rust box's own."""
     if randomize is None:
-        return out
-    if not isinstance(randomize, Mapping):
-        raise ValueError(f"invalid `randomize` = {randomize!r}: expected a dict of option -> (low, high)")
-    for key, value in randomize.items():
-        if key not in EPISODE_OPTIONS:
-            _core.check_renamed_option(key)  # a renamed option: a ValueError naming the new name
-            raise ValueError(f"unknown randomize option `{key}`; known: {', '.join(EPISODE_OPTIONS)}")
-        if isinstance(value, (int, float, np.floating, np.integer)):
-            lo = hi = _finite(f"randomize.{key}", value)
-        else:
+        text, given = "{}", frozenset[str]()
+    elif isinstance(randomize, str):
+        if randomize != "default":
+            raise ValueError(f"invalid `randomize` = {randomize!r}: expected None, 'default' or a dict")
+        text, given = DEFAULT_BOX_JSON, frozenset(json.loads(DEFAULT_BOX_JSON))
+    elif isinstance(randomize, Mapping):
+        items: dict[str, str] = {}
+        for key, value in randomize.items():
+            if not isinstance(key, str):
+                raise ValueError(f"invalid `randomize` key {key!r}: expected one of {', '.join(BOX_FIELDS)}")
             try:
-                lo_raw, hi_raw = value
+                items[key] = json.dumps(value, allow_nan=False, default=_plain)
             except (TypeError, ValueError):
-                raise ValueError(f"invalid `randomize.{key}` = {value!r}: expected a number or (low, high)") from None
-            lo, hi = _finite(f"randomize.{key}", lo_raw), _finite(f"randomize.{key}", hi_raw)
-        if lo > hi:
-            raise ValueError(f"invalid `randomize.{key}` = {value!r}: low must be ≤ high")
-        out[key] = (lo, hi)
-    return out
+                _core.check_renamed_option(key)  # a renamed key: a ValueError naming the new name
+                raise ValueError(
+                    f"invalid `randomize.{key}` = {value!r}: expected a number or [lo, hi] of finite numbers"
+                ) from None
+        # As with `reset(options={"encoder_noise": x})`: encoder noise alone means the default
+        # encoder (the box's `encoder_resolution` 0 would keep the config's sensor and ignore it).
+        if "encoder_noise" in items and "encoder_resolution" not in items:
+            items["encoder_resolution"] = json.dumps(json.loads(DEFAULT_BOX_JSON)["encoder_resolution"])
+        text = "{" + ", ".join(f"{json.dumps(k)}: {v}" for k, v in items.items()) + "}"
+        given = frozenset(randomize)
+    else:
+        raise ValueError(
+            f"invalid `randomize` = {randomize!r}: expected None, 'default' or a dict of uncertainty-box fields"
+        )
+    return RandomizeBox(text, tuple(_core.box_dimensions(text)), given)
 
 
 def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Exact per-episode values from `reset(options=...)` (keys of EPISODE_OPTIONS)."""
+    """Exact per-episode deviation values from `reset(options=...)` (keys of EPISODE_OPTIONS)."""
     out: dict[str, Any] = {}
     if options is None:
         return out
@@ -129,25 +167,17 @@ def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
     return out
 
 
-def draw_episode(
-    rng: np.random.Generator, ranges: Mapping[str, tuple[float, float]], options: Mapping[str, Any]
-) -> dict[str, Any]:
-    """One episode's parameters: the sim seed, then every randomised option in a fixed order.
+def draw_episode(rng: np.random.Generator, box: RandomizeBox, options: Mapping[str, Any]) -> dict[str, Any]:
+    """One episode's deviation: a point u ~ U[0, 1]^d of the box (d = its dimensions; the noise
+    seed is one), mapped by the Rust box (`Uncertainty::at`: the law of the tuner's draws), with
+    the exact values of `reset(options=...)` over it.
 
-    All draws happen whatever the options say, so the random stream does not depend on them.
+    The draw happens whatever the options say, so the random stream does not depend on them.
     """
-    ep: dict[str, Any] = {"seed": int(rng.integers(0, 2**63 - 1))}
-    for key in EPISODE_OPTIONS:
-        if key not in ranges:
-            continue
-        lo, hi = ranges[key]
-        kind = EPISODE_OPTION_KINDS[key]
-        if kind == "integer":
-            ep[key] = int(rng.integers(math.ceil(lo), math.floor(hi) + 1))
-            continue
-        n = 2 if kind == "per_joint" else 1
-        v = rng.uniform(lo, hi, size=n)
-        ep[key] = [float(v[0]), float(v[1])] if n == 2 else float(v[0])
+    u = rng.random(len(box.dimensions))
+    ep = _core.box_point(box.json, u.tolist())
+    if "initial_error" not in box.given:
+        ep.pop("initial_error", None)  # not randomised: the config's own initial error
     ep.update(options)
     return ep
 
@@ -191,7 +221,7 @@ class EnvSettings:
     w_torque: float = 0.01
     w_rate: float = 0.01
     w_breach: float = 10.0
-    randomize: Mapping[str, Any] | None = None
+    randomize: Mapping[str, Any] | str | None = None
     threads: int = 1
 
 

@@ -12,8 +12,11 @@ __all__ = [
     "MAX_NUM_ENVS",
     "MAX_THREADS",
     "OBS_DIM",
+    "box_dimensions",
+    "box_point",
     "check_batch",
     "check_renamed_option",
+    "default_box_json",
     "episode_options",
     "falsify_main",
     "lane_instructions",
@@ -75,6 +78,21 @@ def episode_options() -> list[tuple[str, str]]:
 def check_renamed_option(name: str) -> None:
     """Refuse a renamed episode option (the old names are not read): a `ValueError` naming its new
     name. Any other name, known or not, passes."""
+
+def default_box_json() -> str:
+    """The tuner's default uncertainty box (`Uncertainty::default()`, the `[scenarios]` default) as
+    JSON text: what `randomize="default"` stands for."""
+
+def box_dimensions(box_json: str) -> list[str]:
+    """The names of the box's varying dimensions in `Uncertainty::dimensions()` order (the
+    coordinates of `box_point`'s `u`), e.g. `payload`, `friction_scale[1]`, `seed`. `box_json`: a
+    JSON object of `Uncertainty` fields (serde names); a field not given is `Uncertainty::none()`'s
+    (not randomised). Bad input: a `ValueError` naming `randomize.<field>`."""
+
+def box_point(box_json: str, u: list[float]) -> dict[str, Any]:
+    """The deviation at the point `u` of the unit cube [0, 1]^d (`Uncertainty::at`; d =
+    `len(box_dimensions(box_json))`), as an episode dict of `Core.reset`: `seed` and the episode
+    options whose value is not None. u ~ U[0, 1]^d gives exactly the law of `Uncertainty::draw`."""
 
 @final
 class Core:

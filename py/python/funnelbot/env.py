@@ -94,10 +94,29 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     `info["constraint_violation"]` (0/1). `SafetyGymnasiumWrapper` returns the 6-tuple.
 
     ## Starting State
-    q(0) = q_d(0) + initial error (config `initial.error`, or drawn), q̇(0) from the config. The
-    sim seed (sensor and disturbance noise) and every option of `randomize` are drawn from
-    `self.np_random` at each reset; `reset(options=...)` sets exact values for one episode.
-    Options (`funnelbot._core.episode_options()`, the fields of the Rust `Deviation`; factors
+    q(0) = q_d(0) + initial error (config `initial.error`, or drawn), q̇(0) from the config. Each
+    episode runs one *deviation* (the Rust `Deviation`) from the config: a point of the
+    uncertainty box `randomize`, drawn at each reset from `self.np_random` as u ~ U[0, 1]^d (one
+    coordinate per varying dimension of the box, the sim seed of the sensor and disturbance noise
+    among them) mapped by the Rust box (`funnelbot._core.box_point`, the tuner's own law: scale
+    factors and substeps log-uniform, everything else uniform); `reset(options=...)` then sets
+    exact values for that episode; the deviation used is `info["episode_params"]`.
+
+    `randomize` takes the schema of the tuner's `[scenarios]` table (`Uncertainty`): None (only
+    the noise seed varies), "default" (the tuner's default box, `_core.default_box_json()`), or a
+    dict of its fields; a field not given is not randomised (`randomize={"payload": [0, 0.3]}`
+    randomises only the payload). Fields: [lo, hi] for `payload` (kg, added), `friction_scale`,
+    `mass_scale`, `inertia_scale` (factors, drawn per joint), `disturbance_scale`, `encoder_noise`
+    (rad), `reference_amplitude_scale`, `reference_frequency_scale` (factors per joint),
+    `reference_offset` (rad per joint), `substeps` (integers); a number for `initial_error` (each
+    joint's initial error uniform in [−e, e]; not given: the config's own), `encoder_resolution`
+    (rad/count; 0 keeps the config's sensor; not given with `encoder_noise`: the default encoder,
+    1.54e-4) and `velocity_cutoff_hz`. Bad values raise `ValueError` naming `randomize.<field>`.
+    The box draws the reference factors per joint, as the tuner does; a circle or point-to-point
+    reference takes one factor for both, so give those fields as [x, x] there.
+
+    Options of `reset(options=...)`: exact values of the deviation (`funnelbot._core.episode_options()`,
+    the fields of the Rust `Deviation`; factors
     multiply the config's, offsets add, the rest replace): `initial_error` (rad, per joint),
     `payload` (kg, added), `friction_scale`, `mass_scale`, `inertia_scale` (factors per joint),
     `disturbance_scale`, `reference_amplitude_scale`, `reference_frequency_scale` (factors),
@@ -129,7 +148,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     | c_bounds | (lo, hi), per joint ((lo, hi), (lo, hi)), or None | None | gains mode: c ∈ [lo, hi] (0 < lo ≤ hi, hi/lo finite); None: [c_0/4, 4 c_0] |
     | k_bounds | (lo, hi), per joint, or None | None | gains mode: k ∈ [lo, hi]; None: [k_0/4, 4 k_0] |
     | w_track, w_torque, w_rate, w_breach | float | 1.0, 0.01, 0.01, 10.0 | reward weights (≥ 0) |
-    | randomize | dict | None | option → number or (low, high), drawn uniformly per episode |
+    | randomize | dict / "default" / None | None | uncertainty box of the episodes' deviations (tuner `[scenarios]` schema; see Starting State): field → [lo, hi] or number; fields not given are not randomised |
     | render_mode | str | None | "rgb_array" |
     | threads | int | 1 | rayon threads of the core, 1..=1024 |
 
@@ -157,7 +176,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         w_torque: float = _D.w_torque,
         w_rate: float = _D.w_rate,
         w_breach: float = _D.w_breach,
-        randomize: Mapping[str, Any] | None = _D.randomize,
+        randomize: Mapping[str, Any] | str | None = _D.randomize,
         render_mode: str | None = None,
         threads: int = _D.threads,
         render_size: tuple[int, int] = (240, 360),
@@ -184,7 +203,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self.mode = mode
         self.render_mode = render_mode
-        self._ranges = parse_randomize(randomize)
+        self._box = parse_randomize(randomize)
         self._core = build_core(1, self.settings)
         self.agent_period = float(agent_period)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.agent_period))}
@@ -206,7 +225,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         exact = parse_options(options)
-        ep = draw_episode(self.np_random, self._ranges, exact)
+        ep = draw_episode(self.np_random, self._box, exact)
         self._core.reset(self._all, [ep], self._obs)
         self.episode_params = ep
         self._last = None

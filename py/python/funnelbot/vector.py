@@ -31,7 +31,9 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """`num_envs` independent `ScorbotEnv`s (same arguments, see its docstring) stepped by one
     call into Rust (rayon, `threads` threads; results do not depend on the thread count).
 
-    Sub-env i reset with `seed=s` behaves exactly like `ScorbotEnv` reset with `seed=s + i`.
+    Sub-env i reset with `seed=s` behaves exactly like `ScorbotEnv` reset with `seed=s + i`: each
+    sub-env draws its episodes' deviations from the box `randomize` (None, "default" or a dict of
+    the tuner's `[scenarios]` fields; see `ScorbotEnv`'s Starting State) with its own generator.
     `autoreset_mode`: NEXT_STEP (default; the step after a done resets that sub-env, returns reward
     0, terminated = truncated = False and ignores its action), SAME_STEP (`infos["final_obs"]`,
     `infos["final_info"]`) or DISABLED (reset with `options={"reset_mask": mask}`).
@@ -57,7 +59,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         w_torque: float = _D.w_torque,
         w_rate: float = _D.w_rate,
         w_breach: float = _D.w_breach,
-        randomize: Mapping[str, Any] | None = _D.randomize,
+        randomize: Mapping[str, Any] | str | None = _D.randomize,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         threads: int = _D.threads,
@@ -87,7 +89,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             randomize=randomize,
             threads=threads,
         )
-        self._ranges = parse_randomize(randomize)
+        self._box = parse_randomize(randomize)
         self._core = build_core(self.num_envs, self.settings)
         if max_episode_steps is not None and int(max_episode_steps) < 1:
             raise ValueError(f"invalid `max_episode_steps` = {max_episode_steps}: expected ≥ 1")
@@ -116,7 +118,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _reset_envs(self, mask: np.ndarray, options: Mapping[str, Any]) -> dict[str, Any]:
         idx = np.flatnonzero(mask)
-        eps = [draw_episode(self._rngs[i], self._ranges, options) for i in idx]
+        eps = [draw_episode(self._rngs[i], self._box, options) for i in idx]
         self._core.reset(mask, eps, self._obs)
         infos: dict[str, Any] = {}
         for i, ep in zip(idx, eps):
