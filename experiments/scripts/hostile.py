@@ -13,7 +13,7 @@ Each case is classified as
   hang   no exit within the timeout (60 s).
 
 Usage: python3 experiments/scripts/hostile.py [--bin-dir target/debug] [--python PYTHON]
-Build the binaries first (`cargo build -p funnelbot-tuner --bins`). Not part of `make test`:
+Build the binaries first (`cargo build -p funnelbot-cli --bins`). Not part of `make test`:
 it takes a few minutes. Exit status 1 when any crash, nan, lost or hang is found.
 """
 
@@ -439,7 +439,7 @@ def main() -> int:
     args = ap.parse_args()
     for b in ("simulate", "tune", "mintorque"):
         if not (args.bin_dir / b).is_file():
-            sys.exit(f"{args.bin_dir / b} is missing: cargo build -p funnelbot-tuner --bins")
+            sys.exit(f"{args.bin_dir / b} is missing: cargo build -p funnelbot-cli --bins")
     work = Path(tempfile.mkdtemp(prefix="funnelbot-hostile-"))
     r = Runner(args.bin_dir, args.python, work)
     for add in (cli_cases, tune_toml_cases, checkpoint_cases, outdir_cases, python_cases):

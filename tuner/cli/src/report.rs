@@ -97,7 +97,7 @@ pub struct Admissible {
 
 /// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
 /// (N²·m²·s), gaps (controller − benchmark) / benchmark. A local optimum with the plant and the
-/// disturbance known: a yardstick, not a certified lower bound (see [`crate::mintorque`]).
+/// disturbance known: a yardstick, not a certified lower bound (see `funnelbot_mintorque`).
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchmarkSummary {
     /// `converged`, `stalled`, `max_iterations`, or `infeasible` / `failed` (then `message`
