@@ -13,8 +13,9 @@ Each case is classified as
   hang   no exit within the timeout (60 s).
 
 Usage: python3 experiments/scripts/hostile.py [--bin-dir target/debug] [--python PYTHON]
-Build the binaries first (`cargo build -p funnelbot-cli --bins`). Not part of `make test`:
-it takes a few minutes. Exit status 1 when any crash, nan, lost or hang is found.
+Build the binaries first (`cargo build -p funnelbot-cli --bins`). `make test` runs it
+(`tests/python/test_hostile.py`, about 25 s) and requires every case clear. Exit status 1 when
+any crash, nan, lost or hang is found.
 """
 
 from __future__ import annotations
@@ -330,8 +331,12 @@ def checkpoint_cases(r: Runner) -> None:
               check=lambda: None if not (d / "result.json").exists() else "resumed an edited checkpoint")
 
     dist = lambda e: e["solver"]["run"]["distribution"]  # noqa: E731
-    edited("short mean vector", lambda e: dist(e)["mean"].pop(), ["mean"])
-    edited("sigma negative", lambda e: dist(e).__setitem__("sigma", -1.0), ["sigma"])
+    # An edited solver state is refused by the hash of the whole content before its invariants
+    # are checked (the invariant checks themselves are tested in tuner/tests/checkpoint.rs).
+    edited("short mean vector", lambda e: dist(e)["mean"].pop(), ["content_hash"])
+    edited("sigma negative", lambda e: dist(e).__setitem__("sigma", -1.0), ["content_hash"])
+    edited("mean moved (invariants kept)", lambda e: dist(e)["mean"].__setitem__(0, dist(e)["mean"][0] + 1e-3),
+           ["content_hash"])
     edited("unknown version", lambda e: e.__setitem__("version", 99), ["version"])
     edited("no version", lambda e: e.pop("version"), ["version"])
     edited("extra key", lambda e: e.__setitem__("extra", 1), ["extra"])
@@ -354,7 +359,7 @@ def checkpoint_cases(r: Runner) -> None:
 
 
 def outdir_cases(r: Runner) -> None:
-    tune = r.bin("tune")
+    tune, falsify = r.bin("tune"), r.bin("falsify")
     cat = "output directory"
     cfg = r.tune_config("od-cfg", TINY)
     out = r.path("od-rerun")
@@ -402,9 +407,57 @@ def outdir_cases(r: Runner) -> None:
         return None
 
     r.add(cat, "two concurrent runs", [tune, "--config", str(long_cfg), "--out", str(conc)],
-          ["another `tune` is writing"], setup=start_first, check=stop_first)
+          ["another run is writing", "tune"], setup=start_first, check=stop_first)
     r.add(cat, "resume after kill -9 (stale lock)", [tune, "--resume", str(conc), "--stop-after-generations", "2"],
           None, outputs=[conc])
+
+    # Inputs that are not regular files are refused unread; a table far wider than the schema
+    # is refused at once (its error's location used to take minutes).
+    r.add(cat, "tune --config /dev/zero", [tune, "--config", "/dev/zero", "--out", str(r.path("od-zero"))],
+          ["not a regular file"])
+    fifo = r.path("od-fifo")
+    r.add(cat, "falsify --uncertainty FIFO", [falsify, "--preset", "paper-exp-sine-pcc",
+          "--uncertainty", str(fifo), "--out", str(r.path("od-fifo-out"))], ["a FIFO"],
+          setup=lambda: os.mkfifo(fifo))
+    wide = r.path("od-wide.toml")
+    r.add(cat, "a table of 50,000 unknown keys", [r.bin("simulate"), "--config", str(wide)], ["at most 256 keys"],
+          setup=lambda: wide.write_text("[controller]\n" + "".join(f"k{i} = {i}\n" for i in range(50000))))
+
+    # Nothing of the user's is deleted or written through: their own config in falsify's
+    # counterexamples/, a file there under one of falsify's names, a symlinked lock.
+    fx = r.path("od-user-files")
+
+    def user_file() -> None:
+        (fx / "counterexamples").mkdir(parents=True)
+        (fx / "counterexamples" / "my-case.toml").write_text("# mine\n")
+
+    def user_file_kept() -> str | None:
+        kept = (fx / "counterexamples" / "my-case.toml").read_text() == "# mine\n"
+        return None if kept else "falsify deleted or changed the user's my-case.toml"
+
+    r.add(cat, "falsify keeps the user's counterexample file",
+          [falsify, "--preset", "paper-exp-sine-pcc", "--set", "sim.duration=1", "--budget", "20", "--out", str(fx)],
+          [], setup=user_file, check=user_file_kept, code=3)
+    taken = r.path("od-taken-name")
+
+    def taken_name() -> None:
+        (taken / "counterexamples").mkdir(parents=True)
+        (taken / "counterexamples" / "001.toml").write_text("# mine too\n")
+
+    r.add(cat, "falsify refuses to replace a user's 001.toml",
+          [falsify, "--preset", "paper-exp-sine-pcc", "--budget", "20", "--out", str(taken)],
+          ["not a file of an earlier `falsify` run"], setup=taken_name,
+          check=lambda: None if (taken / "counterexamples" / "001.toml").read_text() == "# mine too\n" else "replaced")
+    sl = r.path("od-symlock")
+    precious = r.path("od-precious.txt")
+
+    def symlock() -> None:
+        sl.mkdir(parents=True)
+        precious.write_text("mine\n")
+        os.symlink(precious, sl / "lock")
+
+    r.add(cat, "a symlinked lock", [tune, "--config", str(cfg), "--out", str(sl)], ["not a regular file"],
+          setup=symlock, check=lambda: None if precious.read_text() == "mine\n" else "wrote through the link")
 
 
 # (name, code, needles): needles None = the code must succeed (exit 0); else a Python exception
@@ -437,7 +490,7 @@ def main() -> int:
     ap.add_argument("--python", help="interpreter with funnelbot installed (skip the Python cases without it)")
     ap.add_argument("--keep", action="store_true", help="keep the scratch directory")
     args = ap.parse_args()
-    for b in ("simulate", "tune", "mintorque"):
+    for b in ("simulate", "tune", "mintorque", "falsify"):
         if not (args.bin_dir / b).is_file():
             sys.exit(f"{args.bin_dir / b} is missing: cargo build -p funnelbot-cli --bins")
     work = Path(tempfile.mkdtemp(prefix="funnelbot-hostile-"))

@@ -322,3 +322,22 @@ def test_a_huge_num_envs_is_a_value_error_naming_it():
             ScorbotVecEnv(num_envs=n, preset=PRESET, **SHORT)
     with pytest.raises(ValueError, match="`num_envs`"):
         gymnasium.make_vec("funnelbot/ScorbotResidual-v0", num_envs=10**9, vectorization_mode="vector_entry_point")
+
+
+def test_the_command_line_hostile_suite_is_all_clear():
+    """`experiments/scripts/hostile.py` (the CLIs, tune.toml, checkpoints, output directories, a
+    few Python cases: one case per attack shape found so far) in CI: every case clear, none weak,
+    crashed, NaN, lost or hung."""
+    simulate = os.environ.get("FUNNELBOT_SIMULATE")
+    if not simulate:
+        pytest.skip("FUNNELBOT_SIMULATE (the dev build's binaries) is not set; `make test-py` sets it")
+    script = Path(__file__).resolve().parents[2] / "experiments" / "scripts" / "hostile.py"
+    run = subprocess.run(
+        [sys.executable, str(script), "--bin-dir", str(Path(simulate).parent), "--python", sys.executable],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    total = next(line for line in run.stdout.splitlines() if line.startswith("| **total**"))
+    cells = [c.strip() for c in total.strip("|").split("|")]
+    tried, clear = int(cells[1]), int(cells[2])
+    assert tried >= 100 and clear == tried, total
