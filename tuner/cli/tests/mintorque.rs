@@ -182,6 +182,7 @@ fn bad_settings_are_usage_errors() {
         (settings(0.03, 0.02), "dt"),
         (settings(0.02, 1.0), "margin"),
         (MinTorqueSettings { max_iterations: 0, ..settings(0.02, 0.02) }, "max_iterations"),
+        (MinTorqueSettings { max_iterations: usize::MAX, ..settings(0.02, 0.02) }, "1..=10000"),
         (MinTorqueSettings { accept_ratio: 0.5, ..settings(0.02, 0.02) }, "accept_ratio"),
     ] {
         match minimum_torque(&cfg, None, &s) {
@@ -192,6 +193,12 @@ fn bad_settings_are_usage_errors() {
             other => panic!("{field}: expected InvalidField, got {other:?}"),
         }
     }
+    // A grid whose every rollout would take more than 10⁸ RK4 steps is refused before any work.
+    let mut long = cfg.clone();
+    long.sim.duration = 200.0;
+    long.sim.substeps = 1000;
+    let e = minimum_torque(&long, None, &settings(0.02, 0.02)).expect_err("too much work");
+    assert!(e.to_string().contains("RK4 steps"), "{e}");
 }
 
 /// On the default problem's nominal scenario the benchmark lies below the paper's PCC gains,

@@ -77,6 +77,9 @@ pub use error::MinTorqueError;
 use scp::{Scp, smoothing_schedule};
 use transcription::Transcription;
 
+/// The most SCP iterations a solve may be given (the default problem converges in about 50).
+pub const MAX_ITERATIONS: usize = 10_000;
+
 /// Settings of [`minimum_torque`]; every default is written once, in [`Default`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -136,8 +139,8 @@ impl MinTorqueSettings {
         if !(self.margin >= 0.0 && self.margin < 1.0) {
             return bad("margin", self.margin, "0 ≤ margin < 1");
         }
-        if self.max_iterations == 0 {
-            return bad("max_iterations", 0.0, "≥ 1");
+        if !(1..=MAX_ITERATIONS).contains(&self.max_iterations) {
+            return bad("max_iterations", self.max_iterations as f64, "1..=10000");
         }
         if !(self.trust_radius > 0.0 && self.trust_radius.is_finite()) {
             return bad("trust_radius", self.trust_radius, "> 0 (rad)");

@@ -186,6 +186,9 @@ pub(super) struct Transcription {
     margin: f64,
 }
 
+/// The most RK4 steps of one closed-loop rollout of the benchmark (the default problem's: 2 × 10⁵).
+const MAX_ROLLOUT_STEPS: f64 = 1e8;
+
 impl Transcription {
     pub(super) fn new(cfg: &Config, settings: &MinTorqueSettings) -> Result<Self, MinTorqueError> {
         settings.validate()?;
@@ -224,6 +227,19 @@ impl Transcription {
                 "benchmark.dt (mintorque --dt)",
                 dt,
                 format!("at most 200000 intervals (this is {n})"),
+            ));
+        }
+        // One closed-loop rollout per iteration integrates n × samples × substeps RK4 steps:
+        // bounded, so that no setting makes a solve run for days.
+        let steps = (n as f64) * (samples as f64) * (substeps as f64);
+        if steps > MAX_ROLLOUT_STEPS {
+            return Err(MinTorqueError::invalid(
+                "benchmark.dt (mintorque --dt)",
+                dt,
+                format!(
+                    "a grid whose rollout takes at most {MAX_ROLLOUT_STEPS:e} RK4 steps (this one: {steps:e}; \
+                     fewer substeps or a shorter duration)"
+                ),
             ));
         }
         let reference = Reference::new(&cfg.reference, cfg.plant.length);
