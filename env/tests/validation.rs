@@ -680,3 +680,16 @@ fn an_indexed_override_sets_one_array_element() {
         assert!(e.contains("`config path`") && e.contains(expected), "{bad}: {e}");
     }
 }
+
+/// The file an open-loop controller replays is named by the layers (the schema's knowledge stays
+/// in env): the path when the kind is open loop, `Some("")` without one, `None` otherwise.
+#[test]
+fn the_torque_table_path_is_the_open_loop_controllers_only() {
+    assert_eq!(Layers::preset("paper-exp-sine-pcc").unwrap().torque_table_path(), None);
+    let mut l = Layers::preset("paper-exp-sine-pcc").unwrap();
+    l.push_toml("[controller]\nkind = \"open_loop\"\ntorque_table = \"tau.csv\"\n").unwrap();
+    assert_eq!(l.torque_table_path(), Some("tau.csv"));
+    let mut l = Layers::default();
+    l.push_toml("[controller]\nkind = \"open_loop\"\n").unwrap();
+    assert_eq!(l.torque_table_path(), Some(""));
+}

@@ -573,6 +573,16 @@ impl Layers {
         &self.table
     }
 
+    /// The file an open-loop controller replays (`controller.torque_table` when
+    /// `controller.kind = "open_loop"`), which the caller reads and hands to
+    /// [`Layers::build_with_torque_table`]: data, not config. `Some("")` when the kind is open
+    /// loop and no file is named; `None` for every other controller.
+    pub fn torque_table_path(&self) -> Option<&str> {
+        let controller = self.table.get("controller")?;
+        let open_loop = controller.get("kind").and_then(Value::as_str) == Some("open_loop");
+        open_loop.then(|| controller.get("torque_table").and_then(Value::as_str).unwrap_or_default())
+    }
+
     /// Deserialize, resolve and validate.
     pub fn build(&self) -> Result<Resolved, Error> {
         self.build_with_torque_table(None)

@@ -30,13 +30,10 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
     for s in sets {
         layers.set(s)?;
     }
-    let controller = layers.table().get("controller");
-    let needs_table = controller.and_then(|c| c.get("kind")).and_then(|k| k.as_str()).is_some_and(|k| k == "open_loop");
-    if !needs_table {
-        return Ok(layers.build()?);
-    }
     // The open-loop table is data, not config: read it here and hand it to the library.
-    let path = controller.and_then(|c| c.get("torque_table")).and_then(|p| p.as_str()).unwrap_or_default();
+    let Some(path) = layers.torque_table_path() else {
+        return Ok(layers.build()?);
+    };
     if path.is_empty() {
         return Err(TunerError::Usage(
             "controller.kind = \"open_loop\" needs controller.torque_table = \"file.csv\"".into(),
@@ -50,8 +47,9 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
 /// Read a CSV with a header row and columns t,tau1,tau2 (s, N·m, N·m).
 pub fn read_torque_table(path: &Path) -> Result<Vec<[f64; 3]>, TunerError> {
     let bad = |line: usize, message: String| TunerError::Table { path: path.to_path_buf(), line, message };
-    let mut reader =
-        csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| bad(0, e.to_string()))?;
+    // Through the one reader: a regular file of bounded size (not /dev/zero, not a FIFO).
+    let text = read_input(path, "a torque table (CSV with columns t,tau1,tau2)")?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
     let header: Vec<String> = reader.headers().map_err(|e| bad(1, e.to_string()))?.iter().map(str::to_string).collect();
     let col = |name: &str| {
         header
