@@ -167,14 +167,14 @@ fn clip(x: f64) -> f32 {
     if x.is_nan() { 0.0 } else { x.clamp(-OBS_LIMIT, OBS_LIMIT) }
 }
 
-/// `[lo, hi]` of one gain per joint.
-pub type Bounds2 = [[f64; 2]; 2];
+/// `[lo, hi]` of one gain per joint (row i: joint i + 1).
+pub type JointRanges = [[f64; 2]; 2];
 
 /// Gain-scheduling bounds of the PCC, `[lo, hi]` per joint.
 #[derive(Clone, Copy, Debug)]
-struct GainBounds {
-    c: [[f64; 2]; 2],
-    k: [[f64; 2]; 2],
+struct GainRanges {
+    c: JointRanges,
+    k: JointRanges,
 }
 
 /// g = lo · (hi / lo)^{(a + 1)/2}: exactly lo at a = −1, and exactly lo when lo = hi.
@@ -230,7 +230,7 @@ pub struct Stepper {
     base: Resolved,
     spec: StepSpec,
     ticks_per_step: u64,
-    bounds: Option<GainBounds>,
+    bounds: Option<GainRanges>,
     /// c, k in force (gains mode; the config's otherwise).
     gains: ([f64; 2], [f64; 2]),
     sim: Option<Box<SampledSim>>,
@@ -295,7 +295,7 @@ impl Stepper {
         let base = Resolved::new(base)?;
         let gains = pcc_gains(&base.controller);
         let bounds = match (spec.mode, gains) {
-            (ActionMode::Gains, Some((c, k))) => Some(GainBounds {
+            (ActionMode::Gains, Some((c, k))) => Some(GainRanges {
                 c: bounds_of("c_bounds", spec.c_bounds, c)?,
                 k: bounds_of("k_bounds", spec.k_bounds, k)?,
             }),
@@ -340,7 +340,7 @@ impl Stepper {
     }
 
     /// Gains mode: the `[lo, hi]` bounds of c and of k per joint.
-    pub fn gain_bounds(&self) -> Option<(Bounds2, Bounds2)> {
+    pub fn gain_bounds(&self) -> Option<(JointRanges, JointRanges)> {
         self.bounds.map(|b| (b.c, b.k))
     }
 

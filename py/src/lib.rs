@@ -25,8 +25,8 @@ use funnelbot_env::config::MAX_THREADS;
 /// so 65,536 of them take a few GB; more would exhaust memory before a single step.
 const MAX_NUM_ENVS: usize = 65_536;
 use funnelbot_env::step::{
-    ActionMode, Bounds2, INFO_DIM, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord, StepSpec,
-    Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
+    ActionMode, INFO_DIM, JointRanges, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord,
+    StepSpec, Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
 use funnelbot_env::uncertainty::{DEVIATION_OPTIONS, OptionKind, OptionValue, RENAMED_OPTIONS};
 use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory, Uncertainty};
@@ -557,7 +557,7 @@ impl Core {
     }
 
     /// Gains mode: ((c_lo, c_hi) per joint, (k_lo, k_hi) per joint); None in the other modes.
-    fn gain_bounds(&self) -> Option<(Bounds2, Bounds2)> {
+    fn gain_bounds(&self) -> Option<(JointRanges, JointRanges)> {
         self.envs[0].gain_bounds()
     }
 
