@@ -20,7 +20,6 @@
 //! instead of changing it.
 
 use std::fmt::Debug;
-use std::hash::Hasher;
 use std::sync::Mutex;
 
 use rayon::prelude::*;
@@ -123,13 +122,6 @@ pub fn evaluate_json<J: Job>(job: &J, cells: &[String]) -> Result<Vec<String>, T
         .collect()
 }
 
-/// The FNV-1a hash of a job's text, as 16 hex digits.
-fn job_id(text: &str) -> String {
-    let mut h = fnv::FnvHasher::default();
-    h.write(text.as_bytes());
-    format!("{:016x}", h.finish())
-}
-
 /// Evaluate `cells` in parallel chunks of lockstep batches (one per thread of the caller's rayon
 /// pool), results in cell order.
 fn evaluate_chunked<J: Job>(job: &J, cells: &[J::Cell]) -> Result<Vec<J::Output>, TunerError> {
@@ -169,7 +161,7 @@ impl<J: Job> Cells<'_, J> {
 impl<J: Job> Batch for Cells<'_, J> {
     fn job(&self) -> Result<(String, String), TunerError> {
         let text = self.job.describe()?;
-        Ok((job_id(&text), text))
+        Ok((crate::files::fnv_hex(text.as_bytes()), text))
     }
 
     fn cells(&self) -> Result<Vec<String>, TunerError> {

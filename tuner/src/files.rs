@@ -7,6 +7,16 @@ use std::path::{Path, PathBuf};
 
 use crate::error::TunerError;
 
+/// FNV-1a (64 bit) of `bytes`, as 16 hex digits: the hash the files this crate reads back
+/// carry (checkpoints, `rounds.json`) and a job's id. It detects edits and changes; it is not a
+/// cryptographic seal.
+pub fn fnv_hex(bytes: &[u8]) -> String {
+    use std::hash::Hasher;
+    let mut h = fnv::FnvHasher::default();
+    h.write(bytes);
+    format!("{:016x}", h.finish())
+}
+
 /// The largest input file read (bytes): far above any config, checkpoint or `rounds.json` a run
 /// writes, far below what would exhaust memory.
 pub const MAX_INPUT_BYTES: u64 = 256 << 20;
@@ -134,9 +144,10 @@ impl Drop for DirLock {
     }
 }
 
-/// Lock `DIR/lock` (non-blocking) and write our pid and `command` into it: one run at a time
+/// Create `dir` if need be, lock `DIR/lock` (non-blocking) and write our pid and `command` into it: one run at a time
 /// writes into an output directory, whichever command it is (`tune`, `falsify`, `mintorque`).
 pub fn lock_dir(dir: &Path, command: &str) -> Result<DirLock, TunerError> {
+    fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
     let path = dir.join("lock");
     let io = |source| TunerError::Io { path: path.clone(), source };
     // A file deleted by its holder between our open and our lock is not the lock any more:

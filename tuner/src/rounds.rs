@@ -191,13 +191,10 @@ pub const ROUNDS_VERSION: u32 = 1;
 
 pub const ROUNDS_FILE: &str = "rounds.json";
 
-/// FNV-1a (64 bits) of a state's compact JSON, as 16 hex digits.
+/// [`crate::files::fnv_hex`] of a state's compact JSON.
 fn content_hash(state: &RoundsState) -> Result<String, TunerError> {
-    use std::hash::Hasher;
     let json = serde_json::to_vec(state).map_err(|e| TunerError::serialize(ROUNDS_FILE, e))?;
-    let mut h = fnv::FnvHasher::default();
-    h.write(&json);
-    Ok(format!("{:016x}", h.finish()))
+    Ok(crate::files::fnv_hex(&json))
 }
 
 impl RoundsState {

@@ -32,7 +32,6 @@
 //! overwrites its own files with the same bits.
 
 use std::fs;
-use std::hash::Hasher;
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -77,9 +76,7 @@ pub struct Checkpoint {
 pub fn checkpoint_hash(config_hash: &str, config: &TuneConfig, solver: &CmaEs) -> Result<String, TunerError> {
     let bytes =
         serde_json::to_vec(&(config_hash, config, solver)).map_err(|e| TunerError::serialize("checkpoint.json", e))?;
-    let mut h = fnv::FnvHasher::default();
-    h.write(&bytes);
-    Ok(format!("{:016x}", h.finish()))
+    Ok(crate::files::fnv_hex(&bytes))
 }
 
 /// FNV-1a (64 bit) of the config's canonical serialisation (serde_json, fields in declaration
@@ -87,9 +84,7 @@ pub fn checkpoint_hash(config_hash: &str, config: &TuneConfig, solver: &CmaEs) -
 /// config; it is not a cryptographic seal.
 pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
     let bytes = serde_json::to_vec(config).map_err(|e| TunerError::serialize("the tuning config", e))?;
-    let mut h = fnv::FnvHasher::default();
-    h.write(&bytes);
-    Ok(format!("{:016x}", h.finish()))
+    Ok(crate::files::fnv_hex(&bytes))
 }
 
 /// A fresh solver for a problem, starting from the paper's gains, in the box [0, 10]ⁿ.
@@ -352,7 +347,6 @@ pub enum Claim {
 /// Take `dir` for the run of `problem` (see the module docs): create it, hold its lock, and
 /// check (or, with [`Claim::Fresh`], delete) the files of any other run in it.
 pub fn claim_dir(dir: &Path, problem: &Problem, claim: Claim) -> Result<DirLock, TunerError> {
-    fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
     let lock = crate::files::lock_dir(dir, "tune")?;
     let ours = config_hash(&problem.config)?;
     let mut found = run_identities(dir)?;

@@ -405,9 +405,13 @@ fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
 }
 
 /// serde consumes what it reads, so this takes a copy; `table` stays for the error's location.
+/// A table wider than any of the schema's cannot deserialise, so its width is checked on the
+/// error path only, before the location search it would make slow.
 fn deserialize(table: &Table) -> Result<Config, Error> {
-    check_width(table)?;
-    try_deserialize(table.clone()).map_err(|message| Error::Parse { message: locate(table, message) })
+    try_deserialize(table.clone()).map_err(|message| match check_width(table) {
+        Err(wide) => wide,
+        Ok(()) => Error::Parse { message: locate(table, message) },
+    })
 }
 
 fn try_deserialize(table: Table) -> Result<Config, String> {

@@ -9,8 +9,9 @@ use super::path::MAX_PATH_DEPTH;
 use crate::error::Error;
 
 /// The most keys any table of a config may have: several times the widest table of the schema
-/// (about 20 keys). A wider table cannot be a config, and refusing it at once keeps the error's
-/// location (one trial deserialisation per key) linear in the input's size.
+/// (about 20 keys). A wider table cannot be a config (every table of the schema is a struct that
+/// refuses unknown keys), and naming it at once keeps the error's location (one trial
+/// deserialisation per key) linear in the input's size.
 pub const MAX_TABLE_KEYS: usize = 256;
 
 /// Refuse a table (at any depth, in arrays too) with more than [`MAX_TABLE_KEYS`] keys, naming

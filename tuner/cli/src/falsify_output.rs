@@ -16,7 +16,7 @@ use funnelbot_tuner::TunerError;
 use funnelbot_tuner::falsify::{
     BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION, counterexample_config,
 };
-use funnelbot_tuner::files::write_atomic;
+use funnelbot_tuner::files::{read_input, write_atomic};
 
 /// Log period of the worst case's re-simulation when the config logs nothing (s).
 const PLOT_LOG_PERIOD: f64 = 0.005;
@@ -47,14 +47,15 @@ fn counterexample_name(i: usize) -> String {
 }
 
 /// The counterexample configs the last run wrote into `dir` (its `falsify.json`'s
-/// `counterexample_files`); none when there is no readable one. Only names of our own form count.
+/// `counterexample_files`); none when there is no readable one. A `falsify.json` that is a link
+/// is not trusted, and only names of our own form count.
 fn previous_counterexamples(dir: &Path) -> Vec<String> {
     let json = dir.join("falsify.json");
-    let regular = std::fs::symlink_metadata(&json).is_ok_and(|m| m.file_type().is_file() && m.len() < 1 << 30);
-    let Some(doc) = regular
-        .then(|| std::fs::read_to_string(&json).ok())
-        .flatten()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    if !std::fs::symlink_metadata(&json).is_ok_and(|m| m.file_type().is_file()) {
+        return Vec::new();
+    }
+    let Some(doc) =
+        read_input(&json, "a falsify.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     else {
         return Vec::new();
     };
@@ -71,6 +72,12 @@ fn previous_counterexamples(dir: &Path) -> Vec<String> {
 /// real directory (not a link), and each of the `keep` counterexample names it may write is free
 /// or was written by the last run there. Nothing of the user's is replaced or removed.
 pub fn check_output_dir(dir: &Path, keep: usize) -> Result<(), TunerError> {
+    claim_output_dir(dir, keep).map(|_| ())
+}
+
+/// [`check_output_dir`], returning the last run's counterexample files (the ones this run may
+/// replace or remove).
+fn claim_output_dir(dir: &Path, keep: usize) -> Result<Vec<String>, TunerError> {
     let refuse = |message: String| TunerError::OutputDir { path: dir.to_path_buf(), message };
     if let Ok(m) = std::fs::symlink_metadata(dir)
         && !m.is_dir()
@@ -97,7 +104,7 @@ pub fn check_output_dir(dir: &Path, keep: usize) -> Result<(), TunerError> {
             )));
         }
     }
-    Ok(())
+    Ok(previous)
 }
 
 /// The files written.
@@ -126,8 +133,7 @@ pub fn write_outputs(
         let path = path.to_path_buf();
         move |source| TunerError::Io { path, source }
     };
-    check_output_dir(dir, keep)?;
-    let previous = previous_counterexamples(dir);
+    let previous = claim_output_dir(dir, keep)?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let json = dir.join("falsify.json");
     let files: Vec<String> = (1..=f.counterexamples.len().min(keep)).map(counterexample_name).collect();

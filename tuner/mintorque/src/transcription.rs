@@ -186,7 +186,7 @@ pub(super) struct Transcription {
     margin: f64,
 }
 
-/// The most RK4 steps of one closed-loop rollout of the benchmark (the default problem's: 2 × 10⁵).
+/// The most RK4 steps of one closed-loop rollout of the benchmark (the default problem's: 10 s at 1 kHz, 2 substeps, 2 × 10⁴).
 const MAX_ROLLOUT_STEPS: f64 = 1e8;
 
 impl Transcription {

@@ -57,13 +57,7 @@ struct Args {
 fn run(args: Args) -> Result<bool, TunerError> {
     let cfg = args.config.load()?;
     // The output directory is taken before the solve: one run at a time writes into it.
-    let _lock = match &args.out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.clone(), source })?;
-            Some(funnelbot_tuner::files::lock_dir(dir, "mintorque")?)
-        }
-        None => None,
-    };
+    let _lock = args.out.as_deref().map(|dir| funnelbot_tuner::files::lock_dir(dir, "mintorque")).transpose()?;
     let settings = MinTorqueSettings {
         dt: args.dt,
         margin: args.margin,

@@ -86,7 +86,6 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
     check_output_dir(&args.out, SAVED_COUNTEREXAMPLES)?;
     // One run at a time writes into an output directory (`tune`, `falsify` and `mintorque` take
     // the same lock).
-    std::fs::create_dir_all(&args.out).map_err(|source| TunerError::Io { path: args.out.clone(), source })?;
     let _lock = funnelbot_tuner::files::lock_dir(&args.out, "falsify")?;
     let pool = args.threads.pool()?;
     let start = Instant::now();
