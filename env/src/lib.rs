@@ -34,6 +34,7 @@
 
 pub mod actuator;
 pub mod batch;
+pub mod chain;
 mod check;
 pub mod config;
 pub mod controller;
