@@ -22,6 +22,9 @@ pub enum Error {
     /// `--preset` / `extends` / `plant.preset` named something that does not exist.
     #[error("unknown {what} `{name}`; known: {known}")]
     UnknownPreset { what: &'static str, name: String, known: String },
+    /// An error inside one named source of a config (a `--config` file, Python's `config_toml`).
+    #[error("{name}: {error}")]
+    InSource { name: String, error: Box<Error> },
 }
 
 impl Error {
@@ -34,6 +37,7 @@ impl Error {
         match self {
             Error::InvalidField { field, .. } => Some(field),
             Error::InitialErrorOutsideFunnel { .. } => Some("initial.error"),
+            Error::InSource { error, .. } => error.field(),
             _ => None,
         }
     }

@@ -55,7 +55,7 @@ pub mod step;
 pub mod uncertainty;
 
 pub use batch::simulate_batch;
-pub use config::{Config, Layers, Mode, Resolved};
+pub use config::{Config, ConfigText, Layers, Mode, Resolved};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};
 pub use sim::{Interval, Rollout, SampledSim, Status, simulate};

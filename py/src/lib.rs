@@ -29,7 +29,7 @@ use funnelbot_env::step::{
     StepSpec, Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
 use funnelbot_env::uncertainty::{DEVIATION_OPTIONS, OptionKind, OptionValue, RENAMED_OPTIONS};
-use funnelbot_env::{Deviation, Error, Layers, Resolved, Trajectory, Uncertainty};
+use funnelbot_env::{ConfigText, Deviation, Error, Layers, Resolved, Trajectory, Uncertainty};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
 /// One thread's share of a batch step: its envs, their rows of obs, of the records (as written
@@ -53,23 +53,19 @@ fn layers(
     config_json: Option<&str>,
     overrides: &[String],
 ) -> Result<Layers, Error> {
-    let mut l = match preset {
-        Some(p) => Layers::preset(p)?,
-        None => Layers::default(),
+    let json_text = match config_json {
+        Some(json) => {
+            let v: serde_json::Value = serde_json::from_str(json).map_err(parse_error)?;
+            let t = toml::Value::try_from(v).map_err(parse_error)?;
+            Some(toml::to_string(&t).map_err(parse_error)?)
+        }
+        None => None,
     };
-    if let Some(text) = config_toml {
-        l.push_toml(text)?;
-    }
-    if let Some(json) = config_json {
-        let v: serde_json::Value = serde_json::from_str(json).map_err(parse_error)?;
-        let t = toml::Value::try_from(v).map_err(parse_error)?;
-        let text = toml::to_string(&t).map_err(parse_error)?;
-        l.push_toml(&text)?;
-    }
-    for o in overrides {
-        l.set(o)?;
-    }
-    Ok(l)
+    let texts: Vec<ConfigText<'_>> = [("config", config_toml), ("config", json_text.as_deref())]
+        .into_iter()
+        .filter_map(|(name, text)| Some(ConfigText { name, text: text? }))
+        .collect();
+    Layers::from_sources(preset, &texts, overrides)
 }
 
 fn torque_rows(table: Option<PyReadonlyArray2<'_, f64>>) -> PyResult<Option<Vec<[f64; 3]>>> {

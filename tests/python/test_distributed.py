@@ -264,6 +264,25 @@ def test_ctrl_c_stops_a_tune_between_batches_and_it_resumes(tmp_path):
     assert (out / "checkpoint.json").read_bytes() == reference
 
 
+def test_resuming_a_finished_run_evaluates_nothing_and_joins_no_cluster(tmp_path):
+    config = tmp_path / "tune.toml"
+    config.write_text(TUNE_TOML)
+    out = tmp_path / "done"
+    code = _core.tune_main(["tune", "--config", str(config), "--out", str(out)], InProcess(chunk=64))
+    files = {f.name: f.read_bytes() for f in out.iterdir() if f.is_file()}
+    # An evaluator that fails when asked anything, and an address nothing listens on: a resume
+    # that ran one rollout, or tried to join a cluster, would fail.
+    never = Interrupting(at=1)
+    assert _core.tune_main(["tune", "--resume", str(out)], never) == code
+    assert distributed.tune(args=["--resume", str(out)], address="127.0.0.1:1") == code
+    assert never.calls == []
+    assert {f.name: f.read_bytes() for f in out.iterdir() if f.is_file()} == files
+    # Without its report the run is not finished: the resume redoes the last step, same bytes.
+    (out / "report.md").unlink()
+    assert _core.tune_main(["tune", "--resume", str(out)], InProcess(chunk=64)) == code
+    assert (out / "result.json").read_bytes() == files["result.json"]
+
+
 # --- a real two-node cluster ------------------------------------------------------------------
 
 

@@ -122,10 +122,7 @@ impl Problem {
         config.validate()?;
         let c = &config;
         let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
-        let mut layers = Layers::preset(&base_name)?;
-        for s in &c.set {
-            layers.set(s)?;
-        }
+        let layers = Layers::from_sources(Some(&base_name), &[], &c.set)?;
         let paper = layers.build()?.into_inner();
         check_rollout_steps(c, &paper)?;
         if paper.controller.name() != c.controller.name() {

@@ -172,6 +172,18 @@ pub struct RoundsState {
     /// write and the next round's first checkpoint resumes from this, not from the old
     /// checkpoint (whose round is done).
     pub next: Option<TuneConfig>,
+    /// Set once the run has written all its outputs (the last write of a run): `--resume` of a
+    /// finished run reports it and exits with its code, with no rollout (and, on a cluster,
+    /// without joining it).
+    pub finished: Option<Finished>,
+}
+
+/// How a finished run ended: its exit code and its one-line summary.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Finished {
+    pub exit_code: u8,
+    pub summary: String,
 }
 
 /// The file around a [`RoundsState`]: its format version and the hash of its content, both
@@ -186,8 +198,9 @@ struct RoundsFile {
 }
 
 /// Format version of `rounds.json`; a file of any other version is refused. 1: `{version,
-/// content_hash, state}` (before it, the bare state, without a version).
-pub const ROUNDS_VERSION: u32 = 1;
+/// content_hash, state}` (before it, the bare state, without a version); 2: the state's
+/// `finished`.
+pub const ROUNDS_VERSION: u32 = 2;
 
 pub const ROUNDS_FILE: &str = "rounds.json";
 
@@ -199,7 +212,7 @@ fn content_hash(state: &RoundsState) -> Result<String, TunerError> {
 
 impl RoundsState {
     pub fn new(original: TuneConfig) -> Self {
-        Self { original, rounds: Vec::new(), next: None }
+        Self { original, rounds: Vec::new(), next: None, finished: None }
     }
 
     /// The state of an interrupted run, or a fresh one for `config` when the run had not

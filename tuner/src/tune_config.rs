@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::TunerError;
 use funnelbot_env::config::path;
 /// Controller family to tune.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Family {
     Pcc,
@@ -17,6 +17,14 @@ pub enum Family {
 }
 
 impl Family {
+    /// Every family, in the order reports list them.
+    pub const ALL: [Family; 3] = [Family::Pcc, Family::Smc, Family::Fsmc];
+
+    /// The family of a name (`pcc`, `smc`, `fsmc`).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|f| f.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Family::Pcc => "pcc",

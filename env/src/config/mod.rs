@@ -510,7 +510,35 @@ pub struct Layers {
     table: Table,
 }
 
+/// One TOML layer of a config and the name its errors carry (a file path, `config_toml`).
+#[derive(Clone, Copy, Debug)]
+pub struct ConfigText<'a> {
+    pub name: &'a str,
+    pub text: &'a str,
+}
+
 impl Layers {
+    /// Sources → config: the preset (or the defaults), then each TOML text in order, then each
+    /// `key.path=value` override. The one way every front end assembles a config: the CLIs,
+    /// the Python bindings and the tuner's base. An error inside a text names that text.
+    pub fn from_sources(
+        preset: Option<&str>,
+        texts: &[ConfigText<'_>],
+        sets: &[impl AsRef<str>],
+    ) -> Result<Self, Error> {
+        let mut layers = match preset {
+            Some(name) => Self::preset(name)?,
+            None => Self::default(),
+        };
+        for t in texts {
+            layers.push_toml(t.text).map_err(|e| Error::InSource { name: t.name.to_string(), error: Box::new(e) })?;
+        }
+        for s in sets {
+            layers.set(s.as_ref())?;
+        }
+        Ok(layers)
+    }
+
     /// Start from a built-in preset.
     pub fn preset(name: &str) -> Result<Self, Error> {
         let mut l = Self::default();

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use funnelbot_env::{Layers, Resolved, Trajectory};
+use funnelbot_env::{ConfigText, Layers, Resolved, Trajectory};
 
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::files::{read_input, write_atomic};
@@ -17,19 +17,14 @@ pub fn load_config(preset: Option<&str>, files: &[PathBuf], sets: &[String]) -> 
     if preset.is_none() && files.is_empty() {
         return Err(TunerError::Usage("give a --preset NAME or a --config FILE (see --list-presets)".into()));
     }
-    let mut layers = match preset {
-        Some(name) => Layers::preset(name)?,
-        None => Layers::default(),
-    };
-    let mut table_dir = PathBuf::from(".");
-    for f in files {
-        let text = read_input(f, "a TOML config file (--config)")?;
-        layers.push_toml(&text).map_err(|e| TunerError::InFile { path: f.clone(), source: e })?;
-        table_dir = f.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-    }
-    for s in sets {
-        layers.set(s)?;
-    }
+    let texts = files
+        .iter()
+        .map(|f| Ok((f.display().to_string(), read_input(f, "a TOML config file (--config)")?)))
+        .collect::<Result<Vec<_>, TunerError>>()?;
+    let named: Vec<ConfigText<'_>> = texts.iter().map(|(name, text)| ConfigText { name, text }).collect();
+    let layers = Layers::from_sources(preset, &named, sets)?;
+    // A relative torque table is found beside the last config file.
+    let table_dir = files.last().and_then(|f| f.parent()).map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     // The open-loop table is data, not config: read it here and hand it to the library.
     let Some(path) = layers.torque_table_path() else {
         return Ok(layers.build()?);

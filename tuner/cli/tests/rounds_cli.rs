@@ -58,7 +58,8 @@ fn counterexamples_join_the_training_set_and_the_next_round_holds_on_them() {
     let code = out.status.code();
     assert!(matches!(code, Some(0 | 3)), "exit {code:?}: {}", stderr(&out));
     let rounds = json(&d.join("rounds.json"));
-    assert_eq!(rounds["version"], 1, "{rounds}");
+    assert_eq!(rounds["version"], 2, "{rounds}");
+    assert_eq!(rounds["state"]["finished"]["exit_code"], code.unwrap(), "{rounds}");
     let first = &rounds["state"]["rounds"][0];
     let found = first["falsification"]["counterexamples"].as_u64().unwrap();
     assert!(found > 0, "round 1 must find counterexamples for this test to mean anything: {first}");

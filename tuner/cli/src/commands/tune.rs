@@ -9,14 +9,14 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::ThreadArgs;
-use crate::report::{Assessment, Robustness, assemble, benchmark, fair_comparison, write_all};
+use crate::report::{Assessment, Robustness, TuneResult, assemble, benchmark, fair_comparison, write_all};
 use funnelbot_cmaes::CmaEs;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
 use funnelbot_tuner::falsify::{Falsification, FalsifySettings, falsify};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::rounds::{
-    FalsifySummary, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
+    FalsifySummary, Finished, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
 };
 use funnelbot_tuner::run::best_point;
 use funnelbot_tuner::run::{
@@ -25,6 +25,13 @@ use funnelbot_tuner::run::{
 use funnelbot_tuner::tune_config::{Family, TuneConfig};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
+/// `--controller pcc|smc|fsmc`, listed in `--help` and in clap's error for anything else.
+fn family_parser() -> impl clap::builder::TypedValueParser<Value = Family> {
+    use clap::builder::{PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(Family::ALL.map(Family::name))
+        .map(|name| Family::from_name(&name).expect("a listed name"))
+}
+
 #[derive(Parser, Debug)]
 #[command(version, allow_negative_numbers = true)]
 struct Args {
@@ -32,7 +39,7 @@ struct Args {
     #[arg(long, value_name = "tune.toml")]
     config: Option<PathBuf>,
     /// Controller family (overrides the config).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = family_parser())]
     controller: Option<Family>,
     /// CMA-ES evaluations of the first round (overrides search.budget; later rounds use
     /// rounds.budget).
@@ -129,6 +136,22 @@ struct Summary {
 }
 
 impl Summary {
+    fn of(result: &TuneResult) -> Self {
+        Summary {
+            family: result.controller,
+            feasible: result.feasible,
+            objective: result.fitness.objective,
+            unit: result.objective_unit,
+            held_out_breaches: result.tuned.held_out.breaches(),
+            held_out: result.tuned.held_out.scenarios.len(),
+            paper_breaches: result.paper.held_out.breaches(),
+            gap: result.benchmark.as_ref().and_then(|b| b.gap),
+            outcome: result.robustness.outcome,
+            falsified: result.robustness.tuned.as_ref().map(|f| f.line()),
+            paper_falsified: result.robustness.paper.as_ref().map(|f| f.line()),
+        }
+    }
+
     /// The exit code: 0 feasible and robust (or not falsified), 1 no feasible point, 3
     /// counterexamples remain after the last round (as `falsify`'s 3).
     fn exit_code(&self) -> u8 {
@@ -229,11 +252,61 @@ fn tune_one(
 ) -> Result<Option<Summary>, TunerError> {
     let start = Instant::now();
     // The rounds done so far (an interrupted run's, on --resume) and the config the run began with.
-    let mut state =
+    let state =
         if claim == Claim::Resume { RoundsState::load_or_new(dir, &config)? } else { RoundsState::new(config.clone()) };
-    let mut resume = claim == Claim::Resume;
-    let mut problem = crate::benchmark::problem(config)?;
+    let problem = crate::benchmark::problem(config)?;
     let _lock = claim_dir(dir, &problem, claim)?;
+    let Some(done) = run_rounds(problem, state, evaluator, dir, claim == Claim::Resume, stop)? else {
+        return Ok(None);
+    };
+    let (result, bench) = assess(&done, evaluator)?;
+    write_all(dir, &done.problem, &result, &done.x, bench.as_ref(), start.elapsed().as_secs_f64(), threads)?;
+    let summary = Summary::of(&result);
+    let line = result_line(&result);
+    eprintln!("{line}; wrote {}", dir.join("report.md").display());
+    // The run's last write: from here `--resume` reports this line and exits with this code.
+    let mut state = done.state;
+    state.finished = Some(Finished { exit_code: summary.exit_code(), summary: line });
+    state.save(dir)?;
+    Ok(Some(summary))
+}
+
+/// `--resume` of a run that wrote all its outputs: its summary line and exit code, read from
+/// its (hash-checked) rounds.json, when the directory holds one run (as for any resume), the
+/// rounds end with the checkpoint's config, and its result.json and report.md are still there;
+/// `None` when the run has work left (or its outputs were removed: the last step is redone).
+fn finished_run(dir: &std::path::Path, config: &TuneConfig) -> Result<Option<Finished>, TunerError> {
+    let problem = crate::benchmark::problem(config.clone())?;
+    let _lock = claim_dir(dir, &problem, Claim::Resume)?;
+    let state = RoundsState::load_or_new(dir, config)?;
+    let Some(finished) = state.finished else { return Ok(None) };
+    let last = crate::benchmark::problem(state.next.unwrap_or(state.original))?;
+    let outputs = ["result.json", "report.md"].iter().all(|f| std::fs::symlink_metadata(dir.join(f)).is_ok());
+    Ok((outputs && last.config == problem.config).then_some(finished))
+}
+
+/// What the counterexample rounds end with: the last round's problem and solver, its best
+/// point, how the rounds ended and the final falsification of that point.
+struct RoundsDone {
+    problem: Problem,
+    state: RoundsState,
+    solver: CmaEs,
+    x: Vec<f64>,
+    outcome: Outcome,
+    final_falsification: Option<FalsifySummary>,
+}
+
+/// Search, falsify, add the counterexamples, search again, until a round ends the run
+/// ([`Round::outcome`]); resumes where an interrupted run stopped. `None`: stopped on request
+/// (`stop`) or interrupted, with the state saved for `--resume`.
+fn run_rounds(
+    mut problem: Problem,
+    mut state: RoundsState,
+    evaluator: &dyn Evaluator,
+    dir: &std::path::Path,
+    mut resume: bool,
+    stop: StopAt,
+) -> Result<Option<RoundsDone>, TunerError> {
     // Killed between a round's end and the next round's first checkpoint: the checkpoint is
     // the finished round's, rounds.json holds the next round's config.
     if let Some(next) = state.next.as_ref().filter(|next| resume && **next != problem.config) {
@@ -306,45 +379,59 @@ fn tune_one(
             }
         }
     };
+    Ok(Some(RoundsDone { problem, state, solver, x, outcome, final_falsification }))
+}
+
+/// The tuned and the paper's gains on the training and held-out scenarios, the paper gains'
+/// falsification (same seed as the tuned gains' final one) and the benchmark, as one result.
+fn assess(
+    done: &RoundsDone,
+    evaluator: &dyn Evaluator,
+) -> Result<(TuneResult, Option<crate::report::Benchmark>), TunerError> {
+    let RoundsDone { problem, state, solver, x, outcome, final_falsification } = done;
     let paper_falsification = match &final_falsification {
         Some(t) => {
             let settings = FalsifySettings { seed: t.seed, ..problem.config.falsify.clone() };
-            Some(falsify_with_bar(&problem.paper, &problem, evaluator, &settings, "falsify paper gains")?.1)
+            Some(falsify_with_bar(&problem.paper, problem, evaluator, &settings, "falsify paper gains")?.1)
         }
         None => None,
     };
     let robustness = Robustness {
-        outcome,
-        falsification_box: falsification_box(&problem),
-        tuned: final_falsification,
+        outcome: *outcome,
+        falsification_box: falsification_box(problem),
+        tuned: final_falsification.clone(),
         paper: paper_falsification,
     };
     let tuned = Assessment {
-        training: evaluate(&problem, evaluator, &x, false)?,
-        held_out: evaluate(&problem, evaluator, &x, true)?,
+        training: evaluate(problem, evaluator, x, false)?,
+        held_out: evaluate(problem, evaluator, x, true)?,
     };
     let paper = Assessment {
-        training: evaluate_paper(&problem, evaluator, false)?,
-        held_out: evaluate_paper(&problem, evaluator, true)?,
+        training: evaluate_paper(problem, evaluator, false)?,
+        held_out: evaluate_paper(problem, evaluator, true)?,
     };
     if problem.config.benchmark.enabled {
         eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
     }
-    let bench = benchmark(&problem, &x)?;
+    let bench = benchmark(problem, x)?;
     let result = assemble(
-        &problem,
-        &solver,
+        problem,
+        solver,
         tuned,
         paper,
         bench.as_ref().map(|b| b.summary.clone()),
         state.rounds.clone(),
         robustness,
     );
-    write_all(dir, &problem, &result, &x, bench.as_ref(), start.elapsed().as_secs_f64(), threads)?;
+    Ok((result, bench))
+}
+
+/// The run's one-line summary.
+fn result_line(result: &TuneResult) -> String {
     let feasible = result.feasible;
-    let (n, t_rms, p_rms) = fair_comparison(&result);
-    eprintln!(
-        "{}: {} {} = {:.4} {} after {} evaluations; {}; held-out breaches: tuned {}/{}, paper {}/{}{}{}; wrote {}",
+    let (n, t_rms, p_rms) = fair_comparison(result);
+    format!(
+        "{}: {} {} = {:.4} {} after {} evaluations; {}; held-out breaches: tuned {}/{}, paper {}/{}{}{}",
         result.controller,
         if feasible { "best feasible" } else { "NO FEASIBLE POINT; least violating" },
         result.objective,
@@ -372,21 +459,7 @@ fn tune_one(
             },
             None => String::new(),
         },
-        dir.join("report.md").display()
-    );
-    Ok(Some(Summary {
-        family: result.controller,
-        feasible,
-        objective: result.fitness.objective,
-        unit: result.objective_unit,
-        held_out_breaches: result.tuned.held_out.breaches(),
-        held_out: result.tuned.held_out.scenarios.len(),
-        paper_breaches: result.paper.held_out.breaches(),
-        gap: result.benchmark.as_ref().and_then(|b| b.gap),
-        outcome: result.robustness.outcome,
-        falsified: result.robustness.tuned.as_ref().map(|f| f.line()),
-        paper_falsified: result.robustness.paper.as_ref().map(|f| f.line()),
-    }))
+    )
 }
 
 /// The exit code of a run that did not fail with an error.
@@ -403,6 +476,10 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
         if args.dump_config {
             print!("{}", toml::to_string(&config).map_err(|e| TunerError::serialize("the tuning config", e))?);
             return Ok(0);
+        }
+        if let Some(finished) = finished_run(dir, &config)? {
+            eprintln!("{}: finished already, nothing to resume; its summary: {}", dir.display(), finished.summary);
+            return Ok(finished.exit_code);
         }
         let out = args.out.clone().unwrap_or_else(|| dir.clone());
         if out != *dir {
@@ -429,7 +506,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
     }
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
     let mut rows = Vec::new();
-    for family in [Family::Pcc, Family::Smc, Family::Fsmc] {
+    for family in Family::ALL {
         let c = config.clone().for_family(family);
         if let Some(row) =
             pool.install(|| tune_one(c, evaluator, &dir.join(family.name()), claim, threads, StopAt::default()))?
