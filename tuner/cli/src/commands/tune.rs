@@ -16,7 +16,8 @@ use funnelbot_tuner::evaluator::Evaluator;
 use funnelbot_tuner::falsify::{Falsification, FalsifySettings, falsify};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::rounds::{
-    FalsifySummary, Finished, Outcome, Round, RoundsState, falsification_box, next_round, round_settings, screen_settings,
+    FalsifySummary, Finished, Outcome, Round, RoundsState, falsification_box, next_round, round_settings,
+    screen_settings,
 };
 use funnelbot_tuner::run::best_point;
 use funnelbot_tuner::run::{
