@@ -46,7 +46,9 @@ fmt: ## Format the code
 
 .PHONY: help test test-fast test-rust lint tune bench repro fmt
 
-PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*"
+# pin (Pinocchio) and example-robot-data: the independent rigid-body library and the URDF arms
+# that tests/python/test_chain.py checks the serial chain against.
+PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*" pin example-robot-data
 
 # The stamp is named by the package list, so a venv kept between runs (CI passes one outside the
 # checkout: installing PyTorch for stable-baselines3 is most of a cold run) is refreshed exactly

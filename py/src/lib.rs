@@ -3,6 +3,7 @@
 //! step runs with the GIL released; arrays go to numpy without copying, and a step allocates no
 //! Rust buffers (the actions, records and masks live in the `Core`).
 
+mod chain;
 mod cluster;
 #[cfg(feature = "commands")]
 mod driver;
@@ -776,6 +777,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     #[cfg(feature = "commands")]
     m.add_function(wrap_pyfunction!(driver::falsify_main, m)?)?;
     m.add_class::<cluster::CellWorker>()?;
+    m.add_class::<chain::PyChain>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
     m.add("MAX_THREADS", MAX_THREADS)?;

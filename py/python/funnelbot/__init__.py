@@ -7,6 +7,8 @@
 - Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
   `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`); where funnelbot
   is not imported first (a Ray worker), `funnelbot:funnelbot/ScorbotResidual-v0`.
+- `Chain`: a general serial arm (1-7 revolute joints from a preset, a DH or URDF-style config, or
+  a URDF file) and its dynamics terms M, C q̇, G, friction, inverse and forward dynamics, energy.
 - `funnelbot.distributed` (imported on its own; needs Ray): `tune`, `falsify` and
   `rollout_batch` on a Ray cluster, with the same results as here.
 """
@@ -23,12 +25,14 @@ import gymnasium
 import numpy as np
 
 from funnelbot import _core
+from funnelbot._core import Chain
 from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, check_threads, config_sources
 from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
 from funnelbot.vector import ScorbotVecEnv
 
 __all__ = [
     "ENV_IDS",
+    "Chain",
     "MAX_EPISODE_STEPS",
     "EnvSettings",
     "MetricsTable",

@@ -1,5 +1,6 @@
 """Stub of the native module `funnelbot._core` (checked by `python -m mypy.stubtest funnelbot._core`)."""
 
+import os
 from typing import Any, final
 
 import numpy as np
@@ -7,6 +8,7 @@ import numpy.typing as npt
 
 __all__ = [
     "CellWorker",
+    "Chain",
     "Core",
     "INFO_DIM",
     "MAX_NUM_ENVS",
@@ -71,6 +73,54 @@ class CellWorker:
     @property
     def threads(self) -> int: ...
     def __reduce__(self) -> tuple[Any, tuple[str, int]]: ...
+
+#: A 1-D array-like of `n_joints` finite numbers.
+_Joints = npt.ArrayLike
+
+@final
+class Chain:
+    """A rigid serial chain (1 to 7 revolute joints on a fixed base) and its rigid-body dynamics,
+    M(q) q̈ + C(q, q̇) q̇ + G(q) + F_f(q̇) = τ. Build it with `Chain.preset(name)`,
+    `Chain.from_config(dict or TOML text)` or `Chain.from_urdf(path, tip=None)`; `model` picks the
+    true chain ("actual": perturbation and payload applied) or the nominal one ("nominal").
+    Arguments are 1-D arrays of n_joints floats; results are numpy arrays (M is n × n). Bad input
+    raises `ValueError` naming the argument."""
+
+    @staticmethod
+    def preset(name: str, model: str = "actual") -> Chain:
+        """A built-in chain: "puma560", "scorbot-2link" or "scorbot-er4u-5axis"."""
+    @staticmethod
+    def from_config(config: dict[str, Any] | str, model: str = "actual") -> Chain:
+        """A chain from its description: a dict (the TOML schema's fields) or TOML text."""
+    @staticmethod
+    def from_urdf(path: str | os.PathLike[str], tip: str | None = None, model: str = "actual") -> Chain:
+        """A chain from a URDF file, from its root link to `tip` (a link name) or its single leaf."""
+    @staticmethod
+    def preset_names() -> list[str]: ...
+    def config_toml(self) -> str:
+        """This chain's description as TOML text."""
+    @property
+    def n_joints(self) -> int: ...
+    @property
+    def model(self) -> str: ...
+    @property
+    def joint_names(self) -> list[str]: ...
+    def mass_matrix(self, q: _Joints) -> npt.NDArray[np.float64]:
+        """M(q), n × n (kg·m²), reflected rotor inertia included."""
+    def bias(self, q: _Joints, dq: _Joints) -> npt.NDArray[np.float64]:
+        """C(q, q̇) q̇ + G(q) + F_f(q̇) (N·m)."""
+    def gravity(self, q: _Joints) -> npt.NDArray[np.float64]:
+        """G(q) (N·m)."""
+    def coriolis_times_dq(self, q: _Joints, dq: _Joints) -> npt.NDArray[np.float64]:
+        """C(q, q̇) q̇ (N·m)."""
+    def friction(self, dq: _Joints) -> npt.NDArray[np.float64]:
+        """F_v q̇ + F_c tanh(q̇ / ε) (N·m)."""
+    def inverse_dynamics(self, q: _Joints, dq: _Joints, ddq: _Joints) -> npt.NDArray[np.float64]:
+        """τ = M q̈ + C q̇ + G + F_f (N·m), by RNEA."""
+    def forward_dynamics(self, q: _Joints, dq: _Joints, tau: _Joints) -> npt.NDArray[np.float64]:
+        """q̈ = M⁻¹ (τ − C q̇ − G − F_f) (rad/s²), by CRBA and Cholesky."""
+    def energy(self, q: _Joints, dq: _Joints) -> float:
+        """Kinetic plus potential energy (J)."""
 
 def episode_options() -> list[tuple[str, str]]:
     """The episode options in draw order: (name, kind), kind in number, integer, per_joint, shared."""
