@@ -82,7 +82,7 @@ fn default_varsigma() -> f64 {
 }
 
 impl AdaptationConfig {
-    fn validate(&self, path: &str) -> Result<(), Error> {
+    pub(crate) fn validate(&self, path: &str) -> Result<(), Error> {
         check::non_negative(format_args!("{path}.gamma"), self.gamma)?;
         check::non_negative(format_args!("{path}.eta"), self.eta)?;
         check::non_negative(format_args!("{path}.eta_sigma"), self.eta_sigma)?;

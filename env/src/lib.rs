@@ -33,6 +33,7 @@
 //!   the rollouts take; [`presets`]: the built-in configs (the files of `env/presets/`).
 
 pub mod actuator;
+pub mod arm;
 pub mod batch;
 pub mod chain;
 mod check;

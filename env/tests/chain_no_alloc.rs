@@ -6,20 +6,21 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::hint::black_box;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use funnelbot_env::chain::{Chain, ChainConfig, JointVector, PRESET_NAMES};
 
 struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 thread_local! {
     static COUNTED: Cell<bool> = const { Cell::new(false) };
+    /// This thread's counted allocations: a global counter would add another test thread's
+    /// counted allocations to this one's window (tests run in parallel).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn count() {
     if COUNTED.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        ALLOCATIONS.with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -42,11 +43,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn counting<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
     COUNTED.with(|c| c.set(true));
     let out = f();
     COUNTED.with(|c| c.set(false));
-    (out, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    (out, ALLOCATIONS.with(Cell::get) - before)
 }
 
 /// 1,000 RK4 steps and every dynamics entry point, on each preset: zero allocations. The
@@ -81,5 +82,24 @@ fn chain_dynamics_do_not_allocate() {
         });
         assert!(sum.is_finite() && q.iter().chain(dq.iter()).all(|x| x.is_finite()), "{name}");
         assert_eq!(allocations, 0, "{name}: {allocations} allocations in 1,000 steps");
+    }
+}
+
+/// The n-joint closed loop's tick (sensor, controllers with RBF networks, actuator, chain RK4
+/// substeps with disturbance, metrics) allocates nothing: the set-up does, the ticks do not.
+#[test]
+fn arm_ticks_do_not_allocate() {
+    use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmSim};
+    for name in ARM_PRESET_NAMES {
+        let mut cfg = ArmConfig::preset(name).unwrap();
+        cfg.sensor = funnelbot_env::sensor::DEFAULT_ENCODER.with_noise(1e-4);
+        let n = cfg.chain_config().unwrap().n_joints();
+        cfg.disturbance.noise = Some(funnelbot_env::arm::ArmNoise { std: vec![0.1; n], bandwidth_hz: 20.0, tones: 8 });
+        let mut sim = ArmSim::new(&cfg).unwrap();
+        // The first tick outside the window: once-per-thread set-up is not a tick's cost.
+        assert!(sim.tick());
+        let (running, allocations) = counting(|| (0..2000).all(|_| sim.tick()));
+        assert!(running, "{name}: the run must not end inside the counted ticks");
+        assert_eq!(allocations, 0, "{name}: {allocations} allocations in 2,000 ticks");
     }
 }

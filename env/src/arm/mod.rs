@@ -1,0 +1,195 @@
+//! The paper's decentralised controllers on any serial arm: the sampled closed loop of an
+//! n-joint [`Chain`](crate::chain::Chain) (1 ≤ n ≤ 7) with PCC, SMC or FSMC on every joint (each
+//! from its own joint's signals), RBF networks and adaptive laws, symmetric or asymmetric
+//! funnels, per-joint sine or point-to-point references, ideal or DC-motor actuators (the
+//! chain's gear ratios), encoders and disturbances (`docs/model.md` §Any serial arm).
+//!
+//! ```
+//! use funnelbot_env::arm::{ArmConfig, simulate_arm};
+//!
+//! let cfg = ArmConfig::preset("puma560-pcc")?;
+//! let run = simulate_arm(&cfg)?;
+//! assert!(run.metrics.completed && run.metrics.breach.is_none());
+//! # Ok::<(), funnelbot_env::Error>(())
+//! ```
+//!
+//! Layout, each module naming only those above it: `config` (`arm.toml`, validated against the
+//! chain's joint count), `parts` (reference, actuator, sensor and disturbance per joint), `sim`
+//! (the loop and its metrics), and here the presets and the 2-link mapping.
+//!
+//! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, the
+//! batched lanes, the Gymnasium envs and the tuner run the closed-form 2-link loop
+//! ([`crate::sim`]); [`ArmConfig::from_resolved`] maps a 2-link config onto this engine, and the
+//! tests hold the two to 1e-9 rad over whole closed-loop rollouts.
+
+mod config;
+mod parts;
+mod sim;
+
+pub use config::{
+    ArmActuator, ArmConfig, ArmController, ArmDisturbance, ArmEnvelope, ArmFunnel, ArmInitial, ArmNoise, ArmRbf,
+    ArmReference, ArmSimSettings, MAX_ARM_TICKS,
+};
+pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, simulate_arm};
+
+use crate::chain::ChainConfig;
+use crate::config::Resolved;
+use crate::controller::ControllerConfig;
+use crate::error::Error;
+use crate::funnel::FunnelConfig;
+use crate::reference::ReferenceConfig;
+
+/// The built-in arm loops.
+pub const ARM_PRESET_NAMES: [&str; 2] = ["puma560-pcc", "scorbot-er4u-5axis-pcc"];
+
+const PUMA560_PCC: &str = include_str!("presets/puma560-pcc.toml");
+const SCORBOT5_PCC: &str = include_str!("presets/scorbot-er4u-5axis-pcc.toml");
+
+impl ArmConfig {
+    /// A built-in loop ([`ARM_PRESET_NAMES`]).
+    pub fn preset(name: &str) -> Result<Self, Error> {
+        let text = match name {
+            "puma560-pcc" => PUMA560_PCC,
+            "scorbot-er4u-5axis-pcc" => SCORBOT5_PCC,
+            other => {
+                return Err(Error::UnknownPreset {
+                    what: "arm preset",
+                    name: other.to_string(),
+                    known: ARM_PRESET_NAMES.join(", "),
+                });
+            }
+        };
+        Self::from_toml(text)
+    }
+
+    /// A resolved 2-link config as an arm loop on the 2-link chain
+    /// ([`ChainConfig::from_plant`]) with the same controller (its resolved M_n and RBF
+    /// layouts), funnel, reference, actuator, sensor, disturbance, initial state and settings.
+    /// Refused, naming the field, for what the arm engine does not have: a circle reference, an
+    /// open-loop controller, a PCC funnel other than the spec funnel, the continuous mode.
+    pub fn from_resolved(cfg: &Resolved) -> Result<Self, Error> {
+        let v2 = |a: [f64; 2]| a.to_vec();
+        let unsupported = |field: &str, value: &str, why: &str| Err(Error::invalid(field, value, why));
+        if cfg.sim.mode != crate::config::Mode::Sampled {
+            return unsupported("sim.mode", "continuous", "\"sampled\" (the arm engine is the sampled loop)");
+        }
+        let common = cfg.controller.common();
+        let rbf = |c: &crate::controller::Common<'_>| ArmRbf {
+            size: c.rbf.size,
+            joints: c.rbf.joints.as_ref().map(|j| j.to_vec()),
+        };
+        let controller = match &cfg.controller {
+            ControllerConfig::Pcc { c, k, sdot, funnel, adaptation, nominal_inertia, .. } => {
+                if funnel.as_ref() != Some(&cfg.funnel) {
+                    return unsupported("controller.funnel", "a funnel of its own", "the spec funnel [funnel]");
+                }
+                ArmController::Pcc {
+                    c: v2(*c),
+                    k: v2(*k),
+                    sdot: *sdot,
+                    adaptation: adaptation.clone(),
+                    rbf: rbf(common.as_ref().expect("feedback")),
+                    nominal_inertia: nominal_inertia.map(v2),
+                }
+            }
+            ControllerConfig::Smc { c, k, switching_gain, boundary_layer, adaptation, nominal_inertia, .. } => {
+                ArmController::Smc {
+                    c: v2(*c),
+                    k: v2(*k),
+                    switching_gain: v2(*switching_gain),
+                    boundary_layer: v2(*boundary_layer),
+                    adaptation: adaptation.clone(),
+                    rbf: rbf(common.as_ref().expect("feedback")),
+                    nominal_inertia: nominal_inertia.map(v2),
+                }
+            }
+            ControllerConfig::Fsmc { beta, gamma, zeta, k1, k2, adaptation, nominal_inertia, .. } => {
+                ArmController::Fsmc {
+                    beta: v2(*beta),
+                    gamma: v2(*gamma),
+                    zeta: v2(*zeta),
+                    k1: v2(*k1),
+                    k2: v2(*k2),
+                    adaptation: adaptation.clone(),
+                    rbf: rbf(common.as_ref().expect("feedback")),
+                    nominal_inertia: nominal_inertia.map(v2),
+                }
+            }
+            ControllerConfig::OpenLoop { .. } => {
+                return unsupported("controller.kind", "open_loop", "pcc, smc or fsmc");
+            }
+        };
+        let funnel = match &cfg.funnel {
+            FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
+                ArmFunnel::Symmetric { rho0: v2(*rho0), rho_inf: v2(*rho_inf), decay: v2(*decay) }
+            }
+            FunnelConfig::Asymmetric { upper, lower } => {
+                let side = |e: &crate::funnel::EnvelopeConfig| ArmEnvelope {
+                    rho0: v2(e.rho0),
+                    rho_inf: v2(e.rho_inf),
+                    decay: v2(e.decay),
+                };
+                ArmFunnel::Asymmetric { upper: side(upper), lower: side(lower) }
+            }
+        };
+        let reference = match &cfg.reference {
+            ReferenceConfig::Sine { amplitude, omega, phase, offset } => ArmReference::Sine {
+                amplitude: v2(*amplitude),
+                omega: v2(*omega),
+                phase: v2(*phase),
+                offset: v2(*offset),
+            },
+            ReferenceConfig::PointToPoint { start, end, t_start, move_time } => ArmReference::PointToPoint {
+                start: v2(*start),
+                end: v2(*end),
+                t_start: *t_start,
+                move_time: *move_time,
+            },
+            ReferenceConfig::Circle { .. } => {
+                return unsupported("reference.kind", "circle", "sine or point_to_point (joint-space references)");
+            }
+        };
+        let actuator = match &cfg.actuator {
+            crate::actuator::ActuatorConfig::Ideal { torque_limit } => {
+                ArmActuator::Ideal { torque_limit: v2(*torque_limit) }
+            }
+            crate::actuator::ActuatorConfig::DcMotor {
+                torque_constant,
+                back_emf_constant,
+                resistance,
+                voltage_limit,
+            } => ArmActuator::DcMotor {
+                torque_constant: vec![*torque_constant; 2],
+                back_emf_constant: vec![*back_emf_constant; 2],
+                resistance: vec![*resistance; 2],
+                voltage_limit: vec![*voltage_limit; 2],
+            },
+        };
+        let d = &cfg.disturbance;
+        let disturbance = ArmDisturbance {
+            scale: d.scale,
+            sines: d.sines.clone(),
+            noise: d.noise.as_ref().map(|n| ArmNoise { std: v2(n.std), bandwidth_hz: n.bandwidth_hz, tones: n.tones }),
+        };
+        Ok(ArmConfig {
+            arm: None,
+            chain: Some(ChainConfig::from_plant(&cfg.plant)),
+            controller,
+            funnel,
+            reference,
+            actuator,
+            sensor: cfg.sensor.clone(),
+            disturbance,
+            initial: ArmInitial { error: v2(cfg.initial.error), velocity: v2(cfg.initial.velocity) },
+            sim: ArmSimSettings {
+                duration: cfg.sim.duration,
+                sample_period: cfg.sim.sample_period,
+                substeps: cfg.sim.substeps,
+                seed: cfg.sim.seed,
+                log_period: cfg.sim.log_period,
+                max_velocity: cfg.sim.max_velocity,
+                stop_on_breach: cfg.sim.stop_on_breach,
+            },
+        })
+    }
+}

@@ -1,0 +1,245 @@
+//! The n-joint loop's pieces besides the chain and the controllers: reference, actuator, sensor
+//! and disturbance, each the 2-link piece's model applied joint by joint, with the same
+//! floating-point operations (and, for the seeded noise, the same draws in the same order), so
+//! that a 2-joint arm runs the 2-link loop's numbers.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use super::config::{ArmActuator, ArmDisturbance, ArmReference};
+use crate::chain::{JointVector, MAX_JOINTS};
+use crate::math;
+use crate::reference::JointRef;
+use crate::sensor::SensorConfig;
+
+/// q_d, q̇_d, q̈_d of every joint (entries beyond n unused).
+pub(crate) type Refs = [JointRef; MAX_JOINTS];
+
+/// An evaluable joint-space reference.
+pub(crate) struct ArmRef {
+    cfg: ArmReference,
+    n: usize,
+}
+
+impl ArmRef {
+    pub(crate) fn new(cfg: &ArmReference, n: usize) -> Self {
+        Self { cfg: cfg.clone(), n }
+    }
+
+    /// The reference at time t (the 2-link `Reference::eval`, joint by joint).
+    pub(crate) fn eval(&self, t: f64) -> Refs {
+        let mut out = [JointRef::default(); MAX_JOINTS];
+        match &self.cfg {
+            ArmReference::Sine { amplitude, omega, phase, offset } => {
+                for (i, r) in out.iter_mut().enumerate().take(self.n) {
+                    let (p, o) = (phase.get(i).copied().unwrap_or(0.0), offset.get(i).copied().unwrap_or(0.0));
+                    let (s, c) = math::sin_cos(omega[i] * t + p);
+                    let (a, w) = (amplitude[i], omega[i]);
+                    *r = JointRef { q: o + a * s, dq: a * w * c, ddq: -a * w * w * s };
+                }
+            }
+            ArmReference::PointToPoint { start, end, t_start, move_time } => {
+                let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
+                let inside = t > *t_start && t < t_start + move_time;
+                let (s, ds, dds) = if inside {
+                    let (t2, t3) = (tau * tau, tau * tau * tau);
+                    (
+                        10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
+                        (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
+                        (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
+                    )
+                } else {
+                    (tau, 0.0, 0.0)
+                };
+                for (i, r) in out.iter_mut().enumerate().take(self.n) {
+                    let d = end[i] - start[i];
+                    *r = JointRef { q: start[i] + d * s, dq: d * ds, ddq: d * dds };
+                }
+            }
+        }
+        out
+    }
+
+    /// Lowest and highest (q_d, q̇_d) of each joint over [0, duration] at `samples` + 1 instants
+    /// (the RBF grids' extent).
+    pub(crate) fn extent(&self, duration: f64, samples: usize) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+        let (mut lo, mut hi) = (vec![[f64::INFINITY; 2]; self.n], vec![[f64::NEG_INFINITY; 2]; self.n]);
+        for s in 0..=samples {
+            let r = self.eval(duration * s as f64 / samples as f64);
+            for i in 0..self.n {
+                lo[i] = [lo[i][0].min(r[i].q), lo[i][1].min(r[i].dq)];
+                hi[i] = [hi[i][0].max(r[i].q), hi[i][1].max(r[i].dq)];
+            }
+        }
+        (lo, hi)
+    }
+}
+
+/// The held actuator input of one period: torque (ideal) or voltage (DC motor) per joint.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ArmDrive {
+    pub input: JointVector,
+    pub saturated: [bool; MAX_JOINTS],
+}
+
+/// Per-joint actuators.
+pub(crate) enum ArmAct {
+    Ideal { limit: JointVector },
+    Motor { k_tau: JointVector, b_e: JointVector, v_max: JointVector },
+}
+
+impl ArmAct {
+    /// From the config and the chain's gear ratios.
+    pub(crate) fn new(cfg: &ArmActuator, gear_ratio: &[f64]) -> Self {
+        let n = gear_ratio.len();
+        let vector = |f: &dyn Fn(usize) -> f64| {
+            let mut v = JointVector::zeros();
+            (0..n).for_each(|i| v[i] = f(i));
+            v
+        };
+        match cfg {
+            ArmActuator::Ideal { torque_limit } => {
+                Self::Ideal { limit: vector(&|i| torque_limit.get(i).copied().unwrap_or(f64::INFINITY)) }
+            }
+            ArmActuator::DcMotor { torque_constant: kt, back_emf_constant: kb, resistance: r, voltage_limit } => {
+                Self::Motor {
+                    k_tau: vector(&|i| gear_ratio[i] * kt[i] / r[i]),
+                    b_e: vector(&|i| gear_ratio[i] * gear_ratio[i] * kt[i] * kb[i] / r[i]),
+                    v_max: vector(&|i| voltage_limit[i]),
+                }
+            }
+        }
+    }
+
+    /// Back-EMF damping B_e per joint (0 for an ideal actuator).
+    pub(crate) fn damping(&self) -> JointVector {
+        match self {
+            Self::Ideal { .. } => JointVector::zeros(),
+            Self::Motor { b_e, .. } => *b_e,
+        }
+    }
+
+    /// The input that realises `tau` at the measured velocity, saturated.
+    pub(crate) fn command(&self, n: usize, tau: &JointVector, dq_measured: &JointVector) -> ArmDrive {
+        let mut d = ArmDrive::default();
+        for i in 0..n {
+            let (raw, lim) = match self {
+                Self::Ideal { limit } => (tau[i], limit[i]),
+                Self::Motor { k_tau, b_e, v_max } => ((tau[i] + b_e[i] * dq_measured[i]) / k_tau[i], v_max[i]),
+            };
+            d.saturated[i] = raw.abs() > lim;
+            d.input[i] = raw.clamp(-lim, lim);
+        }
+        d
+    }
+
+    /// The joint torque of the held input at the true velocity.
+    #[inline]
+    pub(crate) fn torque(&self, input: &JointVector, dq: &JointVector) -> JointVector {
+        match self {
+            Self::Ideal { .. } => *input,
+            Self::Motor { k_tau, b_e, .. } => k_tau.component_mul(input) - b_e.component_mul(dq),
+        }
+    }
+}
+
+/// What the joint controllers read.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ArmMeasurement {
+    pub q: JointVector,
+    pub dq: JointVector,
+}
+
+/// An exact sensor, or per-joint encoders (quantised angle with optional noise, velocity from a
+/// first-order filtered difference), as the 2-link sensor.
+#[allow(clippy::large_enum_variant)] // one per rollout; boxing would add an indirection per tick
+pub(crate) enum ArmSensor {
+    Exact,
+    Encoder { res: f64, alpha: f64, dt: f64, noise: Option<Normal<f64>>, rng: ChaCha8Rng, last: Option<ArmMeasurement> },
+}
+
+impl ArmSensor {
+    pub(crate) fn new(cfg: &SensorConfig, sample_period: f64, seed: u64) -> Self {
+        match *cfg {
+            SensorConfig::Exact => Self::Exact,
+            SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } => Self::Encoder {
+                res: resolution,
+                alpha: 1.0 - (-2.0 * std::f64::consts::PI * velocity_cutoff_hz * sample_period).exp(),
+                dt: sample_period,
+                noise: (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("validated std")),
+                // The 2-link sensor's stream: the same seed gives the same noise.
+                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0e00),
+                last: None,
+            },
+        }
+    }
+
+    pub(crate) fn measure(&mut self, n: usize, q: &JointVector, dq: &JointVector) -> ArmMeasurement {
+        match self {
+            Self::Exact => ArmMeasurement { q: *q, dq: *dq },
+            Self::Encoder { res, alpha, dt, noise, rng, last } => {
+                let mut qm = JointVector::zeros();
+                for i in 0..n {
+                    let e = noise.as_ref().map_or(0.0, |d| d.sample(rng));
+                    qm[i] = ((q[i] + e) / *res).round() * *res;
+                }
+                let m = match last {
+                    None => ArmMeasurement { q: qm, dq: *dq },
+                    Some(prev) => {
+                        let mut v = JointVector::zeros();
+                        for i in 0..n {
+                            let raw = (qm[i] - prev.q[i]) / *dt;
+                            v[i] = prev.dq[i] + *alpha * (raw - prev.dq[i]);
+                        }
+                        ArmMeasurement { q: qm, dq: v }
+                    }
+                };
+                *last = Some(m);
+                m
+            }
+        }
+    }
+}
+
+/// F_d(t) as a sum of sinusoids per joint (the configured ones and the noise's tones).
+#[derive(Default)]
+pub(crate) struct ArmDist {
+    /// (joint, amplitude, ω, phase).
+    terms: Vec<(usize, f64, f64, f64)>,
+}
+
+impl ArmDist {
+    pub(crate) fn new(cfg: &ArmDisturbance, seed: u64) -> Self {
+        let mut terms: Vec<_> =
+            cfg.sines.iter().map(|s| (s.joint - 1, cfg.scale * s.amplitude, s.omega, s.phase)).collect();
+        if let Some(noise) = &cfg.noise {
+            // The 2-link disturbance's stream and draw order: joint by joint, tone by tone.
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_0000);
+            for (i, std) in noise.std.iter().enumerate() {
+                let a = cfg.scale * std * (2.0 / noise.tones as f64).sqrt();
+                for _ in 0..noise.tones {
+                    let f: f64 = noise.bandwidth_hz * (1.0 - rng.random::<f64>());
+                    let phi = std::f64::consts::TAU * rng.random::<f64>();
+                    terms.push((i, a, std::f64::consts::TAU * f, phi));
+                }
+            }
+        }
+        terms.retain(|t| t.1 != 0.0);
+        Self { terms }
+    }
+
+    /// F_d at t0, t0 + δ, …, t0 + (len − 1) δ into `out` (by the rotation recurrence, as the
+    /// 2-link disturbance's grid).
+    pub(crate) fn eval_grid(&self, t0: f64, delta: f64, out: &mut [JointVector]) {
+        out.iter_mut().for_each(|o| *o = JointVector::zeros());
+        for &(i, a, w, p) in &self.terms {
+            let (mut s, mut c) = math::sin_cos(w * t0 + p);
+            let (sr, cr) = math::sin_cos(w * delta);
+            for o in out.iter_mut() {
+                o[i] += a * s;
+                (s, c) = (s * cr + c * sr, c * cr - s * sr);
+            }
+        }
+    }
+}

@@ -1,0 +1,473 @@
+//! The sampled closed loop of an n-joint arm: at every tick of T_s the joint controllers read
+//! the sensor, their commands go through the actuators and are held, and the chain is
+//! integrated over the period by RK4 substeps with the disturbance at the stage times. The
+//! order of a tick is the 2-link `SampledSim::tick`'s: spec check on the true error, sensor,
+//! controllers (joint i from joint i's signals only), adaptive states, actuator, integration,
+//! divergence check.
+
+use crate::chain::{Chain, JointVector, MAX_JOINTS};
+use crate::controller::{Adaptation, JointController, JointSignals, Law};
+use crate::error::Error;
+use crate::funnel::Funnel;
+use crate::metrics::{Breach, Divergence, FunnelKind};
+use crate::rbf::RbfLayout;
+
+use super::config::{ArmConfig, ArmController};
+use super::parts::{ArmAct, ArmDist, ArmRef, ArmSensor};
+
+/// Summary of one arm rollout; per-joint vectors have n entries.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ArmMetrics {
+    /// Simulated time reached (s).
+    pub duration: f64,
+    /// The run reached `sim.duration`.
+    pub completed: bool,
+    pub breach: Option<Breach>,
+    pub divergence: Option<Divergence>,
+    /// RMS of the applied torque per joint (N·m).
+    pub rms_torque: Vec<f64>,
+    /// Peak |applied torque| per joint (N·m).
+    pub peak_torque: Vec<f64>,
+    /// ∫ ‖τ‖² dt (N²·m²·s).
+    pub torque_sq_integral: f64,
+    /// Fraction of the time at the voltage or torque limit, per joint.
+    pub saturated_fraction: Vec<f64>,
+    /// min over the ticks of (F − |e|) / F per joint (spec funnel); ≤ 0 after a breach.
+    pub min_margin: Vec<f64>,
+    /// RMS tracking error per joint (rad).
+    pub tracking_rmse: Vec<f64>,
+    /// RK4 substeps per period used.
+    pub substeps: usize,
+}
+
+/// Rows of a logged arm rollout, each a time and n values per signal (row-major: joint i of row
+/// r is at `r * n + i`).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ArmTrajectory {
+    pub n: usize,
+    pub t: Vec<f64>,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    /// The active spec bound on the side of the error (rad).
+    pub bound: Vec<f64>,
+    /// Applied torque at the tick (N·m).
+    pub tau: Vec<f64>,
+}
+
+/// A finished arm rollout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmRollout {
+    pub metrics: ArmMetrics,
+    pub trajectory: Option<ArmTrajectory>,
+}
+
+/// Run an arm's closed loop to the end.
+pub fn simulate_arm(cfg: &ArmConfig) -> Result<ArmRollout, Error> {
+    let mut sim = ArmSim::new(cfg)?;
+    while sim.tick() {}
+    Ok(sim.finish())
+}
+
+/// An n-joint sampled-time rollout, stepped tick by tick.
+pub struct ArmSim {
+    n: usize,
+    chain: Chain,
+    act: ArmAct,
+    sensor: ArmSensor,
+    dist: ArmDist,
+    reference: ArmRef,
+    spec: Vec<Funnel>,
+    joints: Vec<JointController>,
+    stops_at_breach: bool,
+    dt: f64,
+    substeps: usize,
+    ticks: u64,
+    k: u64,
+    q: JointVector,
+    dq: JointVector,
+    w: Vec<Vec<f64>>,
+    dw: Vec<Vec<f64>>,
+    sigma: JointVector,
+    stage: Vec<JointVector>,
+    max_velocity: f64,
+    log_every: u64,
+    traj: Option<ArmTrajectory>,
+    acc: Acc,
+    finished: bool,
+}
+
+/// Running sums of the metrics.
+#[derive(Default)]
+struct Acc {
+    t: f64,
+    tau_sq: JointVector,
+    peak: JointVector,
+    sat_time: JointVector,
+    torque_time: f64,
+    err_sq: JointVector,
+    err_time: f64,
+    min_margin: JointVector,
+    breach: Option<Breach>,
+    divergence: Option<Divergence>,
+}
+
+impl ArmSim {
+    /// Build the loop; every field is checked against the chain's joint count.
+    pub fn new(cfg: &ArmConfig) -> Result<Self, Error> {
+        let chain_cfg = cfg.chain_config()?;
+        let chain = Chain::actual(&chain_cfg)?;
+        let nominal = Chain::nominal(&chain_cfg)?;
+        cfg.validate(&chain)?;
+        let n = chain.n_joints();
+        let gear: Vec<f64> = chain_cfg.links.iter().map(|l| l.gear_ratio).collect();
+        let act = ArmAct::new(&cfg.actuator, &gear);
+        let reference = ArmRef::new(&cfg.reference, n);
+        let spec = cfg.funnel.joints();
+        let r0 = reference.eval(0.0);
+        let mut q = JointVector::zeros();
+        let mut dq = JointVector::zeros();
+        for i in 0..n {
+            q[i] = r0[i].q + cfg.initial.error.get(i).copied().unwrap_or(0.0);
+            dq[i] = cfg.initial.velocity.get(i).copied().unwrap_or(0.0);
+        }
+        for (i, f) in spec.iter().enumerate() {
+            let e = q[i] - r0[i].q;
+            let (bound, _) = f.bound(0.0, e);
+            if !(e.abs() < bound) {
+                return Err(Error::InitialErrorOutsideFunnel {
+                    joint: i + 1,
+                    error: e,
+                    bound,
+                    funnel: format!("{:?}", cfg.funnel),
+                });
+            }
+        }
+        let joints = controllers(cfg, &nominal, &reference, &spec, &q)?;
+        let dt = cfg.sim.sample_period;
+        let substeps = if cfg.sim.substeps > 0 { cfg.sim.substeps } else { stable_substeps(&chain, &act, &q, dt) };
+        let units: Vec<usize> = joints.iter().map(JointController::units).collect();
+        let ticks = (cfg.sim.duration / dt).round() as u64;
+        let log_every = if cfg.sim.log_period > 0.0 { (cfg.sim.log_period / dt).round().max(1.0) as u64 } else { 0 };
+        let sigma0 = cfg.controller.common().adaptation.sigma_hat0;
+        let mut sigma = JointVector::zeros();
+        (0..n).for_each(|i| sigma[i] = sigma0);
+        let mut min_margin = JointVector::zeros();
+        (0..n).for_each(|i| min_margin[i] = f64::INFINITY);
+        Ok(Self {
+            n,
+            act,
+            sensor: ArmSensor::new(&cfg.sensor, dt, cfg.sim.seed),
+            dist: ArmDist::new(&cfg.disturbance, cfg.sim.seed),
+            reference,
+            spec,
+            joints,
+            stops_at_breach: cfg.sim.stop_on_breach || matches!(cfg.controller, ArmController::Pcc { .. }),
+            dt,
+            substeps,
+            ticks,
+            k: 0,
+            q,
+            dq,
+            w: units.iter().map(|&u| vec![0.0; u]).collect(),
+            dw: units.iter().map(|&u| vec![0.0; u]).collect(),
+            sigma,
+            stage: vec![JointVector::zeros(); 2 * substeps + 1],
+            max_velocity: cfg.sim.max_velocity,
+            log_every,
+            traj: (log_every > 0).then(|| ArmTrajectory { n, ..ArmTrajectory::default() }),
+            acc: Acc { min_margin, ..Acc::default() },
+            finished: false,
+            chain,
+        })
+    }
+
+    /// Number of joints.
+    pub fn n_joints(&self) -> usize {
+        self.n
+    }
+
+    /// Current time (s).
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.dt
+    }
+
+    /// True joint state (q, q̇), n entries each.
+    pub fn state(&self) -> (&[f64], &[f64]) {
+        (&self.q.as_slice()[..self.n], &self.dq.as_slice()[..self.n])
+    }
+
+    /// One controller period; `false` once the run has ended. Allocation-free when nothing is
+    /// logged.
+    pub fn tick(&mut self) -> bool {
+        if self.finished {
+            return false;
+        }
+        let n = self.n;
+        let t = self.time();
+        let refs = self.reference.eval(t);
+        let mut bound = [0.0; MAX_JOINTS];
+        let at_end = self.k >= self.ticks;
+        let weight = if at_end { 0.0 } else { self.dt };
+        for i in 0..n {
+            let e = self.q[i] - refs[i].q;
+            let (upper, lower) = self.spec[i].sides(t);
+            bound[i] = if e >= 0.0 { upper } else { lower };
+            let ratio = e.abs() / bound[i];
+            self.acc.err_sq[i] += weight * e * e;
+            self.acc.min_margin[i] = self.acc.min_margin[i].min(1.0 - ratio);
+        }
+        self.acc.err_time += weight;
+        self.acc.t = self.acc.t.max(t);
+        if self.acc.breach.is_none()
+            && let Some(i) = (0..n).find(|&i| !((self.q[i] - refs[i].q).abs() < bound[i]))
+        {
+            self.acc.breach = Some(Breach {
+                t,
+                joint: i + 1,
+                error: self.q[i] - refs[i].q,
+                bound: bound[i],
+                funnel: FunnelKind::Spec,
+            });
+            if self.stops_at_breach {
+                return self.stop(t, &refs, &bound, &JointVector::zeros());
+            }
+        }
+        if at_end {
+            return self.stop(t, &refs, &bound, &JointVector::zeros());
+        }
+        let m = self.sensor.measure(n, &self.q, &self.dq);
+        let mut u = JointVector::zeros();
+        for i in 0..n {
+            // Decentralised: joint i's controller gets joint i's signals and nothing else.
+            let s = JointSignals { t, q: m.q[i], dq: m.dq[i], qd: refs[i].q, dqd: refs[i].dq, ddqd: refs[i].ddq };
+            match self.joints[i].evaluate(&s, &self.w[i], self.sigma[i], &mut self.dw[i]) {
+                Ok(o) => {
+                    u[i] = o.u;
+                    self.sigma[i] += self.dt * o.dsigma;
+                }
+                Err(singular) => {
+                    self.acc.breach.get_or_insert(Breach {
+                        t,
+                        joint: i + 1,
+                        error: singular.error,
+                        bound: singular.bound,
+                        funnel: FunnelKind::Controller,
+                    });
+                    return self.stop(t, &refs, &bound, &JointVector::zeros());
+                }
+            }
+        }
+        for i in 0..n {
+            for (w, d) in self.w[i].iter_mut().zip(&self.dw[i]) {
+                *w += self.dt * d;
+            }
+        }
+        let drive = self.act.command(n, &u, &m.dq);
+        let tau0 = self.act.torque(&drive.input, &self.dq);
+        if self.log_every > 0 && self.k.is_multiple_of(self.log_every) {
+            self.log(t, &refs, &bound, &tau0);
+        }
+        let before = (self.q, self.dq);
+        self.integrate(t, &drive);
+        self.k += 1;
+        let t1 = self.time();
+        if let Some(d) = self.divergence(t1) {
+            let r = self.reference.eval(t1);
+            if self.acc.breach.is_none() {
+                for i in 0..n {
+                    let e = self.q[i] - r[i].q;
+                    let (b, _) = self.spec[i].bound(t1, e);
+                    if e.is_finite() && !(e.abs() < b) {
+                        self.acc.breach =
+                            Some(Breach { t: t1, joint: i + 1, error: e, bound: b, funnel: FunnelKind::Spec });
+                        break;
+                    }
+                }
+            }
+            if !(self.q.iter().chain(self.dq.iter()).all(|x| x.is_finite())) {
+                (self.q, self.dq) = before;
+                self.k -= 1;
+            }
+            self.acc.divergence = Some(d);
+            self.finished = true;
+            return false;
+        }
+        true
+    }
+
+    fn divergence(&self, t: f64) -> Option<Divergence> {
+        for i in 0..self.n {
+            if !self.q[i].is_finite() || !self.dq[i].is_finite() {
+                return Some(Divergence { t, joint: i + 1, reason: "state became non-finite".into() });
+            }
+            if self.dq[i].abs() > self.max_velocity {
+                return Some(Divergence {
+                    t,
+                    joint: i + 1,
+                    reason: format!(
+                        "velocity {:.4e} rad/s exceeds sim.max_velocity = {}",
+                        self.dq[i], self.max_velocity
+                    ),
+                });
+            }
+        }
+        None
+    }
+
+    /// The chain over one period with the actuator input held: `substeps` RK4 steps, F_d at the
+    /// stage times t0 + j h/2; the torque metrics accumulate per substep.
+    fn integrate(&mut self, t0: f64, drive: &super::parts::ArmDrive) {
+        let h = self.dt / self.substeps as f64;
+        self.dist.eval_grid(t0, 0.5 * h, &mut self.stage);
+        let (act, chain, acc, n) = (&self.act, &self.chain, &mut self.acc, self.n);
+        let (mut q, mut dq) = (self.q, self.dq);
+        for s in 0..self.substeps {
+            let tau = act.torque(&drive.input, &dq);
+            for i in 0..n {
+                acc.tau_sq[i] += h * tau[i] * tau[i];
+                acc.peak[i] = acc.peak[i].max(tau[i].abs());
+                if drive.saturated[i] {
+                    acc.sat_time[i] += h;
+                }
+            }
+            acc.torque_time += h;
+            let d = &self.stage[2 * s..2 * s + 3];
+            let accel = |d: &JointVector, q: &JointVector, dq: &JointVector| {
+                chain.forward_dynamics(q, dq, &(act.torque(&drive.input, dq) - d))
+            };
+            let a1 = accel(&d[0], &q, &dq);
+            let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
+            let a2 = accel(&d[1], &q2, &v2);
+            let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
+            let a3 = accel(&d[1], &q3, &v3);
+            let (q4, v4) = (q + h * v3, dq + h * a3);
+            let a4 = accel(&d[2], &q4, &v4);
+            q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
+            dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+        }
+        (self.q, self.dq) = (q, dq);
+    }
+
+    fn log(&mut self, t: f64, refs: &super::parts::Refs, bound: &[f64; MAX_JOINTS], tau: &JointVector) {
+        let n = self.n;
+        let finite = self.q.iter().take(n).chain(tau.iter().take(n)).all(|x| x.is_finite());
+        if let Some(traj) = self.traj.as_mut().filter(|_| finite) {
+            traj.t.push(t);
+            traj.q.extend_from_slice(&self.q.as_slice()[..n]);
+            traj.qd.extend(refs.iter().take(n).map(|r| r.q));
+            traj.bound.extend_from_slice(&bound[..n]);
+            traj.tau.extend_from_slice(&tau.as_slice()[..n]);
+        }
+    }
+
+    fn stop(&mut self, t: f64, refs: &super::parts::Refs, bound: &[f64; MAX_JOINTS], tau: &JointVector) -> bool {
+        if self.log_every > 0 {
+            self.log(t, refs, bound, tau);
+        }
+        self.finished = true;
+        false
+    }
+
+    /// The metrics (and trajectory) so far.
+    pub fn finish(self) -> ArmRollout {
+        let n = self.n;
+        let a = &self.acc;
+        let finite = |x: f64| if x.is_finite() { x } else { f64::MAX };
+        let rms = |v: &JointVector, time: f64| {
+            (0..n).map(|i| finite(if time > 0.0 { (v[i] / time).sqrt() } else { 0.0 })).collect::<Vec<_>>()
+        };
+        let metrics = ArmMetrics {
+            duration: a.t,
+            completed: a.divergence.is_none() && a.t >= self.ticks as f64 * self.dt * (1.0 - 1e-12),
+            breach: a.breach,
+            divergence: a.divergence.clone(),
+            rms_torque: rms(&a.tau_sq, a.torque_time),
+            peak_torque: (0..n).map(|i| finite(a.peak[i])).collect(),
+            torque_sq_integral: finite((0..n).map(|i| a.tau_sq[i]).sum()),
+            saturated_fraction: (0..n)
+                .map(|i| if a.torque_time > 0.0 { a.sat_time[i] / a.torque_time } else { 0.0 })
+                .collect(),
+            min_margin: (0..n).map(|i| if a.min_margin[i].is_finite() { a.min_margin[i] } else { f64::MIN }).collect(),
+            tracking_rmse: rms(&a.err_sq, a.err_time),
+            substeps: self.substeps,
+        };
+        ArmRollout { metrics, trajectory: self.traj }
+    }
+}
+
+/// Each joint's controller: its law's gains, M_n,i (given, or M_ii of the nominal chain at
+/// q_d(0)) and its RBF network (given, or the 2-link rule: a `size` grid over the reference's
+/// range widened by the funnel's largest ρ0 and ρ0·a).
+fn controllers(
+    cfg: &ArmConfig,
+    nominal: &Chain,
+    reference: &ArmRef,
+    spec: &[Funnel],
+    _q0: &JointVector,
+) -> Result<Vec<JointController>, Error> {
+    let n = nominal.n_joints();
+    let common = cfg.controller.common();
+    let r0 = reference.eval(0.0);
+    let mut qd0 = JointVector::zeros();
+    (0..n).for_each(|i| qd0[i] = r0[i].q);
+    let mn: Vec<f64> = match common.nominal_inertia {
+        Some(m) => m.to_vec(),
+        None => {
+            let m = nominal.mass_matrix(&qd0);
+            (0..n).map(|i| m[(i, i)]).collect()
+        }
+    };
+    let layouts: Vec<RbfLayout> = match &common.rbf.joints {
+        Some(l) => l.clone(),
+        None => {
+            let samples = ((cfg.sim.duration / 1e-3).ceil() as usize).clamp(2000, 200_000);
+            let (lo, hi) = reference.extent(cfg.sim.duration, samples);
+            (0..n)
+                .map(|i| {
+                    let (rho0, a) = (spec[i].max_rho0(), spec[i].max_decay());
+                    RbfLayout::grid(
+                        common.rbf.size,
+                        (lo[i][0] - rho0, hi[i][0] + rho0),
+                        (lo[i][1] - rho0 * a, hi[i][1] + rho0 * a),
+                    )
+                })
+                .collect()
+        }
+    };
+    let adaptation = Adaptation::from(common.adaptation);
+    let law = |i: usize| match &cfg.controller {
+        ArmController::Pcc { c, k, sdot, .. } => Law::Pcc { c: c[i], k: k[i], sdot: *sdot, funnel: spec[i] },
+        ArmController::Smc { c, k, switching_gain, boundary_layer, .. } => Law::Smc {
+            c: c[i],
+            k: k[i],
+            switching_gain: switching_gain.get(i).copied().unwrap_or(0.0),
+            boundary_layer: boundary_layer.get(i).copied().unwrap_or(0.01),
+        },
+        ArmController::Fsmc { beta, gamma, zeta, k1, k2, .. } => {
+            Law::Fsmc { beta: beta[i], gamma: gamma[i], zeta: zeta[i], k1: k1[i], k2: k2[i] }
+        }
+    };
+    Ok((0..n).map(|i| JointController::new(law(i), mn[i], adaptation, &layouts[i])).collect())
+}
+
+/// RK4 substeps that keep the stiffest velocity mode stable: the fastest decay rate of the
+/// friction's and the back-EMF's damping D = diag(F_v + F_c/ε + B_e) through M, bounded by
+/// max_i D_i / λ_min(M(q0)) (at the initial pose: M varies with q, and for geared arms it is
+/// dominated by the reflected rotor inertia, which does not), with h·rate ≤ 2.5 as in the 2-link
+/// rule.
+fn stable_substeps(chain: &Chain, act: &ArmAct, q0: &JointVector, dt: f64) -> usize {
+    let n = chain.n_joints();
+    let m = chain.mass_matrix(q0);
+    let block = m.view((0, 0), (n, n)).into_owned();
+    let lambda_min = block.symmetric_eigenvalues().min();
+    let damping = act.damping();
+    let inv_eps = 1.0 / chain.coulomb_smoothing();
+    let d_max = chain
+        .joints()
+        .iter()
+        .enumerate()
+        .map(|(i, j)| j.viscous_friction + j.coulomb_friction * inv_eps + damping[i])
+        .fold(0.0, f64::max);
+    let rate = d_max / lambda_min;
+    (dt * rate / 2.5).ceil().clamp(1.0, crate::check::MAX_SUBSTEPS as f64) as usize
+}

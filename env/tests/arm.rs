@@ -1,0 +1,208 @@
+//! The n-joint closed loop (`funnelbot_env::arm`): on the 2-link chain it is the 2-link loop
+//! (every paper preset and hostile variants, to 1e-9 rad over whole rollouts), it runs the
+//! 6- and 5-joint presets inside their funnels, and every length mismatch is refused naming the
+//! field and the length expected.
+
+use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmController, ArmSim, simulate_arm};
+use funnelbot_env::{Layers, Resolved, simulate};
+
+fn resolved(preset: &str, sets: &[&str]) -> Resolved {
+    let mut l = Layers::preset(preset).unwrap();
+    for s in sets {
+        l.set(s).unwrap();
+    }
+    l.build().unwrap()
+}
+
+/// The 2-link loop and the arm loop on its chain: the same trajectory to 1e-9 rad at every
+/// logged tick, the same breach (joint and tick) and torque metrics to 1e-9 relative.
+fn agree(preset: &str, sets: &[&str]) {
+    let cfg = resolved(preset, sets);
+    let two = simulate(&cfg).unwrap();
+    let arm_cfg = ArmConfig::from_resolved(&cfg).unwrap();
+    let arm = simulate_arm(&arm_cfg).unwrap();
+    let (a, b) = (two.trajectory.as_ref().unwrap(), arm.trajectory.as_ref().unwrap());
+    assert_eq!(a.t.len(), b.t.len(), "{preset} {sets:?}: rows");
+    assert!(a.t.len() > 100, "{preset}: a trajectory long enough to mean something");
+    let mut worst = 0.0f64;
+    for r in 0..a.t.len() {
+        assert_eq!(a.t[r].to_bits(), b.t[r].to_bits(), "{preset}: time of row {r}");
+        for i in 0..2 {
+            worst = worst.max((a.q[i][r] - b.q[r * 2 + i]).abs());
+            assert_eq!(a.qd[i][r].to_bits(), b.qd[r * 2 + i].to_bits(), "{preset}: q_d of joint {i} row {r}");
+        }
+    }
+    assert!(worst < 1e-9, "{preset} {sets:?}: |q_2link − q_arm| reaches {worst:e} rad");
+    let (m2, ma) = (&two.metrics, &arm.metrics);
+    assert_eq!(m2.completed, ma.completed, "{preset}: completed");
+    assert_eq!(
+        m2.breach.as_ref().map(|b| (b.joint, (b.t * 1e3).round())),
+        ma.breach.as_ref().map(|b| (b.joint, (b.t * 1e3).round())),
+        "{preset} {sets:?}: breach"
+    );
+    for i in 0..2 {
+        let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-300);
+        assert!(rel(m2.rms_torque[i], ma.rms_torque[i]) < 1e-9, "{preset}: rms torque {i}");
+        assert!(rel(m2.tracking_rmse[i], ma.tracking_rmse[i]) < 1e-9, "{preset}: tracking rmse {i}");
+        assert!((m2.min_margin[i] - ma.min_margin[i]).abs() < 1e-6, "{preset}: margin {i}");
+    }
+}
+
+#[test]
+fn the_arm_loop_on_the_2_link_chain_is_the_2_link_loop_over_whole_rollouts() {
+    // SMC and FSMC as the paper runs them (12 V DC motor), 10 s.
+    agree("paper-exp-sine-smc", &[]);
+    agree("paper-exp-sine-fsmc", &[]);
+    // PCC without voltage saturation (see the next test for why), symmetric funnel, 10 s.
+    agree("paper-exp-sine-pcc", &["actuator={kind=\"ideal\"}"]);
+    agree("paper-exp-sine-pcc", &["actuator={kind=\"ideal\"}", "controller.sdot=\"exact\""]);
+}
+
+/// The paper's PCC at 12 V spends three quarters of its time at the voltage limit, and there its
+/// closed loop is chaotic: the 2-link loop against itself with an initial error changed by
+/// 1e-15 rad drifts apart by more than 1e-6 rad within 10 s. No second implementation whose
+/// floating-point operations differ (a chain's RNEA against the closed form) can stay within
+/// 1e-9 rad of it past the onset; until then it does.
+#[test]
+fn the_saturated_paper_pcc_is_chaotic_and_the_arm_loop_follows_it_until_the_onset() {
+    let cfg = resolved("paper-exp-sine-pcc", &[]);
+    let nudged = resolved("paper-exp-sine-pcc", &["initial.error=[-0.050000000000001, 0.05]"]);
+    let (a, b) = (simulate(&cfg).unwrap(), simulate(&nudged).unwrap());
+    let (a, b) = (a.trajectory.unwrap(), b.trajectory.unwrap());
+    let drift = (0..a.t.len().min(b.t.len())).map(|r| (a.q[0][r] - b.q[0][r]).abs()).fold(0.0, f64::max);
+    assert!(drift > 1e-6, "a 1e-15 rad change grew only to {drift:e} rad: the loop is not chaotic here");
+    agree("paper-exp-sine-pcc", &["sim.duration=2.5"]);
+    agree("paper-exp-asym-pcc", &["sim.duration=0.75"]);
+}
+
+#[test]
+fn the_arm_loop_agrees_with_encoders_noise_payload_perturbation_and_the_real_gearing() {
+    // 5 s: with an encoder the 2-link loop itself is sensitive (a 1e-15 rad change of the
+    // initial error grows to 1e-9 rad by 5 s and to 1e-4 rad by 7.5 s), as the saturated PCC is.
+    let hostile = [
+        "sim.duration=5.0",
+        "sensor={kind=\"encoder\", resolution=1.54e-4, velocity_cutoff_hz=200.0, noise_std=1e-4}",
+        "disturbance.noise={std=[0.1, 0.05], bandwidth_hz=20.0}",
+        "plant.payload=0.4",
+        "plant.perturbation={mass=[1.1, 0.9], inertia=[0.8, 1.2], friction=[1.5, 0.7]}",
+        "initial.error=[0.05, -0.04]",
+    ];
+    agree("paper-exp-sine-smc", &hostile);
+    // The ER-4u gearing (N = 510, rotor inertia reflected): stiffer, several substeps.
+    agree("paper-exp-sine-smc", &["sim.duration=4.0", "plant.preset=\"scorbot-er4u\"", "sim.substeps=4"]);
+    // A point-to-point move.
+    agree(
+        "paper-exp-sine-fsmc",
+        &["reference={kind=\"point_to_point\", start=[0.0, 0.0], end=[0.3, -0.2], move_time=2.0}"],
+    );
+}
+
+#[test]
+fn a_breach_is_the_same_breach_in_both_loops() {
+    // Gains far too low for a funnel this narrow: a breach at the same tick, same joint.
+    let sets = ["sim.duration=3.0", "controller.k=[0.5, 0.5]", "controller.c=[0.5, 0.5]"];
+    assert!(simulate(&resolved("paper-exp-sine-smc", &sets)).unwrap().metrics.breach.is_some(), "must breach");
+    agree("paper-exp-sine-smc", &sets);
+}
+
+#[test]
+fn the_6_and_5_joint_presets_track_inside_their_funnels() {
+    for name in ARM_PRESET_NAMES {
+        let cfg = ArmConfig::preset(name).unwrap();
+        let run = simulate_arm(&cfg).unwrap();
+        let m = &run.metrics;
+        assert!(m.completed, "{name}: {m:?}");
+        assert!(m.breach.is_none() && m.divergence.is_none(), "{name}: {m:?}");
+        assert!(m.min_margin.iter().all(|&x| x > 0.0), "{name}: margins {:?}", m.min_margin);
+        let n = if name.starts_with("puma") { 6 } else { 5 };
+        assert_eq!(m.rms_torque.len(), n);
+        assert!(m.rms_torque.iter().all(|t| t.is_finite() && *t > 0.0), "{name}: {:?}", m.rms_torque);
+    }
+    // What the PUMA preset's comment says of the paper's gains on it.
+    let mut paper = ArmConfig::preset("puma560-pcc").unwrap();
+    if let ArmController::Pcc { c, k, .. } = &mut paper.controller {
+        (*c, *k) = (vec![10.0; 6], vec![10.0; 6]);
+    }
+    if let funnelbot_env::arm::ArmFunnel::Symmetric { rho_inf, .. } = &mut paper.funnel {
+        *rho_inf = vec![0.005; 6];
+    }
+    let b = simulate_arm(&paper).unwrap().metrics.breach.expect("the paper's gains breach on the PUMA");
+    assert!(b.joint == 2 && (4.0..5.0).contains(&b.t), "{b:?}");
+}
+
+#[test]
+fn every_length_mismatch_is_refused_naming_the_field_and_the_length() {
+    let base = ArmConfig::preset("puma560-pcc").unwrap();
+    let err = |edit: &dyn Fn(&mut ArmConfig)| {
+        let mut c = base.clone();
+        edit(&mut c);
+        ArmSim::new(&c).err().map(|e| e.to_string()).unwrap_or_default()
+    };
+    type Edit<'a> = &'a dyn Fn(&mut ArmConfig);
+    let cases: [(&str, Edit); 6] = [
+        ("controller.c", &|c| {
+            if let ArmController::Pcc { c: gains, .. } = &mut c.controller {
+                gains.push(1.0);
+            }
+        }),
+        ("funnel.rho0", &|c| {
+            if let funnelbot_env::arm::ArmFunnel::Symmetric { rho0, .. } = &mut c.funnel {
+                rho0.truncate(2);
+            }
+        }),
+        ("reference.amplitude", &|c| {
+            if let funnelbot_env::arm::ArmReference::Sine { amplitude, .. } = &mut c.reference {
+                *amplitude = vec![0.1; 7];
+            }
+        }),
+        ("initial.error", &|c| c.initial.error = vec![0.0; 2]),
+        ("actuator.torque_limit", &|c| c.actuator = funnelbot_env::arm::ArmActuator::Ideal { torque_limit: vec![1.0] }),
+        ("disturbance.sines[1].joint", &|c| {
+            c.disturbance.sines =
+                vec![funnelbot_env::disturbance::Sinusoid { joint: 7, amplitude: 1.0, omega: 1.0, phase: 0.0 }]
+        }),
+    ];
+    for (field, edit) in cases {
+        let e = err(edit);
+        assert!(e.contains(field), "`{field}` not named in: {e}");
+        assert!(e.contains('6'), "the chain's joint count not stated in: {e}");
+    }
+    // Both a preset and a table, or neither.
+    let mut both = base.clone();
+    both.chain = Some(funnelbot_env::chain::ChainConfig::preset("puma560").unwrap());
+    assert!(ArmSim::new(&both).err().unwrap().to_string().contains("not both"));
+    let mut neither = base;
+    neither.arm = None;
+    assert!(ArmSim::new(&neither).err().unwrap().to_string().contains("`arm`"));
+    // Unknown keys in arm.toml.
+    let e = ArmConfig::from_toml("arm = \"puma560\"\nbogus = 1\n").unwrap_err().to_string();
+    assert!(e.contains("bogus"), "{e}");
+}
+
+#[test]
+fn an_unstable_arm_ends_as_a_divergence_with_time_and_joint_and_no_nan() {
+    let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    // An SMC with a destabilising sign is not expressible (gains must be > 0); a huge gain with
+    // a coarse step is: the loop blows up, and the run must say when and where.
+    cfg.controller = match cfg.controller {
+        ArmController::Pcc { adaptation, rbf, nominal_inertia, .. } => ArmController::Smc {
+            c: vec![1e4; 6],
+            k: vec![1e4; 6],
+            switching_gain: Vec::new(),
+            boundary_layer: Vec::new(),
+            adaptation,
+            rbf,
+            nominal_inertia,
+        },
+        other => other,
+    };
+    cfg.sim.sample_period = 0.01;
+    let run = simulate_arm(&cfg).unwrap();
+    let m = &run.metrics;
+    assert!(m.divergence.is_some() || m.breach.is_some(), "{m:?}");
+    if let Some(d) = &m.divergence {
+        assert!((1..=6).contains(&d.joint) && d.t.is_finite(), "{d:?}");
+    }
+    let nums = m.rms_torque.iter().chain(&m.peak_torque).chain(&m.min_margin).chain(&m.tracking_rmse);
+    assert!(nums.copied().chain([m.torque_sq_integral, m.duration]).all(f64::is_finite), "{m:?}");
+}
