@@ -206,3 +206,28 @@ fn an_unstable_arm_ends_as_a_divergence_with_time_and_joint_and_no_nan() {
     let nums = m.rms_torque.iter().chain(&m.peak_torque).chain(&m.min_margin).chain(&m.tracking_rmse);
     assert!(nums.copied().chain([m.torque_sq_integral, m.duration]).all(f64::is_finite), "{m:?}");
 }
+
+/// A joint at its position limit is at its mechanical stop, which the rigid model does not
+/// describe: the run ends there, saying when, which joint, its angle and the limit. A start
+/// outside the limits is refused.
+#[test]
+fn a_joint_limit_ends_the_run_with_time_joint_angle_and_limit() {
+    use funnelbot_env::arm::ArmReference;
+    let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    // Joint 2 of the PUMA is limited to [−45°, 225°]: a reference down to −0.9 rad crosses it.
+    if let ArmReference::Sine { amplitude, offset, .. } = &mut cfg.reference {
+        (amplitude[1], offset[1]) = (0.3, -0.6);
+    }
+    let m = simulate_arm(&cfg).unwrap().metrics;
+    let hit = m.joint_limit.expect("the limit must be reached");
+    assert_eq!(hit.joint, 2, "{hit:?}");
+    assert!((hit.limit - (-45f64).to_radians()).abs() < 1e-15, "{hit:?}");
+    assert!(hit.q < hit.limit && hit.limit - hit.q < 0.01, "{hit:?}");
+    assert!(!m.completed && hit.t > 0.0 && hit.t < cfg.sim.duration && (m.duration - hit.t).abs() < 1e-12, "{m:?}");
+    // The same reference, starting below the limit: refused before any tick.
+    if let ArmReference::Sine { offset, .. } = &mut cfg.reference {
+        offset[1] = -1.0;
+    }
+    let e = ArmSim::new(&cfg).err().expect("refused").to_string();
+    assert!(e.contains("initial.error[2]") && e.contains("limits"), "{e}");
+}

@@ -30,7 +30,7 @@ pub use config::{
     ArmActuator, ArmConfig, ArmController, ArmDisturbance, ArmEnvelope, ArmFunnel, ArmInitial, ArmNoise, ArmRbf,
     ArmReference, ArmSimSettings, MAX_ARM_TICKS,
 };
-pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, simulate_arm};
+pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, JointLimitHit, simulate_arm};
 
 use crate::chain::ChainConfig;
 use crate::config::Resolved;

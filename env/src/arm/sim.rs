@@ -24,6 +24,9 @@ pub struct ArmMetrics {
     pub completed: bool,
     pub breach: Option<Breach>,
     pub divergence: Option<Divergence>,
+    /// A joint reached its position limit (`links[i].limits`), which ends the run: the arm is at
+    /// its mechanical stop, where the rigid model no longer holds.
+    pub joint_limit: Option<JointLimitHit>,
     /// RMS of the applied torque per joint (N·m).
     pub rms_torque: Vec<f64>,
     /// Peak |applied torque| per joint (N·m).
@@ -38,6 +41,19 @@ pub struct ArmMetrics {
     pub tracking_rmse: Vec<f64>,
     /// RK4 substeps per period used.
     pub substeps: usize,
+}
+
+/// The first joint found beyond its position limit at the end of a controller period.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JointLimitHit {
+    /// Time (s).
+    pub t: f64,
+    /// Joint, from 1.
+    pub joint: usize,
+    /// Its angle (rad).
+    pub q: f64,
+    /// The limit it passed (rad).
+    pub limit: f64,
 }
 
 /// Rows of a logged arm rollout, each a time and n values per signal (row-major: joint i of row
@@ -109,6 +125,7 @@ struct Acc {
     min_margin: JointVector,
     breach: Option<Breach>,
     divergence: Option<Divergence>,
+    joint_limit: Option<JointLimitHit>,
 }
 
 impl ArmSim {
@@ -140,6 +157,17 @@ impl ArmSim {
                     bound,
                     funnel: format!("{:?}", cfg.funnel),
                 });
+            }
+        }
+        for (i, j) in chain.joints().iter().enumerate() {
+            if let Some([lo, hi]) = j.limits
+                && !(lo <= q[i] && q[i] <= hi)
+            {
+                return Err(Error::invalid(
+                    format!("initial.error[{}]", i + 1),
+                    q[i] - r0[i].q,
+                    format!("q_{} = q_d(0) + error = {} rad inside the joint's limits [{lo}, {hi}] rad", i + 1, q[i]),
+                ));
             }
         }
         let joints = controllers(cfg, &nominal, &reference, &spec, &q)?;
@@ -271,6 +299,12 @@ impl ArmSim {
         self.integrate(t, &drive);
         self.k += 1;
         let t1 = self.time();
+        if let Some(hit) = self.joint_limit(t1) {
+            self.acc.joint_limit = Some(hit);
+            self.acc.t = t1;
+            self.finished = true;
+            return false;
+        }
         if let Some(d) = self.divergence(t1) {
             let r = self.reference.eval(t1);
             if self.acc.breach.is_none() {
@@ -293,6 +327,20 @@ impl ArmSim {
             return false;
         }
         true
+    }
+
+    fn joint_limit(&self, t: f64) -> Option<JointLimitHit> {
+        self.chain.joints().iter().enumerate().find_map(|(i, j)| {
+            let [lo, hi] = j.limits?;
+            let q = self.q[i];
+            if q < lo {
+                Some(JointLimitHit { t, joint: i + 1, q, limit: lo })
+            } else if q > hi {
+                Some(JointLimitHit { t, joint: i + 1, q, limit: hi })
+            } else {
+                None
+            }
+        })
     }
 
     fn divergence(&self, t: f64) -> Option<Divergence> {
@@ -378,9 +426,12 @@ impl ArmSim {
         };
         let metrics = ArmMetrics {
             duration: a.t,
-            completed: a.divergence.is_none() && a.t >= self.ticks as f64 * self.dt * (1.0 - 1e-12),
+            completed: a.divergence.is_none()
+                && a.joint_limit.is_none()
+                && a.t >= self.ticks as f64 * self.dt * (1.0 - 1e-12),
             breach: a.breach,
             divergence: a.divergence.clone(),
+            joint_limit: a.joint_limit,
             rms_torque: rms(&a.tau_sq, a.torque_time),
             peak_torque: (0..n).map(|i| finite(a.peak[i])).collect(),
             torque_sq_integral: finite((0..n).map(|i| a.tau_sq[i]).sum()),
