@@ -691,3 +691,20 @@ fn slices_become_joint_vectors_only_at_the_right_length() {
     let err = chain.vector("dq", &[0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0]).unwrap_err();
     assert_eq!(err.field(), Some("dq[3]"));
 }
+
+/// PUMA 560 at the zero pose against the Robotics Toolbox's printed results for the same
+/// parameters (`p560.gravload(qz)` and the diagonal of `p560.inertia(qz)`, 4 decimals, rotor
+/// inertia included).
+#[test]
+fn puma560_at_the_zero_pose_matches_the_toolbox_printout() {
+    let chain = Chain::preset("puma560").unwrap();
+    let qz = JointVector::zeros();
+    let g = chain.gravity(&qz);
+    let m = chain.mass_matrix(&qz);
+    let want_g = [0.0, 37.4837, 0.2489, 0.0, 0.0, 0.0];
+    let want_m = [3.9611, 4.4566, 0.9387, 0.1924, 0.1713, 0.1941];
+    for i in 0..6 {
+        assert!((g[i] - want_g[i]).abs() <= 5e-5, "G[{}] = {}", i + 1, g[i]);
+        assert!((m[(i, i)] - want_m[i]).abs() <= 5e-5, "M[{0}][{0}] = {1}", i + 1, m[(i, i)]);
+    }
+}
