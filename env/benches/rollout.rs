@@ -161,5 +161,48 @@ fn setup(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ticks, rollouts, batch, setup);
+/// The n-joint loop (`funnelbot_env::arm`, scalar) beside the 2-link one on the same ticks:
+/// `bench-pcc-1khz` on the closed-form 2-link loop and mapped onto the arm loop's 2-link chain,
+/// and the 6-joint PUMA 560 and 5-joint Scorbot presets (metrics only).
+fn arm_ticks(c: &mut Criterion) {
+    use funnelbot_env::arm::{ArmConfig, ArmSim};
+    let mut g = c.benchmark_group("arm_ticks");
+    g.throughput(Throughput::Elements(TICKS));
+    let two = Config::preset("bench-pcc-1khz")
+        .and_then(|c| c.edit(|c| c.sim.duration = TICKS as f64 * c.sim.sample_period))
+        .unwrap();
+    g.bench_function("2link_closed_form", |b| {
+        b.iter_batched(
+            || SampledSim::new(&two).unwrap(),
+            |mut sim| {
+                while sim.tick([0.0; 2]) == Status::Running {}
+                black_box(sim.finish())
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    let mut on_chain = ArmConfig::from_resolved(&two).unwrap();
+    on_chain.sim.log_period = 0.0;
+    let mut arms = vec![("2link_chain", on_chain)];
+    for name in ["puma560-pcc", "scorbot-er4u-5axis-pcc"] {
+        let mut cfg = ArmConfig::preset(name).unwrap();
+        cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
+        arms.push((name, cfg));
+    }
+    for (name, cfg) in arms {
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || ArmSim::new(&cfg).unwrap(),
+                |mut sim| {
+                    while sim.tick() {}
+                    black_box(sim.finish())
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, ticks, rollouts, batch, setup, arm_ticks);
 criterion_main!(benches);
