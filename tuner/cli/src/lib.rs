@@ -2,6 +2,7 @@
 //! arguments and call the library functions here, which the Python cluster driver
 //! (`funnelbot.distributed`) calls too, with its own evaluator.
 //!
+//! - [`arm`]: `simulate --arm` / `--arm-preset`: the n-joint loop's config, files and summary.
 //! - [`cli`]: what the binaries share (config flags, thread flags, exit codes).
 //! - [`commands`]: `tune` and `falsify` as library functions: flags, outputs, exit codes.
 //! - [`report`]: `result.json`, `report.md`, `tuned.toml` and the figures of a tune;
@@ -10,6 +11,7 @@
 //!   figures), read and written through [`funnelbot_tuner::files`].
 //! - [`benchmark`]: the minimum-torque benchmark (`funnelbot-mintorque`) as a tune uses it.
 
+pub mod arm;
 pub mod benchmark;
 pub mod cli;
 pub mod commands;

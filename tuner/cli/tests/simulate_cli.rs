@@ -1,5 +1,6 @@
 //! The `simulate` binary: one JSON line, the CSV columns, `--dump-config` round trip, the
-//! open-loop torque table, and exit codes.
+//! open-loop torque table, and exit codes; the n-joint arm (`--arm`, `--arm-preset`): its
+//! output directory, overrides and bad input.
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
 #[path = "../../tests/common/mod.rs"]
@@ -114,5 +115,85 @@ fn bad_input_is_exit_code_2() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+    }
+}
+
+fn arm_run(args: &[&str]) -> (serde_json::Value, String) {
+    let out = simulate(args);
+    let summary = String::from_utf8_lossy(&out.stderr).into_owned();
+    (metrics(&out), summary)
+}
+
+/// The PUMA 560 preset under PCC tracks inside its funnel on all six joints; `--out DIR` writes
+/// the metrics, a CSV with t and five per-joint signals for joints 1..6 logged every controller
+/// period, a PNG and the resolved config, which `--arm` reruns to the same metrics.
+#[test]
+fn the_puma_preset_runs_and_writes_its_output_directory() {
+    let d = Scratch::new("sim", "arm-out");
+    let dir = d.join("puma");
+    let args = ["--arm-preset", "puma560-pcc", "--set", "sim.duration=0.5", "--out", dir.to_str().unwrap()];
+    let (m, summary) = arm_run(&args);
+    assert!(m["completed"].as_bool().unwrap() && m["breach"].is_null(), "{m}");
+    assert_eq!(m["rms_torque"].as_array().unwrap().len(), 6);
+    assert!(summary.starts_with("pcc on 6 joints: completed 0.5 s"), "{summary}");
+    assert_eq!(summary.lines().count(), 1, "{summary}");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(written, m);
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let mut expected = vec!["t".to_string()];
+    for name in ["q", "qd", "e", "bound", "tau"] {
+        expected.extend((1..=6).map(|j| format!("{name}{j}")));
+    }
+    assert_eq!(csv.lines().next().unwrap().split(',').collect::<Vec<_>>(), expected);
+    // 0.5 s at the preset's 1 ms period, both ends included; every row complete.
+    assert_eq!(csv.lines().count(), 1 + 501);
+    assert!(csv.lines().skip(1).all(|l| l.split(',').count() == 31));
+    assert!(std::fs::read(dir.join("trajectory.png")).unwrap().starts_with(b"\x89PNG"));
+    assert!(!dir.join("lock").exists(), "the lock is released");
+    let (again, _) = arm_run(&["--arm", dir.join("arm.toml").to_str().unwrap()]);
+    assert_eq!(again, m, "arm.toml reruns the run");
+}
+
+/// A per-joint gain set by index changes that joint's loop and leaves the others' settings.
+#[test]
+fn a_set_override_of_one_joint_gain_changes_the_run() {
+    let base = ["--arm-preset", "puma560-pcc", "--set", "sim.duration=0.3"];
+    let (m0, _) = arm_run(&base);
+    let (m1, _) = arm_run(&[&base[..], &["--set", "controller.k[2]=80"]].concat());
+    let rms = |m: &serde_json::Value, j: usize| m["rms_torque"][j].as_f64().unwrap();
+    assert!((rms(&m1, 1) - rms(&m0, 1)).abs() > 1e-6 * rms(&m0, 1), "{m0} vs {m1}");
+    let dump = simulate(&[&base[..], &["--set", "controller.k[2]=80", "--dump-config"]].concat());
+    let text = String::from_utf8(dump.stdout).unwrap();
+    assert!(text.contains("k = [50.0, 80.0, 50.0, 50.0, 50.0, 50.0]"), "{text}");
+}
+
+/// Bad arm input: exit code 2, a message naming the field, the value and what is expected.
+#[test]
+fn bad_arm_input_is_exit_code_2_naming_the_field() {
+    let d = Scratch::new("sim", "arm-bad");
+    let urdf = d.join("arm.toml");
+    std::fs::write(&urdf, "arm = \"puma560\"\n[chain]\nurdf = \"x.urdf\"\n").unwrap();
+    let puma = ["--arm-preset", "puma560-pcc"];
+    for (args, needles) in [
+        (
+            [&puma[..], &["--set", "controller.k=[1, 2, 3, 4, 5, 6, 7]"]].concat(),
+            vec!["`controller.k`", "7 values", "expected 6"],
+        ),
+        ([&puma[..], &["--set", "controller.bogus=1"]].concat(), vec!["unknown field `bogus`", "[controller]"]),
+        ([&puma[..], &["--set", "controller.k[7]=1"]].concat(), vec!["controller.k[7]", "1..=6"]),
+        (vec!["--arm-preset", "no-such-arm"], vec!["unknown arm preset `no-such-arm`", "puma560-pcc"]),
+        (vec!["--arm", "/nonexistent/arm.toml"], vec!["/nonexistent/arm.toml", "no such file"]),
+        // A URDF file is not read from arm.toml (yet): the key is refused, naming the file and line.
+        (vec!["--arm", urdf.to_str().unwrap()], vec!["arm.toml", "line 3", "unknown field `urdf`"]),
+        ([&puma[..], &["--preset", "paper-sim-pcc-k5"]].concat(), vec!["cannot be used with"]),
+    ] {
+        let out = simulate(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        for needle in needles {
+            assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
     }
 }
