@@ -24,15 +24,20 @@ fn agree(preset: &str, sets: &[&str]) {
     let (a, b) = (two.trajectory.as_ref().unwrap(), arm.trajectory.as_ref().unwrap());
     assert_eq!(a.t.len(), b.t.len(), "{preset} {sets:?}: rows");
     assert!(a.t.len() > 100, "{preset}: a trajectory long enough to mean something");
-    let mut worst = 0.0f64;
+    let (mut worst, mut qd_worst) = (0.0f64, 0.0f64);
     for r in 0..a.t.len() {
         assert_eq!(a.t[r].to_bits(), b.t[r].to_bits(), "{preset}: time of row {r}");
         for i in 0..2 {
             worst = worst.max((a.q[i][r] - b.q[r * 2 + i]).abs());
-            assert_eq!(a.qd[i][r].to_bits(), b.qd[r * 2 + i].to_bits(), "{preset}: q_d of joint {i} row {r}");
+            qd_worst = qd_worst.max((a.qd[i][r] - b.qd[r * 2 + i]).abs());
         }
     }
     assert!(worst < 1e-9, "{preset} {sets:?}: |q_2link − q_arm| reaches {worst:e} rad");
+    // Joint-space references are the same operations (0); a circle goes through the chain's
+    // inverse kinematics instead of the closed form.
+    let qd_tol =
+        if matches!(cfg.reference, funnelbot_env::reference::ReferenceConfig::Circle { .. }) { 1e-12 } else { 0.0 };
+    assert!(qd_worst <= qd_tol, "{preset} {sets:?}: |q_d,2link − q_d,arm| reaches {qd_worst:e} rad");
     let (m2, ma) = (&two.metrics, &arm.metrics);
     assert_eq!(m2.completed, ma.completed, "{preset}: completed");
     assert_eq!(
@@ -230,4 +235,84 @@ fn a_joint_limit_ends_the_run_with_time_joint_angle_and_limit() {
     }
     let e = ArmSim::new(&cfg).err().expect("refused").to_string();
     assert!(e.contains("initial.error[2]") && e.contains("limits"), "{e}");
+}
+
+#[test]
+fn a_tip_circle_through_the_chain_inverse_kinematics_is_the_2_link_circle() {
+    // The paper's circle experiment: the 2-link loop's closed-form IK against the arm loop's
+    // task reference (Newton on the chain's kinematics, J̇ q̇ by differences), 25 s.
+    agree("paper-exp-circle-smc", &[]);
+    agree("paper-exp-circle-fsmc", &[]);
+}
+
+#[test]
+fn the_tool_point_jacobian_is_the_derivative_of_the_tool_point() {
+    use funnelbot_env::chain::{Chain, JointVector};
+    use nalgebra::Vector3;
+    for name in ["puma560", "scorbot-er4u-5axis", "scorbot-2link"] {
+        let chain = Chain::preset(name).unwrap();
+        let n = chain.n_joints();
+        let tool = Vector3::new(0.01, -0.02, 0.05);
+        for k in 0..20 {
+            let q = JointVector::from_fn(|i, _| if i < n { (0.37 * (k * 7 + i) as f64).sin() * 1.5 } else { 0.0 });
+            let (_, columns) = chain.point_jacobian(&q, &tool);
+            for j in 0..n {
+                let h = 1e-6;
+                let mut qp = q;
+                let mut qm = q;
+                qp[j] += h;
+                qm[j] -= h;
+                let fd = (chain.point_jacobian(&qp, &tool).0 - chain.point_jacobian(&qm, &tool).0) / (2.0 * h);
+                assert!((fd - columns[j]).norm() < 1e-8, "{name} joint {j}: {fd:?} vs {:?}", columns[j]);
+            }
+        }
+    }
+}
+
+fn puma_task(path: &str) -> ArmConfig {
+    let head = include_str!("../src/arm/presets/puma560-pcc.toml").split("[reference]").next().unwrap();
+    let text = format!(
+        "{head}\n[initial]\nerror = [0.05, -0.05, 0.05, -0.05, 0.05, -0.05]\n\n[reference]\nkind = \"task\"\njoints = [1, 2, 3]\naxes = [1, 2, 3]\nposture = [0.0, 0.7, -1.2, 0.0, 0.6, 0.0]\npath = {path}\n"
+    );
+    ArmConfig::from_toml(&text).unwrap()
+}
+
+/// Where the tool of the PUMA's posture is, for paths placed around it.
+fn puma_tool() -> [f64; 3] {
+    use funnelbot_env::chain::{Chain, JointVector};
+    let chain = Chain::preset("puma560").unwrap();
+    let q = JointVector::from_row_slice(&[0.0, 0.7, -1.2, 0.0, 0.6, 0.0, 0.0]);
+    let p = chain.point_jacobian(&q, &nalgebra::Vector3::zeros()).0;
+    [p.x, p.y, p.z]
+}
+
+#[test]
+fn the_puma_follows_a_tool_circle_and_bad_paths_are_refused_before_the_run() {
+    let [x, y, z] = puma_tool();
+    let circle = |c: [f64; 3], r: f64| {
+        format!("{{ kind = \"circle\", centre = [{}, {}, {}], radius = {r}, omega = 1.0 }}", c[0], c[1], c[2])
+    };
+    let ok = puma_task(&circle([x - 0.05, y, z], 0.05));
+    let m = simulate_arm(&ok).unwrap().metrics;
+    assert!(m.completed && m.breach.is_none(), "{m:?}");
+    // Out of reach: a circle 3 m away.
+    let e = ArmSim::new(&puma_task(&circle([x + 3.0, y, z], 0.05))).err().unwrap().to_string();
+    assert!(e.contains("reference.path") && e.contains("reach"), "{e}");
+    // Into the shoulder singularity: the tool point onto the base's z axis (x = y = 0), where
+    // joint 1 no longer moves it; refused at the knot where the Jacobian gets that close.
+    let e = ArmSim::new(&puma_task(&format!(
+        "{{ kind = \"line\", start = [{x}, {y}, {z}], end = [0.0, {}, {z}], move_time = 5.0 }}",
+        y
+    )))
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    assert!(e.contains("reference.path") && e.contains("singularity at t = 4."), "a line to the base axis: {e}");
+    // Wrong shapes.
+    let mut bad = ok.clone();
+    if let funnelbot_env::arm::ArmReference::Task(t) = &mut bad.reference {
+        t.joints = vec![1, 2];
+    }
+    let e = ArmSim::new(&bad).err().unwrap().to_string();
+    assert!(e.contains("reference.joints") && e.contains("as many as `axes`"), "{e}");
 }

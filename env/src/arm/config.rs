@@ -31,6 +31,8 @@ use crate::funnel::{Envelope, Funnel};
 use crate::rbf::RbfLayout;
 use crate::sensor::SensorConfig;
 
+use super::task::TaskReference;
+
 /// The whole closed loop of an n-joint arm.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -304,6 +306,8 @@ pub enum ArmReference {
         t_start: f64,
         move_time: f64,
     },
+    /// A path of the tool point in the base frame through inverse kinematics (`task.rs`).
+    Task(TaskReference),
 }
 
 impl ArmReference {
@@ -331,6 +335,8 @@ impl ArmReference {
                 check::non_negative("reference.t_start", *t_start)?;
                 check::positive("reference.move_time", *move_time)?;
             }
+            // Checked with the chain when the run is built (`TaskRef::new`).
+            ArmReference::Task(_) => {}
         }
         Ok(())
     }

@@ -25,12 +25,14 @@
 mod config;
 mod parts;
 mod sim;
+mod task;
 
 pub use config::{
     ArmActuator, ArmConfig, ArmController, ArmDisturbance, ArmEnvelope, ArmFunnel, ArmInitial, ArmNoise, ArmRbf,
     ArmReference, ArmSimSettings, MAX_ARM_TICKS,
 };
 pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, JointLimitHit, simulate_arm};
+pub use task::{KNOT_STEP, MAX_KNOTS, MIN_SINGULAR_RATIO, TaskPath, TaskReference};
 
 use crate::chain::ChainConfig;
 use crate::config::Resolved;
@@ -65,8 +67,8 @@ impl ArmConfig {
     /// A resolved 2-link config as an arm loop on the 2-link chain
     /// ([`ChainConfig::from_plant`]) with the same controller (its resolved M_n and RBF
     /// layouts), funnel, reference, actuator, sensor, disturbance, initial state and settings.
-    /// Refused, naming the field, for what the arm engine does not have: a circle reference, an
-    /// open-loop controller, a PCC funnel other than the spec funnel, the continuous mode.
+    /// A circle reference becomes a task-space circle of the tip on the IK branch of its start.
+    /// Refused, naming the field, for what the arm engine does not have: an open-loop controller, a PCC funnel other than the spec funnel, the continuous mode.
     pub fn from_resolved(cfg: &Resolved) -> Result<Self, Error> {
         let v2 = |a: [f64; 2]| a.to_vec();
         let unsupported = |field: &str, value: &str, why: &str| Err(Error::invalid(field, value, why));
@@ -145,8 +147,27 @@ impl ArmConfig {
                 t_start: *t_start,
                 move_time: *move_time,
             },
-            ReferenceConfig::Circle { .. } => {
-                return unsupported("reference.kind", "circle", "sine or point_to_point (joint-space references)");
+            // The plant's (x, y) are the chain base frame's (y, x) (`ChainConfig::from_plant`):
+            // the circle x_c + R cos, y_c + R sin lies in the base frame's x–y plane with its
+            // cosine along y and its sine along x; the elbow branch is the one the IK at t = 0
+            // starts on.
+            ReferenceConfig::Circle { centre, radius, omega, phase, elbow } => {
+                let start = crate::reference::Reference::new(&cfg.reference, cfg.plant.length).eval(0.0);
+                let _ = elbow;
+                ArmReference::Task(TaskReference {
+                    path: TaskPath::Circle {
+                        centre: [centre[1], centre[0], 0.0],
+                        radius: *radius,
+                        omega: *omega,
+                        phase: *phase,
+                        u: [0.0, 1.0, 0.0],
+                        v: [1.0, 0.0, 0.0],
+                    },
+                    tool: [0.0; 3],
+                    joints: vec![1, 2],
+                    axes: vec![1, 2],
+                    posture: vec![start[0].q, start[1].q],
+                })
             }
         };
         let actuator = match &cfg.actuator {

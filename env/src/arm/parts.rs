@@ -8,7 +8,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use super::config::{ArmActuator, ArmDisturbance, ArmReference};
-use crate::chain::{JointVector, MAX_JOINTS};
+use super::task::TaskRef;
+use crate::chain::{Chain, JointVector, MAX_JOINTS};
+use crate::error::Error;
 use crate::math;
 use crate::reference::JointRef;
 use crate::sensor::SensorConfig;
@@ -16,21 +18,32 @@ use crate::sensor::SensorConfig;
 /// q_d, q̇_d, q̈_d of every joint (entries beyond n unused).
 pub(crate) type Refs = [JointRef; MAX_JOINTS];
 
-/// An evaluable joint-space reference.
+/// An evaluable reference.
 pub(crate) struct ArmRef {
     cfg: ArmReference,
     n: usize,
+    task: Option<TaskRef>,
 }
 
 impl ArmRef {
-    pub(crate) fn new(cfg: &ArmReference, n: usize) -> Self {
-        Self { cfg: cfg.clone(), n }
+    /// `chain` is the controller's nominal model (a task reference's inverse kinematics).
+    pub(crate) fn new(cfg: &ArmReference, chain: &Chain, duration: f64) -> Result<Self, Error> {
+        let task = match cfg {
+            ArmReference::Task(t) => Some(TaskRef::new(t, chain, duration)?),
+            _ => None,
+        };
+        Ok(Self { cfg: cfg.clone(), n: chain.n_joints(), task })
     }
 
     /// The reference at time t (the 2-link `Reference::eval`, joint by joint).
     pub(crate) fn eval(&self, t: f64) -> Refs {
         let mut out = [JointRef::default(); MAX_JOINTS];
         match &self.cfg {
+            ArmReference::Task(_) => {
+                if let Some(task) = &self.task {
+                    task.eval(t, &mut out);
+                }
+            }
             ArmReference::Sine { amplitude, omega, phase, offset } => {
                 for (i, r) in out.iter_mut().enumerate().take(self.n) {
                     let (p, o) = (phase.get(i).copied().unwrap_or(0.0), offset.get(i).copied().unwrap_or(0.0));

@@ -138,7 +138,7 @@ impl ArmSim {
         let n = chain.n_joints();
         let gear: Vec<f64> = chain_cfg.links.iter().map(|l| l.gear_ratio).collect();
         let act = ArmAct::new(&cfg.actuator, &gear);
-        let reference = ArmRef::new(&cfg.reference, n);
+        let reference = ArmRef::new(&cfg.reference, &nominal, cfg.sim.duration)?;
         let spec = cfg.funnel.joints();
         let r0 = reference.eval(0.0);
         let mut q = JointVector::zeros();

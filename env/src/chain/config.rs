@@ -424,7 +424,9 @@ impl ChainConfig {
                 }
             })
             .collect();
-        Ok(Chain::from_parts(joints, Vector3::from(self.gravity), self.coulomb_smoothing))
+        let mut chain = Chain::from_parts(joints, Vector3::from(self.gravity), self.coulomb_smoothing);
+        chain.tip = frames[n - 1];
+        Ok(chain)
     }
 
     /// This config as TOML text.

@@ -22,6 +22,7 @@
 //! - `dh`: standard and modified DH rows as joint transforms;
 //! - `model`: the built [`Chain`] (one fixed transform, axis and link per joint);
 //! - `dynamics`: RNEA, CRBA, Cholesky forward dynamics, energy, RK4 (no allocation);
+//! - `kinematics`: a point on the last link in the base frame and its position Jacobian;
 //! - `config`: [`ChainConfig`], the TOML description, its validation and build;
 //! - `urdf`: URDF → [`ChainConfig`];
 //! - `presets`: `scorbot-2link` (the plant as a chain), `puma560`, `scorbot-er4u-5axis`.
@@ -33,6 +34,7 @@
 mod config;
 mod dh;
 mod dynamics;
+mod kinematics;
 mod model;
 mod presets;
 pub mod spatial;
@@ -41,6 +43,7 @@ mod urdf;
 use std::path::Path;
 
 pub use config::{ChainConfig, ChainPerturbation, Convention, Dh, LinkConfig, Origin, Payload, diagonal};
+pub use kinematics::PointJacobian;
 pub use model::{Chain, Joint, JointMatrix, JointVector, MAX_JOINTS};
 pub use presets::PRESET_NAMES;
 pub use urdf::MAX_URDF_BYTES;

@@ -50,12 +50,15 @@ pub struct Chain {
     pub(super) gravity: Vector3<f64>,
     /// 1 / ε of the smoothed Coulomb friction (s/rad).
     pub(super) inv_eps: f64,
+    /// The last link's own frame (its DH frame n, or its URDF link frame) in its body frame:
+    /// where a tool point and the payload are given.
+    pub(super) tip: Pose,
 }
 
 impl Chain {
     pub(super) fn from_parts(joints: Vec<Joint>, gravity: Vector3<f64>, coulomb_smoothing: f64) -> Self {
         debug_assert!((1..=MAX_JOINTS).contains(&joints.len()));
-        Chain { joints, gravity, inv_eps: 1.0 / coulomb_smoothing }
+        Chain { joints, gravity, inv_eps: 1.0 / coulomb_smoothing, tip: Pose::IDENTITY }
     }
 
     /// Number of joints n.
