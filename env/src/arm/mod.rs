@@ -1,7 +1,7 @@
 //! The paper's decentralised controllers on any serial arm: the sampled closed loop of an
 //! n-joint [`Chain`](crate::chain::Chain) (1 ≤ n ≤ 7) with PCC, SMC or FSMC on every joint (each
 //! from its own joint's signals), RBF networks and adaptive laws, symmetric or asymmetric
-//! funnels, per-joint sine or point-to-point references, ideal or DC-motor actuators (the
+//! funnels, per-joint sine or point-to-point references or a tool-point path, ideal or DC-motor actuators (the
 //! chain's gear ratios), encoders and disturbances (`docs/model.md` §Any serial arm).
 //!
 //! ```
@@ -13,14 +13,16 @@
 //! # Ok::<(), funnelbot_env::Error>(())
 //! ```
 //!
-//! Layout, each module naming only those above it: `config` (`arm.toml`, validated against the
-//! chain's joint count), `parts` (reference, actuator, sensor and disturbance per joint), `sim`
-//! (the loop and its metrics), and here the presets and the 2-link mapping.
+//! Layout, each module naming only those above it: `task` (task-space references by inverse
+//! kinematics, a leaf), `config` (`arm.toml`, validated against the chain's joint count), `parts`
+//! (reference, actuator, sensor and disturbance per joint), `sim` (the loop and its metrics), and
+//! here the presets and the 2-link mapping.
 //!
 //! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, the
 //! batched lanes, the Gymnasium envs and the tuner run the closed-form 2-link loop
 //! ([`crate::sim`]); [`ArmConfig::from_resolved`] maps a 2-link config onto this engine, and the
-//! tests hold the two to 1e-9 rad over whole closed-loop rollouts.
+//! tests hold the two to 1e-9 rad over whole closed-loop rollouts (except where the loop itself
+//! is chaotic: `docs/model.md` §Any serial arm).
 
 mod config;
 mod parts;

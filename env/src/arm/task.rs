@@ -16,6 +16,8 @@
 //! singular value of J over the largest), a joint angle beyond the joint's limits. A path that
 //! passes these checks at the knots is followed; between knots it is only checked by the run
 //! itself (a joint limit ends the run, see `ArmMetrics::joint_limit`).
+//!
+//! The leaf of `arm`: it names only the chain and the crate's shared pieces.
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -26,8 +28,6 @@ use crate::error::Error;
 use crate::math;
 use crate::reference::JointRef;
 
-use super::config::per_joint;
-use super::parts::Refs;
 
 /// Seconds between two IK knots.
 pub const KNOT_STEP: f64 = 0.01;
@@ -168,7 +168,13 @@ impl TaskRef {
         let n = chain.n_joints();
         cfg.path.validate()?;
         check::all_finite("reference.tool", &cfg.tool)?;
-        per_joint("reference.posture", &cfg.posture, n)?;
+        if cfg.posture.len() != n {
+            return Err(Error::invalid(
+                "reference.posture",
+                format!("{} values", cfg.posture.len()),
+                format!("{n} (one per joint of the chain)"),
+            ));
+        }
         check::all_finite("reference.posture", &cfg.posture)?;
         let m = cfg.axes.len();
         if !(1..=3).contains(&m) || cfg.axes.iter().any(|a| !(1..=3).contains(a)) || has_repeats(&cfg.axes) {
@@ -294,7 +300,7 @@ impl TaskRef {
     }
 
     /// q_d, q̇_d, q̈_d of every joint at t.
-    pub(crate) fn eval(&self, t: f64, out: &mut Refs) {
+    pub(crate) fn eval(&self, t: f64, out: &mut [JointRef]) {
         let k = ((t.max(0.0) / KNOT_STEP).floor() as usize).min(self.knots.len() - 1);
         // Built from the same knots, Newton converges from any of them; failing here would
         // mean the path left the reach between two checked knots: keep the knot's angles.
