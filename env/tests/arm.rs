@@ -316,3 +316,49 @@ fn the_puma_follows_a_tool_circle_and_bad_paths_are_refused_before_the_run() {
     let e = ArmSim::new(&bad).err().unwrap().to_string();
     assert!(e.contains("reference.joints") && e.contains("as many as `axes`"), "{e}");
 }
+
+/// What a learning agent drives: a residual torque on top of the controllers, the controllers
+/// off (the agent's own torque), and the PCC gains scheduled during a run.
+#[test]
+fn residual_torque_feedback_off_and_gain_scheduling_do_what_they_say() {
+    use funnelbot_env::chain::JointVector;
+    let cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    let run = |f: &dyn Fn(&mut ArmSim, u64) -> bool| {
+        let mut sim = ArmSim::new(&cfg).unwrap();
+        let mut k = 0;
+        while f(&mut sim, k) {
+            k += 1;
+        }
+        sim.finish().metrics
+    };
+    let plain = run(&|s, _| s.tick());
+    // The preset's own gains, set at every tick: the same bits.
+    let (c, k) = match &cfg.controller {
+        ArmController::Pcc { c, k, .. } => (c.clone(), k.clone()),
+        _ => unreachable!(),
+    };
+    let scheduled = run(&|s, _| {
+        s.set_pcc_gains(&c, &k).unwrap();
+        s.tick()
+    });
+    assert_eq!(format!("{plain:?}"), format!("{scheduled:?}"));
+    // A zero residual is the plain run.
+    assert_eq!(format!("{plain:?}"), format!("{:?}", run(&|s, _| s.tick_with(&JointVector::zeros(), true))));
+    // No feedback and no torque: the PUMA falls under its own weight out of the funnel.
+    let falling = run(&|s, _| s.tick_with(&JointVector::zeros(), false));
+    let b = falling.breach.expect("an unactuated arm must leave the funnel");
+    assert!(b.t < 1.0 && (b.joint == 2 || b.joint == 3), "{b:?}");
+    // Gains of the wrong length or sign are refused, naming the field.
+    let mut sim = ArmSim::new(&cfg).unwrap();
+    let e = sim.set_pcc_gains(&[1.0; 5], &k).unwrap_err().to_string();
+    assert!(e.contains("controller.c") && e.contains('6'), "{e}");
+    let e = sim.set_pcc_gains(&c, &[1.0, 1.0, -1.0, 1.0, 1.0, 1.0]).unwrap_err().to_string();
+    assert!(e.contains("controller.k[3]"), "{e}");
+    // The measurement and torque accessors after one tick.
+    assert!(sim.last_measurement().is_none());
+    assert!(sim.tick());
+    let (q, dq) = sim.last_measurement().unwrap();
+    assert_eq!((q.len(), dq.len()), (6, 6));
+    let (tau, cmd) = sim.last_torque();
+    assert!(tau.iter().chain(cmd).all(|x| x.is_finite()) && tau.len() == 6);
+}

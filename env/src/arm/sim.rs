@@ -13,7 +13,7 @@ use crate::metrics::{Breach, Divergence, FunnelKind};
 use crate::rbf::RbfLayout;
 
 use super::config::{ArmConfig, ArmController};
-use super::parts::{ArmAct, ArmDist, ArmRef, ArmSensor};
+use super::parts::{ArmAct, ArmDist, ArmMeasurement, ArmRef, ArmSensor};
 
 /// Summary of one arm rollout; per-joint vectors have n entries.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -110,6 +110,10 @@ pub struct ArmSim {
     traj: Option<ArmTrajectory>,
     acc: Acc,
     finished: bool,
+    /// What the controllers read at the last tick, and the torque held over it.
+    measured: Option<ArmMeasurement>,
+    last_tau: JointVector,
+    last_cmd: JointVector,
 }
 
 /// Running sums of the metrics.
@@ -205,6 +209,9 @@ impl ArmSim {
             traj: (log_every > 0).then(|| ArmTrajectory { n, ..ArmTrajectory::default() }),
             acc: Acc { min_margin, ..Acc::default() },
             finished: false,
+            measured: None,
+            last_tau: JointVector::zeros(),
+            last_cmd: JointVector::zeros(),
             chain,
         })
     }
@@ -227,6 +234,13 @@ impl ArmSim {
     /// One controller period; `false` once the run has ended. Allocation-free when nothing is
     /// logged.
     pub fn tick(&mut self) -> bool {
+        self.tick_with(&JointVector::zeros(), true)
+    }
+
+    /// [`ArmSim::tick`] with `extra` (N·m, entries 0..n) added to the command: a residual
+    /// policy's torque. Without `feedback` the controllers are not run (nor their adaptive
+    /// states): the command is `extra` alone, a policy's own torque.
+    pub fn tick_with(&mut self, extra: &JointVector, feedback: bool) -> bool {
         if self.finished {
             return false;
         }
@@ -264,8 +278,9 @@ impl ArmSim {
             return self.stop(t, &refs, &bound, &JointVector::zeros());
         }
         let m = self.sensor.measure(n, &self.q, &self.dq);
+        self.measured = Some(m);
         let mut u = JointVector::zeros();
-        for i in 0..n {
+        for i in (0..n).filter(|_| feedback) {
             // Decentralised: joint i's controller gets joint i's signals and nothing else.
             let s = JointSignals { t, q: m.q[i], dq: m.dq[i], qd: refs[i].q, dqd: refs[i].dq, ddqd: refs[i].ddq };
             match self.joints[i].evaluate(&s, &self.w[i], self.sigma[i], &mut self.dw[i]) {
@@ -285,13 +300,17 @@ impl ArmSim {
                 }
             }
         }
-        for i in 0..n {
+        for i in (0..n).filter(|_| feedback) {
             for (w, d) in self.w[i].iter_mut().zip(&self.dw[i]) {
                 *w += self.dt * d;
             }
         }
+        for i in 0..n {
+            u[i] += extra[i];
+        }
         let drive = self.act.command(n, &u, &m.dq);
         let tau0 = self.act.torque(&drive.input, &self.dq);
+        (self.last_tau, self.last_cmd) = (tau0, u);
         if self.log_every > 0 && self.k.is_multiple_of(self.log_every) {
             self.log(t, &refs, &bound, &tau0);
         }
@@ -341,6 +360,55 @@ impl ArmSim {
                 None
             }
         })
+    }
+
+    /// Replace the PCC gains c, k of every joint from the next tick on (gain scheduling; the
+    /// adaptive states are kept). Refused for another controller, a length other than n, or
+    /// gains that are not > 0.
+    pub fn set_pcc_gains(&mut self, c: &[f64], k: &[f64]) -> Result<(), Error> {
+        super::config::per_joint("controller.c", c, self.n)?;
+        super::config::per_joint("controller.k", k, self.n)?;
+        for i in 0..self.n {
+            crate::check::positive(format_args!("controller.c[{}]", i + 1), c[i])?;
+            crate::check::positive(format_args!("controller.k[{}]", i + 1), k[i])?;
+        }
+        for (i, j) in self.joints.iter_mut().enumerate() {
+            let Law::Pcc { c: ci, k: ki, .. } = &mut j.law else {
+                return Err(Error::invalid("controller.kind", "not pcc", "pcc (gain scheduling needs a PCC)"));
+            };
+            (*ci, *ki) = (c[i], k[i]);
+        }
+        Ok(())
+    }
+
+    /// What the controllers read at the last tick (q, q̇; n entries each), `None` before it.
+    pub fn last_measurement(&self) -> Option<(&[f64], &[f64])> {
+        self.measured.as_ref().map(|m| (&m.q.as_slice()[..self.n], &m.dq.as_slice()[..self.n]))
+    }
+
+    /// The applied and the commanded torque held over the last tick (N·m, n entries each).
+    pub fn last_torque(&self) -> (&[f64], &[f64]) {
+        (&self.last_tau.as_slice()[..self.n], &self.last_cmd.as_slice()[..self.n])
+    }
+
+    /// q_d, q̇_d, q̈_d of every joint at t (entries 0..n).
+    pub fn reference_at(&self, t: f64) -> [crate::reference::JointRef; MAX_JOINTS] {
+        self.reference.eval(t)
+    }
+
+    /// The spec funnel of every joint.
+    pub fn funnels(&self) -> &[Funnel] {
+        &self.spec
+    }
+
+    /// The run has ended (a tick returned `false`).
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    /// How the run stands: its first breach, its divergence, its joint-limit hit.
+    pub fn outcome(&self) -> (Option<&Breach>, Option<&Divergence>, Option<&JointLimitHit>) {
+        (self.acc.breach.as_ref(), self.acc.divergence.as_ref(), self.acc.joint_limit.as_ref())
     }
 
     fn divergence(&self, t: f64) -> Option<Divergence> {

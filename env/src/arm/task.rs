@@ -28,7 +28,6 @@ use crate::error::Error;
 use crate::math;
 use crate::reference::JointRef;
 
-
 /// Seconds between two IK knots.
 pub const KNOT_STEP: f64 = 0.01;
 /// σ_min / σ_max of J below this is refused as (too near) a singularity.
