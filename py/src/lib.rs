@@ -3,6 +3,7 @@
 //! step runs with the GIL released; arrays go to numpy without copying, and a step allocates no
 //! Rust buffers (the actions, records and masks live in the `Core`).
 
+mod arm;
 mod chain;
 mod cluster;
 #[cfg(feature = "commands")]
@@ -47,6 +48,13 @@ fn parse_error(e: impl std::fmt::Display) -> Error {
     Error::Parse { message: e.to_string() }
 }
 
+/// A config dict (as JSON text) as TOML text, to be layered like a file's.
+fn json_as_toml(json: &str) -> Result<String, Error> {
+    let v: serde_json::Value = serde_json::from_str(json).map_err(parse_error)?;
+    let t = toml::Value::try_from(v).map_err(parse_error)?;
+    toml::to_string(&t).map_err(parse_error)
+}
+
 /// Preset, then a TOML file's text, then a JSON-encoded dict, then `key.path=value` overrides.
 fn layers(
     preset: Option<&str>,
@@ -54,14 +62,7 @@ fn layers(
     config_json: Option<&str>,
     overrides: &[String],
 ) -> Result<Layers, Error> {
-    let json_text = match config_json {
-        Some(json) => {
-            let v: serde_json::Value = serde_json::from_str(json).map_err(parse_error)?;
-            let t = toml::Value::try_from(v).map_err(parse_error)?;
-            Some(toml::to_string(&t).map_err(parse_error)?)
-        }
-        None => None,
-    };
+    let json_text = config_json.map(json_as_toml).transpose()?;
     let texts: Vec<ConfigText<'_>> = [("config", config_toml), ("config", json_text.as_deref())]
         .into_iter()
         .filter_map(|(name, text)| Some(ConfigText { name, text: text? }))
@@ -778,6 +779,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(driver::falsify_main, m)?)?;
     m.add_class::<cluster::CellWorker>()?;
     m.add_class::<chain::PyChain>()?;
+    m.add_function(wrap_pyfunction!(arm::simulate_arm, m)?)?;
+    m.add_function(wrap_pyfunction!(arm::arm_preset_names, m)?)?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
     m.add("MAX_THREADS", MAX_THREADS)?;

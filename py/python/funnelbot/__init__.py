@@ -7,6 +7,8 @@
 - Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
   `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`); where funnelbot
   is not imported first (a Ray worker), `funnelbot:funnelbot/ScorbotResidual-v0`.
+- `simulate_arm(preset=..., config=..., overrides=[...])`: one rollout of the closed loop of any
+  serial arm (1-7 joints; `arm_preset_names()`), metrics dict + numpy trajectory of shape (T, n).
 - `Chain`: a general serial arm (1-7 revolute joints from a preset, a DH or URDF-style config, or
   a URDF file) and its dynamics terms M, C q̇, G, friction, inverse and forward dynamics, energy.
 - `funnelbot.distributed` (imported on its own; needs Ray): `tune`, `falsify` and
@@ -32,6 +34,7 @@ from funnelbot.vector import ScorbotVecEnv
 
 __all__ = [
     "ENV_IDS",
+    "ArmResult",
     "Chain",
     "MAX_EPISODE_STEPS",
     "EnvSettings",
@@ -40,9 +43,11 @@ __all__ = [
     "ScorbotEnv",
     "ScorbotVecEnv",
     "SimResult",
+    "arm_preset_names",
     "lane_instructions",
     "rollout_batch",
     "simulate",
+    "simulate_arm",
 ]
 
 ENV_IDS = {
@@ -92,6 +97,50 @@ def simulate(
     if traj is not None:
         trajectory = {k: (v if v.ndim == 1 else v.T) for k, v in traj.items()}
     return SimResult(json.loads(metrics), trajectory, cfg)
+
+
+@dataclass(frozen=True)
+class ArmResult:
+    """One arm rollout: `metrics` (dict, the names of `simulate --arm`'s JSON line; per-joint
+    metrics are lists of n values), `trajectory` or None (with `log=False`), and the resolved
+    config as TOML (`simulate_arm(config=...)` of its `tomllib.loads` reruns it).
+
+    `trajectory` maps `t` to an array of shape (T,) (s) and `q`, `qd` (the reference q_d), `e`
+    (q − q_d) (rad), `bound` (the spec bound on the side of the error, rad) and `tau` (applied
+    torque, N·m) to arrays of shape (T, n), column i being joint i + 1.
+    """
+
+    metrics: dict[str, Any]
+    trajectory: dict[str, np.ndarray] | None
+    config_toml: str
+
+
+def arm_preset_names() -> list[str]:
+    """The built-in arm loops of `simulate_arm(preset=...)`."""
+    return _core.arm_preset_names()
+
+
+def simulate_arm(
+    preset: str | None = None,
+    config: Mapping[str, Any] | str | Path | None = None,
+    overrides: Sequence[str] = (),
+    log: bool = True,
+) -> ArmResult:
+    """One rollout of an n-joint arm's closed loop: a preset (`arm_preset_names()`) and/or an
+    `arm.toml` config (a dict of its tables, or the path of the file) merged over it, then
+    `key.path=value` overrides (`"controller.k[2]=80"` sets one joint's gain).
+
+    With `log` (default) the trajectory is logged at `sim.log_period`, or every controller
+    period when none is set; `log=False` computes the metrics only. The run releases the GIL.
+    Invalid input raises `ValueError` naming the field, the value and what is expected.
+    """
+    if isinstance(overrides, str):
+        raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
+    if not isinstance(log, (bool, np.bool_)):
+        raise ValueError(f"invalid `log` = {log!r}: expected True or False")
+    toml_text, json_text = config_sources(config)
+    metrics, traj, cfg = _core.simulate_arm(preset, toml_text, json_text, [str(o) for o in overrides], bool(log))
+    return ArmResult(json.loads(metrics), traj, cfg)
 
 
 @dataclass(frozen=True)

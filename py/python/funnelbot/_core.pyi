@@ -14,6 +14,7 @@ __all__ = [
     "MAX_NUM_ENVS",
     "MAX_THREADS",
     "OBS_DIM",
+    "arm_preset_names",
     "box_dimensions",
     "box_point",
     "check_batch",
@@ -24,6 +25,7 @@ __all__ = [
     "lane_instructions",
     "rollout_batch",
     "simulate",
+    "simulate_arm",
     "tune_main",
 ]
 
@@ -42,6 +44,19 @@ def simulate(
     torque_table: npt.NDArray[np.float64] | None = None,
 ) -> tuple[str, dict[str, npt.NDArray[np.float64]] | None, str]:
     """One rollout: (metrics JSON, trajectory dict of arrays or None, resolved config TOML)."""
+
+def simulate_arm(
+    preset: str | None = None,
+    config_toml: str | None = None,
+    config_json: str | None = None,
+    overrides: list[str] = ...,
+    log: bool = True,
+) -> tuple[str, dict[str, npt.NDArray[np.float64]] | None, str]:
+    """One arm rollout: (metrics JSON, trajectory dict or None, resolved config TOML). The
+    trajectory holds `t` (T,) and `q`, `qd`, `e`, `bound`, `tau` of shape (T, n)."""
+
+def arm_preset_names() -> list[str]:
+    """The built-in arm loops."""
 
 def rollout_batch(
     configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0

@@ -1,0 +1,134 @@
+"""`funnelbot.simulate_arm`: the n-joint closed loop from Python. The PUMA 560 preset tracks
+inside its funnel; the trajectory's arrays are (T, n); a dict, a file and overrides layer as
+for `simulate`; the log does not change the run; the GIL is released; bad input is a
+`ValueError` naming the field; the metrics are the CLI's (`simulate --arm-preset`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import threading
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import funnelbot
+
+PUMA = "puma560-pcc"
+SHORT = ["sim.duration=0.3"]
+
+
+def test_the_puma_preset_tracks_inside_its_funnel_on_all_six_joints() -> None:
+    r = funnelbot.simulate_arm(PUMA)
+    m = r.metrics
+    assert m["completed"] and m["breach"] is None and m["divergence"] is None, m
+    assert m["duration"] == 10.0
+    assert len(m["rms_torque"]) == 6 and all(x > 0.0 for x in m["rms_torque"])
+    assert all(0.0 < x < 1.0 for x in m["min_margin"]), m["min_margin"]
+    tr = r.trajectory
+    assert tr is not None
+    # Logged every controller period (1 ms) when sim.log_period is not set, both ends included.
+    assert tr["t"].shape == (10_001,)
+    for name in ("q", "qd", "e", "bound", "tau"):
+        assert tr[name].shape == (10_001, 6), name
+        assert tr[name].dtype == np.float64
+    np.testing.assert_array_equal(tr["e"], tr["q"] - tr["qd"])
+    assert np.all(np.diff(tr["t"]) > 0)
+    assert np.all(np.abs(tr["e"]) < tr["bound"])
+
+
+def test_the_five_axis_preset_has_five_columns() -> None:
+    assert funnelbot.arm_preset_names() == ["puma560-pcc", "scorbot-er4u-5axis-pcc"]
+    tr = funnelbot.simulate_arm("scorbot-er4u-5axis-pcc", overrides=SHORT).trajectory
+    assert tr is not None and tr["tau"].shape == (301, 5)
+
+
+def test_a_dict_config_over_the_preset_changes_the_run() -> None:
+    base = funnelbot.simulate_arm(PUMA, overrides=SHORT, log=False).metrics
+    stiffer = funnelbot.simulate_arm(PUMA, config={"controller": {"k": [80.0] * 6}}, overrides=SHORT, log=False)
+    for j in range(6):
+        assert stiffer.metrics["rms_torque"][j] != base["rms_torque"][j], j
+    assert "k = [80.0, 80.0, 80.0, 80.0, 80.0, 80.0]" in stiffer.config_toml
+    # One joint's gain by index: the grammar of `--set`.
+    one = funnelbot.simulate_arm(PUMA, overrides=[*SHORT, "controller.k[2]=80"], log=False)
+    assert "k = [50.0, 80.0, 50.0, 50.0, 50.0, 50.0]" in one.config_toml
+    assert one.metrics["rms_torque"][1] != base["rms_torque"][1]
+
+
+def test_the_resolved_config_a_file_and_a_dict_rerun_the_same_run(tmp_path: Path) -> None:
+    r = funnelbot.simulate_arm(PUMA, overrides=SHORT, log=False)
+    path = tmp_path / "arm.toml"
+    path.write_text(r.config_toml)
+    assert funnelbot.simulate_arm(config=path, log=False).metrics == r.metrics
+    assert funnelbot.simulate_arm(config=str(path), log=False).metrics == r.metrics
+    assert funnelbot.simulate_arm(config=tomllib.loads(r.config_toml), log=False).metrics == r.metrics
+
+
+def test_logging_does_not_change_the_run() -> None:
+    logged = funnelbot.simulate_arm(PUMA, overrides=SHORT)
+    bare = funnelbot.simulate_arm(PUMA, overrides=SHORT, log=False)
+    assert bare.trajectory is None and logged.trajectory is not None
+    assert logged.metrics == bare.metrics
+    coarse = funnelbot.simulate_arm(PUMA, overrides=[*SHORT, "sim.log_period=0.01"]).trajectory
+    assert coarse is not None and coarse["t"].shape == (31,)
+
+
+def test_the_run_releases_the_gil() -> None:
+    # With the GIL held for the whole rollout this thread could not count at all meanwhile.
+    done = threading.Event()
+    count = 0
+
+    def run() -> None:
+        funnelbot.simulate_arm(PUMA, overrides=["sim.duration=2"], log=False)
+        done.set()
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    while not done.is_set():
+        count += 1
+    worker.join()
+    assert count > 1000, count
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needles"),
+    [
+        ({"preset": "nope"}, ["unknown arm preset `nope`", PUMA]),
+        ({"preset": PUMA, "overrides": ["controller.k=[1, 2, 3, 4, 5, 6, 7]"]}, ["`controller.k`", "expected 6"]),
+        ({"preset": PUMA, "config": {"funnel": {"rho0": [0.2] * 5}}}, ["`funnel.rho0`", "expected 6"]),
+        ({"preset": PUMA, "overrides": ["controller.k[7]=1"]}, ["controller.k[7]", "1..=6"]),
+        ({"preset": PUMA, "config": {"controller": {"bogus": 1}}}, ["unknown field `bogus`"]),
+        ({"preset": PUMA, "overrides": ["bogus=1"]}, ["unknown field `bogus`"]),
+        ({"preset": PUMA, "overrides": ["sim.duration=-1"]}, ["`sim.duration` = -1"]),
+        ({"preset": PUMA, "overrides": ["initial.error[2]=0.5"]}, ["joint 2", "outside its funnel"]),
+        ({"preset": PUMA, "config": 5}, ["`config`"]),
+        ({"preset": PUMA, "overrides": "sim.duration=1"}, ["`overrides`"]),
+        ({"preset": PUMA, "log": "yes"}, ["`log`"]),
+        ({}, ["`preset`", "`config`"]),
+    ],
+)
+def test_bad_input_is_a_value_error_naming_the_field(kwargs, needles) -> None:
+    with pytest.raises(ValueError) as e:
+        funnelbot.simulate_arm(**kwargs)
+    for needle in needles:
+        assert needle in str(e.value), (needle, str(e.value))
+
+
+def test_a_missing_config_file_is_an_error_naming_it(tmp_path: Path) -> None:
+    with pytest.raises(OSError, match="nope.toml"):
+        funnelbot.simulate_arm(config=tmp_path / "nope.toml")
+
+
+def test_metrics_equal_the_cli() -> None:
+    # `make test-py` builds the CLI from the same sources and names it (see test_core.py).
+    exe = os.environ.get("FUNNELBOT_SIMULATE")
+    if exe is None:
+        pytest.skip("set FUNNELBOT_SIMULATE to a simulate binary built from this checkout (make test-py does)")
+    args = ["--arm-preset", PUMA, "--set", "sim.duration=0.2", "--set", "controller.k[3]=70"]
+    cli = json.loads(subprocess.run([str(exe), *args], check=True, capture_output=True, text=True).stdout)
+    py = funnelbot.simulate_arm(PUMA, overrides=["sim.duration=0.2", "controller.k[3]=70"]).metrics
+    assert list(py) == list(cli)
+    assert py == cli
