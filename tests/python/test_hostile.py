@@ -324,6 +324,29 @@ def test_a_huge_num_envs_is_a_value_error_naming_it():
         gymnasium.make_vec("funnelbot/ScorbotResidual-v0", num_envs=10**9, vectorization_mode="vector_entry_point")
 
 
+@pytest.mark.parametrize(
+    "call, field",
+    [
+        (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", agent_period=10**400), "agent_period"),
+        (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0").reset(seed=0, options={"payload": 10**400}), "payload"),
+        (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", preset=3), "preset"),
+        (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", render_size="big"), "render_size"),
+        (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", render_size=(64, -1)), "render_size[1]"),
+        (
+            lambda: gymnasium.make_vec(
+                "funnelbot/ScorbotResidual-v0", num_envs=2, vectorization_mode="vector_entry_point", max_episode_steps="x"
+            ),
+            "max_episode_steps",
+        ),
+    ],
+)
+def test_bad_python_arguments_are_value_errors_naming_them_not_bare_type_or_overflow_errors(call, field):
+    with pytest.raises(ValueError) as e:
+        call()
+    assert f"`{field}`" in str(e.value), str(e.value)
+    assert len(str(e.value)) < 300, "a huge value is clipped in the message"
+
+
 def test_the_command_line_hostile_suite_is_all_clear():
     """`experiments/scripts/hostile.py` (the CLIs, tune.toml, checkpoints, output directories, a
     few Python cases: one case per attack shape found so far) in CI: every case clear, none weak,

@@ -44,14 +44,41 @@ def config_sources(
     raise ValueError(f"invalid `config` = {config!r}: expected a dict, a path to a TOML file, or None")
 
 
+def show(x: Any, limit: int = 60) -> str:
+    """`repr(x)` for an error message, clipped (a 10**400 or a long list stays readable; an int
+    past Python's digit limit has no repr at all)."""
+    try:
+        text = repr(x)
+    except ValueError:
+        return f"<{type(x).__name__} too large to print>"
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
 def _finite(name: str, x: Any) -> float:
     try:
         v = float(x)
     except (TypeError, ValueError):
-        raise ValueError(f"invalid `{name}` = {x!r}: expected a number") from None
+        raise ValueError(f"invalid `{name}` = {show(x)}: expected a number") from None
+    except OverflowError:  # an int beyond f64 (10**400)
+        raise ValueError(f"invalid `{name}` = {show(x)}: expected a finite number (beyond the float range)") from None
     if not math.isfinite(v):
-        raise ValueError(f"invalid `{name}` = {x!r}: expected a finite number")
+        raise ValueError(f"invalid `{name}` = {show(x)}: expected a finite number")
     return v
+
+
+def check_name(name: str, x: Any) -> str | None:
+    """A name (`preset`) or None; anything else is a ValueError naming the argument, not the
+    binding's bare TypeError."""
+    if x is not None and not isinstance(x, str):
+        raise ValueError(f"invalid `{name}` = {show(x)}: expected a name (str) or None")
+    return x
+
+
+def check_count(name: str, x: Any, low: int = 1) -> int:
+    """A whole number ≥ `low` (a bool or a float is refused, a huge int is fine here)."""
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < low:
+        raise ValueError(f"invalid `{name}` = {show(x)}: expected an integer ≥ {low}")
+    return int(x)
 
 
 def check_num_envs(x: Any) -> int:
@@ -245,7 +272,7 @@ def build_core(num_envs: int, settings: EnvSettings) -> _core.Core:
     return _core.Core(
         int(num_envs),
         s.mode,
-        preset=s.preset,
+        preset=check_name("preset", s.preset),
         config_toml=toml_text,
         config_json=json_text,
         overrides=[str(o) for o in s.overrides],

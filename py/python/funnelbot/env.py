@@ -16,6 +16,7 @@ from funnelbot._common import (
     OBS_NAMES,
     EnvSettings,
     build_core,
+    check_count,
     draw_episode,
     parse_options,
     parse_randomize,
@@ -211,7 +212,9 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = action_space(self._core.action_dim)
         self._obs = np.zeros((1, len(OBS_NAMES)), np.float32)
         self._all = np.ones(1, bool)
-        self._render_size = (int(render_size[0]), int(render_size[1]))
+        if not (isinstance(render_size, (tuple, list)) and len(render_size) == 2):
+            raise ValueError(f"invalid `render_size` = {render_size!r}: expected (width, height) in pixels")
+        self._render_size = (check_count("render_size[0]", render_size[0]), check_count("render_size[1]", render_size[1]))
         self._last: dict[str, Any] | None = None
         self.episode_params: dict[str, Any] = {}
 

@@ -18,6 +18,7 @@ from funnelbot._common import (
     EnvSettings,
     build_core,
     check_actions,
+    check_count,
     check_num_envs,
     check_threads,
     draw_episode,
@@ -91,9 +92,7 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         )
         self._box = parse_randomize(randomize)
         self._core = build_core(self.num_envs, self.settings)
-        if max_episode_steps is not None and int(max_episode_steps) < 1:
-            raise ValueError(f"invalid `max_episode_steps` = {max_episode_steps}: expected ≥ 1")
-        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.max_episode_steps = None if max_episode_steps is None else check_count("max_episode_steps", max_episode_steps)
         self.mode = mode
         self.single_observation_space = observation_space()
         self.single_action_space = action_space(self._core.action_dim)
