@@ -1,10 +1,12 @@
 """`funnelbot.simulate_arm`: the n-joint closed loop from Python. The PUMA 560 preset tracks
 inside its funnel; the trajectory's arrays are (T, n); a dict, a file and overrides layer as
 for `simulate`; the log does not change the run; the GIL is released; bad input is a
-`ValueError` naming the field; the metrics are the CLI's (`simulate --arm-preset`)."""
+`ValueError` naming the field; the metrics are the CLI's (`simulate --arm-preset`); a URDF arm
+runs through its `[chain]` table."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -120,6 +122,25 @@ def test_bad_input_is_a_value_error_naming_the_field(kwargs, needles) -> None:
 def test_a_missing_config_file_is_an_error_naming_it(tmp_path: Path) -> None:
     with pytest.raises(OSError, match="nope.toml"):
         funnelbot.simulate_arm(config=tmp_path / "nope.toml")
+
+
+def test_a_urdf_arm_runs_through_its_chain_table() -> None:
+    # arm.toml does not read a URDF file itself; its chain table, from `Chain.from_urdf`, does.
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip("example-robot-data is not installed (the Makefile's venv has it)")
+    hits = [f for f in dist.files or [] if str(f).endswith("/ur5_robot.urdf")]
+    assert hits, "example-robot-data ships no ur5_robot.urdf"
+    chain = funnelbot.Chain.from_urdf(str(dist.locate_file(hits[0])))
+    cfg = tomllib.loads(funnelbot.simulate_arm(PUMA, log=False).config_toml)
+    del cfg["arm"]
+    cfg["chain"] = tomllib.loads(chain.config_toml())
+    r = funnelbot.simulate_arm(config=cfg, overrides=SHORT)
+    assert r.metrics["completed"] and r.metrics["breach"] is None, r.metrics
+    assert r.trajectory is not None and r.trajectory["q"].shape == (301, 6)
 
 
 def test_metrics_equal_the_cli() -> None:
