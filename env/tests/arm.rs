@@ -362,3 +362,63 @@ fn residual_torque_feedback_off_and_gain_scheduling_do_what_they_say() {
     let (tau, cmd) = sim.last_torque();
     assert!(tau.iter().chain(cmd).all(|x| x.is_finite()) && tau.len() == 6);
 }
+
+/// An arm of n identical links moving in a horizontal plane (joint axes along z and gravity: the
+/// inertial coupling of n links, no weight to hold), as `arm.toml` text, with PCC on every joint.
+fn planar_arm(n: usize, gear_ratio: f64, rotor_inertia: f64) -> ArmConfig {
+    let list = |v: f64| format!("[{}]", vec![format!("{v:?}"); n].join(", "));
+    let mut text = String::from("[chain]\ngravity = [0.0, 0.0, -9.81]\nreflect_rotor_inertia = true\n");
+    for _ in 0..n {
+        text += "[[chain.links]]\ndh = { a = 0.2 }\nmass = 1.0\ncom = [-0.1, 0.0, 0.0]\n\
+                 inertia = [[0.002, 0.0, 0.0], [0.0, 0.004, 0.0], [0.0, 0.0, 0.004]]\n\
+                 viscous_friction = 0.1\n";
+        text += &format!("gear_ratio = {gear_ratio:?}\nrotor_inertia = {rotor_inertia:?}\n");
+    }
+    text += &format!(
+        "[controller]\nkind = \"pcc\"\nc = {c}\nk = {k}\nadaptation = {{ gamma = 1.0, eta = 0.001, eta_sigma = 0.2, eta_sigma_prime = 0.1 }}\n\
+         [funnel]\nkind = \"symmetric\"\nrho0 = {r0}\nrho_inf = {ri}\ndecay = {d}\n\
+         [reference]\nkind = \"sine\"\namplitude = {a}\nomega = {w}\noffset = {o}\n\
+         [initial]\nerror = {e}\n[sim]\nduration = 3.0\n",
+        c = list(5.0),
+        k = list(20.0),
+        r0 = list(0.2),
+        ri = list(0.02),
+        d = list(1.0),
+        a = list(0.2),
+        w = list(2.0),
+        o = list(0.3),
+        e = list(0.05),
+    );
+    ArmConfig::from_toml(&text).unwrap()
+}
+
+/// Geared arms (N = 100, J_m = 1e-4 kg·m²: a reflected rotor inertia of 1 kg·m² per joint) of
+/// any length track inside their funnels under the decentralised PCC.
+#[test]
+fn arms_of_1_to_7_joints_track_inside_their_funnels_and_8_is_refused() {
+    for n in 1..=7 {
+        let m = simulate_arm(&planar_arm(n, 100.0, 1e-4)).unwrap().metrics;
+        assert!(m.completed && m.breach.is_none(), "n = {n}: {m:?}");
+        assert_eq!(m.rms_torque.len(), n);
+        assert!(m.min_margin.iter().all(|&x| x > 0.0), "n = {n}: {:?}", m.min_margin);
+    }
+    let mut eight = planar_arm(7, 100.0, 1e-4);
+    let chain = eight.chain.as_mut().unwrap();
+    chain.links.push(chain.links[0].clone());
+    let e = ArmSim::new(&eight).err().expect("8 joints").to_string();
+    assert!(e.contains("links") && e.contains('7'), "{e}");
+}
+
+/// The decentralised design's limit: each joint's law scales its command by its own nominal
+/// inertia M_ii and treats the coupling M_ij q̈_j as a disturbance. With little gearing (N = 50,
+/// J_m = 1e-5: 0.025 kg·m² reflected) M is far from diagonal on a long arm, and the same gains
+/// that hold 1 to 3 joints lose the 7-joint arm at 1 kHz: it leaves its funnel.
+#[test]
+fn without_gearing_the_decentralised_pcc_loses_a_long_arm() {
+    for n in 1..=3 {
+        let m = simulate_arm(&planar_arm(n, 50.0, 1e-5)).unwrap().metrics;
+        assert!(m.completed && m.breach.is_none(), "n = {n}: {m:?}");
+    }
+    let m = simulate_arm(&planar_arm(7, 50.0, 1e-5)).unwrap().metrics;
+    assert!(m.breach.is_some(), "a 7-link arm with N = 50, J_m = 1e-5 must leave its funnel: {m:?}");
+}
