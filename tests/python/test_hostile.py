@@ -330,6 +330,10 @@ def test_a_huge_num_envs_is_a_value_error_naming_it():
         (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", agent_period=10**400), "agent_period"),
         (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0").reset(seed=0, options={"payload": 10**400}), "payload"),
         (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", preset=3), "preset"),
+        (lambda: funnelbot.simulate(preset=5), "preset"),
+        (lambda: funnelbot.rollout_batch(10**30, preset=PRESET), "configs"),
+        (lambda: funnelbot.rollout_batch("x", preset=PRESET), "configs"),
+        (lambda: funnelbot.rollout_batch([{"preset": 1}]), "configs[0].preset"),
         (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", render_size="big"), "render_size"),
         (lambda: gymnasium.make("funnelbot/ScorbotResidual-v0", render_size=(64, -1)), "render_size[1]"),
         (

@@ -18,7 +18,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +28,7 @@ import numpy as np
 
 from funnelbot import _core
 from funnelbot._core import Chain
-from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, check_threads, config_sources
+from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, check_name, check_threads, config_sources, show
 from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
 from funnelbot.vector import ScorbotVecEnv
 
@@ -89,6 +89,7 @@ def simulate(
     """
     if isinstance(overrides, str):
         raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
+    check_name("preset", preset)
     toml_text, json_text = config_sources(config)
     metrics, traj, cfg = _core.simulate(
         preset, toml_text, json_text, [str(o) for o in overrides], _torque_table(torque_table)
@@ -139,7 +140,7 @@ def simulate_arm(
     if not isinstance(log, (bool, np.bool_)):
         raise ValueError(f"invalid `log` = {log!r}: expected True or False")
     toml_text, json_text = config_sources(config)
-    metrics, traj, cfg = _core.simulate_arm(preset, toml_text, json_text, [str(o) for o in overrides], bool(log))
+    metrics, traj, cfg = _core.simulate_arm(check_name("preset", preset), toml_text, json_text, [str(o) for o in overrides], bool(log))
     return ArmResult(json.loads(metrics), traj, cfg)
 
 
@@ -180,6 +181,10 @@ def lane_instructions() -> str:
     return _core.lane_instructions()
 
 
+#: The most rollouts in one `rollout_batch` call (its inputs and results are held in memory).
+MAX_BATCH = 1_000_000
+
+
 def rollout_batch(
     configs: Sequence[Mapping[str, Any]] | int,
     *,
@@ -207,9 +212,21 @@ def _batch_items(
 ) -> list[tuple[str | None, str | None, str | None, list[str]]]:
     """`rollout_batch`'s arguments as the items `_core.rollout_batch` takes (also what
     `funnelbot.distributed.rollout_batch` sends to the nodes)."""
-    items: list[Mapping[str, Any]] = [{}] * configs if isinstance(configs, int) else list(configs)
+    if isinstance(configs, int) and not isinstance(configs, bool):
+        if not 0 <= configs <= MAX_BATCH:
+            raise ValueError(f"invalid `configs` = {show(configs)}: expected a list of configs or a count in 0..={MAX_BATCH}")
+        items: list[Mapping[str, Any]] = [{}] * configs
+    elif isinstance(configs, (str, bytes, Mapping)) or not isinstance(configs, Iterable):
+        raise ValueError(f"invalid `configs` = {show(configs)}: expected a list of configs (dicts) or a count")
+    else:
+        items = list(configs)
+    if len(items) > MAX_BATCH:
+        raise ValueError(f"invalid `configs`: {len(items)} configs; expected at most {MAX_BATCH}")
+    check_name("preset", preset)
     batch = []
     for i, item in enumerate(items):
+        if not isinstance(item, Mapping):
+            raise ValueError(f"config {i}: {show(item)} is not a dict (keys preset, config, overrides)")
         unknown = set(item) - {"preset", "config", "overrides"}
         if unknown:
             raise ValueError(f"config {i}: unknown keys {sorted(unknown)}; known: preset, config, overrides")
@@ -217,7 +234,9 @@ def _batch_items(
         extra = item.get("overrides", ())
         if isinstance(extra, str):
             raise ValueError(f"config {i}: `overrides` must be a list of strings")
-        batch.append((item.get("preset", preset), toml_text, json_text, [*map(str, overrides), *map(str, extra)]))
+        batch.append(
+            (check_name(f"configs[{i}].preset", item.get("preset", preset)), toml_text, json_text, [*map(str, overrides), *map(str, extra)])
+        )
     return batch
 
 
