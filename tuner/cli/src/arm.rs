@@ -171,7 +171,8 @@ pub fn arm_figure(cfg: &ArmConfig, tr: &ArmTrajectory, m: &ArmMetrics) -> Figure
     ))
 }
 
-/// "completed 10 s", "breach at t = 4.512 s on joint 2", "diverged at …", "stopped at …".
+/// "completed 10 s", "breach at t = 4.512 s on joint 2 (…)", "diverged at …", "joint limit at
+/// …", "stopped at …".
 fn outcome(m: &ArmMetrics) -> String {
     match (&m.breach, &m.divergence) {
         (Some(b), _) => format!(
@@ -179,6 +180,10 @@ fn outcome(m: &ArmMetrics) -> String {
             b.t, b.joint, b.error, b.bound
         ),
         (None, Some(d)) => format!("diverged at t = {:.4} s on joint {}: {}", d.t, d.joint, d.reason),
+        (None, None) if let Some(l) = &m.joint_limit => format!(
+            "joint limit at t = {:.4} s on joint {} (q = {:.6} rad, limit {:.6} rad)",
+            l.t, l.joint, l.q, l.limit
+        ),
         (None, None) if m.completed => format!("completed {} s", m.duration),
         (None, None) => format!("stopped at t = {:.4} s", m.duration),
     }

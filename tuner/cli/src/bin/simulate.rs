@@ -32,8 +32,8 @@ use funnelbot_tuner::files::write_atomic;
 struct Args {
     #[command(flatten)]
     config: ConfigArgs,
-    /// An n-joint arm loop (arm.toml: a chain preset in `arm` or a [chain] table, then
-    /// [controller], [funnel], [reference], ...), with --set overrides.
+    /// An n-joint arm loop (arm.toml: a chain preset in `arm` or a `[chain]` table, then
+    /// `[controller]`, `[funnel]`, `[reference]`, ...), with --set overrides.
     #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["preset", "config", "arm_preset"])]
     arm: Option<PathBuf>,
     /// A built-in n-joint arm loop (`--list-arm-presets` lists them), with --set overrides.
