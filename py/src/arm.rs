@@ -23,7 +23,7 @@ fn parse_error(e: impl std::fmt::Display) -> Error {
 
 /// The preset's TOML (every default written out), the caller's TOML text, the dict's, merged in
 /// that order; then the overrides; read and checked against the chain's joint count.
-fn arm_config(
+pub(crate) fn arm_config(
     preset: Option<&str>,
     config_toml: Option<&str>,
     config_json: Option<&str>,

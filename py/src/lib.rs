@@ -4,6 +4,8 @@
 //! Rust buffers (the actions, records and masks live in the `Core`).
 
 mod arm;
+mod arm_env;
+mod arm_step;
 mod chain;
 mod cluster;
 #[cfg(feature = "commands")]
@@ -781,6 +783,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<chain::PyChain>()?;
     m.add_function(wrap_pyfunction!(arm::simulate_arm, m)?)?;
     m.add_function(wrap_pyfunction!(arm::arm_preset_names, m)?)?;
+    m.add_class::<arm_env::ArmCore>()?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("INFO_DIM", INFO_DIM)?;
     m.add("MAX_THREADS", MAX_THREADS)?;

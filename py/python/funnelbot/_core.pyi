@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "ArmCore",
     "CellWorker",
     "Chain",
     "Core",
@@ -226,3 +227,77 @@ class Core:
         """The last step's records (num_envs × INFO_DIM, columns `info_names()`), a copy."""
     def done(self) -> list[bool]: ...
     def divergence_reason(self, i: int) -> str | None: ...
+
+@final
+class ArmCore:
+    """`num_envs` sub-envs of one n-joint arm loop (`funnelbot.ArmEnv`, `ArmVecEnv`); batch calls
+    run in parallel with the GIL released. Bad input raises `ValueError` naming the argument."""
+
+    def __new__(
+        cls,
+        num_envs: int,
+        mode: str,
+        *,
+        preset: str | None,
+        config_toml: str | None,
+        config_json: str | None,
+        overrides: list[str],
+        agent_period: float,
+        episode_duration: float,
+        torque_scale: list[float],
+        c_bounds: list[tuple[float, float]] | None,
+        k_bounds: list[tuple[float, float]] | None,
+        weights: tuple[float, float, float, float],
+        threads: int,
+    ) -> ArmCore:
+        """No defaults: `funnelbot.arm_env.ArmEnvSettings` holds them. `torque_scale`,
+        `c_bounds`, `k_bounds`: one entry for every joint, or one per joint."""
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def n_joints(self) -> int: ...
+    @property
+    def threads(self) -> int: ...
+    @property
+    def action_dim(self) -> int:
+        """2n in gains mode, n otherwise."""
+    @property
+    def obs_dim(self) -> int:
+        """5n + 1."""
+    @property
+    def ticks_per_step(self) -> int: ...
+    @property
+    def sample_period(self) -> float: ...
+    @property
+    def torque_scale(self) -> list[float]: ...
+    def gain_bounds(self) -> tuple[list[list[float]], list[list[float]]] | None:
+        """Gains mode: ([c_lo, c_hi] per joint, [k_lo, k_hi] per joint); None otherwise."""
+    def obs_names(self) -> list[str]: ...
+    @staticmethod
+    def obs_limit() -> float: ...
+    def config_toml(self) -> str:
+        """The episodes' base config as `arm.toml` text."""
+    def reset(
+        self,
+        mask: npt.NDArray[np.bool_],
+        seeds: list[int],
+        obs: npt.NDArray[np.float32],
+        initial_error: list[float] | None = None,
+    ) -> None:
+        """Reset the sub-envs where `mask` is true with sim seed `seeds[i]`; writes their rows of `obs`."""
+    def step(
+        self,
+        actions: npt.NDArray[np.float64],
+        skip: npt.NDArray[np.bool_],
+        obs: npt.NDArray[np.float32],
+    ) -> tuple[
+        npt.NDArray[np.float64], npt.NDArray[np.bool_], npt.NDArray[np.bool_], list[dict[str, Any] | None]
+    ]:
+        """Step the sub-envs where `skip` is false; (rewards, terminated, truncated, info per sub-env or None)."""
+    def step_single(
+        self, action: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """One step of a single env (num_envs = 1): (obs, reward, terminated, truncated, info)."""
+    def info(self, i: int) -> dict[str, Any]:
+        """The info dict of sub-env `i`'s last step."""
+    def done(self) -> list[bool]: ...
