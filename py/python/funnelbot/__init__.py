@@ -7,6 +7,8 @@
 - Gymnasium IDs `funnelbot/ScorbotResidual-v0`, `funnelbot/ScorbotGains-v0`,
   `funnelbot/ScorbotTorque-v0` (`ScorbotEnv`, vector entry point `ScorbotVecEnv`); where funnelbot
   is not imported first (a Ray worker), `funnelbot:funnelbot/ScorbotResidual-v0`.
+- Gymnasium IDs `funnelbot/ArmResidual-v0`, `funnelbot/ArmGains-v0`, `funnelbot/ArmTorque-v0`
+  (`ArmEnv`, vector entry point `ArmVecEnv`): any serial arm's loop, spaces sized by its joints.
 - `simulate_arm(preset=..., config=..., overrides=[...])`: one rollout of the closed loop of any
   serial arm (1-7 joints; `arm_preset_names()`), metrics dict + numpy trajectory of shape (T, n).
 - `Chain`: a general serial arm (1-7 revolute joints from a preset, a DH or URDF-style config, or
@@ -29,12 +31,17 @@ import numpy as np
 from funnelbot import _core
 from funnelbot._core import Chain
 from funnelbot._common import MAX_EPISODE_STEPS, EnvSettings, check_name, check_threads, config_sources, show
+from funnelbot.arm_env import ArmEnv
+from funnelbot.arm_vector import ArmVecEnv
 from funnelbot.env import SafetyGymnasiumWrapper, ScorbotEnv
 from funnelbot.vector import ScorbotVecEnv
 
 __all__ = [
+    "ARM_ENV_IDS",
     "ENV_IDS",
+    "ArmEnv",
     "ArmResult",
+    "ArmVecEnv",
     "Chain",
     "MAX_EPISODE_STEPS",
     "EnvSettings",
@@ -54,6 +61,13 @@ ENV_IDS = {
     "funnelbot/ScorbotResidual-v0": "residual",
     "funnelbot/ScorbotGains-v0": "gains",
     "funnelbot/ScorbotTorque-v0": "torque",
+}
+
+#: The n-joint arm envs (`ArmEnv`, vector entry point `ArmVecEnv`; default preset puma560-pcc).
+ARM_ENV_IDS = {
+    "funnelbot/ArmResidual-v0": "residual",
+    "funnelbot/ArmGains-v0": "gains",
+    "funnelbot/ArmTorque-v0": "torque",
 }
 
 
@@ -247,16 +261,21 @@ def _metrics_table(metrics_json: Sequence[str]) -> MetricsTable:
 
 
 def _register() -> None:
-    for env_id, mode in ENV_IDS.items():
-        if env_id in gymnasium.registry:
-            continue
-        gymnasium.register(
-            id=env_id,
-            entry_point="funnelbot.env:ScorbotEnv",
-            vector_entry_point="funnelbot.vector:ScorbotVecEnv",
-            max_episode_steps=MAX_EPISODE_STEPS,
-            kwargs={"mode": mode},
-        )
+    families = (
+        (ENV_IDS, "funnelbot.env:ScorbotEnv", "funnelbot.vector:ScorbotVecEnv"),
+        (ARM_ENV_IDS, "funnelbot.arm_env:ArmEnv", "funnelbot.arm_vector:ArmVecEnv"),
+    )
+    for ids, entry_point, vector_entry_point in families:
+        for env_id, mode in ids.items():
+            if env_id in gymnasium.registry:
+                continue
+            gymnasium.register(
+                id=env_id,
+                entry_point=entry_point,
+                vector_entry_point=vector_entry_point,
+                max_episode_steps=MAX_EPISODE_STEPS,
+                kwargs={"mode": mode},
+            )
 
 
 _register()
