@@ -422,3 +422,31 @@ fn without_gearing_the_decentralised_pcc_loses_a_long_arm() {
     let m = simulate_arm(&planar_arm(7, 50.0, 1e-5)).unwrap().metrics;
     assert!(m.breach.is_some(), "a 7-link arm with N = 50, J_m = 1e-5 must leave its funnel: {m:?}");
 }
+
+/// Sources → arm config, the one assembly for the CLI and Python: a preset, texts merged over
+/// it, indexed overrides; errors name the text, the key's full path, or the per-joint length.
+#[test]
+fn arm_configs_from_sources_merge_override_and_name_their_errors() {
+    use funnelbot_env::ConfigText;
+    let none: [&str; 0] = [];
+    let base = ArmConfig::from_sources(Some("puma560-pcc"), &[], &none).unwrap();
+    assert_eq!(base, ArmConfig::preset("puma560-pcc").unwrap());
+    let over = ConfigText { name: "mine.toml", text: "[sim]\nduration = 2.0\n" };
+    let cfg = ArmConfig::from_sources(Some("puma560-pcc"), &[over], &["controller.k[2]=80"]).unwrap();
+    assert!((cfg.sim.duration - 2.0).abs() < 1e-12);
+    match &cfg.controller {
+        ArmController::Pcc { k, .. } => assert_eq!(k, &vec![50.0, 80.0, 50.0, 50.0, 50.0, 50.0]),
+        other => panic!("{other:?}"),
+    }
+    let e = |texts: &[ConfigText<'_>], sets: &[&str]| {
+        ArmConfig::from_sources(Some("puma560-pcc"), texts, sets).unwrap_err().to_string()
+    };
+    let broken = ConfigText { name: "mine.toml", text: "[sim\n" };
+    assert!(e(&[broken], &[]).starts_with("mine.toml: "), "{}", e(&[broken], &[]));
+    let bogus = e(&[], &["controller.bogus=1"]);
+    assert!(bogus.contains("controller.bogus") && bogus.contains("unknown field"), "{bogus}");
+    let long = e(&[], &["controller.c=[1, 2]"]);
+    assert!(long.contains("controller.c") && long.contains("6 (one per joint"), "{long}");
+    let rows = e(&[], &["sim.log_period=1e-3", "sim.duration=1e5"]);
+    assert!(rows.contains("sim.log_period") && rows.contains("logged rows"), "{rows}");
+}

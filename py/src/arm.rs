@@ -1,7 +1,7 @@
 //! `funnelbot.simulate_arm`: one rollout of the n-joint closed loop of `funnelbot_env::arm`.
-//! Conversions and error mapping only: the config is layered as a 2-link one is (a preset's or
-//! the caller's TOML, a dict, then `key.path=value` overrides by `Layers`), read and validated
-//! by the env; the run holds no GIL; every bad input is a `ValueError` naming the field.
+//! Conversions and error mapping only: the config is assembled, read and validated by the env
+//! (`ArmConfig::from_sources`: a preset, the caller's TOML, a dict, then `key.path=value`
+//! overrides); the run holds no GIL; every bad input is a `ValueError` naming the field.
 
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -9,9 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmTrajectory, simulate_arm as run_arm};
-use funnelbot_env::chain::Chain;
 use funnelbot_env::config::MAX_LOG_ROWS;
-use funnelbot_env::{Error, Layers};
+use funnelbot_env::{ConfigText, Error};
 
 fn value_error(e: Error) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -29,59 +28,36 @@ pub(crate) fn arm_config(
     config_json: Option<&str>,
     overrides: &[String],
 ) -> Result<ArmConfig, Error> {
-    let base = preset.map(|p| toml::to_string(&ArmConfig::preset(p)?).map_err(parse_error)).transpose()?;
     let dict = config_json.map(crate::json_as_toml).transpose()?;
-    let texts: Vec<&str> = [base.as_deref(), config_toml, dict.as_deref()].into_iter().flatten().collect();
-    let cfg = if let ([one], []) = (texts.as_slice(), overrides) {
-        // One text as given, so a parse error points at the caller's line.
-        ArmConfig::from_toml(one)?
-    } else {
-        let mut layers = Layers::default();
-        for text in texts {
-            let table: toml::Table =
-                text.parse().map_err(|e| Error::InSource { name: "config".into(), error: Box::new(parse_error(e)) })?;
-            layers.push_table(table)?;
-        }
-        for s in overrides {
-            layers.set(s)?;
-        }
-        ArmConfig::from_toml(&toml::to_string(layers.table()).map_err(parse_error)?)?
-    };
-    cfg.validate(&Chain::actual(&cfg.chain_config()?)?)?;
-    Ok(cfg)
+    let texts: Vec<ConfigText<'_>> =
+        [config_toml, dict.as_deref()].into_iter().flatten().map(|text| ConfigText { name: "config", text }).collect();
+    ArmConfig::from_sources(preset, &texts, overrides)
 }
 
 /// `log`: a trajectory at `sim.log_period`, or, when none is set, one row per controller
-/// period (as `simulate --arm --out` logs), within the env's row bound; otherwise metrics only.
+/// period (as `simulate --arm --out` logs), within the env's row bound (which the env checks for
+/// a configured period); otherwise metrics only.
 fn set_log(cfg: &mut ArmConfig, log: bool) -> Result<(), Error> {
     let s = &mut cfg.sim;
     if !log {
         s.log_period = 0.0;
     } else if s.log_period <= 0.0 {
         s.log_period = s.sample_period.max(s.duration / MAX_LOG_ROWS as f64);
-    } else if s.duration / s.log_period.max(s.sample_period) > MAX_LOG_ROWS as f64 {
-        return Err(Error::InvalidField {
-            field: "sim.log_period".into(),
-            value: s.log_period.to_string(),
-            expected: format!(
-                "at most {MAX_LOG_ROWS} logged rows (sim.duration / sim.log_period; sim.duration = {}): a longer log period, or log=False",
-                s.duration
-            ),
-        });
     }
     Ok(())
 }
 
-/// The trajectory as numpy arrays: `t` (T,), and `q`, `qd` (q_d), `e` (q − q_d), `bound`, `tau`
-/// of shape (T, n), without copying the logged rows.
+/// The trajectory as numpy arrays: `t` (T,), and every per-joint signal of
+/// `ArmTrajectory::SIGNALS` (`q`, `dq`, `qd`, `dqd`, `e`, `bound`, `upper`, `lower`, `tau`) of
+/// shape (T, n).
 fn trajectory<'py>(py: Python<'py>, tr: ArmTrajectory) -> PyResult<Bound<'py, PyDict>> {
-    let (rows, n) = (tr.t.len(), tr.n);
-    let e: Vec<f64> = tr.q.iter().zip(&tr.qd).map(|(q, qd)| q - qd).collect();
+    let (rows, n) = (tr.len(), tr.n);
     let d = PyDict::new(py);
-    d.set_item("t", tr.t.into_pyarray(py))?;
-    for (name, col) in [("q", tr.q), ("qd", tr.qd), ("e", e), ("bound", tr.bound), ("tau", tr.tau)] {
+    for name in ArmTrajectory::SIGNALS {
+        let col = tr.signal(name).unwrap_or_default().to_vec();
         d.set_item(name, col.into_pyarray(py).reshape([rows, n])?)?;
     }
+    d.set_item("t", tr.t.into_pyarray(py))?;
     Ok(d)
 }
 

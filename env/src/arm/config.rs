@@ -521,6 +521,17 @@ impl ArmSimSettings {
             return Err(Error::invalid("sim.substeps", self.substeps, format!("0..={}", check::MAX_SUBSTEPS)));
         }
         check::non_negative("sim.log_period", self.log_period)?;
+        let max = crate::config::MAX_LOG_ROWS;
+        if self.log_period > 0.0 && self.duration / self.log_period.max(self.sample_period) > max as f64 {
+            return Err(Error::invalid(
+                "sim.log_period",
+                self.log_period,
+                format!(
+                    "at most {max} logged rows (sim.duration / sim.log_period; sim.duration = {}): a longer log period, or 0 for metrics only",
+                    self.duration
+                ),
+            ));
+        }
         check::positive("sim.max_velocity", self.max_velocity)?;
         Ok(())
     }

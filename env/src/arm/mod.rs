@@ -37,7 +37,7 @@ pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, JointLimitHit, simu
 pub use task::{KNOT_STEP, MAX_KNOTS, MIN_SINGULAR_RATIO, TaskPath, TaskReference};
 
 use crate::chain::ChainConfig;
-use crate::config::Resolved;
+use crate::config::{ConfigText, Layers, Resolved};
 use crate::controller::ControllerConfig;
 use crate::error::Error;
 use crate::funnel::FunnelConfig;
@@ -49,21 +49,61 @@ pub const ARM_PRESET_NAMES: [&str; 2] = ["puma560-pcc", "scorbot-er4u-5axis-pcc"
 const PUMA560_PCC: &str = include_str!("presets/puma560-pcc.toml");
 const SCORBOT5_PCC: &str = include_str!("presets/scorbot-er4u-5axis-pcc.toml");
 
+/// A built-in loop's `arm.toml` text.
+pub fn preset_text(name: &str) -> Result<&'static str, Error> {
+    match name {
+        "puma560-pcc" => Ok(PUMA560_PCC),
+        "scorbot-er4u-5axis-pcc" => Ok(SCORBOT5_PCC),
+        other => Err(Error::UnknownPreset {
+            what: "arm preset",
+            name: other.to_string(),
+            known: ARM_PRESET_NAMES.join(", "),
+        }),
+    }
+}
+
+fn parse_text(text: &str) -> Result<toml::Table, Error> {
+    text.parse().map_err(|e: toml::de::Error| Error::Parse { message: e.to_string().trim().to_string() })
+}
+
 impl ArmConfig {
     /// A built-in loop ([`ARM_PRESET_NAMES`]).
     pub fn preset(name: &str) -> Result<Self, Error> {
-        let text = match name {
-            "puma560-pcc" => PUMA560_PCC,
-            "scorbot-er4u-5axis-pcc" => SCORBOT5_PCC,
-            other => {
-                return Err(Error::UnknownPreset {
-                    what: "arm preset",
-                    name: other.to_string(),
-                    known: ARM_PRESET_NAMES.join(", "),
-                });
-            }
-        };
-        Self::from_toml(text)
+        Self::from_toml(preset_text(name)?)
+    }
+
+    /// Sources → arm config, as [`crate::Layers::from_sources`] for the 2-link config: the preset
+    /// (or nothing), then each TOML text merged over it table by table, then each
+    /// `key.path=value` override (one grammar: `controller.k[2]=80` sets one joint's gain). An
+    /// error inside a text names the text; an error of the merged config names the key's full
+    /// path. The result is checked against its chain (every per-joint length).
+    pub fn from_sources(
+        preset: Option<&str>,
+        texts: &[ConfigText<'_>],
+        sets: &[impl AsRef<str>],
+    ) -> Result<Self, Error> {
+        if let (None, [one], []) = (preset, texts, sets) {
+            // One text as written: a schema error points at its line.
+            let in_source = |e| Error::InSource { name: one.name.to_string(), error: Box::new(e) };
+            let cfg = Self::from_toml(one.text).map_err(in_source)?;
+            cfg.validate(&crate::chain::Chain::actual(&cfg.chain_config()?)?)?;
+            return Ok(cfg);
+        }
+        let mut layers = Layers::default();
+        if let Some(name) = preset {
+            layers.push_table(parse_text(preset_text(name)?)?)?;
+        }
+        for t in texts {
+            let table =
+                parse_text(t.text).map_err(|e| Error::InSource { name: t.name.to_string(), error: Box::new(e) })?;
+            layers.push_table(table)?;
+        }
+        for s in sets {
+            layers.set(s.as_ref())?;
+        }
+        let cfg: ArmConfig = crate::config::deserialize_table(layers.table())?;
+        cfg.validate(&crate::chain::Chain::actual(&cfg.chain_config()?)?)?;
+        Ok(cfg)
     }
 
     /// A resolved 2-link config as an arm loop on the 2-link chain

@@ -57,17 +57,57 @@ pub struct JointLimitHit {
 }
 
 /// Rows of a logged arm rollout, each a time and n values per signal (row-major: joint i of row
-/// r is at `r * n + i`).
+/// r is at `r * n + i`); [`ArmTrajectory::SIGNALS`] names the per-joint signals in order.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ArmTrajectory {
     pub n: usize,
     pub t: Vec<f64>,
+    /// True joint angle (rad) and velocity (rad/s).
     pub q: Vec<f64>,
+    pub dq: Vec<f64>,
+    /// Reference angle (rad) and velocity (rad/s).
     pub qd: Vec<f64>,
+    pub dqd: Vec<f64>,
+    /// Tracking error q − q_d (rad).
+    pub e: Vec<f64>,
     /// The active spec bound on the side of the error (rad).
     pub bound: Vec<f64>,
+    /// The upper spec bound F_p and the lower one F_n as a positive width (rad).
+    pub upper: Vec<f64>,
+    pub lower: Vec<f64>,
     /// Applied torque at the tick (N·m).
     pub tau: Vec<f64>,
+}
+
+impl ArmTrajectory {
+    /// The per-joint signals, in the order of [`ArmTrajectory::signal`].
+    pub const SIGNALS: [&'static str; 9] = ["q", "dq", "qd", "dqd", "e", "bound", "upper", "lower", "tau"];
+
+    /// A per-joint signal by name ([`ArmTrajectory::SIGNALS`]), row-major.
+    pub fn signal(&self, name: &str) -> Option<&[f64]> {
+        Some(match name {
+            "q" => &self.q,
+            "dq" => &self.dq,
+            "qd" => &self.qd,
+            "dqd" => &self.dqd,
+            "e" => &self.e,
+            "bound" => &self.bound,
+            "upper" => &self.upper,
+            "lower" => &self.lower,
+            "tau" => &self.tau,
+            _ => return None,
+        })
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// No row.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
 }
 
 /// A finished arm rollout.
@@ -466,12 +506,22 @@ impl ArmSim {
 
     fn log(&mut self, t: f64, refs: &super::parts::Refs, bound: &[f64; MAX_JOINTS], tau: &JointVector) {
         let n = self.n;
-        let finite = self.q.iter().take(n).chain(tau.iter().take(n)).all(|x| x.is_finite());
+        let finite =
+            self.q.iter().take(n).chain(self.dq.iter().take(n)).chain(tau.iter().take(n)).all(|x| x.is_finite());
+        let spec = &self.spec;
         if let Some(traj) = self.traj.as_mut().filter(|_| finite) {
             traj.t.push(t);
             traj.q.extend_from_slice(&self.q.as_slice()[..n]);
+            traj.dq.extend_from_slice(&self.dq.as_slice()[..n]);
             traj.qd.extend(refs.iter().take(n).map(|r| r.q));
+            traj.dqd.extend(refs.iter().take(n).map(|r| r.dq));
+            traj.e.extend((0..n).map(|i| self.q[i] - refs[i].q));
             traj.bound.extend_from_slice(&bound[..n]);
+            for f in spec.iter() {
+                let (upper, lower) = f.sides(t);
+                traj.upper.push(upper);
+                traj.lower.push(lower);
+            }
             traj.tau.extend_from_slice(&tau.as_slice()[..n]);
         }
     }

@@ -408,13 +408,20 @@ fn check_reference_is_finite(reference: &Reference) -> Result<(), Error> {
 /// A table wider than any of the schema's cannot deserialise, so its width is checked on the
 /// error path only, before the location search it would make slow.
 fn deserialize(table: &Table) -> Result<Config, Error> {
-    try_deserialize(table.clone()).map_err(|message| match check_width(table) {
+    deserialize_table(table)
+}
+
+/// A merged table read into a schema (the 2-link [`Config`], the arm's `ArmConfig`); an error
+/// names the full path of the key it is about ([`locate`]) and, for a table wider than any
+/// schema could hold, the table ([`check_width`]).
+pub(crate) fn deserialize_table<T: serde::de::DeserializeOwned>(table: &Table) -> Result<T, Error> {
+    try_deserialize::<T>(table.clone()).map_err(|message| match check_width(table) {
         Err(wide) => wide,
-        Ok(()) => Error::Parse { message: locate(table, message) },
+        Ok(()) => Error::Parse { message: locate::<T>(table, message) },
     })
 }
 
-fn try_deserialize(table: Table) -> Result<Config, String> {
+fn try_deserialize<T: serde::de::DeserializeOwned>(table: Table) -> Result<T, String> {
     Value::Table(table).try_into().map_err(|e: toml::de::Error| e.to_string().trim().to_string())
 }
 
@@ -425,7 +432,7 @@ fn try_deserialize(table: Table) -> Result<Config, String> {
 /// time (the tag `kind` aside): the culprit is the key whose removal makes the table read, or
 /// turns the error into "missing field" for that key (serde reports a bad value before a missing
 /// field). The search descends into the culprit while it is a table. Only error paths pay for it.
-fn locate(table: &Table, message: String) -> String {
+fn locate<T: serde::de::DeserializeOwned>(table: &Table, message: String) -> String {
     let first_line = |m: &str| m.lines().next().unwrap_or_default().to_string();
     let original = first_line(&message);
     let missing = original.starts_with("missing field");
@@ -436,7 +443,7 @@ fn locate(table: &Table, message: String) -> String {
             if let Some(t) = table_at_mut(&mut trial, &path) {
                 t.remove(key);
             }
-            let culprit = match try_deserialize(trial) {
+            let culprit = match try_deserialize::<T>(trial) {
                 Ok(_) => true,
                 // A missing field of this very table would also be reported when a required
                 // key declared before it is removed: then only a table can hold the culprit.

@@ -1,16 +1,15 @@
 //! `simulate --arm FILE` / `--arm-preset NAME`: the n-joint closed loop of
-//! [`funnelbot_env::arm`] from the command line. The config is assembled as a 2-link one is (a
-//! base table, then `--set key.path=value` overrides by [`Layers`], the one override grammar)
-//! and read and validated by the env ([`ArmConfig::from_toml`], [`ArmConfig::validate`]); this
+//! [`funnelbot_env::arm`] from the command line. The config is assembled, read and validated by
+//! the env ([`ArmConfig::from_sources`]: a preset or a file, then `--set key.path=value`
+//! overrides in the one override grammar); this
 //! module adds only the command line's files: `metrics.json`, `trajectory.csv`,
 //! `trajectory.png` and the resolved `arm.toml`, and the one-line summary.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
+use funnelbot_env::ConfigText;
 use funnelbot_env::arm::{ArmConfig, ArmMetrics, ArmRollout, ArmTrajectory};
-use funnelbot_env::chain::Chain;
-use funnelbot_env::{ConfigText, Error, Layers};
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::files::{lock_dir, read_input, write_atomic};
@@ -18,53 +17,24 @@ use funnelbot_tuner::files::{lock_dir, read_input, write_atomic};
 use crate::io::write_png;
 
 /// The per-joint columns of `trajectory.csv`, in order, each written `{name}1..{name}n` after
-/// `t`: joint angle q, reference q_d, error e = q − q_d (rad), the active spec bound on the
-/// side of the error (rad) and the applied torque τ (N·m).
-pub const ARM_COLUMNS: [&str; 5] = ["q", "qd", "e", "bound", "tau"];
+/// `t`: the env's [`ArmTrajectory::SIGNALS`] (q, q̇, q_d, q̇_d, e = q − q_d, the active spec
+/// bound, its upper and lower sides, the applied torque; SI units).
+pub const ARM_COLUMNS: [&str; 9] = ArmTrajectory::SIGNALS;
 
 /// An arm config from a preset or an `arm.toml` file (exactly one), then `key.path=value`
-/// overrides, validated against its chain's joint count. A file is read through the one bounded
-/// reader; every error names the field, the value and what is expected.
+/// overrides, validated against its chain's joint count ([`ArmConfig::from_sources`], the env's
+/// one "sources → config" function for arms). A file is read through the one bounded reader;
+/// every error names the field, the value and what is expected, and an error inside the file
+/// names the file.
 pub fn load_arm(preset: Option<&str>, file: Option<&Path>, sets: &[String]) -> Result<ArmConfig, TunerError> {
-    let (name, text) = match (preset, file) {
-        (Some(p), None) => (format!("arm preset `{p}`"), preset_toml(p)?),
-        (None, Some(f)) => (f.display().to_string(), read_input(f, "an arm config (arm.toml, a TOML file)")?),
+    let text = match (preset, file) {
+        (Some(_), None) => None,
+        (None, Some(f)) => Some(read_input(f, "an arm config (arm.toml, a TOML file)")?),
         _ => return Err(TunerError::Usage("give exactly one of --arm FILE and --arm-preset NAME".into())),
     };
-    let cfg = arm_from_sources(&[ConfigText { name: &name, text: &text }], sets).map_err(|e| match file {
-        Some(f) if sets.is_empty() => TunerError::InFile { path: f.to_path_buf(), source: e },
-        _ => TunerError::Config(e),
-    })?;
-    let chain = Chain::actual(&cfg.chain_config()?)?;
-    cfg.validate(&chain)?;
-    Ok(cfg)
-}
-
-/// A built-in arm loop as TOML text (every default written out).
-fn preset_toml(name: &str) -> Result<String, TunerError> {
-    let cfg = ArmConfig::preset(name)?;
-    toml::to_string(&cfg).map_err(|e| TunerError::serialize("the arm preset", e))
-}
-
-/// TOML texts merged in order, then the overrides, read as an [`ArmConfig`]. Without
-/// overrides the text itself is read, so the env's parse errors point at the user's lines.
-fn arm_from_sources(texts: &[ConfigText<'_>], sets: &[String]) -> Result<ArmConfig, Error> {
-    if let ([one], []) = (texts, sets) {
-        return ArmConfig::from_toml(one.text);
-    }
-    let mut layers = Layers::default();
-    for t in texts {
-        let table: toml::Table = t.text.parse().map_err(|e: toml::de::Error| Error::InSource {
-            name: t.name.to_string(),
-            error: Box::new(Error::Parse { message: e.to_string() }),
-        })?;
-        layers.push_table(table)?;
-    }
-    for s in sets {
-        layers.set(s)?;
-    }
-    let merged = toml::to_string(layers.table()).map_err(|e| Error::Parse { message: e.to_string() })?;
-    ArmConfig::from_toml(&merged)
+    let name = file.map(|f| f.display().to_string()).unwrap_or_default();
+    let texts: Vec<ConfigText<'_>> = text.as_deref().map(|text| ConfigText { name: &name, text }).into_iter().collect();
+    Ok(ArmConfig::from_sources(preset, &texts, sets)?)
 }
 
 /// Ask for a trajectory when none is configured: one row per controller period (the ticks the
@@ -75,24 +45,6 @@ pub fn ensure_log(cfg: &mut ArmConfig) {
         let rows = funnelbot_env::config::MAX_LOG_ROWS as f64;
         cfg.sim.log_period = cfg.sim.sample_period.max(cfg.sim.duration / rows);
     }
-}
-
-/// A configured log finer than the env's row bound is refused naming `sim.log_period` (the arm
-/// engine would try to hold it all in memory).
-pub fn check_log(cfg: &ArmConfig) -> Result<(), TunerError> {
-    let max = funnelbot_env::config::MAX_LOG_ROWS;
-    let s = &cfg.sim;
-    if s.log_period > 0.0 && s.duration / s.log_period.max(s.sample_period) > max as f64 {
-        return Err(TunerError::invalid(
-            "sim.log_period",
-            s.log_period,
-            format!(
-                "at most {max} logged rows (sim.duration / sim.log_period; sim.duration = {}): a longer log period, or 0 for metrics only",
-                s.duration
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// The config as TOML text ending in a newline: `--dump-config` and `DIR/arm.toml`, which
@@ -119,16 +71,10 @@ pub fn write_outputs(dir: &Path, cfg: &ArmConfig, run: &ArmRollout) -> Result<()
     Ok(())
 }
 
-/// The error e = q − q_d, row-major like the trajectory's other signals.
-fn errors(tr: &ArmTrajectory) -> Vec<f64> {
-    tr.q.iter().zip(&tr.qd).map(|(q, qd)| q - qd).collect()
-}
-
 /// The trajectory as CSV (SI units): `t`, then [`ARM_COLUMNS`] for joints 1..n.
 pub fn arm_csv(tr: &ArmTrajectory) -> String {
     let n = tr.n;
-    let e = errors(tr);
-    let cols: [&[f64]; 5] = [&tr.q, &tr.qd, &e, &tr.bound, &tr.tau];
+    let cols: Vec<&[f64]> = ARM_COLUMNS.iter().map(|name| tr.signal(name).unwrap_or_default()).collect();
     let mut out = String::from("t");
     for name in ARM_COLUMNS {
         for j in 1..=n {
@@ -138,7 +84,7 @@ pub fn arm_csv(tr: &ArmTrajectory) -> String {
     out.push('\n');
     for (r, t) in tr.t.iter().enumerate() {
         let _ = write!(out, "{t}");
-        for col in cols {
+        for col in &cols {
             for x in &col[r * n..(r + 1) * n] {
                 let _ = write!(out, ",{x}");
             }
@@ -152,15 +98,12 @@ pub fn arm_csv(tr: &ArmTrajectory) -> String {
 /// the error's sign), in a grid of ⌈√n⌉ columns.
 pub fn arm_figure(cfg: &ArmConfig, tr: &ArmTrajectory, m: &ArmMetrics) -> Figure {
     let n = tr.n;
-    let e = errors(tr);
-    let funnels = cfg.funnel.joints();
     let panels = (0..n)
         .map(|j| {
             let pick = |v: &[f64]| v.iter().skip(j).step_by(n).copied().collect::<Vec<f64>>();
-            let (upper, lower): (Vec<f64>, Vec<f64>) = tr.t.iter().map(|&t| funnels[j].sides(t)).unzip();
             Panel::new(format!("Joint {}", j + 1), "t (s)", "e (rad)")
-                .with_funnel("±F (spec)", &tr.t, &upper, &lower, 6)
-                .with_series(Series::line(format!("e{}", j + 1), tr.t.clone(), pick(&e)).with_color(0))
+                .with_funnel("±F (spec)", &tr.t, &pick(&tr.upper), &pick(&tr.lower), 6)
+                .with_series(Series::line(format!("e{}", j + 1), tr.t.clone(), pick(&tr.e)).with_color(0))
         })
         .collect();
     let columns = (1..=n).find(|c| c * c >= n).unwrap_or(1);

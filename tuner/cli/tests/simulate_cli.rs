@@ -142,13 +142,13 @@ fn the_puma_preset_runs_and_writes_its_output_directory() {
     assert_eq!(written, m);
     let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let mut expected = vec!["t".to_string()];
-    for name in ["q", "qd", "e", "bound", "tau"] {
+    for name in ["q", "dq", "qd", "dqd", "e", "bound", "upper", "lower", "tau"] {
         expected.extend((1..=6).map(|j| format!("{name}{j}")));
     }
     assert_eq!(csv.lines().next().unwrap().split(',').collect::<Vec<_>>(), expected);
     // 0.5 s at the preset's 1 ms period, both ends included; every row complete.
     assert_eq!(csv.lines().count(), 1 + 501);
-    assert!(csv.lines().skip(1).all(|l| l.split(',').count() == 31));
+    assert!(csv.lines().skip(1).all(|l| l.split(',').count() == 1 + 9 * 6));
     assert!(std::fs::read(dir.join("trajectory.png")).unwrap().starts_with(b"\x89PNG"));
     assert!(!dir.join("lock").exists(), "the lock is released");
     let (again, _) = arm_run(&["--arm", dir.join("arm.toml").to_str().unwrap()]);
@@ -180,7 +180,7 @@ fn bad_arm_input_is_exit_code_2_naming_the_field() {
             [&puma[..], &["--set", "controller.k=[1, 2, 3, 4, 5, 6, 7]"]].concat(),
             vec!["`controller.k`", "7 values", "expected 6"],
         ),
-        ([&puma[..], &["--set", "controller.bogus=1"]].concat(), vec!["unknown field `bogus`", "[controller]"]),
+        ([&puma[..], &["--set", "controller.bogus=1"]].concat(), vec!["unknown field `bogus`", "controller.bogus"]),
         ([&puma[..], &["--set", "controller.k[7]=1"]].concat(), vec!["controller.k[7]", "1..=6"]),
         (vec!["--arm-preset", "no-such-arm"], vec!["unknown arm preset `no-such-arm`", "puma560-pcc"]),
         (vec!["--arm", "/nonexistent/arm.toml"], vec!["/nonexistent/arm.toml", "no such file"]),

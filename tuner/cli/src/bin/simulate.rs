@@ -96,7 +96,6 @@ fn run_arm(args: &Args) -> Result<(), TunerError> {
     if args.out.is_some() {
         arm::ensure_log(&mut cfg);
     }
-    arm::check_log(&cfg)?;
     let rollout = simulate_arm(&cfg)?;
     if let Some(dir) = &args.out {
         arm::write_outputs(dir, &cfg, &rollout)?;
