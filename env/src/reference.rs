@@ -119,6 +119,25 @@ pub struct Reference {
     length: [f64; 2],
 }
 
+/// The rest-to-rest quintic profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = (t − t_start)/move_time
+/// clamped to [0, 1], and its first two time derivatives: (s, ṡ, s̈), zero velocity and
+/// acceleration outside the move. Every point-to-point path (joint space, task space) moves by it.
+#[inline]
+pub(crate) fn quintic(t: f64, t_start: f64, move_time: f64) -> (f64, f64, f64) {
+    let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
+    let inside = t > t_start && t < t_start + move_time;
+    if inside {
+        let (t2, t3) = (tau * tau, tau * tau * tau);
+        (
+            10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
+            (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
+            (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
+        )
+    } else {
+        (tau, 0.0, 0.0)
+    }
+}
+
 /// One joint's sine reference from sin and cos of its phase ω t + φ.
 #[inline(always)]
 fn sine_at(a: f64, w: f64, offset: f64, s: f64, c: f64) -> JointRef {
@@ -294,18 +313,7 @@ impl Reference {
                 [0, 1].map(|i| JointRef { q: q[i], dq: dq[i], ddq: ddq[i] })
             }
             ReferenceConfig::PointToPoint { start, end, t_start, move_time } => {
-                let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
-                let inside = t > *t_start && t < t_start + move_time;
-                let (s, ds, dds) = if inside {
-                    let (t2, t3) = (tau * tau, tau * tau * tau);
-                    (
-                        10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
-                        (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
-                        (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
-                    )
-                } else {
-                    (tau, 0.0, 0.0)
-                };
+                let (s, ds, dds) = quintic(t, *t_start, *move_time);
                 [0, 1].map(|i| {
                     let d = end[i] - start[i];
                     JointRef { q: start[i] + d * s, dq: d * ds, ddq: d * dds }

@@ -53,18 +53,7 @@ impl ArmRef {
                 }
             }
             ArmReference::PointToPoint { start, end, t_start, move_time } => {
-                let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
-                let inside = t > *t_start && t < t_start + move_time;
-                let (s, ds, dds) = if inside {
-                    let (t2, t3) = (tau * tau, tau * tau * tau);
-                    (
-                        10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
-                        (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
-                        (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
-                    )
-                } else {
-                    (tau, 0.0, 0.0)
-                };
+                let (s, ds, dds) = crate::reference::quintic(t, *t_start, *move_time);
                 for (i, r) in out.iter_mut().enumerate().take(self.n) {
                     let d = end[i] - start[i];
                     *r = JointRef { q: start[i] + d * s, dq: d * ds, ddq: d * dds };

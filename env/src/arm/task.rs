@@ -97,18 +97,7 @@ impl TaskPath {
                 [centre + r * (c * u + s * v), r * w * (-s * u + c * v), -r * w * w * (c * u + s * v)]
             }
             TaskPath::Line { start, end, t_start, move_time } => {
-                let tau = ((t - t_start) / move_time).clamp(0.0, 1.0);
-                let inside = t > *t_start && t < t_start + move_time;
-                let (s, ds, dds) = if inside {
-                    let (t2, t3) = (tau * tau, tau * tau * tau);
-                    (
-                        10.0 * t3 - 15.0 * t3 * tau + 6.0 * t3 * t2,
-                        (30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2) / move_time,
-                        (60.0 * tau - 180.0 * t2 + 120.0 * t3) / (move_time * move_time),
-                    )
-                } else {
-                    (tau, 0.0, 0.0)
-                };
+                let (s, ds, dds) = crate::reference::quintic(t, *t_start, *move_time);
                 let (a, d) = (Vector3::from(*start), Vector3::from(*end) - Vector3::from(*start));
                 [a + s * d, ds * d, dds * d]
             }
