@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -224,22 +224,22 @@ def parse_bounds(name: str, value: Any) -> tuple[tuple[float, float], tuple[floa
     return ((float(arr[0, 0]), float(arr[0, 1])), (float(arr[1, 0]), float(arr[1, 1])))
 
 
-@dataclass(frozen=True)
-class EnvSettings:
-    """The constructor settings shared by `ScorbotEnv`, `ScorbotVecEnv` and `ScorbotSB3VecEnv`.
+_Settings = TypeVar("_Settings", bound="CoreSettings")
 
-    Each default is written here once; the env constructors take their keyword defaults from
-    `DEFAULT_SETTINGS`, and the native core has no defaults of its own. Meanings, units and
-    ranges: the Arguments table of `ScorbotEnv`'s docstring.
-    """
+
+@dataclass(frozen=True)
+class CoreSettings:
+    """The constructor settings every native core takes (`Core`, `ArmCore`), each default written
+    here once; `EnvSettings` and `ArmEnvSettings` add their family's preset and own settings."""
 
     mode: str = "residual"
-    preset: str | None = "paper-exp-sine-pcc"
+    #: Each family's own (`EnvSettings`, `ArmEnvSettings`).
+    preset: str | None = None
     config: Mapping[str, Any] | str | Path | None = None
     overrides: Sequence[str] = ()
     agent_period: float = 0.01
     episode_duration: float = 5.0
-    #: None: `DEFAULT_TORQUE_SCALE[mode]`.
+    #: None: `DEFAULT_TORQUE_SCALE[mode]` on every joint.
     torque_scale: float | Sequence[float] | None = None
     #: None: [c_0/4, 4 c_0] around the config's gains (gains mode only).
     c_bounds: Any = None
@@ -248,6 +248,24 @@ class EnvSettings:
     w_torque: float = 0.01
     w_rate: float = 0.01
     w_breach: float = 10.0
+
+    @classmethod
+    def from_arguments(cls: type[_Settings], arguments: Mapping[str, Any]) -> _Settings:
+        """The settings among an env constructor's arguments (its `locals()`): one per field, so
+        the constructors do not list the fields a second time."""
+        return cls(**{f.name: arguments[f.name] for f in fields(cls)})
+
+
+@dataclass(frozen=True)
+class EnvSettings(CoreSettings):
+    """The constructor settings shared by `ScorbotEnv`, `ScorbotVecEnv` and `ScorbotSB3VecEnv`.
+
+    Each default is written once (here or in `CoreSettings`); the env constructors take their
+    keyword defaults from `DEFAULT_SETTINGS`, and the native core has no defaults of its own.
+    Meanings, units and ranges: the Arguments table of `ScorbotEnv`'s docstring.
+    """
+
+    preset: str | None = "paper-exp-sine-pcc"
     randomize: Mapping[str, Any] | str | None = None
     threads: int = 1
 
@@ -255,35 +273,50 @@ class EnvSettings:
 DEFAULT_SETTINGS = EnvSettings()
 
 
-def build_core(num_envs: int, settings: EnvSettings) -> _core.Core:
-    """The native core of `num_envs` sub-envs; every setting is checked here or in Rust (ValueError
-    naming the argument). `settings.randomize` is the envs' business (`parse_randomize`)."""
-    s = settings
+def core_arguments(
+    s: CoreSettings,
+    threads: int,
+    torque_scale: Callable[[float | Sequence[float]], Any],
+    bounds: Callable[[str, Any], Any],
+) -> dict[str, Any]:
+    """The keyword arguments of a native core (`Core`, `ArmCore`) from the settings of
+    `CoreSettings` and the family's `threads`, every one checked here or in Rust (ValueError
+    naming the argument). `torque_scale` and `bounds` convert the two settings whose shape is the
+    family's (two joints or n)."""
     if s.mode not in MODES:
         raise ValueError(f"invalid `mode` = {s.mode!r}: expected one of {', '.join(MODES)}")
     toml_text, json_text = config_sources(s.config)
-    torque_scale = DEFAULT_TORQUE_SCALE[s.mode] if s.torque_scale is None else s.torque_scale
-    ts = np.broadcast_to(np.asarray(torque_scale, dtype=float), (2,))
+    ts = torque_scale(DEFAULT_TORQUE_SCALE[s.mode] if s.torque_scale is None else s.torque_scale)
     if isinstance(s.overrides, str):
         raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
     weights = tuple(_finite(n, w) for n, w in
                     (("w_track", s.w_track), ("w_torque", s.w_torque), ("w_rate", s.w_rate),
                      ("w_breach", s.w_breach)))
-    return _core.Core(
-        int(num_envs),
-        s.mode,
+    return dict(
         preset=check_name("preset", s.preset),
         config_toml=toml_text,
         config_json=json_text,
         overrides=[str(o) for o in s.overrides],
         agent_period=_finite("agent_period", s.agent_period),
         episode_duration=_finite("episode_duration", s.episode_duration),
-        torque_scale=(float(ts[0]), float(ts[1])),
-        c_bounds=parse_bounds("c_bounds", s.c_bounds),
-        k_bounds=parse_bounds("k_bounds", s.k_bounds),
-        weights=weights,  # type: ignore[arg-type]
-        threads=check_threads(s.threads),
+        torque_scale=ts,
+        c_bounds=bounds("c_bounds", s.c_bounds),
+        k_bounds=bounds("k_bounds", s.k_bounds),
+        weights=weights,
+        threads=check_threads(threads),
     )
+
+
+def _two_joints(torque_scale: float | Sequence[float]) -> tuple[float, float]:
+    ts = np.broadcast_to(np.asarray(torque_scale, dtype=float), (2,))
+    return (float(ts[0]), float(ts[1]))
+
+
+def build_core(num_envs: int, settings: EnvSettings) -> _core.Core:
+    """The native core of `num_envs` sub-envs; every setting is checked here or in Rust (ValueError
+    naming the argument). `settings.randomize` is the envs' business (`parse_randomize`)."""
+    arguments = core_arguments(settings, settings.threads, _two_joints, parse_bounds)
+    return _core.Core(int(num_envs), settings.mode, **arguments)
 
 
 def check_actions(actions: Any, shape: tuple[int, ...]) -> np.ndarray:

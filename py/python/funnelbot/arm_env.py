@@ -13,16 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from funnelbot import _core
-from funnelbot._common import (
-    DEFAULT_TORQUE_SCALE,
-    MODES,
-    _finite,
-    check_actions,
-    check_name,
-    check_threads,
-    config_sources,
-    show,
-)
+from funnelbot._common import CoreSettings, _finite, check_actions, core_arguments, show
 
 OBS_LIMIT = float(_core.ArmCore.obs_limit())
 
@@ -32,26 +23,12 @@ SEED_BOUND = 2**63
 
 
 @dataclass(frozen=True)
-class ArmEnvSettings:
-    """The constructor settings shared by `ArmEnv` and `ArmVecEnv`; each default is written here
-    once, and the native core has none of its own. Meanings, units and ranges: the Arguments
-    table of `ArmEnv`'s docstring."""
+class ArmEnvSettings(CoreSettings):
+    """The constructor settings shared by `ArmEnv` and `ArmVecEnv`; each default is written once
+    (here or in `CoreSettings`), and the native core has none of its own. Meanings, units and
+    ranges: the Arguments table of `ArmEnv`'s docstring."""
 
-    mode: str = "residual"
     preset: str | None = "puma560-pcc"
-    config: Mapping[str, Any] | str | Path | None = None
-    overrides: Sequence[str] = ()
-    agent_period: float = 0.01
-    episode_duration: float = 5.0
-    #: None: `DEFAULT_TORQUE_SCALE[mode]` on every joint.
-    torque_scale: float | Sequence[float] | None = None
-    #: None: [c_0/4, 4 c_0] around the config's gains (gains mode only).
-    c_bounds: Any = None
-    k_bounds: Any = None
-    w_track: float = 1.0
-    w_torque: float = 0.01
-    w_rate: float = 0.01
-    w_breach: float = 10.0
     threads: int = 1
 
 
@@ -85,34 +62,15 @@ def _bounds(name: str, value: Any) -> list[tuple[float, float]] | None:
     return [(float(lo), float(hi)) for lo, hi in arr]
 
 
+def _torque_scale(value: float | Sequence[float]) -> list[float]:
+    return _joint_values("torque_scale", value)
+
+
 def build_arm_core(num_envs: int, settings: ArmEnvSettings) -> _core.ArmCore:
     """The native core of `num_envs` sub-envs; every setting is checked here or in Rust
     (ValueError naming the argument)."""
-    s = settings
-    if s.mode not in MODES:
-        raise ValueError(f"invalid `mode` = {s.mode!r}: expected one of {', '.join(MODES)}")
-    toml_text, json_text = config_sources(s.config)
-    if isinstance(s.overrides, str):
-        raise ValueError("invalid `overrides`: expected a list of 'key.path=value' strings, not one string")
-    torque_scale = DEFAULT_TORQUE_SCALE[s.mode] if s.torque_scale is None else s.torque_scale
-    weights = tuple(_finite(n, w) for n, w in
-                    (("w_track", s.w_track), ("w_torque", s.w_torque), ("w_rate", s.w_rate),
-                     ("w_breach", s.w_breach)))
-    return _core.ArmCore(
-        int(num_envs),
-        s.mode,
-        preset=check_name("preset", s.preset),
-        config_toml=toml_text,
-        config_json=json_text,
-        overrides=[str(o) for o in s.overrides],
-        agent_period=_finite("agent_period", s.agent_period),
-        episode_duration=_finite("episode_duration", s.episode_duration),
-        torque_scale=_joint_values("torque_scale", torque_scale),
-        c_bounds=_bounds("c_bounds", s.c_bounds),
-        k_bounds=_bounds("k_bounds", s.k_bounds),
-        weights=weights,  # type: ignore[arg-type]
-        threads=check_threads(s.threads),
-    )
+    arguments = core_arguments(settings, settings.threads, _torque_scale, _bounds)
+    return _core.ArmCore(int(num_envs), settings.mode, **arguments)
 
 
 def parse_arm_options(options: Mapping[str, Any] | None) -> list[float] | None:
@@ -261,22 +219,7 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None:
             raise ValueError(f"invalid `render_mode` = {render_mode!r}: ArmEnv does not render (expected None)")
         #: The constructor's settings (defaults: `ArmEnvSettings`).
-        self.settings = ArmEnvSettings(
-            mode=mode,
-            preset=preset,
-            config=config,
-            overrides=overrides,
-            agent_period=agent_period,
-            episode_duration=episode_duration,
-            torque_scale=torque_scale,
-            c_bounds=c_bounds,
-            k_bounds=k_bounds,
-            w_track=w_track,
-            w_torque=w_torque,
-            w_rate=w_rate,
-            w_breach=w_breach,
-            threads=threads,
-        )
+        self.settings = ArmEnvSettings.from_arguments(locals())
         self.mode = mode
         self.render_mode = None
         self._core = build_arm_core(1, self.settings)

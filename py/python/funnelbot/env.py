@@ -185,23 +185,7 @@ class ScorbotEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid `render_mode` = {render_mode!r}: expected None or 'rgb_array'")
         #: The constructor's settings (defaults: `funnelbot._common.EnvSettings`).
-        self.settings = EnvSettings(
-            mode=mode,
-            preset=preset,
-            config=config,
-            overrides=overrides,
-            agent_period=agent_period,
-            episode_duration=episode_duration,
-            torque_scale=torque_scale,
-            c_bounds=c_bounds,
-            k_bounds=k_bounds,
-            w_track=w_track,
-            w_torque=w_torque,
-            w_rate=w_rate,
-            w_breach=w_breach,
-            randomize=randomize,
-            threads=threads,
-        )
+        self.settings = EnvSettings.from_arguments(locals())
         self.mode = mode
         self.render_mode = render_mode
         self._box = parse_randomize(randomize)

@@ -7,9 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+from gymnasium.vector import AutoresetMode
 
 from funnelbot import _core
 from funnelbot._common import (
@@ -17,18 +15,17 @@ from funnelbot._common import (
     OBS_NAMES,
     EnvSettings,
     build_core,
-    check_actions,
-    check_count,
     check_num_envs,
     check_threads,
     draw_episode,
     parse_options,
     parse_randomize,
 )
+from funnelbot._vector import NativeVecEnv
 from funnelbot.env import action_space, observation_space
 
 
-class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+class ScorbotVecEnv(NativeVecEnv[_core.Core]):
     """`num_envs` independent `ScorbotEnv`s (same arguments, see its docstring) stepped by one
     call into Rust (rayon, `threads` threads; results do not depend on the thread count).
 
@@ -73,39 +70,12 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.render_mode = None
         self.num_envs = check_num_envs(num_envs)
         #: The constructor's settings (defaults: `funnelbot._common.EnvSettings`).
-        self.settings = EnvSettings(
-            mode=mode,
-            preset=preset,
-            config=config,
-            overrides=overrides,
-            agent_period=agent_period,
-            episode_duration=episode_duration,
-            torque_scale=torque_scale,
-            c_bounds=c_bounds,
-            k_bounds=k_bounds,
-            w_track=w_track,
-            w_torque=w_torque,
-            w_rate=w_rate,
-            w_breach=w_breach,
-            randomize=randomize,
-            threads=threads,
-        )
+        self.settings = EnvSettings.from_arguments(locals())
         self._box = parse_randomize(randomize)
         self._core = build_core(self.num_envs, self.settings)
-        self.max_episode_steps = None if max_episode_steps is None else check_count("max_episode_steps", max_episode_steps)
         self.mode = mode
-        self.single_observation_space = observation_space()
-        self.single_action_space = action_space(self._core.action_dim)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        n = self.num_envs
-        self._obs = np.zeros((n, len(OBS_NAMES)), np.float32)
-        self._noskip = np.zeros(n, bool)  # read-only: the skip mask of a step without resets
-        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
-        self._autoreset = np.zeros(n, bool)
-        self._elapsed = np.zeros(n, np.int64)
-        self._started = False
-        self.episode_params: list[dict[str, Any]] = [{} for _ in range(n)]
+        self._init_batch(observation_space(), action_space(self._core.action_dim), max_episode_steps)
+        self.episode_params: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
 
     @property
     def core(self) -> _core.Core:
@@ -115,84 +85,21 @@ class ScorbotVecEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Change the number of rayon threads (results are identical for any count)."""
         self._core.set_threads(check_threads(threads))
 
-    def _reset_envs(self, mask: np.ndarray, options: Mapping[str, Any]) -> dict[str, Any]:
+    _parse_options = staticmethod(parse_options)
+
+    def _reset_sub_envs(self, mask: np.ndarray, exact: Mapping[str, Any]) -> dict[str, Any]:
         idx = np.flatnonzero(mask)
-        eps = [draw_episode(self._rngs[i], self._box, options) for i in idx]
+        eps = [draw_episode(self._rngs[i], self._box, exact) for i in idx]
         self._core.reset(mask, eps, self._obs)
         infos: dict[str, Any] = {}
         for i, ep in zip(idx, eps):
             self.episode_params[i] = ep
             infos = self._add_info(infos, {"episode_params": dict(ep)}, int(i))
-        self._elapsed[mask] = 0
-        self._autoreset[mask] = False
         return infos
 
-    def reset(
-        self,
-        *,
-        seed: int | Sequence[int | None] | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"{len(seeds)} seeds for num_envs = {n}")
-        mask = np.ones(n, bool)
-        if options is not None and "reset_mask" in options:
-            mask = options["reset_mask"]
-            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
-                raise ValueError(f"`options['reset_mask']` must be a bool numpy array of shape ({n},)")
-            if not mask.any():
-                raise ValueError("`options['reset_mask']` must contain at least one True value")
-        exact = parse_options(options)
-        for i in np.flatnonzero(mask):
-            if seeds[i] is not None or not self._started:
-                self._rngs[i] = seeding.np_random(seeds[i])[0]
-        self._started = True
-        infos = self._reset_envs(mask, exact)
-        return self._obs.copy(), infos
-
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if not self._started:
-            raise ValueError("call reset() before step()")
-        skip = self._noskip
-        reset_infos: dict[str, Any] | None = None
-        if self._autoreset.any():
-            if self.autoreset_mode == AutoresetMode.DISABLED:
-                bad = np.flatnonzero(self._autoreset).tolist()
-                raise ValueError(f"sub-envs {bad} are done: reset them with options={{'reset_mask': mask}} first")
-            # NEXT_STEP: reset the sub-envs that ended on the last step; they skip this step.
-            # Bad actions must raise before that reset changes any state.
-            actions = check_actions(actions, (self.num_envs, self._core.action_dim))
-            skip = self._autoreset.copy()
-            reset_infos = self._reset_envs(skip, {})
+    def _step_core(
+        self, actions: Any, skip: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         # One call: validates the actions, steps the batch with the GIL released, returns fresh
         # reward/flag arrays and the vector info dict (masks: the sub-envs that stepped).
-        rewards, terminated, truncated, infos = self._core.step(actions, skip, self._obs)
-        if reset_infos is None:
-            self._elapsed += 1
-        else:
-            self._elapsed += ~skip
-            infos.update(reset_infos)
-        if self.max_episode_steps is not None:
-            truncated |= ~terminated & (self._elapsed >= self.max_episode_steps)
-        done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            if done.any():
-                for i in np.flatnonzero(done):
-                    final = {"final_obs": self._obs[i].copy(), "final_info": self._core.info(int(i))}
-                    infos = self._add_info(infos, final, int(i))
-                infos.update(self._reset_envs(done, {}))
-        else:
-            self._autoreset = done
-        return self._obs.copy(), rewards, terminated, truncated, infos
-
-    def close_extras(self, **kwargs: Any) -> None:
-        pass
+        return self._core.step(actions, skip, self._obs)
