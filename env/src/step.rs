@@ -162,7 +162,7 @@ fn active_bound(f: &Funnel, t: f64, e: f64) -> f64 {
     if e >= 0.0 { upper } else { lower }
 }
 
-fn clip(x: f64) -> f32 {
+pub(crate) fn clip(x: f64) -> f32 {
     let x = x as f32;
     if x.is_nan() { 0.0 } else { x.clamp(-OBS_LIMIT, OBS_LIMIT) }
 }
@@ -178,7 +178,7 @@ struct GainRanges {
 }
 
 /// g = lo · (hi / lo)^{(a + 1)/2}: exactly lo at a = −1, and exactly lo when lo = hi.
-fn log_scale(b: [f64; 2], a: f64) -> f64 {
+pub(crate) fn log_scale(b: [f64; 2], a: f64) -> f64 {
     b[0] * (b[1] / b[0]).powf(0.5 * (a + 1.0))
 }
 
@@ -199,7 +199,7 @@ fn bounds_of(field: &str, given: Option<[[f64; 2]; 2]>, g0: [f64; 2]) -> Result<
 }
 
 /// A ticks count of `duration` at `dt`, refused above `max` with the settings that make it.
-fn ticks_within(field: &str, duration: f64, dt: f64, max: u64, how: &str) -> Result<u64, Error> {
+pub(crate) fn ticks_within(field: &str, duration: f64, dt: f64, max: u64, how: &str) -> Result<u64, Error> {
     let ticks = (duration / dt).round();
     if ticks > max as f64 {
         return Err(Error::invalid(
@@ -215,7 +215,7 @@ fn ticks_within(field: &str, duration: f64, dt: f64, max: u64, how: &str) -> Res
 
 /// A reward term or RMS that overflowed is reported as ∓`f64::MAX` (a NaN, from ∞/∞ or ∞ − ∞,
 /// as the worst value), never as a non-finite number.
-fn finite_or_max(x: f64, worst: f64) -> f64 {
+pub(crate) fn finite_or_max(x: f64, worst: f64) -> f64 {
     if x.is_finite() {
         x
     } else if x.is_nan() {

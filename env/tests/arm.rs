@@ -450,3 +450,20 @@ fn arm_configs_from_sources_merge_override_and_name_their_errors() {
     let rows = e(&[], &["sim.log_period=1e-3", "sim.duration=1e5"]);
     assert!(rows.contains("sim.log_period") && rows.contains("logged rows"), "{rows}");
 }
+
+/// The sensor's reading at t = 0 is the one the first tick uses: reading it changes nothing,
+/// reading it twice gives the same numbers, and with a noisy encoder it is not the true state.
+#[test]
+fn the_initial_measurement_is_the_first_ticks_and_changes_nothing() {
+    let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    cfg.sensor = funnelbot_env::sensor::DEFAULT_ENCODER.with_noise(1e-4);
+    cfg.sim.duration = 0.5;
+    let plain = simulate_arm(&cfg).unwrap().metrics;
+    let mut sim = ArmSim::new(&cfg).unwrap();
+    let first = sim.measure_initial();
+    assert_eq!(first, sim.measure_initial());
+    let true_q = sim.state().0.to_vec();
+    assert!((0..6).any(|i| (first.0[i] - true_q[i]).abs() > 1e-12), "a noisy encoder reads differently from the truth");
+    while sim.tick() {}
+    assert_eq!(format!("{plain:?}"), format!("{:?}", sim.finish().metrics));
+}

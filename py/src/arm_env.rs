@@ -1,5 +1,5 @@
 //! `funnelbot._core.ArmCore`: the native core of `funnelbot.ArmEnv` and `funnelbot.ArmVecEnv`,
-//! `num_envs` sub-envs of an n-joint arm's closed loop (the episode logic: [`crate::arm_step`]).
+//! `num_envs` sub-envs of an n-joint arm's closed loop (the episode logic: `funnelbot_env::arm::step`).
 //! Conversions and error mapping only: the config is layered as `simulate_arm`'s, steps and
 //! resets run with the GIL released (in parallel on a rayon pool when there are several
 //! sub-envs), and every bad input is a `ValueError` naming the argument.
@@ -15,7 +15,7 @@ use funnelbot_env::config::MAX_THREADS;
 use funnelbot_env::step::{ActionMode, OBS_LIMIT, RewardWeights};
 use funnelbot_env::{Error, FunnelKind};
 
-use crate::arm_step::{ArmRecord, ArmSpec, ArmStepper, GainBounds, arm_spec, obs_names};
+use funnelbot_env::arm::step::{ArmRecord, ArmSpec, ArmStepper, GainBounds, arm_spec, obs_names};
 
 /// One sub-env's share of a batch step: ((stepper, observation row), record), (action row, skip).
 type StepItem<'a> = (((&'a mut ArmStepper, &'a mut [f32]), &'a mut ArmRecord), (&'a [f64], &'a bool));

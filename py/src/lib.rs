@@ -5,7 +5,6 @@
 
 mod arm;
 mod arm_env;
-mod arm_step;
 mod chain;
 mod cluster;
 #[cfg(feature = "commands")]

@@ -15,8 +15,9 @@
 //!
 //! Layout, each module naming only those above it: `task` (task-space references by inverse
 //! kinematics, a leaf), `config` (`arm.toml`, validated against the chain's joint count), `parts`
-//! (reference, actuator, sensor and disturbance per joint), `sim` (the loop and its metrics), and
-//! here the presets and the 2-link mapping.
+//! (reference, actuator, sensor and disturbance per joint), `sim` (the loop and its metrics),
+//! `step` (the episode logic of the arm's RL envs, over `sim`), and here the presets and the
+//! 2-link mapping.
 //!
 //! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, the
 //! batched lanes, the Gymnasium envs and the tuner run the closed-form 2-link loop
@@ -27,6 +28,7 @@
 mod config;
 mod parts;
 mod sim;
+pub mod step;
 mod task;
 
 pub use config::{

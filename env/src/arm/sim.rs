@@ -152,6 +152,9 @@ pub struct ArmSim {
     finished: bool,
     /// What the controllers read at the last tick, and the torque held over it.
     measured: Option<ArmMeasurement>,
+    /// The sensor's reading at t = 0 taken by [`ArmSim::measure_initial`], which the first tick
+    /// then uses instead of reading the sensor again (its noise and filter advance once a tick).
+    initial: Option<ArmMeasurement>,
     last_tau: JointVector,
     last_cmd: JointVector,
 }
@@ -250,6 +253,7 @@ impl ArmSim {
             acc: Acc { min_margin, ..Acc::default() },
             finished: false,
             measured: None,
+            initial: None,
             last_tau: JointVector::zeros(),
             last_cmd: JointVector::zeros(),
             chain,
@@ -317,7 +321,10 @@ impl ArmSim {
         if at_end {
             return self.stop(t, &refs, &bound, &JointVector::zeros());
         }
-        let m = self.sensor.measure(n, &self.q, &self.dq);
+        let m = match self.initial.take() {
+            Some(m) => m,
+            None => self.sensor.measure(n, &self.q, &self.dq),
+        };
         self.measured = Some(m);
         let mut u = JointVector::zeros();
         for i in (0..n).filter(|_| feedback) {
@@ -419,6 +426,19 @@ impl ArmSim {
             (*ci, *ki) = (c[i], k[i]);
         }
         Ok(())
+    }
+
+    /// The sensor's reading of the initial state (encoder quantisation and noise as every later
+    /// one; deterministic per `sim.seed`): the measurement the first tick's controllers then use,
+    /// so calling it does not change the run, and calling it again returns the same reading.
+    /// After the first tick, the last tick's measurement. (q, q̇; entries 0..n.)
+    pub fn measure_initial(&mut self) -> (JointVector, JointVector) {
+        let n = self.n;
+        let m = match self.measured {
+            Some(m) => m,
+            None => *self.initial.get_or_insert_with(|| self.sensor.measure(n, &self.q, &self.dq)),
+        };
+        (m.q, m.dq)
     }
 
     /// What the controllers read at the last tick (q, q̇; n entries each), `None` before it.

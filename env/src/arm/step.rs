@@ -1,8 +1,8 @@
 //! The episode logic of the n-joint arm envs over `funnelbot_env::arm::ArmSim`: one
 //! [`ArmStepper`] per sub-env, rebuilt at reset with the sim seed it is given, stepped
 //! `agent_period / sim.sample_period` controller ticks per action; the settings checked once
-//! into an [`ArmSpec`]. No Python type here: this is the part to move into the env crate (as
-//! `funnelbot_env::arm::step`, beside the 2-link `funnelbot_env::step`) when it takes it.
+//! into an [`ArmSpec`]. Beside the 2-link stepping core [`crate::step`], whose constants,
+//! reward definitions and helpers it shares; the Python binding wraps it (`py/src/arm_env.rs`).
 //!
 //! Modes (actions a ∈ [−1, 1]^m, clipped): residual (m = n), τ_cmd = u_ctrl + a ⊙ torque_scale;
 //! gains (m = 2n, (a_c, a_k)), the PCC's c_i, k_i = lo · (hi/lo)^{(a+1)/2} within their bounds
@@ -10,7 +10,8 @@
 //!
 //! Observation (5n + 1 entries, each clipped to ±`OBS_LIMIT`; names [`obs_names`]): per joint,
 //! from the measurement the controllers read at the step's last tick (taken at t − T_s, with the
-//! reference and funnel at that instant; at reset, the true initial state at t = 0), e/F,
+//! reference and funnel at that instant; at reset, the sensor's reading of the initial state,
+//! which the first tick's controllers use), e/F,
 //! `DE_TIME`·(q̇ − q̇_d)/F, q_d/π, q̇_d/`VEL_SCALE`, F/ρ0; then t / episode_duration. Reward,
 //! with the true error at the end of the step and τ the applied torque of every tick:
 //! ```text
@@ -23,49 +24,22 @@
 //! the 2-link stepping core's definitions (`funnelbot_env::step`). An overflowing term is
 //! reported as −`f64::MAX`; no output holds a NaN or an infinity.
 
-use funnelbot_env::Error;
-use funnelbot_env::arm::{ArmConfig, ArmController, ArmSim, JointLimitHit};
-use funnelbot_env::chain::{JointVector, MAX_JOINTS};
-use funnelbot_env::step::{
-    ActionMode, DE_TIME, DEFAULT_GAIN_RANGE, MAX_EPISODE_TICKS, MAX_TICKS_PER_STEP, MAX_TORQUE_SCALE, OBS_LIMIT,
-    RewardWeights, VEL_SCALE,
+use crate::arm::{ArmConfig, ArmController, ArmSim, JointLimitHit};
+use crate::chain::{JointVector, MAX_JOINTS};
+use crate::check::whole_multiple;
+use crate::error::Error;
+use crate::metrics::{Breach, Divergence};
+use crate::step::{
+    ActionMode, DE_TIME, DEFAULT_GAIN_RANGE, MAX_EPISODE_TICKS, MAX_TICKS_PER_STEP, MAX_TORQUE_SCALE, RewardWeights,
+    VEL_SCALE, clip, finite_or_max, log_scale, ticks_within,
 };
-use funnelbot_env::{Breach, Divergence};
 
 fn invalid(field: impl std::fmt::Display, value: impl std::fmt::Display, expected: impl Into<String>) -> Error {
-    Error::InvalidField { field: field.to_string(), value: value.to_string(), expected: expected.into() }
-}
-
-/// g = lo · (hi / lo)^{(a + 1)/2} (the 2-link gains mode's law).
-fn log_scale(b: [f64; 2], a: f64) -> f64 {
-    b[0] * (b[1] / b[0]).powf(0.5 * (a + 1.0))
-}
-
-fn clip(x: f64) -> f32 {
-    let x = x as f32;
-    if x.is_nan() { 0.0 } else { x.clamp(-OBS_LIMIT, OBS_LIMIT) }
-}
-
-/// A reward term or RMS that overflowed, as ∓`f64::MAX` (a NaN as the worst value).
-fn finite_or_max(x: f64, worst: f64) -> f64 {
-    if x.is_finite() {
-        x
-    } else if x.is_nan() {
-        worst
-    } else {
-        x.signum() * f64::MAX
-    }
-}
-
-/// How many `period`s `v` spans when it is a whole multiple (≥ 1) of it, to a relative 1e-6
-/// (the rule of the 2-link core's `agent_period`).
-fn whole_multiple(v: f64, period: f64) -> Option<u64> {
-    let ratio = v / period;
-    (ratio >= 1.0 - 1e-9 && (ratio - ratio.round()).abs() <= 1e-6 * ratio).then(|| ratio.round() as u64)
+    Error::invalid(field, value, expected)
 }
 
 fn positive(field: &str, v: f64) -> Result<(), Error> {
-    if v > 0.0 && v.is_finite() { Ok(()) } else { Err(invalid(field, v, "> 0 and finite")) }
+    crate::check::positive(field, v)
 }
 
 /// One value for every joint, or n values; errors name the field and n.
@@ -98,7 +72,7 @@ fn gain_bounds(field: &str, given: Option<&[[f64; 2]]>, g0: &[f64]) -> Result<Ve
 }
 
 /// The observation's entry names for n joints: five per joint, then `time_fraction`.
-pub(crate) fn obs_names(n: usize) -> Vec<String> {
+pub fn obs_names(n: usize) -> Vec<String> {
     let mut out = Vec::with_capacity(5 * n + 1);
     for name in ["e_over_f", "de_scaled", "qd_scaled", "dqd_scaled", "f_scaled"] {
         out.extend((1..=n).map(|i| format!("{name}_{i}")));
@@ -108,90 +82,77 @@ pub(crate) fn obs_names(n: usize) -> Vec<String> {
 }
 
 /// `[lo, hi]` of c per joint and of k per joint (gains mode).
-pub(crate) type GainBounds = (Vec<[f64; 2]>, Vec<[f64; 2]>);
+pub type GainBounds = (Vec<[f64; 2]>, Vec<[f64; 2]>);
 
 /// How the agent is attached to every sub-env: checked once, shared.
 #[derive(Clone, Debug)]
-pub(crate) struct ArmSpec {
-    pub(crate) mode: ActionMode,
-    pub(crate) n: usize,
+pub struct ArmSpec {
+    pub mode: ActionMode,
+    pub n: usize,
     /// sim.sample_period (s).
-    pub(crate) sample_period: f64,
-    pub(crate) ticks_per_step: u64,
-    pub(crate) total_ticks: u64,
-    pub(crate) episode_duration: f64,
-    pub(crate) torque_scale: Vec<f64>,
+    pub sample_period: f64,
+    pub ticks_per_step: u64,
+    pub total_ticks: u64,
+    pub episode_duration: f64,
+    pub torque_scale: Vec<f64>,
     /// Gains mode: `[lo, hi]` of c and of k per joint.
-    pub(crate) bounds: Option<GainBounds>,
+    pub bounds: Option<GainBounds>,
     /// The config's c and k (a PCC's; zeros otherwise).
-    pub(crate) gains0: (Vec<f64>, Vec<f64>),
-    pub(crate) weights: RewardWeights,
+    pub gains0: (Vec<f64>, Vec<f64>),
+    pub weights: RewardWeights,
 }
 
 impl ArmSpec {
-    pub(crate) fn action_dim(&self) -> usize {
+    pub fn action_dim(&self) -> usize {
         if self.mode == ActionMode::Gains { 2 * self.n } else { self.n }
     }
 
-    pub(crate) fn obs_dim(&self) -> usize {
+    pub fn obs_dim(&self) -> usize {
         5 * self.n + 1
     }
 }
 
-/// A tick count of `duration` at `dt`, refused above `max`.
-fn ticks_within(field: &str, duration: f64, dt: f64, max: u64, how: &str) -> Result<u64, Error> {
-    let ticks = (duration / dt).round();
-    if ticks > max as f64 {
-        return Err(invalid(
-            field,
-            duration,
-            format!("at most {max} ticks of sim.sample_period = {dt} s (this is {ticks:.3e} ticks); {how}"),
-        ));
-    }
-    Ok(ticks as u64)
-}
-
 /// What a step reports (entries 0..n of the per-joint arrays).
 #[derive(Clone, Debug, Default)]
-pub(crate) struct ArmRecord {
-    pub(crate) reward: f64,
-    pub(crate) reward_track: f64,
-    pub(crate) reward_torque: f64,
-    pub(crate) reward_rate: f64,
-    pub(crate) reward_breach: f64,
-    pub(crate) cost: f64,
-    pub(crate) constraint_violation: bool,
-    pub(crate) constraint_values: [f64; MAX_JOINTS],
-    pub(crate) t: f64,
-    pub(crate) q: [f64; MAX_JOINTS],
-    pub(crate) dq: [f64; MAX_JOINTS],
-    pub(crate) e: [f64; MAX_JOINTS],
-    pub(crate) bound: [f64; MAX_JOINTS],
-    pub(crate) agent_torque: [f64; MAX_JOINTS],
-    pub(crate) gain_c: [f64; MAX_JOINTS],
-    pub(crate) gain_k: [f64; MAX_JOINTS],
-    pub(crate) torque_rms: [f64; MAX_JOINTS],
-    pub(crate) terminated: bool,
-    pub(crate) truncated: bool,
-    pub(crate) breach: Option<Breach>,
-    pub(crate) divergence: Option<Divergence>,
-    pub(crate) joint_limit: Option<JointLimitHit>,
+pub struct ArmRecord {
+    pub reward: f64,
+    pub reward_track: f64,
+    pub reward_torque: f64,
+    pub reward_rate: f64,
+    pub reward_breach: f64,
+    pub cost: f64,
+    pub constraint_violation: bool,
+    pub constraint_values: [f64; MAX_JOINTS],
+    pub t: f64,
+    pub q: [f64; MAX_JOINTS],
+    pub dq: [f64; MAX_JOINTS],
+    pub e: [f64; MAX_JOINTS],
+    pub bound: [f64; MAX_JOINTS],
+    pub agent_torque: [f64; MAX_JOINTS],
+    pub gain_c: [f64; MAX_JOINTS],
+    pub gain_k: [f64; MAX_JOINTS],
+    pub torque_rms: [f64; MAX_JOINTS],
+    pub terminated: bool,
+    pub truncated: bool,
+    pub breach: Option<Breach>,
+    pub divergence: Option<Divergence>,
+    pub joint_limit: Option<JointLimitHit>,
 }
 
 /// One sub-env: the base config and the episode's `ArmSim`.
-pub(crate) struct ArmStepper {
-    pub(crate) base: ArmConfig,
-    pub(crate) sim: Option<Box<ArmSim>>,
+pub struct ArmStepper {
+    pub base: ArmConfig,
+    pub sim: Option<Box<ArmSim>>,
     /// The measurement behind the observation: its time and (q, q̇).
-    pub(crate) seen: (f64, JointVector, JointVector),
-    pub(crate) prev_action: [f64; 2 * MAX_JOINTS],
-    pub(crate) gains: ([f64; MAX_JOINTS], [f64; MAX_JOINTS]),
-    pub(crate) done: bool,
-    pub(crate) k: u64,
+    pub seen: (f64, JointVector, JointVector),
+    pub prev_action: [f64; 2 * MAX_JOINTS],
+    pub gains: ([f64; MAX_JOINTS], [f64; MAX_JOINTS]),
+    pub done: bool,
+    pub k: u64,
 }
 
 impl ArmStepper {
-    pub(crate) fn new(base: ArmConfig) -> Self {
+    pub fn new(base: ArmConfig) -> Self {
         Self {
             base,
             sim: None,
@@ -205,7 +166,7 @@ impl ArmStepper {
 
     /// Start an episode with sim seed `seed` (and an initial error, if given); writes the
     /// first observation.
-    pub(crate) fn reset(
+    pub fn reset(
         &mut self,
         spec: &ArmSpec,
         seed: u64,
@@ -217,12 +178,9 @@ impl ArmStepper {
         if let Some(e) = initial_error {
             cfg.initial.error = per_joint("initial_error", e, spec.n)?;
         }
-        let sim = ArmSim::new(&cfg)?;
-        let (q, dq) = sim.state();
-        let (mut qv, mut dqv) = (JointVector::zeros(), JointVector::zeros());
-        for i in 0..spec.n {
-            (qv[i], dqv[i]) = (q[i], dq[i]);
-        }
+        let mut sim = ArmSim::new(&cfg)?;
+        // What the controllers will read at t = 0 (the sensor's reading, as the 2-link core).
+        let (qv, dqv) = sim.measure_initial();
         self.seen = (sim.time(), qv, dqv);
         self.sim = Some(Box::new(sim));
         self.prev_action = [0.0; 2 * MAX_JOINTS];
@@ -259,7 +217,7 @@ impl ArmStepper {
     }
 
     /// Whether `action` may be stepped: its length, finite entries, a running episode.
-    pub(crate) fn check_step(&self, spec: &ArmSpec, action: &[f64]) -> Result<(), Error> {
+    pub fn check_step(&self, spec: &ArmSpec, action: &[f64]) -> Result<(), Error> {
         let m = spec.action_dim();
         if action.len() != m {
             return Err(invalid("action", format!("{} entries", action.len()), format!("{m} entries")));
@@ -275,13 +233,7 @@ impl ArmStepper {
 
     /// One agent step: `action` held for `ticks_per_step` ticks; writes the next observation and
     /// the record.
-    pub(crate) fn step(
-        &mut self,
-        spec: &ArmSpec,
-        action: &[f64],
-        obs: &mut [f32],
-        rec: &mut ArmRecord,
-    ) -> Result<(), Error> {
+    pub fn step(&mut self, spec: &ArmSpec, action: &[f64], obs: &mut [f32], rec: &mut ArmRecord) -> Result<(), Error> {
         self.check_step(spec, action)?;
         let n = spec.n;
         let m = spec.action_dim();
@@ -397,7 +349,7 @@ impl ArmStepper {
 /// The base config of the episodes: the arm config with the env's duration, no log, stopping
 /// at the first breach; and the checked spec.
 #[allow(clippy::too_many_arguments)] // the settings of `ArmCore::new`, one per argument
-pub(crate) fn arm_spec(
+pub fn arm_spec(
     cfg: &mut ArmConfig,
     mode: ActionMode,
     agent_period: f64,
@@ -426,7 +378,7 @@ pub(crate) fn arm_spec(
     cfg.sim.duration = episode_duration;
     cfg.sim.log_period = 0.0;
     cfg.sim.stop_on_breach = true;
-    let n = funnelbot_env::chain::Chain::actual(&cfg.chain_config()?)?.n_joints();
+    let n = crate::chain::Chain::actual(&cfg.chain_config()?)?.n_joints();
     let torque_scale = per_joint("torque_scale", torque_scale, n)?;
     for (i, x) in torque_scale.iter().enumerate() {
         if !(*x > 0.0 && *x <= MAX_TORQUE_SCALE) {
