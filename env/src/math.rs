@@ -7,8 +7,9 @@
 //! arithmetic in one fixed order (no fused multiply-add, no table), and where they branch, each
 //! branch is one formula, so a vector version can compute every branch and select per lane: the
 //! same formula runs on one `f64` or on every lane of a vector, and a lane gives the bits the
-//! scalar call gives. In the simulation loop they cost about what glibc's do (`sin_cos` and
-//! `tanh` less, `exp` more; `BENCHMARKS.md`).
+//! scalar call gives. They take fewer instructions than glibc's, but without FMA or tables
+//! they are slower along a chain of dependent operations (exp about twice glibc's latency), which
+//! is what the simulation's tick is (`BENCHMARKS.md`).
 //!
 //! The formulas are fdlibm's (Sun Microsystems, 1993; as kept in musl): exp by Cody–Waite
 //! reduction and fdlibm's rational correction, sin/cos by a two-step Cody–Waite reduction by π/2
@@ -25,6 +26,34 @@
 /// NaN for NaN.
 #[inline(always)]
 pub fn exp(x: f64) -> f64 {
+    const OVERFLOW: f64 = 7.097_827_128_933_839_730_96e2;
+    const UNDERFLOW: f64 = -7.451_332_191_019_412_076_23e2;
+    // Not clamped: beyond [UNDERFLOW, OVERFLOW] k and the scalings are garbage, and the two
+    // selects at the end replace them; NaN stays NaN through every step.
+    let (y, kf) = exp_reduced(x);
+    // 2^k in two factors, so a result in the subnormal range is rounded once, at the end.
+    // ⌊k/2⌋, rounded like k (exactly: every term is a small multiple of 1/4); `floor` would be
+    // a libm call without SSE4.1.
+    let k1 = ((0.5 * kf - 0.25) + SHIFT) - SHIFT;
+    let e = y * pow2(k1) * pow2(kf - k1);
+    let e = if x > OVERFLOW { f64::INFINITY } else { e };
+    if x < UNDERFLOW { 0.0 } else { e }
+}
+
+/// [`exp`] for |x| ≤ 708 (garbage beyond; NaN stays NaN), with the same bits: there k is within
+/// [−1021, 1021] and y·2^k is a normal number, so one exact scaling gives what the two do. It
+/// is a multiplication and two selects shorter, which counts where an exponential sits on a
+/// chain of dependent operations (the friction tanh in every RK4 stage).
+#[inline(always)]
+fn exp_normal(x: f64) -> f64 {
+    let (y, kf) = exp_reduced(x);
+    y * pow2(kf)
+}
+
+/// e^x = y·2^k with k = round(x / ln 2) and y = e^r, |r| ≤ ln 2 / 2 (fdlibm's reduction and
+/// rational correction); returns (y, k).
+#[inline(always)]
+fn exp_reduced(x: f64) -> (f64, f64) {
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
     const INV_LN2: f64 = std::f64::consts::LOG2_E;
@@ -33,25 +62,13 @@ pub fn exp(x: f64) -> f64 {
     const P3: f64 = 6.613_756_321_437_934_361_17e-5;
     const P4: f64 = -1.653_390_220_546_525_153_90e-6;
     const P5: f64 = 4.138_136_797_057_238_460_39e-8;
-    const OVERFLOW: f64 = 7.097_827_128_933_839_730_96e2;
-    const UNDERFLOW: f64 = -7.451_332_191_019_412_076_23e2;
-
-    // Clamped so that k stays within the two scalings below; the ends are selected at the end.
-    let xc = x.clamp(-746.0, 710.0);
-    let kf = (xc * INV_LN2 + SHIFT) - SHIFT; // round to nearest (|x/ln 2| < 2⁵¹ here)
-    let hi = xc - kf * LN2_HI;
+    let kf = (x * INV_LN2 + SHIFT) - SHIFT; // round to nearest (for |x/ln 2| < 2⁵¹)
+    let hi = x - kf * LN2_HI;
     let lo = kf * LN2_LO;
     let r = hi - lo;
     let z = r * r;
     let c = r - z * (P1 + z * (P2 + z * (P3 + z * (P4 + z * P5))));
-    let y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi);
-    // 2^k in two factors, so a result in the subnormal range is rounded once, at the end.
-    // ⌊k/2⌋, rounded like k (exactly: every term is a small multiple of 1/4); `floor` would be
-    // a libm call without SSE4.1.
-    let k1 = ((0.5 * kf - 0.25) + SHIFT) - SHIFT;
-    let e = y * pow2(k1) * pow2(kf - k1);
-    let e = if x > OVERFLOW { f64::INFINITY } else { e };
-    if x < UNDERFLOW { 0.0 } else { e }
+    (1.0 - ((lo - (r * c) / (2.0 - c)) - hi), kf)
 }
 
 /// 1.5·2⁵²: adding and removing it rounds |x| < 2⁵¹ to an integer, and the sum's low mantissa
@@ -112,10 +129,11 @@ fn tanh_small(a: f64) -> f64 {
     a + a * (z * ((P0 * z + P1) * z + P2) / (((z + Q0) * z + Q1) * z + Q2))
 }
 
-/// tanh a = 1 − 2/(e^{2a} + 1) for a ≥ [`TANH_SMALL`] (NaN stays NaN).
+/// tanh a = 1 − 2/(e^{2a} + 1) for [`TANH_SMALL`] ≤ a ≤ [`TANH_SATURATED`] (NaN stays NaN;
+/// garbage above, where both callers select 1).
 #[inline(always)]
 fn tanh_large(a: f64) -> f64 {
-    1.0 - 2.0 / (exp(2.0 * a) + 1.0)
+    1.0 - 2.0 / (exp_normal(2.0 * a) + 1.0)
 }
 
 /// [`tanh`] of every lane. Where every lane is saturated (|x| > 22, where the friction term
@@ -139,11 +157,20 @@ pub fn tanh_lanes<const N: usize>(x: &[f64; N]) -> [f64; N] {
 /// (sin x, cos x), each within 1 ulp for |x| ≤ 2²⁰·π/2 (libm's beyond); NaN for ±∞ and NaN.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() <= SMALL_ANGLE {
+        // Here n = 0 and the reduction of [`sin_cos_reduced`] gives y0 = x, y1 = +0 exactly, so
+        // the kernels alone give its bits, some thirty cycles of dependent operations sooner
+        // (a joint angle's sin and cos start every RK4 step).
+        return (kernel_sin(x, 0.0), kernel_cos(x, 0.0));
+    }
     if x.abs() > REDUCTION_LIMIT {
         return libm_sin_cos(x);
     }
     sin_cos_reduced(x)
 }
+
+/// Up to this |x|, below π/4 (|x|·2/π < 0.49976), [`sin_cos`] skips the reduction.
+const SMALL_ANGLE: f64 = 0.785;
 
 /// Above this, [`sin_cos`] defers to libm.
 pub const REDUCTION_LIMIT: f64 = 1_647_099.0; // ≈ 2²⁰·π/2
@@ -340,6 +367,56 @@ mod tests {
             for l in 0..8 {
                 prop_assert_eq!(t[l].to_bits(), tanh(big[l]).to_bits(), "tanh_lanes({:e})", big[l]);
             }
+        }
+    }
+
+    /// [`exp`] as first written (clamped argument), the bits the shortened forms must keep.
+    fn exp_as_written(x: f64) -> f64 {
+        let xc = x.clamp(-746.0, 710.0);
+        let (y, kf) = exp_reduced(xc);
+        let k1 = ((0.5 * kf - 0.25) + SHIFT) - SHIFT;
+        let e = y * pow2(k1) * pow2(kf - k1);
+        let e = if x > 7.097_827_128_933_839_730_96e2 { f64::INFINITY } else { e };
+        if x < -7.451_332_191_019_412_076_23e2 { 0.0 } else { e }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        /// The shortcuts change no bit: `exp` without the clamp, `exp_normal` in its range,
+        /// `tanh_large` with it, `sin_cos` without the reduction at small angles.
+        #[test]
+        fn shortcuts_keep_the_bits(x in any_f64(), small in -SMALL_ANGLE..=SMALL_ANGLE, e in -1100.0f64..1100.0) {
+            for x in [x, e, small] {
+                prop_assert_eq!(exp(x).to_bits(), exp_as_written(x).to_bits(), "exp({:e})", x);
+                if x.abs() <= 708.0 || x.is_nan() {
+                    prop_assert_eq!(exp_normal(x).to_bits(), exp_as_written(x).to_bits(), "exp_normal({:e})", x);
+                }
+                let a = x.abs();
+                if (TANH_SMALL..=TANH_SATURATED).contains(&a) || a.is_nan() {
+                    let t = 1.0 - 2.0 / (exp_as_written(2.0 * a) + 1.0);
+                    prop_assert_eq!(tanh_large(a).to_bits(), t.to_bits(), "tanh_large({:e})", a);
+                }
+            }
+            let (s, c) = sin_cos(small);
+            let ([sl], [cl]) = sin_cos_lanes(&[small]);
+            prop_assert_eq!((s.to_bits(), c.to_bits()), (sl.to_bits(), cl.to_bits()), "sin_cos({:e})", small);
+        }
+    }
+
+    #[test]
+    fn shortcut_edges_keep_the_bits() {
+        let edges = [0.0, -0.0, SMALL_ANGLE, -SMALL_ANGLE, f64::from_bits(SMALL_ANGLE.to_bits() + 1), 1e-300, 5e-324];
+        for x in edges {
+            let (s, c) = sin_cos(x);
+            let ([sl], [cl]) = sin_cos_lanes(&[x]);
+            assert_eq!((s.to_bits(), c.to_bits()), (sl.to_bits(), cl.to_bits()), "sin_cos({x:e})");
+        }
+        for x in [708.0, -708.0, 709.78, -745.13, 710.0, -746.0, 1e300, -1e300, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(exp(x).to_bits(), exp_as_written(x).to_bits(), "exp({x:e})");
+        }
+        for a in [TANH_SMALL, TANH_SATURATED, 1.0, 19.0] {
+            assert_eq!(tanh_large(a).to_bits(), (1.0 - 2.0 / (exp_as_written(2.0 * a) + 1.0)).to_bits());
         }
     }
 
