@@ -5,8 +5,7 @@
 //! a write, is `io::tests::a_failed_write_leaves_the_old_file_and_no_temporary_file`.)
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
-#[path = "../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::Scratch;
 

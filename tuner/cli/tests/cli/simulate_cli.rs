@@ -3,8 +3,7 @@
 //! output directory, overrides and bad input.
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
-#[path = "../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::Scratch;
 

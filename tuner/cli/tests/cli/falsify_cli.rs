@@ -2,8 +2,7 @@
 //! weakness, 0 on a wide margin, 2 on bad input.
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
-#[path = "../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::Scratch;
 

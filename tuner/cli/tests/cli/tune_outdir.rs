@@ -5,8 +5,7 @@
 //! with the path and what was expected.
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
-#[path = "../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::Scratch;
 

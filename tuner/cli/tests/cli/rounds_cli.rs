@@ -4,8 +4,7 @@
 //! round, between two rounds or after the last one resumes to the uninterrupted run's result.json.
 
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
-#[path = "../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::Scratch;
 
