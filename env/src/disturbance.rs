@@ -6,9 +6,12 @@
 //! deviation is `std`. It is exactly band-limited and a smooth function of t, so adaptive
 //! integrators and the sampled loop see the same signal.
 
+use std::ops::IndexMut;
+
 use pulp::Simd;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
 use serde::{Deserialize, Serialize};
 
 use crate::check;
@@ -101,6 +104,53 @@ impl DisturbanceConfig {
     }
 }
 
+/// A disturbance's sinusoids, (joint index, A, ω, φ): the configured `sines` (joint from 1) scaled
+/// by `scale`, then, for `noise = (std per joint, bandwidth_hz, tones)`, each joint's tones drawn
+/// from the stream of `seed` joint by joint, tone by tone; zero amplitudes dropped. The 2-link
+/// and the n-joint loops build theirs here, so the same config and seed are the same forces.
+pub(crate) fn terms(
+    scale: f64,
+    sines: &[Sinusoid],
+    noise: Option<(&[f64], f64, usize)>,
+    seed: u64,
+) -> Vec<(usize, f64, f64, f64)> {
+    let mut terms: Vec<_> = sines.iter().map(|s| (s.joint - 1, scale * s.amplitude, s.omega, s.phase)).collect();
+    if let Some((std, bandwidth_hz, tones)) = noise {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_0000);
+        // A sum of K tones of amplitude A with independent phases has variance K A²/2.
+        for (i, std) in std.iter().enumerate() {
+            let a = scale * std * (2.0 / tones as f64).sqrt();
+            for _ in 0..tones {
+                let f: f64 = bandwidth_hz * (1.0 - rng.random::<f64>());
+                let phi = std::f64::consts::TAU * rng.random::<f64>();
+                terms.push((i, a, std::f64::consts::TAU * f, phi));
+            }
+        }
+    }
+    terms.retain(|t| t.1 != 0.0);
+    terms
+}
+
+/// Adds the `terms` at t0, t0 + δ, … to `out` (one entry per instant, indexed by joint),
+/// rotating each term's phasor by ωδ (`rotation`: (sin ωδ, cos ωδ) per term, when known).
+#[inline]
+pub(crate) fn add_grid<O: IndexMut<usize, Output = f64>>(
+    terms: &[(usize, f64, f64, f64)],
+    rotation: Option<&[(f64, f64)]>,
+    t0: f64,
+    delta: f64,
+    out: &mut [O],
+) {
+    for (j, &(i, a, w, p)) in terms.iter().enumerate() {
+        let (mut s, mut c) = math::sin_cos(w * t0 + p);
+        let (sr, cr) = rotation.map_or_else(|| math::sin_cos(w * delta), |r| r[j]);
+        for o in out.iter_mut() {
+            o[i] += a * s;
+            (s, c) = (s * cr + c * sr, c * cr - s * sr);
+        }
+    }
+}
+
 /// Runtime disturbance: every term flattened into (joint index, A, ω, φ).
 #[derive(Clone, Debug, Default)]
 pub struct Disturbance {
@@ -112,22 +162,8 @@ pub struct Disturbance {
 
 impl Disturbance {
     pub fn new(cfg: &DisturbanceConfig, seed: u64) -> Self {
-        let mut terms: Vec<_> =
-            cfg.sines.iter().map(|s| (s.joint - 1, cfg.scale * s.amplitude, s.omega, s.phase)).collect();
-        if let Some(n) = &cfg.noise {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_0000);
-            // A sum of K tones of amplitude A with independent phases has variance K A²/2.
-            for (i, std) in n.std.iter().enumerate() {
-                let a = cfg.scale * std * (2.0 / n.tones as f64).sqrt();
-                for _ in 0..n.tones {
-                    let f: f64 = n.bandwidth_hz * (1.0 - rng.random::<f64>());
-                    let phi = std::f64::consts::TAU * rng.random::<f64>();
-                    terms.push((i, a, std::f64::consts::TAU * f, phi));
-                }
-            }
-        }
-        terms.retain(|t| t.1 != 0.0);
-        Self { terms, rotation: Vec::new(), grid_step: None }
+        let noise = cfg.noise.as_ref().map(|n| (&n.std[..], n.bandwidth_hz, n.tones));
+        Self { terms: terms(cfg.scale, &cfg.sines, noise, seed), rotation: Vec::new(), grid_step: None }
     }
 
     /// Precompute each term's phasor rotation for grids of step `delta`, so that
@@ -146,14 +182,7 @@ impl Disturbance {
     pub fn eval_grid(&self, t0: f64, delta: f64, out: &mut [[f64; 2]]) {
         out.iter_mut().for_each(|o| *o = [0.0; 2]);
         let cached = self.grid_step.is_some_and(|step| step.to_bits() == delta.to_bits());
-        for (j, &(i, a, w, p)) in self.terms.iter().enumerate() {
-            let (mut s, mut c) = math::sin_cos(w * t0 + p);
-            let (sr, cr) = if cached { self.rotation[j] } else { math::sin_cos(w * delta) };
-            for o in out.iter_mut() {
-                o[i] += a * s;
-                (s, c) = (s * cr + c * sr, c * cr - s * sr);
-            }
-        }
+        add_grid(&self.terms, cached.then_some(&self.rotation[..]), t0, delta, out);
     }
 
     /// F_d(t) (N·m).

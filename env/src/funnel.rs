@@ -163,6 +163,19 @@ impl Funnel {
     }
 }
 
+/// The rules of joint `j`'s envelope of one side (`path.rho0[j]`, …): 0 < ρ∞ ≤ ρ0 < ∞, a > 0.
+pub(crate) fn check_envelope(path: &str, j: usize, e: &Envelope) -> Result<(), Error> {
+    check::positive(format_args!("{path}.rho_inf[{j}]"), e.rho_inf)?;
+    if !(e.rho0 >= e.rho_inf && e.rho0.is_finite()) {
+        return Err(Error::invalid(
+            format!("{path}.rho0[{j}]"),
+            e.rho0,
+            format!("finite and ≥ rho_inf[{j}] = {}", e.rho_inf),
+        ));
+    }
+    check::positive(format_args!("{path}.decay[{j}]"), e.decay)
+}
+
 /// Both joints' envelopes of one side, as written in a config: `rho0 = [ρ0,1, ρ0,2]`, ...
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -181,19 +194,7 @@ impl EnvelopeConfig {
     }
 
     fn validate(&self, path: &str) -> Result<(), Error> {
-        for i in 0..2 {
-            let j = i + 1;
-            check::positive(format_args!("{path}.rho_inf[{j}]"), self.rho_inf[i])?;
-            if !(self.rho0[i] >= self.rho_inf[i] && self.rho0[i].is_finite()) {
-                return Err(Error::invalid(
-                    format!("{path}.rho0[{j}]"),
-                    self.rho0[i],
-                    format!("finite and ≥ rho_inf[{j}] = {}", self.rho_inf[i]),
-                ));
-            }
-            check::positive(format_args!("{path}.decay[{j}]"), self.decay[i])?;
-        }
-        Ok(())
+        (0..2).try_for_each(|i| check_envelope(path, i + 1, &self.joint(i)))
     }
 }
 

@@ -69,12 +69,49 @@ pub struct Measurement {
     pub dq: [f64; 2],
 }
 
+/// An encoder's constants and its noise stream, one per rollout, shared by every joint: the one
+/// model of the 2-link [`Sensor`] and the n-joint arm loop's sensor.
+#[derive(Clone, Debug)]
+pub struct Encoder {
+    res: f64,
+    alpha: f64,
+    dt: f64,
+    noise: Option<Normal<f64>>,
+    rng: ChaCha8Rng,
+}
+
+impl Encoder {
+    pub(crate) fn new(resolution: f64, velocity_cutoff_hz: f64, noise_std: f64, sample_period: f64, seed: u64) -> Self {
+        Self {
+            res: resolution,
+            alpha: 1.0 - (-2.0 * std::f64::consts::PI * velocity_cutoff_hz * sample_period).exp(),
+            dt: sample_period,
+            noise: (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("validated std")),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0e00),
+        }
+    }
+
+    /// The quantised reading round((q + n)/Δ)·Δ of one joint (one noise draw, joints in order).
+    #[inline]
+    pub(crate) fn quantise(&mut self, q: f64) -> f64 {
+        let n = self.noise.as_ref().map_or(0.0, |d| d.sample(&mut self.rng));
+        ((q + n) / self.res).round() * self.res
+    }
+
+    /// The filtered velocity v_k = v_{k−1} + α ((q_m,k − q_m,k−1)/T_s − v_{k−1}) of one joint.
+    #[inline]
+    pub(crate) fn velocity(&self, qm: f64, prev_qm: f64, prev_v: f64) -> f64 {
+        let raw = (qm - prev_qm) / self.dt;
+        prev_v + self.alpha * (raw - prev_v)
+    }
+}
+
 /// Runtime sensor with its filter state.
 #[derive(Clone, Debug)]
 #[allow(clippy::large_enum_variant)] // one per rollout; boxing would add an indirection per tick
 pub enum Sensor {
     Exact,
-    Encoder { res: f64, alpha: f64, dt: f64, noise: Option<Normal<f64>>, rng: ChaCha8Rng, last: Option<Measurement> },
+    Encoder { encoder: Encoder, last: Option<Measurement> },
 }
 
 impl Sensor {
@@ -83,11 +120,7 @@ impl Sensor {
         match *cfg {
             SensorConfig::Exact => Sensor::Exact,
             SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } => Sensor::Encoder {
-                res: resolution,
-                alpha: 1.0 - (-2.0 * std::f64::consts::PI * velocity_cutoff_hz * sample_period).exp(),
-                dt: sample_period,
-                noise: (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("validated std")),
-                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0e00),
+                encoder: Encoder::new(resolution, velocity_cutoff_hz, noise_std, sample_period, seed),
                 last: None,
             },
         }
@@ -98,22 +131,13 @@ impl Sensor {
     pub fn measure(&mut self, q: [f64; 2], dq: [f64; 2]) -> Measurement {
         match self {
             Sensor::Exact => Measurement { q, dq },
-            Sensor::Encoder { res, alpha, dt, noise, rng, last } => {
-                let mut qm = [0.0; 2];
-                for i in 0..2 {
-                    let n = noise.as_ref().map_or(0.0, |d| d.sample(rng));
-                    qm[i] = ((q[i] + n) / *res).round() * *res;
-                }
+            Sensor::Encoder { encoder, last } => {
+                let qm = [encoder.quantise(q[0]), encoder.quantise(q[1])];
                 let m = match last {
                     // The first sample starts the filter at the true (initial) velocity.
                     None => Measurement { q: qm, dq },
                     Some(prev) => {
-                        let mut v = [0.0; 2];
-                        for i in 0..2 {
-                            let raw = (qm[i] - prev.q[i]) / *dt;
-                            v[i] = prev.dq[i] + *alpha * (raw - prev.dq[i]);
-                        }
-                        Measurement { q: qm, dq: v }
+                        Measurement { q: qm, dq: [0, 1].map(|i| encoder.velocity(qm[i], prev.q[i], prev.dq[i])) }
                     }
                 };
                 *last = Some(m);

@@ -1,54 +1,15 @@
 //! The serial chain's per-call dynamics allocate nothing: every workspace is a fixed-capacity
-//! array on the stack. Counted with a wrapping global allocator (its own test binary, as in
-//! `no_alloc.rs`), only on the thread that runs the calls, after the chain is built.
-#![allow(unsafe_code)]
+//! array on the stack. Counted with the wrapping global allocator of `counting/mod.rs` (its own
+//! test binary, as `no_alloc.rs`), only on the thread that runs the calls, after the chain is built.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 
 use funnelbot_env::chain::{Chain, ChainConfig, JointVector, PRESET_NAMES};
 
-struct Counting;
+#[path = "counting/mod.rs"]
+mod counting;
 
-thread_local! {
-    static COUNTED: Cell<bool> = const { Cell::new(false) };
-    /// This thread's counted allocations: a global counter would add another test thread's
-    /// counted allocations to this one's window (tests run in parallel).
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    if COUNTED.with(Cell::get) {
-        ALLOCATIONS.with(|n| n.set(n.get() + 1));
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn counting<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let before = ALLOCATIONS.with(Cell::get);
-    COUNTED.with(|c| c.set(true));
-    let out = f();
-    COUNTED.with(|c| c.set(false));
-    (out, ALLOCATIONS.with(Cell::get) - before)
-}
+use counting::counting;
 
 /// 1,000 RK4 steps and every dynamics entry point, on each preset: zero allocations. The
 /// counter itself is checked to count (a `Vec` made inside the window is seen).

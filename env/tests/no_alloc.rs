@@ -1,59 +1,15 @@
 //! A metrics-only rollout allocates nothing per tick or step: a run ten times longer makes
-//! exactly as many allocations (all of them set-up). Counted with a wrapping global allocator,
-//! the one place this workspace allows `unsafe`, and only on the thread that runs the rollout:
-//! the test harness's own thread allocates while the test starts (about 1 run in 20 counted 4
-//! allocations more in one of the two windows before this).
-#![allow(unsafe_code)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+//! exactly as many allocations (all of them set-up). Counted with the wrapping global allocator
+//! of `counting/mod.rs`, only on the thread that runs the rollout.
 
 use funnelbot_env::batch::runs_on_lanes;
 use funnelbot_env::lanes::LANES;
 use funnelbot_env::{Config, Resolved, simulate, simulate_batch};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+#[path = "counting/mod.rs"]
+mod counting;
 
-thread_local! {
-    /// This thread's allocations are counted (a const `Cell` with no destructor: reading it
-    /// never allocates, so the allocator may).
-    static COUNTED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if COUNTED.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-/// `f`'s result and the allocations this thread made while running it.
-fn counting<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTED.with(|c| c.set(true));
-    let out = f();
-    COUNTED.with(|c| c.set(false));
-    (out, ALLOCATIONS.load(Ordering::Relaxed) - before)
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use counting::counting;
 
 fn allocations(preset: &str, duration: f64) -> usize {
     let cfg = Config::preset(preset)

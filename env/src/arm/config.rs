@@ -238,19 +238,7 @@ impl ArmEnvelope {
         per_joint(&format!("{path}.rho0"), &self.rho0, n)?;
         per_joint(&format!("{path}.rho_inf"), &self.rho_inf, n)?;
         per_joint(&format!("{path}.decay"), &self.decay, n)?;
-        for i in 0..n {
-            let j = i + 1;
-            check::positive(format_args!("{path}.rho_inf[{j}]"), self.rho_inf[i])?;
-            if !(self.rho0[i] >= self.rho_inf[i] && self.rho0[i].is_finite()) {
-                return Err(Error::invalid(
-                    format!("{path}.rho0[{j}]"),
-                    self.rho0[i],
-                    format!("finite and ≥ rho_inf[{j}] = {}", self.rho_inf[i]),
-                ));
-            }
-            check::positive(format_args!("{path}.decay[{j}]"), self.decay[i])?;
-        }
-        Ok(())
+        (0..n).try_for_each(|i| crate::funnel::check_envelope(path, i + 1, &self.joint(i)))
     }
 }
 

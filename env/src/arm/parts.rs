@@ -3,17 +3,13 @@
 //! floating-point operations (and, for the seeded noise, the same draws in the same order), so
 //! that a 2-joint arm runs the 2-link loop's numbers.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
-
 use super::config::{ArmActuator, ArmDisturbance, ArmReference};
 use super::task::TaskRef;
 use crate::chain::{Chain, JointVector, MAX_JOINTS};
 use crate::error::Error;
 use crate::math;
 use crate::reference::JointRef;
-use crate::sensor::SensorConfig;
+use crate::sensor::{Encoder, SensorConfig};
 
 /// q_d, q̇_d, q̈_d of every joint (entries beyond n unused).
 pub(crate) type Refs = [JointRef; MAX_JOINTS];
@@ -153,12 +149,12 @@ pub(crate) struct ArmMeasurement {
     pub dq: JointVector,
 }
 
-/// An exact sensor, or per-joint encoders (quantised angle with optional noise, velocity from a
-/// first-order filtered difference), as the 2-link sensor.
+/// An exact sensor, or per-joint encoders: the 2-link sensor's [`Encoder`] (same constants,
+/// same noise stream), joint by joint.
 #[allow(clippy::large_enum_variant)] // one per rollout; boxing would add an indirection per tick
 pub(crate) enum ArmSensor {
     Exact,
-    Encoder { res: f64, alpha: f64, dt: f64, noise: Option<Normal<f64>>, rng: ChaCha8Rng, last: Option<ArmMeasurement> },
+    Encoder { encoder: Encoder, last: Option<ArmMeasurement> },
 }
 
 impl ArmSensor {
@@ -166,12 +162,7 @@ impl ArmSensor {
         match *cfg {
             SensorConfig::Exact => Self::Exact,
             SensorConfig::Encoder { resolution, velocity_cutoff_hz, noise_std } => Self::Encoder {
-                res: resolution,
-                alpha: 1.0 - (-2.0 * std::f64::consts::PI * velocity_cutoff_hz * sample_period).exp(),
-                dt: sample_period,
-                noise: (noise_std > 0.0).then(|| Normal::new(0.0, noise_std).expect("validated std")),
-                // The 2-link sensor's stream: the same seed gives the same noise.
-                rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5e45_0e00),
+                encoder: Encoder::new(resolution, velocity_cutoff_hz, noise_std, sample_period, seed),
                 last: None,
             },
         }
@@ -180,19 +171,17 @@ impl ArmSensor {
     pub(crate) fn measure(&mut self, n: usize, q: &JointVector, dq: &JointVector) -> ArmMeasurement {
         match self {
             Self::Exact => ArmMeasurement { q: *q, dq: *dq },
-            Self::Encoder { res, alpha, dt, noise, rng, last } => {
+            Self::Encoder { encoder, last } => {
                 let mut qm = JointVector::zeros();
                 for i in 0..n {
-                    let e = noise.as_ref().map_or(0.0, |d| d.sample(rng));
-                    qm[i] = ((q[i] + e) / *res).round() * *res;
+                    qm[i] = encoder.quantise(q[i]);
                 }
                 let m = match last {
                     None => ArmMeasurement { q: qm, dq: *dq },
                     Some(prev) => {
                         let mut v = JointVector::zeros();
                         for i in 0..n {
-                            let raw = (qm[i] - prev.q[i]) / *dt;
-                            v[i] = prev.dq[i] + *alpha * (raw - prev.dq[i]);
+                            v[i] = encoder.velocity(qm[i], prev.q[i], prev.dq[i]);
                         }
                         ArmMeasurement { q: qm, dq: v }
                     }
@@ -213,35 +202,13 @@ pub(crate) struct ArmDist {
 
 impl ArmDist {
     pub(crate) fn new(cfg: &ArmDisturbance, seed: u64) -> Self {
-        let mut terms: Vec<_> =
-            cfg.sines.iter().map(|s| (s.joint - 1, cfg.scale * s.amplitude, s.omega, s.phase)).collect();
-        if let Some(noise) = &cfg.noise {
-            // The 2-link disturbance's stream and draw order: joint by joint, tone by tone.
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xd157_0000);
-            for (i, std) in noise.std.iter().enumerate() {
-                let a = cfg.scale * std * (2.0 / noise.tones as f64).sqrt();
-                for _ in 0..noise.tones {
-                    let f: f64 = noise.bandwidth_hz * (1.0 - rng.random::<f64>());
-                    let phi = std::f64::consts::TAU * rng.random::<f64>();
-                    terms.push((i, a, std::f64::consts::TAU * f, phi));
-                }
-            }
-        }
-        terms.retain(|t| t.1 != 0.0);
-        Self { terms }
+        let noise = cfg.noise.as_ref().map(|n| (&n.std[..], n.bandwidth_hz, n.tones));
+        Self { terms: crate::disturbance::terms(cfg.scale, &cfg.sines, noise, seed) }
     }
 
-    /// F_d at t0, t0 + δ, …, t0 + (len − 1) δ into `out` (by the rotation recurrence, as the
-    /// 2-link disturbance's grid).
+    /// F_d at t0, t0 + δ, …, t0 + (len − 1) δ into `out` (the 2-link disturbance's grid).
     pub(crate) fn eval_grid(&self, t0: f64, delta: f64, out: &mut [JointVector]) {
         out.iter_mut().for_each(|o| *o = JointVector::zeros());
-        for &(i, a, w, p) in &self.terms {
-            let (mut s, mut c) = math::sin_cos(w * t0 + p);
-            let (sr, cr) = math::sin_cos(w * delta);
-            for o in out.iter_mut() {
-                o[i] += a * s;
-                (s, c) = (s * cr + c * sr, c * cr - s * sr);
-            }
-        }
+        crate::disturbance::add_grid(&self.terms, None, t0, delta, out);
     }
 }

@@ -217,7 +217,7 @@ impl ArmSim {
                 ));
             }
         }
-        let joints = controllers(cfg, &nominal, &reference, &spec, &q)?;
+        let joints = controllers(cfg, &nominal, &reference, &spec)?;
         let dt = cfg.sim.sample_period;
         let substeps = if cfg.sim.substeps > 0 { cfg.sim.substeps } else { stable_substeps(&chain, &act, &q, dt) };
         let units: Vec<usize> = joints.iter().map(JointController::units).collect();
@@ -592,7 +592,6 @@ fn controllers(
     nominal: &Chain,
     reference: &ArmRef,
     spec: &[Funnel],
-    _q0: &JointVector,
 ) -> Result<Vec<JointController>, Error> {
     let n = nominal.n_joints();
     let common = cfg.controller.common();
