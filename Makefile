@@ -18,14 +18,13 @@ help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-10s %s\n", $$1, $$2}'
 
 # Creating the venv (two minutes cold: PyTorch, Ray, Pinocchio) is mostly unpacking wheels, so it
-# runs beside the Rust checks instead of before the Python tests; the Rust checks stay in order.
+# runs in the background beside the Rust checks instead of before the Python tests (a shell job,
+# not `make -j`: cargo then keeps its own parallelism); either failing fails the target.
 test: ## Everything CI runs: fmt, clippy, rustdoc (-D warnings), Rust and Python tests, stub check
-	$(MAKE) --no-print-directory -j2 $(VENV_STAMP) rust-checks
+	$(MAKE) --no-print-directory $(VENV_STAMP) & venv=$$!; \
+	$(MAKE) --no-print-directory lint test-rust; rust=$$?; \
+	wait $$venv && test $$rust -eq 0
 	$(MAKE) --no-print-directory test-py
-
-rust-checks: ## lint, then test-rust
-	$(MAKE) --no-print-directory lint
-	$(MAKE) --no-print-directory test-rust
 
 test-fast: py-dev ## The inner loop: every crate's unit tests and the Python tests but the cluster and SB3 ones
 	$(CARGO) test --workspace --lib
@@ -52,7 +51,7 @@ repro: ## Regenerate every figure and table into experiments/results/
 fmt: ## Format the code
 	$(CARGO) fmt --all
 
-.PHONY: help test rust-checks test-fast test-rust lint tune bench repro fmt
+.PHONY: help test test-fast test-rust lint tune bench repro fmt
 
 # pin (Pinocchio) and example-robot-data: the independent rigid-body library and the URDF arms
 # that tests/python/test_chain.py checks the serial chain against.
