@@ -121,9 +121,9 @@ pub enum Scale {
     Log,
 }
 
-/// Which field of a [`Deviation`] a dimension sets (joint index where per joint).
+/// Which field of a point of the box a dimension sets (joint index where per joint).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Slot {
+pub(crate) enum Slot {
     Payload,
     Friction(usize),
     Mass(usize),
@@ -147,7 +147,15 @@ pub struct Dimension {
     pub lo: f64,
     pub hi: f64,
     pub scale: Scale,
-    slot: Slot,
+    pub(crate) slot: Slot,
+}
+
+/// A point of the box as one kind of arm holds it: the 2-link [`Deviation`] or the n-joint
+/// [`crate::arm::ArmDeviation`]. The box fills either through this, so both are drawn and
+/// searched by the same law, in the same order, under the same names.
+pub(crate) trait BoxPoint {
+    /// Set the field `slot` names to `v`.
+    fn set_slot(&mut self, slot: Slot, v: f64);
 }
 
 impl Dimension {
@@ -162,7 +170,7 @@ impl Dimension {
         }
     }
 
-    fn draw(&self, rng: &mut impl Rng) -> f64 {
+    pub(crate) fn draw(&self, rng: &mut impl Rng) -> f64 {
         match (self.slot, self.scale) {
             // A fraction of 1e9 (the draw the scenario sets have always made).
             (Slot::Seed, _) => rng.random_range(0.0..=1.0) * self.hi,
@@ -245,10 +253,16 @@ impl Uncertainty {
         Ok(())
     }
 
-    /// The varying dimensions (lo < hi), in the order [`Uncertainty::draw`] draws them. The noise
-    /// seed is always one (a fraction of 10⁹, truncated); the encoder noise is one only when
-    /// `encoder_resolution` > 0.
+    /// The varying dimensions of the 2-link arm ([`Uncertainty::dimensions_for`] 2 joints).
     pub fn dimensions(&self) -> Vec<Dimension> {
+        self.dimensions_for(2)
+    }
+
+    /// The varying dimensions (lo < hi) for an arm of `joints` joints, in the order
+    /// [`Uncertainty::draw`] draws them: each per-joint field is one dimension per joint. The
+    /// noise seed is always one (a fraction of 10⁹, truncated); the encoder noise is one only
+    /// when `encoder_resolution` > 0.
+    pub fn dimensions_for(&self, joints: usize) -> Vec<Dimension> {
         let mut out = Vec::new();
         let mut push = |name: String, r: [f64; 2], scale: Scale, slot: Slot| {
             if r[1] > r[0] {
@@ -257,25 +271,25 @@ impl Uncertainty {
         };
         let joint = |name: &str, j: usize| format!("{name}[{}]", j + 1);
         push("payload".into(), self.payload, Scale::Linear, Slot::Payload);
-        for j in 0..2 {
+        for j in 0..joints {
             push(joint("friction_scale", j), self.friction_scale, Scale::Log, Slot::Friction(j));
         }
-        for j in 0..2 {
+        for j in 0..joints {
             push(joint("mass_scale", j), self.mass_scale, Scale::Log, Slot::Mass(j));
         }
-        for j in 0..2 {
+        for j in 0..joints {
             push(joint("inertia_scale", j), self.inertia_scale, Scale::Log, Slot::Inertia(j));
         }
         push("disturbance_scale".into(), self.disturbance_scale, Scale::Log, Slot::Disturbance);
         let e = self.initial_error;
-        for j in 0..2 {
+        for j in 0..joints {
             push(joint("initial_error", j), [-e, e], Scale::Linear, Slot::InitialError(j));
         }
         if self.encoder_resolution > 0.0 {
             push("encoder_noise".into(), self.encoder_noise, Scale::Linear, Slot::EncoderNoise);
         }
         push("seed".into(), [0.0, SEED_RANGE], Scale::Linear, Slot::Seed);
-        for j in 0..2 {
+        for j in 0..joints {
             push(
                 joint("reference_amplitude_scale", j),
                 self.reference_amplitude_scale,
@@ -283,10 +297,10 @@ impl Uncertainty {
                 Slot::ReferenceAmplitude(j),
             );
         }
-        for j in 0..2 {
+        for j in 0..joints {
             push(joint("reference_offset", j), self.reference_offset, Scale::Linear, Slot::ReferenceOffset(j));
         }
-        for j in 0..2 {
+        for j in 0..joints {
             push(
                 joint("reference_frequency_scale", j),
                 self.reference_frequency_scale,
@@ -302,17 +316,26 @@ impl Uncertainty {
 
     /// One random deviation: every varying dimension drawn in [`Uncertainty::dimensions`]' order.
     pub fn draw(&self, rng: &mut impl Rng) -> Deviation {
-        let mut d = self.fixed();
-        for dim in self.dimensions() {
-            d.set_slot(dim.slot, dim.draw(rng));
+        self.draw_into(&self.dimensions(), self.fixed(), rng)
+    }
+
+    /// `fixed` with every dimension of `dims` drawn, in order.
+    pub(crate) fn draw_into<P: BoxPoint>(&self, dims: &[Dimension], mut fixed: P, rng: &mut impl Rng) -> P {
+        for dim in dims {
+            fixed.set_slot(dim.slot, dim.draw(rng));
         }
-        d
+        fixed
     }
 
     /// The deviation at a point u of the unit cube [0, 1]^n, one coordinate per
     /// [`Uncertainty::dimensions`] entry.
     pub fn at(&self, u: &[f64]) -> Result<Deviation, Error> {
-        let dims = self.dimensions();
+        Self::at_into(&self.dimensions(), u, self.fixed())
+    }
+
+    /// `fixed` with dimension k of `dims` set to its value at u_k; u must hold one coordinate
+    /// in [0, 1] per dimension.
+    pub(crate) fn at_into<P: BoxPoint>(dims: &[Dimension], u: &[f64], mut d: P) -> Result<P, Error> {
         if u.len() != dims.len() {
             return Err(Error::invalid(
                 "u",
@@ -320,7 +343,6 @@ impl Uncertainty {
                 format!("{} (one per dimension)", dims.len()),
             ));
         }
-        let mut d = self.fixed();
         for (k, (dim, &x)) in dims.iter().zip(u).enumerate() {
             if !(0.0..=1.0).contains(&x) {
                 return Err(Error::invalid(format!("u[{}] ({})", k + 1, dim.name), x, "in [0, 1]"));
@@ -533,7 +555,9 @@ impl Deviation {
         }
         Ok(())
     }
+}
 
+impl BoxPoint for Deviation {
     fn set_slot(&mut self, slot: Slot, v: f64) {
         match slot {
             Slot::Payload => self.payload = v,
@@ -554,7 +578,9 @@ impl Deviation {
             Slot::Substeps => self.substeps = Some(v.round() as usize),
         }
     }
+}
 
+impl Deviation {
     /// Check every field; errors name it.
     pub fn validate(&self) -> Result<(), Error> {
         check::non_negative("payload", self.payload)?;

@@ -355,6 +355,32 @@ def test_a_distributed_falsify_is_the_local_one(tmp_path, evaluator, local_falsi
     assert (tmp_path / "falsify.json").read_bytes() == local_falsification
 
 
+#: An n-joint falsification: the PUMA 560 with a planted fast funnel (8 /s to 4 mrad), 24 points.
+ARM_FALSIFY_ARGS = [
+    "--arm-preset",
+    "puma560-pcc",
+    "--set",
+    "sim.duration=0.6",
+    "--set",
+    "funnel.decay=[8, 8, 8, 8, 8, 8]",
+    "--set",
+    "funnel.rho_inf=[0.004, 0.004, 0.004, 0.004, 0.004, 0.004]",
+    "--budget",
+    "24",
+    "--seed",
+    "2",
+]
+
+
+def test_a_distributed_arm_falsify_is_the_local_one(tmp_path, evaluator):
+    assert _core.falsify_main(["falsify", *ARM_FALSIFY_ARGS, "--out", str(tmp_path / "local")]) in (0, 3)
+    local = (tmp_path / "local" / "falsify.json").read_bytes()
+    code = distributed.falsify(None, tmp_path / "ray", args=ARM_FALSIFY_ARGS, evaluator=evaluator)
+    assert code in (0, 3)
+    assert (tmp_path / "ray" / "falsify.json").read_bytes() == local
+    assert b'"mass_scale[6]"' in local
+
+
 def test_the_command_line_runs_a_falsification_on_the_cluster(tmp_path, cluster, local_falsification):
     from funnelbot.distributed.__main__ import main
 

@@ -4,11 +4,12 @@
 
 use serde::Deserialize;
 
+use funnelbot_env::arm::ArmConfig;
 use funnelbot_env::{Config, Uncertainty};
 
 use crate::error::TunerError;
 use crate::evaluator::evaluate_json;
-use crate::falsify::Context;
+use crate::falsify::{AnyArm, Context};
 use crate::problem::Problem;
 use crate::tune_config::TuneConfig;
 
@@ -18,12 +19,14 @@ use crate::tune_config::TuneConfig;
 enum Description {
     Tune { config: Box<TuneConfig> },
     Falsify { config: Box<Config>, uncertainty: Box<Uncertainty> },
+    FalsifyArm { config: Box<ArmConfig>, uncertainty: Box<Uncertainty> },
 }
 
 /// A job rebuilt on a worker from its description.
 pub enum Worker {
     Tune(Box<Problem>),
     Falsify(Box<Context>),
+    FalsifyArm(Box<Context<AnyArm>>),
 }
 
 impl Worker {
@@ -37,6 +40,9 @@ impl Worker {
             Description::Falsify { config, uncertainty } => {
                 Worker::Falsify(Box::new(Context::new(*config, *uncertainty)?))
             }
+            Description::FalsifyArm { config, uncertainty } => {
+                Worker::FalsifyArm(Box::new(Context::new(*config, *uncertainty)?))
+            }
         })
     }
 
@@ -47,6 +53,7 @@ impl Worker {
         match self {
             Worker::Tune(p) => evaluate_json(&**p, cells),
             Worker::Falsify(c) => evaluate_json(&**c, cells),
+            Worker::FalsifyArm(c) => evaluate_json(&**c, cells),
         }
     }
 }

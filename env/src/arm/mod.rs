@@ -14,7 +14,8 @@
 //! ```
 //!
 //! Layout, each module naming only those above it: `task` (task-space references by inverse
-//! kinematics, a leaf), `config` (`arm.toml`, validated against the chain's joint count), `parts`
+//! kinematics, a leaf), `config` (`arm.toml`, validated against the chain's joint count),
+//! `deviation` (a point of the uncertainty box and how it changes a config), `parts`
 //! (reference, actuator, sensor and disturbance per joint), `sim` (the loop and its metrics),
 //! `step` (the episode logic of the arm's RL envs, over `sim`), and here the presets and the
 //! 2-link mapping.
@@ -26,6 +27,7 @@
 //! is chaotic: `docs/model.md` §Any serial arm).
 
 mod config;
+mod deviation;
 mod parts;
 mod sim;
 pub mod step;
@@ -35,6 +37,7 @@ pub use config::{
     ArmActuator, ArmConfig, ArmController, ArmDisturbance, ArmEnvelope, ArmFunnel, ArmInitial, ArmNoise, ArmRbf,
     ArmReference, ArmSimSettings, MAX_ARM_TICKS,
 };
+pub use deviation::ArmDeviation;
 pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, JointLimitHit, simulate_arm};
 pub use task::{KNOT_STEP, MAX_KNOTS, MIN_SINGULAR_RATIO, TaskPath, TaskReference};
 

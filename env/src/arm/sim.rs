@@ -43,6 +43,36 @@ pub struct ArmMetrics {
     pub substeps: usize,
 }
 
+impl ArmMetrics {
+    /// Whether every number in the metrics is finite, as a rollout reports them (an overflow is
+    /// `f64::MAX`, a margin never computed `f64::MIN`): what a driver checks of metrics it did
+    /// not compute itself.
+    pub fn is_finite(&self) -> bool {
+        // Destructured field by field, so a field added to `ArmMetrics` must be added here.
+        let ArmMetrics {
+            duration,
+            completed: _,
+            breach,
+            divergence,
+            joint_limit,
+            rms_torque,
+            peak_torque,
+            torque_sq_integral,
+            saturated_fraction,
+            min_margin,
+            tracking_rmse,
+            substeps: _,
+        } = self;
+        let lists = [rms_torque, peak_torque, saturated_fraction, min_margin, tracking_rmse];
+        duration.is_finite()
+            && torque_sq_integral.is_finite()
+            && lists.iter().all(|l| l.iter().all(|v| v.is_finite()))
+            && breach.is_none_or(|b| b.t.is_finite() && b.error.is_finite() && b.bound.is_finite())
+            && divergence.as_ref().is_none_or(|d| d.t.is_finite())
+            && joint_limit.is_none_or(|l| l.t.is_finite() && l.q.is_finite() && l.limit.is_finite())
+    }
+}
+
 /// The first joint found beyond its position limit at the end of a controller period.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JointLimitHit {

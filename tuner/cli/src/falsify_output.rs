@@ -1,12 +1,14 @@
 //! What the `falsify` binary writes: `falsify.json`, `counterexamples/NNN.toml` (complete
-//! configs that `simulate --config` reproduces) and `falsify.md` with `worst.png`, the worst
-//! case re-simulated with a trajectory.
+//! configs that `simulate --config` reproduces, `simulate --arm` for an n-joint arm) and
+//! `falsify.md` with `worst.png`, the worst case re-simulated with a trajectory. The files are
+//! the same for both kinds of arm; [`Shown`] is what differs.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use funnelbot_env::arm::{ArmConfig, simulate_arm};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::{Config, Resolved, Uncertainty, simulate};
 
@@ -14,7 +16,7 @@ use crate::io::write_png;
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::falsify::{
-    BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION, counterexample_config,
+    AnyArm, BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION, Subject, TwoLink,
 };
 use funnelbot_tuner::files::{read_input, write_atomic};
 
@@ -23,16 +25,16 @@ const PLOT_LOG_PERIOD: f64 = 0.005;
 
 /// `falsify.json`.
 #[derive(Serialize)]
-struct Json<'a> {
+struct Json<'a, P: Serialize, M: Serialize> {
     settings: &'a FalsifySettings,
     uncertainty: &'a Uncertainty,
     dimensions: &'a [String],
     evaluations: u64,
     worst_robustness: f64,
     counterexample_count: usize,
-    worst: &'a Evaluation,
+    worst: &'a Evaluation<P, M>,
     methods: &'a [MethodSummary],
-    counterexamples: &'a [Evaluation],
+    counterexamples: &'a [Evaluation<P, M>],
     /// The counterexample configs this run wrote (relative to the output directory): the only
     /// files of `counterexamples/` the next run into the same directory may replace or remove.
     counterexample_files: &'a [String],
@@ -121,12 +123,12 @@ pub struct WrittenOutputs {
 /// (the last run's counterexample files, as its `falsify.json` lists them, are replaced or
 /// removed; nothing else in `counterexamples/` is touched: [`check_output_dir`]), the plot and
 /// the note.
-pub fn write_outputs(
+pub fn write_outputs<S: Shown>(
     dir: &Path,
-    config: &Config,
+    config: &S::Config,
     uncertainty: &Uncertainty,
     settings: &FalsifySettings,
-    f: &Falsification,
+    f: &Falsification<S::Point, S::Metrics>,
     keep: usize,
 ) -> Result<WrittenOutputs, TunerError> {
     let io = |path: &Path| {
@@ -165,40 +167,98 @@ pub fn write_outputs(
     for (i, e) in f.counterexamples.iter().take(keep).enumerate() {
         std::fs::create_dir_all(&cx_dir).map_err(io(&cx_dir))?;
         let path = dir.join(counterexample_name(i + 1));
-        let cfg = counterexample_config(config, e)?;
-        // Resolved where it can be (every derived value explicit); a rejected initial condition
-        // cannot be, and `simulate --config` reproduces its refusal.
-        let body = match Resolved::new(cfg.clone()) {
-            Ok(r) => r.to_toml(),
-            Err(_) => cfg.to_toml(),
-        };
+        let body = S::counterexample_toml(config, e)?;
         let header = format!(
-            "# funnelbot falsify: counterexample {} of {} ({}, found by {}), robustness {:.6}.\n# `simulate --config {}` reproduces it.\n\n",
+            "# funnelbot falsify: counterexample {} of {} ({}, found by {}), robustness {:.6}.\n# `{} {}` reproduces it.\n\n",
             i + 1,
             f.counterexamples.len(),
             kind_name(e),
             e.method.name(),
             e.robustness,
+            S::RERUN,
             path.file_name().map_or_else(String::new, |n| format!("counterexamples/{}", n.to_string_lossy())),
         );
         write_atomic(&path, format!("{header}{body}").as_bytes())?;
         written.push(path);
     }
 
-    let plot = plot_worst(dir, config, &f.worst)?;
+    let plot = S::plot_worst(dir, config, &f.worst)?;
     let markdown = dir.join("falsify.md");
-    write_atomic(&markdown, note(f, settings, uncertainty, plot.is_some(), written.len()).as_bytes())?;
+    let dimensions = S::dimensions(config, uncertainty)?;
+    write_atomic(&markdown, note::<S>(f, settings, &dimensions, plot.is_some(), written.len()).as_bytes())?;
     Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
 }
 
-fn kind_name(e: &Evaluation) -> &'static str {
+fn kind_name<P, M>(e: &Evaluation<P, M>) -> &'static str {
     e.kind.map_or("none", BreachKind::name)
+}
+
+/// What the outputs show differently for each kind of arm.
+pub trait Shown: Subject {
+    /// The command that reruns a counterexample config.
+    const RERUN: &'static str;
+    /// A counterexample's complete config as TOML ([`Subject::evaluation_config`]).
+    fn counterexample_toml(
+        config: &Self::Config,
+        e: &Evaluation<Self::Point, Self::Metrics>,
+    ) -> Result<String, TunerError>;
+    /// `worst.png`; `None` when the worst case has no run (a refused initial error).
+    fn plot_worst(
+        dir: &Path,
+        config: &Self::Config,
+        worst: &Evaluation<Self::Point, Self::Metrics>,
+    ) -> Result<Option<PathBuf>, TunerError>;
+}
+
+impl Shown for TwoLink {
+    const RERUN: &'static str = "simulate --config";
+
+    fn counterexample_toml(config: &Config, e: &Evaluation) -> Result<String, TunerError> {
+        let cfg = TwoLink::evaluation_config(config, &e.deviation)?;
+        // Resolved where it can be (every derived value explicit); a rejected initial condition
+        // cannot be, and `simulate --config` reproduces its refusal.
+        Ok(match Resolved::new(cfg.clone()) {
+            Ok(r) => r.to_toml(),
+            Err(_) => cfg.to_toml(),
+        })
+    }
+
+    fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
+        plot_two_link(dir, config, worst)
+    }
+}
+
+impl Shown for AnyArm {
+    const RERUN: &'static str = "simulate --arm";
+
+    fn counterexample_toml(
+        config: &ArmConfig,
+        e: &Evaluation<Self::Point, Self::Metrics>,
+    ) -> Result<String, TunerError> {
+        crate::arm::arm_toml(&AnyArm::evaluation_config(config, &e.deviation)?)
+    }
+
+    /// One panel per joint, as `simulate --arm --out` draws them.
+    fn plot_worst(
+        dir: &Path,
+        config: &ArmConfig,
+        worst: &Evaluation<Self::Point, Self::Metrics>,
+    ) -> Result<Option<PathBuf>, TunerError> {
+        let mut cfg = AnyArm::evaluation_config(config, &worst.deviation)?;
+        crate::arm::ensure_log(&mut cfg);
+        let Ok(run) = simulate_arm(&cfg) else { return Ok(None) };
+        let Some(tr) = &run.trajectory else { return Ok(None) };
+        let path = dir.join("worst.png");
+        let title = format!("Worst case found: robustness {:.4}", worst.robustness);
+        write_png(&path, &crate::arm::arm_figure(&cfg, tr, &run.metrics).with_title(title))?;
+        Ok(Some(path))
+    }
 }
 
 /// `worst.png`: |e_j(t)| of the worst case against the spec funnel F_j(t) on the error's side (and
 /// the PCC's own funnel where it differs from the spec).
-fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
-    let mut cfg = counterexample_config(config, worst)?;
+fn plot_two_link(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
+    let mut cfg = TwoLink::evaluation_config(config, &worst.deviation)?;
     cfg.sim.log_period = if config.sim.log_period > 0.0 { config.sim.log_period } else { PLOT_LOG_PERIOD };
     let Ok(resolved) = Resolved::new(cfg) else { return Ok(None) };
     let Some(tr) = simulate(&resolved)?.trajectory else { return Ok(None) };
@@ -241,7 +301,13 @@ fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<
 }
 
 /// `falsify.md`.
-fn note(f: &Falsification, s: &FalsifySettings, uncertainty: &Uncertainty, plotted: bool, saved: usize) -> String {
+fn note<S: Shown>(
+    f: &Falsification<S::Point, S::Metrics>,
+    s: &FalsifySettings,
+    dimensions: &[funnelbot_env::uncertainty::Dimension],
+    plotted: bool,
+    saved: usize,
+) -> String {
     let mut md = String::new();
     let verdict = if f.counterexamples.is_empty() {
         format!("No counterexample in {} simulations.", f.evaluations)
@@ -275,7 +341,7 @@ fn note(f: &Falsification, s: &FalsifySettings, uncertainty: &Uncertainty, plott
         let _ = writeln!(md, "| {} | {} | {worst} | {} |", m.method.name(), m.evaluations, m.counterexamples);
     }
     let _ = writeln!(md, "\n## Worst case\n");
-    for (dim, u) in uncertainty.dimensions().iter().zip(&f.worst.u) {
+    for (dim, u) in dimensions.iter().zip(&f.worst.u) {
         // The noise seed is the integer part of its value.
         let value = if dim.name == SEED_DIMENSION { dim.at(*u).floor() } else { dim.at(*u) };
         let _ = writeln!(md, "- `{}` = {value} (u = {u:.4})", dim.name);
@@ -289,11 +355,13 @@ fn note(f: &Falsification, s: &FalsifySettings, uncertainty: &Uncertainty, plott
         let _ = writeln!(
             md,
             "## Counterexamples\n\nThe {saved} worst are in `counterexamples/NNN.toml` (in this order); \
-             `simulate --config counterexamples/001.toml` reproduces the first. Every one is in `falsify.json`.\n"
+             `{} counterexamples/001.toml` reproduces the first. Every one is in `falsify.json`.\n",
+            S::RERUN
         );
         let _ = writeln!(md, "| # | kind | method | ρ | breach |\n|---:|---|---|---:|---|");
         for (i, e) in f.counterexamples.iter().take(20).enumerate() {
-            let at = e.metrics.breach.map_or("—".into(), |b| format!("joint {} at {:.3} s", b.joint, b.t));
+            let at =
+                S::outcome(&e.metrics).breach.map_or("—".into(), |b| format!("joint {} at {:.3} s", b.joint, b.t));
             let _ = writeln!(md, "| {} | {} | {} | {:.6} | {at} |", i + 1, kind_name(e), e.method.name(), e.robustness);
         }
     }

@@ -55,6 +55,7 @@
 mod corners;
 mod evaluate;
 mod search;
+mod subject;
 
 #[cfg(test)]
 mod tests;
@@ -63,10 +64,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use funnelbot_env::arm::{ArmConfig, ArmDeviation, ArmMetrics};
 use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use corners::{all_corners, covering_design};
 pub use evaluate::SEED_DIMENSION;
+pub use subject::{AnyArm, Outcome, Subject, TwoLink};
 
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
@@ -203,12 +206,20 @@ pub enum BreachKind {
     RejectedInitial,
     /// The run blew up or the integrator could not continue.
     Divergence,
+    /// A joint of an n-joint arm reached its position limit: the run stops at the mechanical
+    /// stop, where the rigid model ends (the 2-link arm has no limits).
+    JointLimit,
 }
 
 impl BreachKind {
     /// Every kind, in the order reports list them.
-    pub const ALL: [BreachKind; 4] =
-        [BreachKind::Spec, BreachKind::ControllerFunnel, BreachKind::RejectedInitial, BreachKind::Divergence];
+    pub const ALL: [BreachKind; 5] = [
+        BreachKind::Spec,
+        BreachKind::ControllerFunnel,
+        BreachKind::RejectedInitial,
+        BreachKind::Divergence,
+        BreachKind::JointLimit,
+    ];
 
     /// The snake_case name (as in the JSON).
     pub fn name(self) -> &'static str {
@@ -217,30 +228,35 @@ impl BreachKind {
             BreachKind::ControllerFunnel => "controller_funnel",
             BreachKind::RejectedInitial => "rejected_initial",
             BreachKind::Divergence => "divergence",
+            BreachKind::JointLimit => "joint_limit",
         }
     }
 }
 
-/// One simulated point of the box.
+/// One simulated point of the box: of the 2-link arm by default, of any serial arm as
+/// `Evaluation<ArmDeviation, ArmMetrics>`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Evaluation {
+pub struct Evaluation<P = Deviation, M = Metrics> {
     pub method: Method,
     /// The point of the unit cube, one coordinate per [`Falsification::dimensions`] entry.
     pub u: Vec<f64>,
     /// The deviation at `u`.
-    pub deviation: Deviation,
+    pub deviation: P,
     /// ρ of the spec funnel (module docs); for a rejected initial condition the margin of the
     /// initial error to the funnel that refused it.
     pub robustness: f64,
     /// Why it is a counterexample, if it is one.
     pub kind: Option<BreachKind>,
     /// The run's metrics (all zero for a rejected initial condition: nothing ran).
-    pub metrics: Metrics,
+    pub metrics: M,
     /// The search score (module docs): ρ for a clean run, ≤ 0 for a counterexample.
     pub score: f64,
 }
 
-impl Evaluation {
+/// An evaluation of the subject `S` (inside the falsifier, which is generic over it).
+type Eval<S> = Evaluation<<S as Subject>::Point, <S as Subject>::Metrics>;
+
+impl<P, M> Evaluation<P, M> {
     /// Whether some [`BreachKind`] occurred.
     pub fn is_counterexample(&self) -> bool {
         self.kind.is_some()
@@ -258,18 +274,18 @@ pub struct MethodSummary {
     pub counterexamples: u64,
 }
 
-/// The result of [`falsify`].
+/// The result of [`falsify`] (of [`falsify_arm`]: `Falsification<ArmDeviation, ArmMetrics>`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Falsification {
+pub struct Falsification<P = Deviation, M = Metrics> {
     /// Simulations run.
     pub evaluations: u64,
     /// The names of the box's varying dimensions, in the order of every `u`.
     pub dimensions: Vec<String>,
     /// The worst evaluation: a counterexample if there is one, the lowest robustness among
     /// those (then the lowest score).
-    pub worst: Evaluation,
+    pub worst: Evaluation<P, M>,
     /// Every distinct point with a kind, worst first in the order of `worst`.
-    pub counterexamples: Vec<Evaluation>,
+    pub counterexamples: Vec<Evaluation<P, M>>,
     /// One entry per method, in [`Method::ALL`] order.
     pub methods: Vec<MethodSummary>,
 }
@@ -285,9 +301,33 @@ pub fn falsify(
     evaluator: &dyn Evaluator,
     progress: &mut dyn FnMut(u64),
 ) -> Result<Falsification, TunerError> {
+    falsify_subject::<TwoLink>(config, uncertainty, settings, evaluator, progress)
+}
+
+/// [`falsify`] around any serial arm: the same box (per-joint fields one dimension per joint of
+/// the chain), the same search and score; a joint reaching its position limit is a
+/// counterexample ([`BreachKind::JointLimit`]).
+pub fn falsify_arm(
+    config: &ArmConfig,
+    uncertainty: &Uncertainty,
+    settings: &FalsifySettings,
+    evaluator: &dyn Evaluator,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Falsification<ArmDeviation, ArmMetrics>, TunerError> {
+    falsify_subject::<AnyArm>(config, uncertainty, settings, evaluator, progress)
+}
+
+/// The search, around any [`Subject`].
+fn falsify_subject<S: Subject>(
+    config: &S::Config,
+    uncertainty: &Uncertainty,
+    settings: &FalsifySettings,
+    evaluator: &dyn Evaluator,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Falsification<S::Point, S::Metrics>, TunerError> {
     settings.validate()?;
     uncertainty.validate("uncertainty")?;
-    let ctx = Context::new(config.clone(), uncertainty.clone())?;
+    let ctx = Context::<S>::new(config.clone(), uncertainty.clone())?;
     let search = search::Search { ctx: &ctx, evaluator };
     let mut log = search::Log::default();
     let budget = settings.budget;
@@ -333,7 +373,8 @@ pub fn falsify(
 }
 
 /// The complete config of one evaluation (deviation applied, evaluation sim settings), which
-/// `simulate --config` reproduces bit for bit.
+/// `simulate --config` reproduces bit for bit (for an arm: [`Subject::evaluation_config`] of
+/// [`AnyArm`], which `simulate --arm` reproduces).
 pub fn counterexample_config(config: &Config, e: &Evaluation) -> Result<Config, TunerError> {
-    evaluate::evaluation_config(config, &e.deviation)
+    TwoLink::evaluation_config(config, &e.deviation)
 }

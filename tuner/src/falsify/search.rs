@@ -9,25 +9,38 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::evaluate::{Context, PointCell};
-use super::{Evaluation, Falsification, Method, MethodSummary};
+use super::subject::Subject;
+use super::{Eval, Evaluation, Falsification, Method, MethodSummary};
 use crate::error::TunerError;
 use crate::evaluator::{Evaluator, evaluate};
 use funnelbot_cmaes::{Batched, CmaEs, Fitness, Settings as CmaesSettings};
 
 /// What every method searches with: the box and where its points run.
-#[derive(Clone, Copy)]
-pub(super) struct Search<'a> {
-    pub ctx: &'a Context,
+pub(super) struct Search<'a, S: Subject> {
+    pub ctx: &'a Context<S>,
     pub evaluator: &'a dyn Evaluator,
 }
+
+// Not derived: a derive would ask `S: Copy`, and `S` is only a marker.
+impl<S: Subject> Clone for Search<'_, S> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<S: Subject> Copy for Search<'_, S> {}
 
 /// Points per batch of the sampling methods (a generation is the CMA-ES batch).
 const BATCH: usize = 64;
 
 /// Every evaluation so far, in the order the search made them.
-#[derive(Default)]
-pub(super) struct Log {
-    evaluations: Vec<Evaluation>,
+pub(super) struct Log<S: Subject> {
+    evaluations: Vec<Eval<S>>,
+}
+
+impl<S: Subject> Default for Log<S> {
+    fn default() -> Self {
+        Self { evaluations: Vec::new() }
+    }
 }
 
 /// The bits of a point, to recognise one evaluated twice.
@@ -36,26 +49,26 @@ fn key(u: &[f64]) -> Vec<u64> {
 }
 
 /// Lower score first; ties keep the search order (the sort is stable).
-fn by_score(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
+fn by_score<P, M>(a: &Evaluation<P, M>, b: &Evaluation<P, M>) -> std::cmp::Ordering {
     a.score.total_cmp(&b.score)
 }
 
 /// The order of the report: counterexamples before clean runs, then lower robustness, then
 /// lower score. (The search descends the score; a user reads ρ.)
-fn by_severity(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
+fn by_severity<P, M>(a: &Evaluation<P, M>, b: &Evaluation<P, M>) -> std::cmp::Ordering {
     (!a.is_counterexample())
         .cmp(&!b.is_counterexample())
         .then(a.robustness.total_cmp(&b.robustness))
         .then(by_score(a, b))
 }
 
-impl Log {
+impl<S: Subject> Log<S> {
     pub fn len(&self) -> u64 {
         self.evaluations.len() as u64
     }
 
     /// Evaluate `points` (in parallel, by the evaluator), append them in order.
-    fn run(&mut self, search: Search<'_>, method: Method, points: Vec<Vec<f64>>) -> Result<&[Evaluation], TunerError> {
+    fn run(&mut self, search: Search<'_, S>, method: Method, points: Vec<Vec<f64>>) -> Result<&[Eval<S>], TunerError> {
         let cells: Vec<PointCell> = points.into_iter().map(|u| PointCell { method, u }).collect();
         let done = evaluate(search.evaluator, search.ctx, &cells)?;
         let from = self.evaluations.len();
@@ -65,7 +78,7 @@ impl Log {
 
     /// The points of the `n` lowest-scoring distinct evaluations, worst first.
     pub fn worst_distinct(&self, n: usize) -> Vec<Vec<f64>> {
-        let mut sorted: Vec<&Evaluation> = self.evaluations.iter().collect();
+        let mut sorted: Vec<&Eval<S>> = self.evaluations.iter().collect();
         sorted.sort_by(|a, b| by_score(a, b));
         let mut seen = HashSet::new();
         sorted.into_iter().filter(|e| seen.insert(key(&e.u))).take(n).map(|e| e.u.clone()).collect()
@@ -73,7 +86,7 @@ impl Log {
 
     /// The result: the worst evaluation and the distinct counterexamples worst first (by
     /// [`by_severity`]), per-method sums.
-    pub fn finish(self, dimensions: Vec<String>) -> Result<Falsification, TunerError> {
+    pub fn finish(self, dimensions: Vec<String>) -> Result<Falsification<S::Point, S::Metrics>, TunerError> {
         let worst = self
             .evaluations
             .iter()
@@ -81,7 +94,7 @@ impl Log {
             .cloned()
             .ok_or_else(|| TunerError::invalid("falsify.budget", 0, "at least one simulation"))?;
         let mut seen = HashSet::new();
-        let mut counterexamples: Vec<Evaluation> =
+        let mut counterexamples: Vec<Eval<S>> =
             self.evaluations.iter().filter(|e| e.is_counterexample() && seen.insert(key(&e.u))).cloned().collect();
         counterexamples.sort_by(by_severity);
         let methods = Method::ALL
@@ -101,9 +114,9 @@ impl Log {
 }
 
 /// `n` uniform points of the cube.
-pub(super) fn random(
-    search: Search<'_>,
-    log: &mut Log,
+pub(super) fn random<S: Subject>(
+    search: Search<'_, S>,
+    log: &mut Log<S>,
     n: u64,
     rng: &mut ChaCha8Rng,
     progress: &mut dyn FnMut(u64),
@@ -122,9 +135,9 @@ pub(super) fn random(
 
 /// The planned corners (one bit per corner dimension), each with a drawn coordinate for the
 /// other dimensions (the noise seed).
-pub(super) fn corners(
-    search: Search<'_>,
-    log: &mut Log,
+pub(super) fn corners<S: Subject>(
+    search: Search<'_, S>,
+    log: &mut Log<S>,
     plan: &[Vec<bool>],
     rng: &mut ChaCha8Rng,
     progress: &mut dyn FnMut(u64),
@@ -150,7 +163,12 @@ pub(super) fn corners(
 
 /// The CMA-ES objective: the score of the point clipped to the cube plus its squared distance
 /// to the cube; every evaluation is appended to the log in the solver's order.
-fn clipped(search: Search<'_>, method: Method, log: &Mutex<Log>, xs: &[&[f64]]) -> Result<Vec<Fitness>, TunerError> {
+fn clipped<S: Subject>(
+    search: Search<'_, S>,
+    method: Method,
+    log: &Mutex<Log<S>>,
+    xs: &[&[f64]],
+) -> Result<Vec<Fitness>, TunerError> {
     let clipped: Vec<Vec<f64>> = xs.iter().map(|x| x.iter().map(|v| v.clamp(0.0, 1.0)).collect()).collect();
     let penalty: Vec<f64> =
         xs.iter().zip(&clipped).map(|(x, c)| x.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum()).collect();
@@ -163,9 +181,9 @@ fn clipped(search: Search<'_>, method: Method, log: &Mutex<Log>, xs: &[&[f64]]) 
 /// generation per executor run (so `progress` sees every generation). Skipped when the budget
 /// does not hold one generation.
 #[allow(clippy::too_many_arguments)] // the method's own knobs, each used once
-pub(super) fn cmaes(
-    search: Search<'_>,
-    log: &mut Log,
+pub(super) fn cmaes<S: Subject>(
+    search: Search<'_, S>,
+    log: &mut Log<S>,
     method: Method,
     x0: Vec<f64>,
     sigma: f64,

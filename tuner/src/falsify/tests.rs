@@ -197,3 +197,77 @@ fn bad_settings_name_their_field() {
     assert_eq!(toml::from_str::<FalsifySettings>(&text).unwrap(), FalsifySettings::default());
     assert!(toml::from_str::<FalsifySettings>("budgett = 3").is_err());
 }
+
+/// The PUMA 560 preset, `seconds` long.
+fn puma(seconds: f64) -> funnelbot_env::arm::ArmConfig {
+    let mut cfg = funnelbot_env::arm::ArmConfig::preset("puma560-pcc").unwrap();
+    cfg.sim.duration = seconds;
+    cfg
+}
+
+fn run_arm(
+    config: &funnelbot_env::arm::ArmConfig,
+    box_: &Uncertainty,
+    settings: &FalsifySettings,
+) -> Falsification<funnelbot_env::arm::ArmDeviation, funnelbot_env::arm::ArmMetrics> {
+    falsify_arm(config, box_, settings, &Local, &mut |_| {}).unwrap()
+}
+
+#[test]
+fn an_arm_box_has_one_dimension_per_joint_and_its_counterexamples_rerun() {
+    // A planted weakness on the 6-joint arm: funnels that close at 8 /s to ρ∞ = 4 mrad (the
+    // nominal arm stays inside; at 3 mrad it does not) under a heavy payload range.
+    let mut config = puma(1.0);
+    let funnelbot_env::arm::ArmFunnel::Symmetric { decay, rho_inf, .. } = &mut config.funnel else {
+        panic!("a symmetric funnel")
+    };
+    decay.iter_mut().for_each(|a| *a = 8.0);
+    rho_inf.iter_mut().for_each(|r| *r = 0.004);
+    assert!(funnelbot_env::arm::simulate_arm(&config).unwrap().metrics.completed, "the nominal arm holds");
+    let box_ = Uncertainty { payload: [0.0, 5.0], ..Uncertainty::default() };
+    let f = run_arm(&config, &box_, &small(40));
+    assert_eq!(f.dimensions.len(), 4 + 7 * 6, "{:?}", f.dimensions);
+    assert!(f.dimensions.iter().any(|d| d == "mass_scale[6]"));
+    assert!(!f.counterexamples.is_empty(), "worst {:?}", f.worst.robustness);
+    for e in &f.counterexamples {
+        let cfg = AnyArm::evaluation_config(&config, &e.deviation).unwrap();
+        // Through the TOML `simulate --arm` reads, too.
+        let text = toml::to_string(&cfg).unwrap();
+        let reloaded = funnelbot_env::arm::ArmConfig::from_toml(&text).unwrap();
+        match e.kind {
+            Some(BreachKind::RejectedInitial) => assert!(funnelbot_env::arm::simulate_arm(&reloaded).is_err()),
+            _ => assert_eq!(funnelbot_env::arm::simulate_arm(&reloaded).unwrap().metrics, e.metrics, "{:?}", e.u),
+        }
+    }
+    assert_eq!(f.worst, f.counterexamples[0]);
+}
+
+#[test]
+fn an_arm_falsification_does_not_depend_on_the_thread_count_and_a_wide_margin_is_clean() {
+    let config = puma(0.5);
+    let settings = small(24);
+    let box_ = payload_box(0.01);
+    let one = pool(1).install(|| run_arm(&config, &box_, &settings));
+    let two = pool(2).install(|| run_arm(&config, &box_, &settings));
+    assert_eq!(one, two);
+    assert!(one.counterexamples.is_empty(), "{:?}", one.counterexamples.first().map(|e| (&e.kind, e.robustness)));
+    assert!(one.worst.robustness > 0.0);
+}
+
+#[test]
+fn a_joint_at_its_position_limit_is_a_counterexample() {
+    // Joint 2's sine (0.7 ± 0.2 rad) against a stop at 0.85 rad: the box's larger amplitudes
+    // reach it, the smaller ones do not.
+    let mut config = puma(1.5);
+    let mut chain = config.chain_config().unwrap();
+    chain.links[1].limits = Some([-2.0, 0.85]);
+    config.arm = None;
+    config.chain = Some(chain);
+    let box_ = Uncertainty { reference_amplitude_scale: [0.25, 1.0], ..Uncertainty::none() };
+    let f = run_arm(&config, &box_, &small(24));
+    let hit = f.counterexamples.iter().find(|e| e.kind == Some(BreachKind::JointLimit)).expect("a joint-limit hit");
+    let limit = hit.metrics.joint_limit.unwrap();
+    assert_eq!(limit.joint, 2);
+    assert!(hit.score <= 0.0);
+    assert!(f.evaluations > f.counterexamples.len() as u64, "the small amplitudes stay clear of the stop");
+}

@@ -391,6 +391,7 @@ def falsify(
     evaluator: RayEvaluator | None = None,
 ) -> int:
     """Run `falsify --config CONFIG --out OUT ARGS...` (`--uncertainty`, `--budget`, `--seed`,
-    ...) with every rollout on the cluster; returns falsify's exit code (0 none found, 3 found,
-    2 bad input)."""
+    ...; `config=None` with `--arm FILE` or `--arm-preset NAME` in ARGS for an n-joint arm) with
+    every rollout on the cluster; returns falsify's exit code (0 none found, 3 found, 2 bad
+    input)."""
     return _command("falsify", config, out, args, address, evaluator)

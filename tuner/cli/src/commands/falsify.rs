@@ -1,6 +1,7 @@
-//! `falsify`: a worst-case search of an uncertainty box around one config for the lowest
-//! robustness of the funnel guarantee. Exit code 0: no counterexample found; 3: counterexample
-//! found; 2: bad input; 1: failure.
+//! `falsify`: a worst-case search of an uncertainty box around one config (the 2-link arm's, or
+//! any serial arm's with `--arm` / `--arm-preset`) for the lowest robustness of the funnel
+//! guarantee. Exit code 0: no counterexample found; 3: counterexample found; 2: bad input; 1:
+//! failure.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -13,7 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::cli::{ConfigArgs, ThreadArgs};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{FalsifySettings, falsify};
+use funnelbot_tuner::falsify::{AnyArm, FalsifySettings, TwoLink, falsify, falsify_arm};
 
 use crate::falsify_output::{check_output_dir, write_outputs};
 
@@ -21,11 +22,22 @@ use crate::falsify_output::{check_output_dir, write_outputs};
 const SAVED_COUNTEREXAMPLES: usize = 10;
 
 /// Search an uncertainty box around a config (e.g. `tune`'s tuned.toml) for funnel breaches.
+///
+/// Any serial arm: `--arm arm.toml` or `--arm-preset NAME` (`simulate --list-arm-presets`)
+/// searches the same box around the n-joint loop, each per-joint field one dimension per joint
+/// of the chain; a joint reaching its position limit is a counterexample too. The outputs are
+/// the same files; the counterexample configs rerun with `simulate --arm`.
 #[derive(Parser, Debug)]
 #[command(version, allow_negative_numbers = true)]
 struct Args {
     #[command(flatten)]
     config: ConfigArgs,
+    /// An n-joint arm loop (arm.toml), with --set overrides.
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["preset", "config", "arm_preset"])]
+    arm: Option<PathBuf>,
+    /// A built-in n-joint arm loop, with --set overrides.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["preset", "config"])]
+    arm_preset: Option<String>,
     /// The uncertainty box: a TOML file with the keys of tune.toml's `[scenarios]` table except
     /// `count` and `seed` (default: the default problem's box).
     #[arg(long, value_name = "FILE.toml")]
@@ -64,9 +76,18 @@ fn read_uncertainty(path: &Path) -> Result<Uncertainty, TunerError> {
     Ok(u)
 }
 
+/// The config searched around.
+enum Base {
+    TwoLink(funnelbot_env::Config),
+    Arm(funnelbot_env::arm::ArmConfig),
+}
+
 /// Whether a counterexample was found.
 fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
-    let config = args.config.load()?.into_inner();
+    let base = match (&args.arm, &args.arm_preset) {
+        (None, None) => Base::TwoLink(args.config.load()?.into_inner()),
+        (file, preset) => Base::Arm(crate::arm::load_arm(preset.as_deref(), file.as_deref(), &args.config.set)?),
+    };
     let uncertainty = match &args.uncertainty {
         Some(path) => read_uncertainty(path)?,
         None => Uncertainty::default(),
@@ -94,22 +115,29 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
             .expect("valid template")
             .progress_chars("=> "),
     );
-    let found = pool.install(|| falsify(&config, &uncertainty, &settings, evaluator, &mut |n| bar.set_position(n)))?;
-    bar.finish_and_clear();
-    let out = write_outputs(&args.out, &config, &uncertainty, &settings, &found, SAVED_COUNTEREXAMPLES)?;
-    let verdict = if found.counterexamples.is_empty() {
-        "no counterexample".to_string()
-    } else {
-        format!("{} counterexamples", found.counterexamples.len())
+    let mut progress = |n| bar.set_position(n);
+    // (counterexamples, simulations, worst robustness, falsify.md)
+    let (found, evaluations, worst, markdown) = match &base {
+        Base::TwoLink(config) => {
+            let f = pool.install(|| falsify(config, &uncertainty, &settings, evaluator, &mut progress))?;
+            bar.finish_and_clear();
+            let out = write_outputs::<TwoLink>(&args.out, config, &uncertainty, &settings, &f, SAVED_COUNTEREXAMPLES)?;
+            (f.counterexamples.len(), f.evaluations, f.worst.robustness, out.markdown)
+        }
+        Base::Arm(arm) => {
+            let f = pool.install(|| falsify_arm(arm, &uncertainty, &settings, evaluator, &mut progress))?;
+            bar.finish_and_clear();
+            let out = write_outputs::<AnyArm>(&args.out, arm, &uncertainty, &settings, &f, SAVED_COUNTEREXAMPLES)?;
+            (f.counterexamples.len(), f.evaluations, f.worst.robustness, out.markdown)
+        }
     };
+    let verdict = if found == 0 { "no counterexample".to_string() } else { format!("{found} counterexamples") };
     println!(
-        "falsify: {verdict} in {} simulations ({:.1} s); worst robustness {:.6}; wrote {}",
-        found.evaluations,
+        "falsify: {verdict} in {evaluations} simulations ({:.1} s); worst robustness {worst:.6}; wrote {}",
         start.elapsed().as_secs_f64(),
-        found.worst.robustness,
-        out.markdown.display()
+        markdown.display()
     );
-    Ok(!found.counterexamples.is_empty())
+    Ok(found > 0)
 }
 
 /// `falsify` with these arguments (the first is the program name), every rollout on

@@ -238,3 +238,65 @@ fn an_uncertainty_range_of_three_numbers_is_refused() {
     assert_eq!(code(&out), Some(2), "{}", text(&out));
     assert!(text(&out).contains("invalid length 3"), "{}", text(&out));
 }
+
+/// Any serial arm: the PUMA 560 with a planted fast funnel (8 /s to 4 mrad) under a heavy
+/// payload range; exit 3, a box of one dimension per joint, and the first counterexample config reruns
+/// under `simulate --arm` to the same metrics, bit for bit; the plot has one panel per joint.
+#[test]
+fn an_arm_counterexample_exits_3_and_reruns_under_simulate_arm() {
+    let out_dir = dir("arm");
+    let box_file = out_dir.join("box.toml");
+    std::fs::create_dir_all(&*out_dir).unwrap();
+    std::fs::write(&box_file, "payload = [0.0, 5.0]\n").unwrap();
+    let out = falsify(&[
+        "--arm-preset",
+        "puma560-pcc",
+        "--set",
+        "sim.duration=1",
+        "--set",
+        "funnel.decay=[8, 8, 8, 8, 8, 8]",
+        "--set",
+        "funnel.rho_inf=[0.004, 0.004, 0.004, 0.004, 0.004, 0.004]",
+        "--uncertainty",
+        box_file.to_str().unwrap(),
+        "--budget",
+        "30",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&out), Some(3), "{}", text(&out));
+    let report = json(&out_dir.join("falsify.json"));
+    let dims = report["dimensions"].as_array().unwrap();
+    assert_eq!(dims.len(), 4 + 7 * 6, "{dims:?}");
+    let first = &report["counterexamples"][0];
+    assert_eq!(first["deviation"]["mass_scale"].as_array().unwrap().len(), 6, "{first}");
+    let saved = out_dir.join("counterexamples/001.toml");
+    let sim = Command::new(env!("CARGO_BIN_EXE_simulate"))
+        .args(["--arm", saved.to_str().unwrap()])
+        .output()
+        .expect("run simulate");
+    assert!(sim.status.success(), "{}", text(&sim));
+    let metrics: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    assert_eq!(metrics, first["metrics"]);
+    assert!(out_dir.join("worst.png").is_file());
+    let md = std::fs::read_to_string(out_dir.join("falsify.md")).unwrap();
+    assert!(md.contains("simulate --arm counterexamples/001.toml"), "{md}");
+}
+
+/// A bad arm input is refused before any work, naming what is wrong.
+#[test]
+fn a_bad_arm_input_exits_2_naming_it() {
+    let out_dir = dir("arm-bad");
+    for (args, needle) in [
+        (vec!["--arm-preset", "no-such-arm"], "no-such-arm"),
+        (vec!["--arm-preset", "puma560-pcc", "--set", "controller.k=[1, 2]"], "controller.k"),
+        (vec!["--arm-preset", "puma560-pcc", "--preset", "paper-exp-sine-pcc"], "--preset"),
+    ] {
+        let mut all = args.clone();
+        all.extend(["--budget", "4", "--out", out_dir.to_str().unwrap()]);
+        let out = falsify(&all);
+        assert_eq!(code(&out), Some(2), "{args:?}: {}", text(&out));
+        assert!(text(&out).contains(needle), "{args:?}: {}", text(&out));
+    }
+    assert!(!out_dir.join("falsify.json").exists(), "nothing written");
+}
