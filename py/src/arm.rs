@@ -8,7 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmTrajectory, simulate_arm as run_arm};
+use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmDeviation, ArmTrajectory, simulate_arm as run_arm};
 use funnelbot_env::config::MAX_LOG_ROWS;
 use funnelbot_env::{ConfigText, Error};
 
@@ -32,6 +32,13 @@ pub(crate) fn arm_config(
     let texts: Vec<ConfigText<'_>> =
         [config_toml, dict.as_deref()].into_iter().flatten().map(|text| ConfigText { name: "config", text }).collect();
     ArmConfig::from_sources(preset, &texts, overrides)
+}
+
+/// A point of the uncertainty box from its JSON (`arm_box_point`'s, possibly edited by the env:
+/// a field set to `null` keeps the base config's); a `ValueError` naming `deviations` otherwise.
+pub(crate) fn arm_deviation(text: &str) -> PyResult<ArmDeviation> {
+    serde_json::from_str(text)
+        .map_err(|e| PyValueError::new_err(format!("invalid `deviations` entry {text:.200}: {e}")))
 }
 
 /// `log`: a trajectory at `sim.log_period`, or, when none is set, one row per controller

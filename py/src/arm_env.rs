@@ -15,7 +15,11 @@ use funnelbot_env::config::MAX_THREADS;
 use funnelbot_env::step::{ActionMode, OBS_LIMIT, RewardWeights};
 use funnelbot_env::{Error, FunnelKind};
 
+use funnelbot_env::arm::ArmDeviation;
 use funnelbot_env::arm::step::{ArmRecord, ArmSpec, ArmStepper, GainBounds, arm_spec, obs_names};
+
+/// One sub-env's reset: (mask, sim seed, point of the uncertainty box).
+type ResetItem<'a> = (bool, u64, Option<&'a ArmDeviation>);
 
 /// One sub-env's share of a batch step: ((stepper, observation row), record), (action row, skip).
 type StepItem<'a> = (((&'a mut ArmStepper, &'a mut [f32]), &'a mut ArmRecord), (&'a [f64], &'a bool));
@@ -174,7 +178,7 @@ impl ArmCore {
         // fails here, naming the field, and not at the first reset.
         let mut trial = ArmStepper::new(cfg.clone());
         let mut obs = vec![0.0f32; spec.obs_dim()];
-        py.detach(|| trial.reset(&spec, cfg.sim.seed, None, &mut obs)).map_err(value_error)?;
+        py.detach(|| trial.reset(&spec, cfg.sim.seed, None, None, &mut obs)).map_err(value_error)?;
         let config_toml = toml::to_string(&cfg).map_err(|e| PyValueError::new_err(format!("config: {e}")))?;
         let envs: Vec<ArmStepper> = (0..num_envs).map(|_| ArmStepper::new(cfg.clone())).collect();
         Ok(Self {
@@ -251,9 +255,11 @@ impl ArmCore {
     }
 
     /// Reset the sub-envs where `mask` is true, sub-env i with sim seed `seeds[i]` (one per
-    /// sub-env; unmasked ones ignored) and, if given, `initial_error` (one value or n, rad);
-    /// writes their rows of `obs` (num_envs × obs_dim).
-    #[pyo3(signature = (mask, seeds, obs, initial_error=None))]
+    /// sub-env; unmasked ones ignored), the point `deviations[i]` of the uncertainty box (JSON of
+    /// an `ArmDeviation`, from `arm_box_point`; `None` or no list: the base config) and, if
+    /// given, `initial_error` (one value or n, rad); writes their rows of `obs` (num_envs ×
+    /// obs_dim).
+    #[pyo3(signature = (mask, seeds, obs, initial_error=None, deviations=None))]
     fn reset(
         &mut self,
         py: Python<'_>,
@@ -261,6 +267,7 @@ impl ArmCore {
         seeds: Vec<u64>,
         mut obs: PyReadwriteArray2<'_, f32>,
         initial_error: Option<Vec<f64>>,
+        deviations: Option<Vec<Option<String>>>,
     ) -> PyResult<()> {
         let n = self.envs.len();
         check_shape("mask", mask.shape(), &[n])?;
@@ -268,21 +275,29 @@ impl ArmCore {
         if seeds.len() != n {
             return Err(PyValueError::new_err(format!("{} seeds for num_envs = {n}", seeds.len())));
         }
+        let deviations: Vec<Option<ArmDeviation>> = match deviations {
+            None => vec![None; n],
+            Some(list) if list.len() == n => {
+                list.iter().map(|d| d.as_deref().map(crate::arm::arm_deviation).transpose()).collect::<PyResult<_>>()?
+            }
+            Some(list) => {
+                return Err(PyValueError::new_err(format!("{} deviations for num_envs = {n}", list.len())));
+            }
+        };
         let mask = mask.as_slice()?;
         let obs = obs.as_slice_mut()?;
         let (spec, envs, pool) = (&self.spec, &mut self.envs, &self.pool);
         let ie = initial_error.as_deref();
         let d = spec.obs_dim();
+        let per_env: Vec<ResetItem<'_>> = (0..n).map(|i| (mask[i], seeds[i], deviations[i].as_ref())).collect();
         py.detach(|| {
-            let work = |((env, o), (m, s)): ((&mut ArmStepper, &mut [f32]), (&bool, &u64))| {
-                if *m { env.reset(spec, *s, ie, o) } else { Ok(()) }
+            let work = |((env, o), (m, s, dev)): ((&mut ArmStepper, &mut [f32]), &ResetItem<'_>)| {
+                if *m { env.reset(spec, *s, *dev, ie, o) } else { Ok(()) }
             };
             if n == 1 || self.threads == 1 {
-                envs.iter_mut().zip(obs.chunks_mut(d)).zip(mask.iter().zip(&seeds)).try_for_each(work)
+                envs.iter_mut().zip(obs.chunks_mut(d)).zip(&per_env).try_for_each(work)
             } else {
-                pool.install(|| {
-                    envs.par_iter_mut().zip(obs.par_chunks_mut(d)).zip(mask.par_iter().zip(&seeds)).try_for_each(work)
-                })
+                pool.install(|| envs.par_iter_mut().zip(obs.par_chunks_mut(d)).zip(&per_env).try_for_each(work))
             }
         })
         .map_err(value_error)

@@ -9,6 +9,7 @@ mod chain;
 mod cluster;
 #[cfg(feature = "commands")]
 mod driver;
+mod episode;
 mod info;
 
 use numpy::ndarray::ArrayView2;
@@ -31,8 +32,7 @@ use funnelbot_env::step::{
     ActionMode, INFO_DIM, JointRanges, OBS_DIM, OBS_LIMIT, OBS_NAMES, REWARD_COLUMN, RewardWeights, StepRecord,
     StepSpec, Stepper, TERMINATED_COLUMN, TRUNCATED_COLUMN, info_names, step_many,
 };
-use funnelbot_env::uncertainty::{DEVIATION_OPTIONS, OptionKind, OptionValue, RENAMED_OPTIONS};
-use funnelbot_env::{ConfigText, Deviation, Error, Layers, Resolved, Trajectory, Uncertainty};
+use funnelbot_env::{ConfigText, Deviation, Error, Layers, Resolved, Trajectory};
 
 /// One sub-env's share of a batch step: (((stepper, observation row), record row), (action row, skip)).
 /// One thread's share of a batch step: its envs, their rows of obs, of the records (as written
@@ -191,160 +191,6 @@ fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyR
     for (i, r) in results.into_iter().enumerate() {
         let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
         out.push(serde_json::to_string(&r.metrics).map_err(|e| value_error(parse_error(e)))?);
-    }
-    Ok(out)
-}
-
-fn pair(field: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
-    let two = v.extract::<Vec<f64>>().ok().filter(|x| x.len() == 2).map(|x| [x[0], x[1]]);
-    two.ok_or(())
-        .or_else(|_| v.extract::<f64>().map(|x| [x, x]))
-        .map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number or two numbers")))
-}
-
-fn number(field: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
-    v.extract::<f64>().map_err(|_| PyValueError::new_err(format!("invalid `{field}` = {v}: expected a number")))
-}
-
-/// A renamed option ([`RENAMED_OPTIONS`]) is refused with the env crate's error, which names its
-/// new name; any other name passes.
-fn refuse_renamed(name: &str) -> PyResult<()> {
-    if RENAMED_OPTIONS.iter().any(|(old, _)| *old == name) {
-        Deviation::option_kind(name).map_err(value_error)?;
-    }
-    Ok(())
-}
-
-/// A [`Deviation`] from an episode dict: `seed` and the options of [`DEVIATION_OPTIONS`]; unknown
-/// keys are errors naming the known ones, renamed ones errors naming the new name.
-fn deviation(d: &Bound<'_, PyDict>) -> PyResult<Deviation> {
-    let mut dev = Deviation::none();
-    for (k, v) in d.iter() {
-        let key: String = k.extract()?;
-        refuse_renamed(&key)?;
-        let kind = Deviation::option_kind(&key).map_err(|_| {
-            let known: Vec<&str> = DEVIATION_OPTIONS.iter().map(|(n, _)| *n).collect();
-            PyValueError::new_err(format!("unknown episode option `{key}`; known: seed, {}", known.join(", ")))
-        })?;
-        let value = match kind {
-            OptionKind::Integer => OptionValue::Integer(v.extract::<u64>().map_err(|_| {
-                PyValueError::new_err(format!("invalid `{key}` = {v}: expected an integer in [0, 2^64)"))
-            })?),
-            OptionKind::Number => OptionValue::Numbers([number(&key, &v)?; 2]),
-            OptionKind::PerJoint | OptionKind::Shared => OptionValue::Numbers(pair(&key, &v)?),
-        };
-        dev.set(&key, value).map_err(value_error)?;
-    }
-    Ok(dev)
-}
-
-/// The episode options, in the order the envs draw them: (name, kind), kind one of `number`,
-/// `integer`, `per_joint` (two values, drawn per joint), `shared` (two values, drawn once).
-#[pyfunction]
-fn episode_options() -> Vec<(&'static str, &'static str)> {
-    DEVIATION_OPTIONS
-        .iter()
-        .map(|(name, kind)| {
-            let kind = match kind {
-                OptionKind::Number => "number",
-                OptionKind::Integer => "integer",
-                OptionKind::PerJoint => "per_joint",
-                OptionKind::Shared => "shared",
-            };
-            (*name, kind)
-        })
-        .collect()
-}
-
-/// Refuse a renamed episode option (the old names are not read): a `ValueError` naming its new
-/// name. Any other name, known or not, passes.
-#[pyfunction]
-fn check_renamed_option(name: &str) -> PyResult<()> {
-    refuse_renamed(name)
-}
-
-/// The path the box's errors name: the envs' `randomize=` argument.
-const BOX_PATH: &str = "randomize";
-
-fn box_error(msg: impl std::fmt::Display) -> PyErr {
-    PyValueError::new_err(msg.to_string())
-}
-
-/// An [`Uncertainty`] from a JSON object of its fields (serde names); a field not given is
-/// [`Uncertainty::none`]'s, i.e. not randomised. Each field is read on its own first, so a wrong
-/// type or an unknown name is an error naming `randomize.<field>`; then the box's own
-/// validation. A renamed field is refused naming its new name.
-fn uncertainty(box_json: &Bound<'_, PyAny>) -> PyResult<Uncertainty> {
-    use serde_json::{Map, Value};
-    let text: &str = &box_json.extract::<String>().map_err(|_| box_error("box_json: expected a JSON text (str)"))?;
-    let given: Value = serde_json::from_str(text).map_err(|e| box_error(format!("invalid `{BOX_PATH}`: {e}")))?;
-    let Value::Object(given) = given else {
-        return Err(box_error(format!("invalid `{BOX_PATH}` = {given}: expected a dict of box fields")));
-    };
-    let Ok(Value::Object(mut merged)) = serde_json::to_value(Uncertainty::none()) else {
-        return Err(box_error("Uncertainty::none() did not serialise to an object"));
-    };
-    for (key, value) in given {
-        if let Some((_, new)) = RENAMED_OPTIONS.iter().find(|(old, _)| *old == key) {
-            return Err(box_error(format!(
-                "invalid `{BOX_PATH}.{key}`: expected `{new}` (renamed; the old name is not read)"
-            )));
-        }
-        let one = Value::Object(Map::from_iter([(key.clone(), value.clone())]));
-        serde_json::from_value::<Uncertainty>(one)
-            .map_err(|e| box_error(format!("invalid `{BOX_PATH}.{key}` = {value}: {e}")))?;
-        merged.insert(key, value);
-    }
-    let b: Uncertainty =
-        serde_json::from_value(Value::Object(merged)).map_err(|e| box_error(format!("invalid `{BOX_PATH}`: {e}")))?;
-    b.validate(BOX_PATH).map_err(value_error)?;
-    Ok(b)
-}
-
-/// The tuner's default box (`Uncertainty::default()`, the `[scenarios]` default) as JSON.
-#[pyfunction]
-fn default_box_json() -> PyResult<String> {
-    serde_json::to_string(&Uncertainty::default()).map_err(box_error)
-}
-
-/// The names of the box's varying dimensions, in the order of `Uncertainty::dimensions()` (the
-/// coordinates of `box_point`'s `u`). Fields not given are `Uncertainty::none()`'s.
-#[pyfunction]
-fn box_dimensions(box_json: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
-    Ok(uncertainty(box_json)?.dimensions().into_iter().map(|d| d.name).collect())
-}
-
-/// The deviation at the point `u` of the unit cube (`Uncertainty::at`), as an episode dict of
-/// `Core.reset`: `seed` and the options of [`DEVIATION_OPTIONS`] (in that order) whose value is
-/// not `None`.
-#[pyfunction]
-fn box_point<'py>(
-    py: Python<'py>,
-    box_json: &Bound<'py, PyAny>,
-    u: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let b = uncertainty(box_json)?;
-    let u: Vec<f64> = u.extract().map_err(|_| box_error(format!("invalid `u` = {u}: expected a list of numbers")))?;
-    let d = b.at(&u).map_err(value_error)?;
-    let out = PyDict::new(py);
-    out.set_item("seed", d.seed)?;
-    for (name, _) in DEVIATION_OPTIONS {
-        match name {
-            "initial_error" => d.initial_error.map(|v| out.set_item(name, v)).transpose()?,
-            "friction_scale" => Some(out.set_item(name, d.friction_scale)?),
-            "mass_scale" => Some(out.set_item(name, d.mass_scale)?),
-            "inertia_scale" => Some(out.set_item(name, d.inertia_scale)?),
-            "payload" => Some(out.set_item(name, d.payload)?),
-            "disturbance_scale" => Some(out.set_item(name, d.disturbance_scale)?),
-            "reference_amplitude_scale" => Some(out.set_item(name, d.reference_amplitude_scale)?),
-            "reference_frequency_scale" => Some(out.set_item(name, d.reference_frequency_scale)?),
-            "encoder_noise" => d.encoder_noise.map(|v| out.set_item(name, v)).transpose()?,
-            "reference_offset" => Some(out.set_item(name, d.reference_offset)?),
-            "encoder_resolution" => Some(out.set_item(name, d.encoder_resolution)?),
-            "velocity_cutoff_hz" => Some(out.set_item(name, d.velocity_cutoff_hz)?),
-            "substeps" => d.substeps.map(|v| out.set_item(name, v)).transpose()?,
-            other => return Err(box_error(format!("episode option `{other}` has no field of Deviation here"))),
-        };
     }
     Ok(out)
 }
@@ -613,7 +459,7 @@ impl Core {
         if episodes.len() != count {
             return Err(PyValueError::new_err(format!("{} episode dicts for {count} envs to reset", episodes.len())));
         }
-        let mut eps = episodes.iter().map(deviation).collect::<PyResult<Vec<_>>>()?.into_iter();
+        let mut eps = episodes.iter().map(episode::deviation).collect::<PyResult<Vec<_>>>()?.into_iter();
         let jobs: Vec<Option<Deviation>> = mask.iter().map(|m| if *m { eps.next() } else { None }).collect();
         let obs = obs.as_slice_mut()?;
         let envs = &mut self.envs;
@@ -768,11 +614,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rollout_batch, m)?)?;
     m.add_function(wrap_pyfunction!(check_batch, m)?)?;
     m.add_function(wrap_pyfunction!(lane_instructions, m)?)?;
-    m.add_function(wrap_pyfunction!(episode_options, m)?)?;
-    m.add_function(wrap_pyfunction!(check_renamed_option, m)?)?;
-    m.add_function(wrap_pyfunction!(default_box_json, m)?)?;
-    m.add_function(wrap_pyfunction!(box_dimensions, m)?)?;
-    m.add_function(wrap_pyfunction!(box_point, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::episode_options, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::check_renamed_option, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::default_box_json, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::box_dimensions, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::box_point, m)?)?;
+    m.add_function(wrap_pyfunction!(episode::arm_box_point, m)?)?;
     m.add_class::<Core>()?;
     #[cfg(feature = "commands")]
     m.add_function(wrap_pyfunction!(driver::tune_main, m)?)?;

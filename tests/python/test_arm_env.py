@@ -340,3 +340,74 @@ def test_the_vector_env_refuses_bad_input_naming_it() -> None:
         venv.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="num_envs"):
         ArmVecEnv(num_envs=0)
+
+
+def test_randomize_draws_the_tuners_box_one_dimension_per_joint_and_applies_it() -> None:
+    """`randomize` is the tuner's box around the n-joint arm: u ~ U[0,1]^d from `np_random`
+    mapped by `Uncertainty::at_arm` (the same point `arm_box_point` gives for that u), and the
+    drawn point changes the episode (a heavier arm needs other torques)."""
+    box = {"mass_scale": [0.5, 2.0], "payload": [0.0, 2.0], "initial_error": 0.02}
+    env = make(6, randomize=box)
+    _, info = env.reset(seed=3)
+    params = info["episode_params"]
+    assert len(params["mass_scale"]) == 6 and len(params["initial_error"]) == 6
+    assert all(0.5 <= m <= 2.0 for m in params["mass_scale"]) and 0.0 <= params["payload"] <= 2.0
+    assert info["sim_seed"] == params["seed"]
+    # The same point, from the same generator state and the Rust box directly.
+    dims = funnelbot._core.box_dimensions(env._box.json, 6)
+    assert len(dims) == 6 + 6 + 1 + 1  # mass_scale[1..6], initial_error[1..6], payload, seed
+    u = np.random.default_rng(3).random(len(dims))
+    direct = __import__("json").loads(funnelbot._core.arm_box_point(env._box.json, 6, u.tolist()))
+    assert direct == params
+    # The deviation reaches the plant: the same action, other torques than the nominal arm's.
+    nominal = make(6)
+    nominal.reset(seed=3, options={"initial_error": params["initial_error"]})
+    a = np.zeros(6, np.float32)
+    _, _, _, _, i1 = env.step(a)
+    _, _, _, _, i0 = nominal.step(a)
+    assert not np.array_equal(i1["torque_rms"], i0["torque_rms"])
+    # Reproducible, and another seed draws another point.
+    assert make(6, randomize=box).reset(seed=3)[1]["episode_params"] == params
+    assert make(6, randomize=box).reset(seed=4)[1]["episode_params"] != params
+
+
+def test_randomize_keeps_the_configs_initial_error_unless_the_box_or_the_options_set_it() -> None:
+    env = make(2, randomize={"friction_scale": [0.5, 2.0]})
+    _, info = env.reset(seed=0)
+    assert info["episode_params"]["initial_error"] is None
+    plain = make(2)
+    o0, _ = plain.reset(seed=0)
+    o1, _ = env.reset(seed=0)
+    # The reset observation is the true initial state: the config's initial error in both.
+    np.testing.assert_array_equal(o0[:2], o1[:2])
+    o2, info = env.reset(seed=0, options={"initial_error": 0.01})
+    assert not np.array_equal(o2[:2], o1[:2])
+
+
+def test_the_randomized_vector_env_is_the_single_env_seeded_s_plus_i() -> None:
+    kw: dict[str, Any] = {
+        "config": planar_arm(3),
+        "preset": None,
+        "episode_duration": SHORT,
+        "randomize": "default",
+    }
+    venv = ArmVecEnv(num_envs=2, threads=2, **kw)
+    obs, infos = venv.reset(seed=7)
+    for i in range(2):
+        o, info = ArmEnv(**kw).reset(seed=7 + i)
+        np.testing.assert_array_equal(obs[i], o)
+        assert infos["episode_params"]["mass_scale"][i] == info["episode_params"]["mass_scale"]
+
+
+@pytest.mark.parametrize(
+    ("randomize", "field"),
+    [
+        ({"mass_scale": [0.0, 2.0]}, "randomize.mass_scale"),
+        ({"mass_scael": [1.0, 2.0]}, "mass_scael"),
+        ("wide", "randomize"),
+        ({"payload": "heavy"}, "randomize.payload"),
+    ],
+)
+def test_a_bad_randomize_is_a_value_error_naming_it(randomize: Any, field: str) -> None:
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        make(2, randomize=randomize)

@@ -24,7 +24,7 @@
 //! the 2-link stepping core's definitions (`funnelbot_env::step`). An overflowing term is
 //! reported as −`f64::MAX`; no output holds a NaN or an infinity.
 
-use crate::arm::{ArmConfig, ArmController, ArmSim, JointLimitHit};
+use crate::arm::{ArmConfig, ArmController, ArmDeviation, ArmSim, JointLimitHit};
 use crate::chain::{JointVector, MAX_JOINTS};
 use crate::check::whole_multiple;
 use crate::error::Error;
@@ -164,16 +164,21 @@ impl ArmStepper {
         }
     }
 
-    /// Start an episode with sim seed `seed` (and an initial error, if given); writes the
-    /// first observation.
+    /// Start an episode: the base config with `deviation` applied (a point of the uncertainty
+    /// box, if given), sim seed `seed` and the initial error, if given (over the deviation's);
+    /// writes the first observation.
     pub fn reset(
         &mut self,
         spec: &ArmSpec,
         seed: u64,
+        deviation: Option<&ArmDeviation>,
         initial_error: Option<&[f64]>,
         obs: &mut [f32],
     ) -> Result<(), Error> {
         let mut cfg = self.base.clone();
+        if let Some(d) = deviation {
+            d.apply(&mut cfg)?;
+        }
         cfg.sim.seed = seed;
         if let Some(e) = initial_error {
             cfg.initial.error = per_joint("initial_error", e, spec.n)?;

@@ -114,7 +114,8 @@ class RandomizeBox:
 
     #: The box as JSON (keys of `Uncertainty`; a key not given is `Uncertainty::none()`'s).
     json: str
-    #: Its varying dimensions in `Uncertainty::dimensions()` order (the coordinates of a draw).
+    #: Its varying dimensions in `Uncertainty::dimensions_for(joints)` order (the coordinates of
+    #: a draw).
     dimensions: tuple[str, ...]
     #: The keys given; `initial_error` not given keeps the config's own initial error.
     given: frozenset[str]
@@ -129,10 +130,11 @@ def _plain(x: Any) -> Any:
     raise TypeError(f"not a number: {x!r}")
 
 
-def parse_randomize(randomize: Mapping[str, Any] | str | None) -> RandomizeBox:
-    """The box of `randomize=`: None (nothing randomised but the noise seed), "default" (the
-    tuner's default box) or a dict of `Uncertainty` fields merged over `Uncertainty::none()`.
-    Errors (ValueError) name `randomize.<key>`; the checks are the Rust box's own."""
+def parse_randomize(randomize: Mapping[str, Any] | str | None, joints: int = 2) -> RandomizeBox:
+    """The box of `randomize=` around an arm of `joints` joints: None (nothing randomised but the
+    noise seed), "default" (the tuner's default box) or a dict of `Uncertainty` fields merged
+    over `Uncertainty::none()`. Errors (ValueError) name `randomize.<key>`; the checks are the
+    Rust box's own."""
     if randomize is None:
         text, given = "{}", frozenset[str]()
     elif isinstance(randomize, str):
@@ -161,7 +163,7 @@ def parse_randomize(randomize: Mapping[str, Any] | str | None) -> RandomizeBox:
         raise ValueError(
             f"invalid `randomize` = {randomize!r}: expected None, 'default' or a dict of uncertainty-box fields"
         )
-    return RandomizeBox(text, tuple(_core.box_dimensions(text)), given)
+    return RandomizeBox(text, tuple(_core.box_dimensions(text, joints)), given)
 
 
 def parse_options(options: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -15,6 +15,7 @@ __all__ = [
     "MAX_NUM_ENVS",
     "MAX_THREADS",
     "OBS_DIM",
+    "arm_box_point",
     "arm_preset_names",
     "box_dimensions",
     "box_point",
@@ -149,16 +150,22 @@ def default_box_json() -> str:
     """The tuner's default uncertainty box (`Uncertainty::default()`, the `[scenarios]` default) as
     JSON text: what `randomize="default"` stands for."""
 
-def box_dimensions(box_json: str) -> list[str]:
-    """The names of the box's varying dimensions in `Uncertainty::dimensions()` order (the
-    coordinates of `box_point`'s `u`), e.g. `payload`, `friction_scale[1]`, `seed`. `box_json`: a
-    JSON object of `Uncertainty` fields (serde names); a field not given is `Uncertainty::none()`'s
+def box_dimensions(box_json: str, joints: int = 2) -> list[str]:
+    """The names of the box's varying dimensions for an arm of `joints` joints (1 to 7) in
+    `Uncertainty::dimensions_for(joints)` order (the coordinates of `box_point`'s and
+    `arm_box_point`'s `u`), e.g. `payload`, `friction_scale[1]`, `seed`. `box_json`: a JSON
+    object of `Uncertainty` fields (serde names); a field not given is `Uncertainty::none()`'s
     (not randomised). Bad input: a `ValueError` naming `randomize.<field>`."""
 
 def box_point(box_json: str, u: list[float]) -> dict[str, Any]:
     """The deviation at the point `u` of the unit cube [0, 1]^d (`Uncertainty::at`; d =
     `len(box_dimensions(box_json))`), as an episode dict of `Core.reset`: `seed` and the episode
     options whose value is not None. u ~ U[0, 1]^d gives exactly the law of `Uncertainty::draw`."""
+
+def arm_box_point(box_json: str, joints: int, u: list[float]) -> str:
+    """The n-joint deviation at the point `u` of the unit cube (`Uncertainty::at_arm`; d =
+    `len(box_dimensions(box_json, joints))`), as the JSON of an `ArmDeviation` (one value per
+    joint in each per-joint field) that `ArmCore.reset` takes."""
 
 @final
 class Core:
@@ -283,8 +290,11 @@ class ArmCore:
         seeds: list[int],
         obs: npt.NDArray[np.float32],
         initial_error: list[float] | None = None,
+        deviations: list[str | None] | None = None,
     ) -> None:
-        """Reset the sub-envs where `mask` is true with sim seed `seeds[i]`; writes their rows of `obs`."""
+        """Reset the sub-envs where `mask` is true with sim seed `seeds[i]` and the box point
+        `deviations[i]` (`arm_box_point`'s JSON; None: the base config); writes their rows of
+        `obs`."""
     def step(
         self,
         actions: npt.NDArray[np.float64],

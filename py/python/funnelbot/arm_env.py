@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,15 @@ import numpy as np
 from gymnasium import spaces
 
 from funnelbot import _core
-from funnelbot._common import CoreSettings, _finite, check_actions, core_arguments, show
+from funnelbot._common import (
+    CoreSettings,
+    RandomizeBox,
+    _finite,
+    check_actions,
+    core_arguments,
+    parse_randomize,
+    show,
+)
 
 OBS_LIMIT = float(_core.ArmCore.obs_limit())
 
@@ -29,6 +38,7 @@ class ArmEnvSettings(CoreSettings):
     ranges: the Arguments table of `ArmEnv`'s docstring."""
 
     preset: str | None = "puma560-pcc"
+    randomize: Mapping[str, Any] | str | None = None
     threads: int = 1
 
 
@@ -94,6 +104,44 @@ def parse_arm_options(options: Mapping[str, Any] | None) -> list[float] | None:
 def draw_seed(rng: np.random.Generator) -> int:
     """One episode's sim seed (sensor and disturbance noise), drawn from the env's generator."""
     return int(rng.integers(0, SEED_BOUND))
+
+
+def draw_arm_episode(rng: np.random.Generator, box: RandomizeBox, n_joints: int) -> tuple[int, str, dict[str, Any]]:
+    """One episode of a randomised arm env: a point u ~ U[0, 1]^d of the box (d = its
+    dimensions for n joints; the noise seed is one), mapped by the Rust box
+    (`Uncertainty::at_arm`: the law of the tuner's draws and of the 2-link envs). Returns the
+    sim seed, the deviation's JSON for `ArmCore.reset` and the deviation as a dict
+    (`info["episode_params"]`). An `initial_error` the box does not name is not randomised: the
+    config's own is kept."""
+    u = rng.random(len(box.dimensions))
+    params = json.loads(_core.arm_box_point(box.json, n_joints, u.tolist()))
+    if "initial_error" not in box.given:
+        params["initial_error"] = None
+    return int(params["seed"]), json.dumps(params), params
+
+
+def reset_arm_cores(
+    core: _core.ArmCore,
+    mask: np.ndarray,
+    rngs: Sequence[np.random.Generator],
+    box: RandomizeBox | None,
+    obs: np.ndarray,
+    initial_error: list[float] | None,
+) -> list[dict[str, Any]]:
+    """Reset the masked sub-envs of `core`, sub-env i from `rngs[i]`: its sim seed alone
+    (`box` None) or a point of the box; returns each sub-env's reset info (empty where
+    unmasked)."""
+    n = len(mask)
+    seeds, deviations, infos = [0] * n, [None] * n, [{} for _ in range(n)]
+    for i in np.flatnonzero(mask):
+        if box is None:
+            seeds[i] = draw_seed(rngs[i])
+            infos[i] = {"sim_seed": seeds[i]}
+        else:
+            seeds[i], deviations[i], params = draw_arm_episode(rngs[i], box, core.n_joints)
+            infos[i] = {"sim_seed": seeds[i], "episode_params": params}
+    core.reset(mask, seeds, obs, initial_error, None if box is None else deviations)
+    return infos
 
 
 class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -162,6 +210,16 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
     sensor and disturbance noise) from `self.np_random`; with an exact sensor and no disturbance
     noise every episode is the same.
 
+    Domain randomisation: with `randomize` (the schema of the tuner's `[scenarios]` table and of
+    `ScorbotEnv`'s `randomize`: None, "default" or a dict of box fields, field → [lo, hi]) each
+    reset draws u ~ U[0, 1]^d from `self.np_random`, one coordinate per dimension of the box for
+    n joints (each per-joint field one dimension per joint; the noise seed is one), and the Rust
+    box maps it (`Uncertainty::at_arm`, the law of the tuner's draws and of `falsify --arm`):
+    factors on each link's friction, mass and inertia (the controller's nominal model is not
+    told), the payload, the disturbance scale, the encoder, the sine reference per joint, the
+    initial error (only when the box names `initial_error`; `reset(options=...)` overrides it).
+    `info["episode_params"]` is the point drawn; `info["sim_seed"]` its noise seed.
+
     ## Episode End
     - Termination: the true error leaves the spec funnel (`info["breach"]` = {t, joint, error,
       bound, funnel}; funnel "controller" when a PCC met a measured state outside its own funnel),
@@ -186,6 +244,7 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
     | c_bounds | (lo, hi), one (lo, hi) per joint, or None | None | gains mode: c ∈ [lo, hi] (0 < lo ≤ hi, hi/lo finite); None: [c_0/4, 4 c_0] |
     | k_bounds | (lo, hi), per joint, or None | None | gains mode: k ∈ [lo, hi]; None: [k_0/4, 4 k_0] |
     | w_track, w_torque, w_rate, w_breach | float | 1.0, 0.01, 0.01, 10.0 | reward weights (≥ 0) |
+    | randomize | dict / "default" / None | None | uncertainty box of the episodes' deviations (tuner `[scenarios]` schema; see Starting State) |
     | render_mode | None | None | no rendering |
     | threads | int | 1 | rayon threads of the core, 1..=1024 |
 
@@ -213,6 +272,7 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
         w_torque: float = _D.w_torque,
         w_rate: float = _D.w_rate,
         w_breach: float = _D.w_breach,
+        randomize: Mapping[str, Any] | str | None = _D.randomize,
         render_mode: str | None = None,
         threads: int = _D.threads,
     ) -> None:
@@ -232,6 +292,7 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
         self._obs = np.zeros((1, self._core.obs_dim), np.float32)
         self._all = np.ones(1, bool)
+        self._box = None if randomize is None else parse_randomize(randomize, self.n_joints)
 
     @property
     def core(self) -> _core.ArmCore:
@@ -243,9 +304,8 @@ class ArmEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         initial_error = parse_arm_options(options)
-        sim_seed = draw_seed(self.np_random)
-        self._core.reset(self._all, [sim_seed], self._obs, initial_error)
-        return self._obs[0].copy(), {"sim_seed": sim_seed}
+        info = reset_arm_cores(self._core, self._all, [self.np_random], self._box, self._obs, initial_error)[0]
+        return self._obs[0].copy(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         a = check_actions(action, (self._core.action_dim,))

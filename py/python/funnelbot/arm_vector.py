@@ -19,9 +19,10 @@ from funnelbot.arm_env import (
     OBS_LIMIT,
     ArmEnvSettings,
     build_arm_core,
-    draw_seed,
     parse_arm_options,
+    reset_arm_cores,
 )
+from funnelbot._common import parse_randomize
 
 
 class ArmVecEnv(NativeVecEnv[_core.ArmCore]):
@@ -57,6 +58,7 @@ class ArmVecEnv(NativeVecEnv[_core.ArmCore]):
         w_torque: float = _D.w_torque,
         w_rate: float = _D.w_rate,
         w_breach: float = _D.w_breach,
+        randomize: Mapping[str, Any] | str | None = _D.randomize,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         threads: int = _D.threads,
@@ -79,6 +81,7 @@ class ArmVecEnv(NativeVecEnv[_core.ArmCore]):
         self.mode = mode
         self.n_joints: int = self._core.n_joints
         self.obs_names: list[str] = self._core.obs_names()
+        self._box = None if randomize is None else parse_randomize(randomize, self.n_joints)
         self._init_batch(
             spaces.Box(-OBS_LIMIT, OBS_LIMIT, (self._core.obs_dim,), np.float32),
             spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32),
@@ -92,11 +95,10 @@ class ArmVecEnv(NativeVecEnv[_core.ArmCore]):
     _parse_options = staticmethod(parse_arm_options)
 
     def _reset_sub_envs(self, mask: np.ndarray, initial_error: list[float] | None) -> dict[str, Any]:
-        seeds = [draw_seed(self._rngs[i]) if mask[i] else 0 for i in range(self.num_envs)]
-        self._core.reset(mask, seeds, self._obs, initial_error)
+        per_env = reset_arm_cores(self._core, mask, self._rngs, self._box, self._obs, initial_error)
         infos: dict[str, Any] = {}
         for i in np.flatnonzero(mask):
-            infos = self._add_info(infos, {"sim_seed": seeds[i]}, int(i))
+            infos = self._add_info(infos, per_env[i], int(i))
         return infos
 
     def _step_core(
