@@ -381,6 +381,14 @@ def test_a_distributed_arm_falsify_is_the_local_one(tmp_path, evaluator):
     assert b'"mass_scale[6]"' in local
 
 
+def test_a_distributed_certificate_is_the_local_one(tmp_path, evaluator):
+    args = [*FALSIFY_ARGS[:4], "--certify", "--epsilon", "0.1", "--delta", "0.01", "--seed", "5"]
+    assert _core.falsify_main(["falsify", *args, "--out", str(tmp_path / "local")]) in (0, 3)
+    local = (tmp_path / "local" / "certificate.json").read_bytes()
+    assert distributed.falsify(None, tmp_path / "ray", args=args, evaluator=evaluator) in (0, 3)
+    assert (tmp_path / "ray" / "certificate.json").read_bytes() == local
+
+
 def test_the_command_line_runs_a_falsification_on_the_cluster(tmp_path, cluster, local_falsification):
     from funnelbot.distributed.__main__ import main
 

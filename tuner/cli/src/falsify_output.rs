@@ -16,7 +16,8 @@ use crate::io::write_png;
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::falsify::{
-    AnyArm, BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION, Subject, TwoLink,
+    AnyArm, BreachKind, Certificate, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION,
+    Subject, TwoLink,
 };
 use funnelbot_tuner::files::{read_input, write_atomic};
 
@@ -40,24 +41,47 @@ struct Json<'a, P: Serialize, M: Serialize> {
     counterexample_files: &'a [String],
 }
 
-/// The directory of the counterexample configs, inside the output directory.
-const COUNTEREXAMPLE_DIR: &str = "counterexamples";
-
-/// The name of the `i`-th (1-based) counterexample config, relative to the output directory.
-fn counterexample_name(i: usize) -> String {
-    format!("{COUNTEREXAMPLE_DIR}/{i:03}.toml")
+/// The names of one kind of run's files inside the output directory: the search's
+/// ([`SEARCH`]) or the certificate's ([`CERTIFICATE`]), so that the two can share a directory
+/// without either replacing the other's files.
+#[derive(Clone, Copy, Debug)]
+pub struct Files {
+    /// The JSON document, which lists the counterexample files the run wrote.
+    pub json: &'static str,
+    pub markdown: &'static str,
+    /// The directory of the counterexample configs.
+    pub counterexamples: &'static str,
+    pub plot: &'static str,
 }
 
-/// The counterexample configs the last run wrote into `dir` (its `falsify.json`'s
-/// `counterexample_files`); none when there is no readable one. A `falsify.json` that is a link
-/// is not trusted, and only names of our own form count.
-fn previous_counterexamples(dir: &Path) -> Vec<String> {
-    let json = dir.join("falsify.json");
+/// `falsify`'s files.
+pub const SEARCH: Files =
+    Files { json: "falsify.json", markdown: "falsify.md", counterexamples: "counterexamples", plot: "worst.png" };
+
+/// `falsify --certify`'s files.
+pub const CERTIFICATE: Files = Files {
+    json: "certificate.json",
+    markdown: "certificate.md",
+    counterexamples: "certificate-failures",
+    plot: "certificate-worst.png",
+};
+
+impl Files {
+    /// The name of the `i`-th (1-based) counterexample config, relative to the output directory.
+    fn counterexample(&self, i: usize) -> String {
+        format!("{}/{i:03}.toml", self.counterexamples)
+    }
+}
+
+/// The counterexample configs the last run of this kind wrote into `dir` (its JSON's
+/// `counterexample_files`); none when there is no readable one. A JSON file that is a link is
+/// not trusted, and only names of our own form count.
+fn previous_counterexamples(dir: &Path, files: &Files) -> Vec<String> {
+    let json = dir.join(files.json);
     if !std::fs::symlink_metadata(&json).is_ok_and(|m| m.file_type().is_file()) {
         return Vec::new();
     }
-    let Some(doc) =
-        read_input(&json, "a falsify.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    let Some(doc) = read_input(&json, files.json).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     else {
         return Vec::new();
     };
@@ -65,7 +89,7 @@ fn previous_counterexamples(dir: &Path) -> Vec<String> {
     names
         .iter()
         .filter_map(|v| v.as_str())
-        .filter(|n| (1..=999).any(|i| *n == counterexample_name(i)))
+        .filter(|n| (1..=999).any(|i| *n == files.counterexample(i)))
         .map(str::to_string)
         .collect()
 }
@@ -73,20 +97,20 @@ fn previous_counterexamples(dir: &Path) -> Vec<String> {
 /// Check that `falsify` may write its outputs into `dir` before any work: `counterexamples/` is a
 /// real directory (not a link), and each of the `keep` counterexample names it may write is free
 /// or was written by the last run there. Nothing of the user's is replaced or removed.
-pub fn check_output_dir(dir: &Path, keep: usize) -> Result<(), TunerError> {
-    claim_output_dir(dir, keep).map(|_| ())
+pub fn check_output_dir(dir: &Path, files: &Files, keep: usize) -> Result<(), TunerError> {
+    claim_output_dir(dir, files, keep).map(|_| ())
 }
 
 /// [`check_output_dir`], returning the last run's counterexample files (the ones this run may
 /// replace or remove).
-fn claim_output_dir(dir: &Path, keep: usize) -> Result<Vec<String>, TunerError> {
+fn claim_output_dir(dir: &Path, files: &Files, keep: usize) -> Result<Vec<String>, TunerError> {
     let refuse = |message: String| TunerError::OutputDir { path: dir.to_path_buf(), message };
     if let Ok(m) = std::fs::symlink_metadata(dir)
         && !m.is_dir()
     {
         return Err(refuse("it exists and is not a directory".into()));
     }
-    let cx_dir = dir.join(COUNTEREXAMPLE_DIR);
+    let cx_dir = dir.join(files.counterexamples);
     match std::fs::symlink_metadata(&cx_dir) {
         Ok(m) if !m.is_dir() => {
             return Err(refuse(format!(
@@ -96,13 +120,14 @@ fn claim_output_dir(dir: &Path, keep: usize) -> Result<Vec<String>, TunerError> 
         }
         _ => {}
     }
-    let previous = previous_counterexamples(dir);
-    for name in (1..=keep).map(counterexample_name) {
+    let previous = previous_counterexamples(dir, files);
+    for name in (1..=keep).map(|i| files.counterexample(i)) {
         let path = dir.join(&name);
         if std::fs::symlink_metadata(&path).is_ok() && !previous.contains(&name) {
             return Err(refuse(format!(
-                "{} is not a file of an earlier `falsify` run here (its falsify.json does not list it); move it or choose another --out",
-                path.display()
+                "{} is not a file of an earlier `falsify` run here (its {} does not list it); move it or choose another --out",
+                path.display(),
+                files.json
             )));
         }
     }
@@ -131,14 +156,8 @@ pub fn write_outputs<S: Shown>(
     f: &Falsification<S::Point, S::Metrics>,
     keep: usize,
 ) -> Result<WrittenOutputs, TunerError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| TunerError::Io { path, source }
-    };
-    let previous = claim_output_dir(dir, keep)?;
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let json = dir.join("falsify.json");
-    let files: Vec<String> = (1..=f.counterexamples.len().min(keep)).map(counterexample_name).collect();
+    let files = &SEARCH;
+    let names: Vec<String> = (1..=f.counterexamples.len().min(keep)).map(|i| files.counterexample(i)).collect();
     let doc = Json {
         settings,
         uncertainty,
@@ -149,12 +168,104 @@ pub fn write_outputs<S: Shown>(
         worst: &f.worst,
         methods: &f.methods,
         counterexamples: &f.counterexamples,
-        counterexample_files: &files,
+        counterexample_files: &names,
     };
     let text = serde_json::to_string_pretty(&doc).map_err(|e| TunerError::serialize("falsify.json", e))?;
+    let (json, written) = write_run::<S>(dir, files, config, &text, &f.counterexamples, &names)?;
+    let plot = S::plot_worst(dir, files.plot, config, &f.worst)?;
+    let markdown = dir.join(files.markdown);
+    let dimensions = S::dimensions(config, uncertainty)?;
+    write_atomic(&markdown, note::<S>(f, settings, &dimensions, plot.is_some(), written.len()).as_bytes())?;
+    Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
+}
+
+/// `certificate.json`.
+#[derive(Serialize)]
+struct CertificateJson<'a, P: Serialize, M: Serialize> {
+    statement: String,
+    uncertainty: &'a Uncertainty,
+    dimensions: &'a [String],
+    #[serde(flatten)]
+    certificate: &'a Certificate<P, M>,
+    counterexample_files: &'a [String],
+}
+
+/// Write a certificate into `dir`: `certificate.json` (the statement, the settings, the box, N,
+/// k, the bound and every failing draw), the `keep` worst failures as configs in
+/// `certificate-failures/` (with the same care for earlier files as [`write_outputs`]),
+/// `certificate-worst.png` and `certificate.md`.
+pub fn write_certificate<S: Shown>(
+    dir: &Path,
+    config: &S::Config,
+    uncertainty: &Uncertainty,
+    c: &Certificate<S::Point, S::Metrics>,
+    keep: usize,
+) -> Result<WrittenOutputs, TunerError> {
+    let files = &CERTIFICATE;
+    let dimensions: Vec<String> = S::dimensions(config, uncertainty)?.into_iter().map(|d| d.name).collect();
+    let names: Vec<String> = (1..=c.counterexamples.len().min(keep)).map(|i| files.counterexample(i)).collect();
+    let doc = CertificateJson {
+        statement: c.statement(),
+        uncertainty,
+        dimensions: &dimensions,
+        certificate: c,
+        counterexample_files: &names,
+    };
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| TunerError::serialize("certificate.json", e))?;
+    let (json, written) = write_run::<S>(dir, files, config, &text, &c.counterexamples, &names)?;
+    let plot = S::plot_worst(dir, files.plot, config, &c.worst)?;
+    let markdown = dir.join(files.markdown);
+    let mut md = format!(
+        "# funnelbot falsify --certify\n\n**{}.**\n\n{} points drawn i.i.d. from the box's law (seed {}: \
+         scale factors log-uniform, the rest uniform), each simulated as `falsify` simulates a point; \
+         a failure is any counterexample kind. The bound is the exact one-sided Clopper–Pearson bound \
+         on the probability that an arm drawn from this box breaches, at confidence 1 − δ over the draws. \
+         It is a statement about random arms of the box, not a proof that none breaches: the rare \
+         corners a worst-case search finds (`falsify`) can be missed by every draw.\n\n\
+         Lowest robustness among the draws: ρ = {:.6} ({}).\n",
+        c.statement(),
+        c.draws,
+        c.settings.seed,
+        c.worst.robustness,
+        kind_name(&c.worst),
+    );
+    if plot.is_some() {
+        md.push_str(&format!("\n![lowest robustness]({})\n", files.plot));
+    }
+    if !written.is_empty() {
+        md.push_str(&format!(
+            "\n## Failures\n\nThe {} worst are in `{}/NNN.toml`; `{} {}` reruns the first. Every one is in `certificate.json`.\n",
+            written.len(),
+            files.counterexamples,
+            S::RERUN,
+            files.counterexample(1),
+        ));
+    }
+    write_atomic(&markdown, md.as_bytes())?;
+    Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
+}
+
+/// The part every kind of run writes alike: claim the directory, write the JSON `text`, replace
+/// or remove the last run's counterexample files (its own only) and write `names.len()`
+/// counterexamples as configs. Returns the JSON's path and the configs written.
+fn write_run<S: Shown>(
+    dir: &Path,
+    files: &Files,
+    config: &S::Config,
+    text: &str,
+    counterexamples: &[Evaluation<S::Point, S::Metrics>],
+    names: &[String],
+) -> Result<(PathBuf, Vec<PathBuf>), TunerError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| TunerError::Io { path, source }
+    };
+    let previous = claim_output_dir(dir, files, names.len())?;
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let json = dir.join(files.json);
     // The last run's counterexamples that this one does not replace: its own files only, never
     // through a link.
-    for name in previous.iter().filter(|n| !files.contains(n)) {
+    for name in previous.iter().filter(|n| !names.contains(n)) {
         let path = dir.join(name);
         if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
             std::fs::remove_file(&path).map_err(io(&path))?;
@@ -162,31 +273,25 @@ pub fn write_outputs<S: Shown>(
     }
     write_atomic(&json, text.as_bytes())?;
 
-    let cx_dir = dir.join(COUNTEREXAMPLE_DIR);
+    let cx_dir = dir.join(files.counterexamples);
     let mut written = Vec::new();
-    for (i, e) in f.counterexamples.iter().take(keep).enumerate() {
+    for (i, (e, name)) in counterexamples.iter().zip(names).enumerate() {
         std::fs::create_dir_all(&cx_dir).map_err(io(&cx_dir))?;
-        let path = dir.join(counterexample_name(i + 1));
+        let path = dir.join(name);
         let body = S::counterexample_toml(config, e)?;
         let header = format!(
-            "# funnelbot falsify: counterexample {} of {} ({}, found by {}), robustness {:.6}.\n# `{} {}` reproduces it.\n\n",
+            "# funnelbot falsify: counterexample {} of {} ({}, found by {}), robustness {:.6}.\n# `{} {name}` reproduces it.\n\n",
             i + 1,
-            f.counterexamples.len(),
+            counterexamples.len(),
             kind_name(e),
             e.method.name(),
             e.robustness,
             S::RERUN,
-            path.file_name().map_or_else(String::new, |n| format!("counterexamples/{}", n.to_string_lossy())),
         );
         write_atomic(&path, format!("{header}{body}").as_bytes())?;
         written.push(path);
     }
-
-    let plot = S::plot_worst(dir, config, &f.worst)?;
-    let markdown = dir.join("falsify.md");
-    let dimensions = S::dimensions(config, uncertainty)?;
-    write_atomic(&markdown, note::<S>(f, settings, &dimensions, plot.is_some(), written.len()).as_bytes())?;
-    Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
+    Ok((json, written))
 }
 
 fn kind_name<P, M>(e: &Evaluation<P, M>) -> &'static str {
@@ -202,9 +307,11 @@ pub trait Shown: Subject {
         config: &Self::Config,
         e: &Evaluation<Self::Point, Self::Metrics>,
     ) -> Result<String, TunerError>;
-    /// `worst.png`; `None` when the worst case has no run (a refused initial error).
+    /// The plot `name` in `dir` (`worst.png`); `None` when the worst case has no run (a refused
+    /// initial error).
     fn plot_worst(
         dir: &Path,
+        name: &str,
         config: &Self::Config,
         worst: &Evaluation<Self::Point, Self::Metrics>,
     ) -> Result<Option<PathBuf>, TunerError>;
@@ -223,8 +330,8 @@ impl Shown for TwoLink {
         })
     }
 
-    fn plot_worst(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
-        plot_two_link(dir, config, worst)
+    fn plot_worst(dir: &Path, name: &str, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
+        plot_two_link(&dir.join(name), config, worst)
     }
 }
 
@@ -241,6 +348,7 @@ impl Shown for AnyArm {
     /// One panel per joint, as `simulate --arm --out` draws them.
     fn plot_worst(
         dir: &Path,
+        name: &str,
         config: &ArmConfig,
         worst: &Evaluation<Self::Point, Self::Metrics>,
     ) -> Result<Option<PathBuf>, TunerError> {
@@ -248,7 +356,7 @@ impl Shown for AnyArm {
         crate::arm::ensure_log(&mut cfg);
         let Ok(run) = simulate_arm(&cfg) else { return Ok(None) };
         let Some(tr) = &run.trajectory else { return Ok(None) };
-        let path = dir.join("worst.png");
+        let path = dir.join(name);
         let title = format!("Worst case found: robustness {:.4}", worst.robustness);
         write_png(&path, &crate::arm::arm_figure(&cfg, tr, &run.metrics).with_title(title))?;
         Ok(Some(path))
@@ -257,7 +365,7 @@ impl Shown for AnyArm {
 
 /// `worst.png`: |e_j(t)| of the worst case against the spec funnel F_j(t) on the error's side (and
 /// the PCC's own funnel where it differs from the spec).
-fn plot_two_link(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
+fn plot_two_link(path: &Path, config: &Config, worst: &Evaluation) -> Result<Option<PathBuf>, TunerError> {
     let mut cfg = TwoLink::evaluation_config(config, &worst.deviation)?;
     cfg.sim.log_period = if config.sim.log_period > 0.0 { config.sim.log_period } else { PLOT_LOG_PERIOD };
     let Ok(resolved) = Resolved::new(cfg) else { return Ok(None) };
@@ -293,11 +401,10 @@ fn plot_two_link(dir: &Path, config: &Config, worst: &Evaluation) -> Result<Opti
             p
         })
         .collect();
-    let path = dir.join("worst.png");
     let title = format!("Worst case found: robustness {:.4}", worst.robustness);
-    write_png(&path, &Figure::new(panels).with_columns(2).with_title(title))
+    write_png(path, &Figure::new(panels).with_columns(2).with_title(title))
         .map_err(|e| TunerError::Optimiser(e.to_string()))?;
-    Ok(Some(path))
+    Ok(Some(path.to_path_buf()))
 }
 
 /// `falsify.md`.

@@ -52,6 +52,7 @@
 //! is taken from the ordered results. The result is bit-identical at any thread count and on any
 //! evaluator, for a seed.
 
+mod certify;
 mod corners;
 mod evaluate;
 mod search;
@@ -67,6 +68,7 @@ use serde::{Deserialize, Serialize};
 use funnelbot_env::arm::{ArmConfig, ArmDeviation, ArmMetrics};
 use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
+pub use certify::{Certificate, CertifySettings, MAX_DRAWS, clopper_pearson_upper};
 pub use corners::{all_corners, covering_design};
 pub use evaluate::SEED_DIMENSION;
 pub use subject::{AnyArm, Outcome, Subject, TwoLink};
@@ -315,6 +317,30 @@ pub fn falsify_arm(
     progress: &mut dyn FnMut(u64),
 ) -> Result<Falsification<ArmDeviation, ArmMetrics>, TunerError> {
     falsify_subject::<AnyArm>(config, uncertainty, settings, evaluator, progress)
+}
+
+/// The statistical certificate around a 2-link config: N = ⌈ln(1/δ)/ε⌉ i.i.d. draws from the
+/// box's law, and the exact Clopper–Pearson bound on the probability that a drawn arm breaches
+/// ([`clopper_pearson_upper`]; docs/tuning.md, "The statistical certificate").
+pub fn certify(
+    config: &Config,
+    uncertainty: &Uncertainty,
+    settings: &CertifySettings,
+    evaluator: &dyn Evaluator,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Certificate<Deviation, Metrics>, TunerError> {
+    certify::certify_subject::<TwoLink>(config, uncertainty, settings, evaluator, progress)
+}
+
+/// [`certify`] around any serial arm.
+pub fn certify_arm(
+    config: &ArmConfig,
+    uncertainty: &Uncertainty,
+    settings: &CertifySettings,
+    evaluator: &dyn Evaluator,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Certificate<ArmDeviation, ArmMetrics>, TunerError> {
+    certify::certify_subject::<AnyArm>(config, uncertainty, settings, evaluator, progress)
 }
 
 /// The search, around any [`Subject`].

@@ -55,7 +55,7 @@ fn by_score<P, M>(a: &Evaluation<P, M>, b: &Evaluation<P, M>) -> std::cmp::Order
 
 /// The order of the report: counterexamples before clean runs, then lower robustness, then
 /// lower score. (The search descends the score; a user reads ρ.)
-fn by_severity<P, M>(a: &Evaluation<P, M>, b: &Evaluation<P, M>) -> std::cmp::Ordering {
+pub(super) fn by_severity<P, M>(a: &Evaluation<P, M>, b: &Evaluation<P, M>) -> std::cmp::Ordering {
     (!a.is_counterexample())
         .cmp(&!b.is_counterexample())
         .then(a.robustness.total_cmp(&b.robustness))

@@ -271,3 +271,74 @@ fn a_joint_at_its_position_limit_is_a_counterexample() {
     assert!(hit.score <= 0.0);
     assert!(f.evaluations > f.counterexamples.len() as u64, "the small amplitudes stay clear of the stop");
 }
+
+#[test]
+fn the_certificates_draw_count_and_bound_are_the_scenario_bound() {
+    let s = CertifySettings::default();
+    assert_eq!(s.draws(), 13_816, "⌈ln(10⁶)/10⁻³⌉");
+    // No failure in N draws: p_u = 1 − δ^{1/N} ≤ ε.
+    let p0 = clopper_pearson_upper(0, s.draws(), s.delta);
+    assert!(p0 <= s.epsilon && p0 > 0.99 * s.epsilon, "{p0}");
+    assert!((p0 - (1.0 - s.delta.powf(1.0 / s.draws() as f64))).abs() < 1e-15);
+    // With k failures the bound is the p at which P(X ≤ k) = δ, X ~ Binomial(n, p): checked
+    // against the binomial sum itself.
+    for (k, n, delta) in [(1u64, 20u64, 0.05), (3, 50, 1e-3), (10, 200, 1e-6), (49, 50, 0.1)] {
+        let p = clopper_pearson_upper(k, n, delta);
+        let mut tail = 0.0;
+        let mut term = (1.0 - p).powi(n as i32); // i = 0
+        for i in 0..=k {
+            if i > 0 {
+                term *= (n - i + 1) as f64 / i as f64 * p / (1.0 - p);
+            }
+            tail += term;
+        }
+        assert!((tail - delta).abs() < 1e-9 * delta.max(1e-3), "k {k}, n {n}: P(X ≤ k) = {tail} at p {p}");
+        assert!(p > k as f64 / n as f64, "the bound is above the observed rate");
+    }
+    assert!(clopper_pearson_upper(2, 100, 1e-3) < clopper_pearson_upper(3, 100, 1e-3));
+    assert_eq!(clopper_pearson_upper(5, 5, 0.1).to_bits(), 1.0f64.to_bits(), "all failed: no bound");
+    for (s, field) in [
+        (CertifySettings { epsilon: 0.0, ..s }, "certify.epsilon"),
+        (CertifySettings { delta: 1.0, ..s }, "certify.delta"),
+        (CertifySettings { epsilon: 1e-12, ..s }, "certify.epsilon"),
+    ] {
+        match s.validate() {
+            Err(TunerError::InvalidField { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_planted_weakness_is_not_certified_and_its_failures_reproduce() {
+    // A funnel closing at 4 /s breaches in about a quarter of the default box within 1.5 s
+    // (the 2.6 /s of `planted` breaches only near corners, which 139 draws miss: the
+    // adversarial search is the tool for those).
+    let mut l = layers(1.5);
+    l.set("funnel.decay=[4, 4]").unwrap();
+    let config = l.build().unwrap().into_inner();
+    let settings = CertifySettings { epsilon: 0.05, delta: 1e-3, seed: 4 };
+    let c = certify(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap();
+    assert_eq!(c.draws, 139);
+    assert!(c.failures > 0 && !c.certified, "{}", c.statement());
+    assert_eq!(c.failures as usize, c.counterexamples.len());
+    assert!(c.breach_probability_bound > c.failures as f64 / c.draws as f64);
+    assert_eq!(c.worst, c.counterexamples[0]);
+    for e in c.counterexamples.iter().take(5) {
+        if e.kind != Some(BreachKind::RejectedInitial) {
+            let cfg = counterexample_config(&config, e).unwrap();
+            assert_eq!(simulate(&Resolved::new(cfg).unwrap()).unwrap().metrics, e.metrics);
+        }
+    }
+    let again = pool(1).install(|| certify(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap());
+    assert_eq!(again, c, "the same draws at any thread count");
+}
+
+#[test]
+fn a_wide_margin_is_certified_on_the_arm_too() {
+    let settings = CertifySettings { epsilon: 0.2, delta: 0.01, seed: 1 };
+    let c = certify_arm(&puma(0.3), &payload_box(0.01), &settings, &Local, &mut |_| {}).unwrap();
+    assert_eq!(c.draws, 24);
+    assert!(c.certified && c.failures == 0, "{}", c.statement());
+    assert!(c.statement().contains("certified at"));
+}

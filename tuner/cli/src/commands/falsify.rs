@@ -14,9 +14,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::cli::{ConfigArgs, ThreadArgs};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{AnyArm, FalsifySettings, TwoLink, falsify, falsify_arm};
+use funnelbot_tuner::falsify::{
+    AnyArm, CertifySettings, FalsifySettings, TwoLink, certify, certify_arm, falsify, falsify_arm,
+};
 
-use crate::falsify_output::{check_output_dir, write_outputs};
+use crate::falsify_output::{CERTIFICATE, SEARCH, check_output_dir, write_certificate, write_outputs};
 
 /// How many of the worst counterexamples are written as configs.
 const SAVED_COUNTEREXAMPLES: usize = 10;
@@ -52,6 +54,19 @@ struct Args {
     /// Seed of every random choice (default 0).
     #[arg(long)]
     seed: Option<u64>,
+    /// Instead of the worst-case search: a statistical certificate. N = ⌈ln(1/δ)/ε⌉ points drawn
+    /// i.i.d. from the box's law; with k failures, the exact Clopper–Pearson bound on the
+    /// probability that an arm drawn from the box breaches, at confidence 1 − δ. Writes
+    /// certificate.json, certificate.md and certificate-failures/NNN.toml. Exit 0 when the bound
+    /// is at most ε, 3 otherwise.
+    #[arg(long, conflicts_with_all = ["settings", "budget"])]
+    certify: bool,
+    /// --certify: the breach probability to certify, in (0, 1) (default 1e-3).
+    #[arg(long, requires = "certify")]
+    epsilon: Option<f64>,
+    /// --certify: one minus the confidence, in (0, 1) (default 1e-6).
+    #[arg(long, requires = "certify")]
+    delta: Option<f64>,
     #[command(flatten)]
     threads: ThreadArgs,
     /// Output directory.
@@ -92,6 +107,9 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
         Some(path) => read_uncertainty(path)?,
         None => Uncertainty::default(),
     };
+    if args.certify {
+        return run_certificate(&args, &base, &uncertainty, evaluator);
+    }
     let mut settings = match &args.settings {
         Some(path) => {
             let text =
@@ -104,17 +122,13 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
     settings.seed = args.seed.unwrap_or(settings.seed);
     settings.validate()?;
     // Before the search: a directory falsify may not write into fails now, not after it.
-    check_output_dir(&args.out, SAVED_COUNTEREXAMPLES)?;
+    check_output_dir(&args.out, &SEARCH, SAVED_COUNTEREXAMPLES)?;
     // One run at a time writes into an output directory (`tune`, `falsify` and `mintorque` take
     // the same lock).
     let _lock = funnelbot_tuner::files::lock_dir(&args.out, "falsify")?;
     let pool = args.threads.pool()?;
     let start = Instant::now();
-    let bar = ProgressBar::new(settings.budget).with_style(
-        ProgressStyle::with_template("falsify [{bar:28}] {pos}/{len} simulations  ETA {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let bar = progress_bar(settings.budget, "simulations");
     let mut progress = |n| bar.set_position(n);
     // (counterexamples, simulations, worst robustness, falsify.md)
     let (found, evaluations, worst, markdown) = match &base {
@@ -138,6 +152,52 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
         markdown.display()
     );
     Ok(found > 0)
+}
+
+fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    ProgressBar::new(len).with_style(
+        ProgressStyle::with_template(&format!("falsify [{{bar:28}}] {{pos}}/{{len}} {what}  ETA {{eta}}"))
+            .expect("valid template")
+            .progress_chars("=> "),
+    )
+}
+
+/// `--certify`: the draws, the bound, the files; whether it is not certified.
+fn run_certificate(
+    args: &Args,
+    base: &Base,
+    uncertainty: &Uncertainty,
+    evaluator: &dyn Evaluator,
+) -> Result<bool, TunerError> {
+    let defaults = CertifySettings::default();
+    let settings = CertifySettings {
+        epsilon: args.epsilon.unwrap_or(defaults.epsilon),
+        delta: args.delta.unwrap_or(defaults.delta),
+        seed: args.seed.unwrap_or(defaults.seed),
+    };
+    settings.validate()?;
+    check_output_dir(&args.out, &CERTIFICATE, SAVED_COUNTEREXAMPLES)?;
+    let _lock = funnelbot_tuner::files::lock_dir(&args.out, "falsify")?;
+    let pool = args.threads.pool()?;
+    let start = Instant::now();
+    let bar = progress_bar(settings.draws(), "draws");
+    let mut progress = |n| bar.set_position(n);
+    let (statement, certified, markdown) = match base {
+        Base::TwoLink(config) => {
+            let c = pool.install(|| certify(config, uncertainty, &settings, evaluator, &mut progress))?;
+            bar.finish_and_clear();
+            let out = write_certificate::<TwoLink>(&args.out, config, uncertainty, &c, SAVED_COUNTEREXAMPLES)?;
+            (c.statement(), c.certified, out.markdown)
+        }
+        Base::Arm(arm) => {
+            let c = pool.install(|| certify_arm(arm, uncertainty, &settings, evaluator, &mut progress))?;
+            bar.finish_and_clear();
+            let out = write_certificate::<AnyArm>(&args.out, arm, uncertainty, &c, SAVED_COUNTEREXAMPLES)?;
+            (c.statement(), c.certified, out.markdown)
+        }
+    };
+    println!("falsify --certify: {statement} ({:.1} s); wrote {}", start.elapsed().as_secs_f64(), markdown.display());
+    Ok(!certified)
 }
 
 /// `falsify` with these arguments (the first is the program name), every rollout on

@@ -300,3 +300,74 @@ fn a_bad_arm_input_exits_2_naming_it() {
     }
     assert!(!out_dir.join("falsify.json").exists(), "nothing written");
 }
+
+/// `--certify`: a funnel closing at 4 /s breaches in part of the default box, so the draws find
+/// failures: exit 3, the certificate's N and k, and its first failure reruns bit for bit.
+#[test]
+fn a_certificate_with_failures_exits_3_and_its_failures_rerun() {
+    let out_dir = dir("certify");
+    let out = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=1.5",
+        "--set",
+        "funnel.decay=[4, 4]",
+        "--certify",
+        "--epsilon",
+        "0.05",
+        "--delta",
+        "1e-3",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&out), Some(3), "{}", text(&out));
+    assert!(text(&out).contains("not certified"), "{}", text(&out));
+    let c = json(&out_dir.join("certificate.json"));
+    assert_eq!(c["draws"], 139);
+    let k = c["failures"].as_u64().unwrap();
+    assert!(k > 0 && !c["certified"].as_bool().unwrap());
+    assert!(c["breach_probability_bound"].as_f64().unwrap() > k as f64 / 139.0);
+    assert!(!out_dir.join("falsify.json").exists(), "the certificate writes its own files only");
+    let first = &c["counterexamples"][0];
+    let saved = out_dir.join("certificate-failures/001.toml");
+    let sim = Command::new(env!("CARGO_BIN_EXE_simulate"))
+        .args(["--config", saved.to_str().unwrap()])
+        .output()
+        .expect("run simulate");
+    assert!(sim.status.success(), "{}", text(&sim));
+    let metrics: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    assert_eq!(metrics, first["metrics"]);
+    let md = std::fs::read_to_string(out_dir.join("certificate.md")).unwrap();
+    assert!(md.contains("Clopper–Pearson") && md.contains("not a proof"), "{md}");
+}
+
+/// A wide margin certifies (exit 0); bad ε, δ and a lone `--epsilon` are bad input (exit 2).
+#[test]
+fn a_clean_certificate_exits_0_and_bad_settings_exit_2() {
+    let out_dir = dir("certify-clean");
+    let box_file = out_dir.join("box.toml");
+    std::fs::create_dir_all(&*out_dir).unwrap();
+    std::fs::write(&box_file, "payload = [0.0, 0.01]\nfriction_scale = [1.0, 1.0]\nmass_scale = [1.0, 1.0]\ninertia_scale = [1.0, 1.0]\ndisturbance_scale = [1.0, 1.0]\ninitial_error = 0.0\nencoder_resolution = 0.0\nreference_amplitude_scale = [1.0, 1.0]\nreference_offset = [0.0, 0.0]\nreference_frequency_scale = [1.0, 1.0]\n").unwrap();
+    let base = ["--preset", "paper-exp-sine-pcc", "--set", "sim.duration=1"];
+    let mut args = base.to_vec();
+    let out = out_dir.to_str().unwrap();
+    let boxed = box_file.to_str().unwrap();
+    args.extend(["--uncertainty", boxed, "--certify", "--epsilon", "0.3", "--delta", "0.01", "--out", out]);
+    let run = falsify(&args);
+    assert_eq!(code(&run), Some(0), "{}", text(&run));
+    assert_eq!(json(&out_dir.join("certificate.json"))["certified"], true);
+    for (extra, needle) in [
+        (vec!["--certify", "--epsilon", "0"], "certify.epsilon"),
+        (vec!["--certify", "--delta", "1.5"], "certify.delta"),
+        (vec!["--epsilon", "0.1"], "--certify"),
+        (vec!["--certify", "--budget", "10"], "--budget"),
+    ] {
+        let mut args = base.to_vec();
+        args.extend(extra.iter().copied());
+        args.extend(["--out", out]);
+        let run = falsify(&args);
+        assert_eq!(code(&run), Some(2), "{extra:?}: {}", text(&run));
+        assert!(text(&run).contains(needle), "{extra:?}: {}", text(&run));
+    }
+}
