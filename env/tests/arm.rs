@@ -3,8 +3,8 @@
 //! 6- and 5-joint presets inside their funnels, and every length mismatch is refused naming the
 //! field and the length expected.
 
-use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmController, ArmSim, simulate_arm};
-use funnelbot_env::{Layers, Resolved, simulate};
+use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmController, ArmMetrics, ArmSim, simulate_arm};
+use funnelbot_env::{Layers, Metrics, Resolved, simulate};
 
 fn resolved(preset: &str, sets: &[&str]) -> Resolved {
     let mut l = Layers::preset(preset).unwrap();
@@ -15,9 +15,12 @@ fn resolved(preset: &str, sets: &[&str]) -> Resolved {
 }
 
 /// The 2-link loop and the arm loop on its chain: the same trajectory to 1e-9 rad at every
-/// logged tick, the same breach (joint and tick) and torque metrics to 1e-9 relative.
+/// tick, the same breach (joint and tick), torque metrics to 1e-9 relative, and the summary
+/// metrics of [`summary_metrics_agree`].
 fn agree(preset: &str, sets: &[&str]) {
-    let cfg = resolved(preset, sets);
+    // Logged at every tick, so that the trajectories hold every sample the metrics are made of.
+    let log = format!("sim.log_period={:?}", resolved(preset, sets).sim.sample_period);
+    let cfg = resolved(preset, &[sets, &[log.as_str()]].concat());
     let two = simulate(&cfg).unwrap();
     let arm_cfg = ArmConfig::from_resolved(&cfg).unwrap();
     let arm = simulate_arm(&arm_cfg).unwrap();
@@ -51,6 +54,106 @@ fn agree(preset: &str, sets: &[&str]) {
         assert!(rel(m2.tracking_rmse[i], ma.tracking_rmse[i]) < 1e-9, "{preset}: tracking rmse {i}");
         assert!((m2.min_margin[i] - ma.min_margin[i]).abs() < 1e-6, "{preset}: margin {i}");
     }
+    let label = format!("{preset} {sets:?}");
+    let logged =
+        Logged { two: a, arm: b, dt: cfg.sim.sample_period, margin: cfg.sim.violation_margin, substeps: ma.substeps };
+    for (name, rel, widened) in summary_metrics_agree(&label, m2, ma, &logged) {
+        // The measured disagreements, for `cargo test -- --nocapture` (the report quotes them).
+        let within = widened.map_or("1e-9 rel / 1e-12 abs".into(), |b| format!("the states' bound {b:.1e} rel"));
+        eprintln!("disagreement {name:>20}: {rel:.3e} rel, within {within}  ({label})");
+    }
+}
+
+/// Both loops' trajectories logged at every tick, and what turns their disagreement into a
+/// bound on the summary metrics'.
+struct Logged<'a> {
+    two: &'a funnelbot_env::Trajectory,
+    arm: &'a funnelbot_env::arm::ArmTrajectory,
+    /// T_s (s).
+    dt: f64,
+    /// `sim.violation_margin`.
+    margin: f64,
+    /// RK4 substeps per tick, the torque metrics' samples.
+    substeps: usize,
+}
+
+/// The summary metrics beside the trajectory's (max |e|/F, the final 20 %'s max |e|, the graded
+/// violation, the commanded torque's RMS, the torque's total variation, the electrical energy)
+/// agree to 1e-9 relative, or 1e-12 absolute for a value near 0 (a relative difference of two
+/// tiny sums means nothing), and the tick count exactly.
+///
+/// The two loops' states are not the same bits (the chain's RNEA against the closed form): on
+/// a run where they drift apart (an encoder hides small differences from the controllers, an
+/// FSMC's |e|^ζ magnifies them) a metric can differ by more than 1e-9 relative only because its
+/// samples do. With the per-tick trajectories the tolerance is widened to what their
+/// disagreement allows, which the metrics' own arithmetic cannot add to: |max x − max y| ≤
+/// max |x − y| for max |e|/F and the late max |e|, Σ dt |v₂ − v_arm| for the violation, and
+/// 2 · substeps · Σ_k |τ₂ − τ_arm| for the total variation (each substep's torque taken as its
+/// tick's: within a tick a DC motor's torque changes only by the back-EMF of velocities that
+/// agree far closer than the held voltages). The commanded torque and the energy are held to
+/// the strict tolerance alone: no trajectory here holds what they are made of.
+///
+/// Returns each metric's largest relative difference (0 when both values are 0) and, where it
+/// did not meet the strict tolerance, the relative bound from the states it met instead.
+fn summary_metrics_agree(
+    label: &str,
+    m2: &Metrics,
+    ma: &ArmMetrics,
+    logged: &Logged<'_>,
+) -> Vec<(&'static str, f64, Option<f64>)> {
+    assert_eq!(m2.steps, ma.steps, "{label}: controller ticks");
+    assert!(m2.steps > 0, "{label}: a run that ticked");
+    let (mut de, mut dratio, mut dtau, mut dviolation) = ([0.0f64; 2], [0.0f64; 2], [0.0f64; 2], 0.0f64);
+    let Logged { two: a, arm: b, dt, margin, substeps } = *logged;
+    let v = |ratio: f64| (ratio - (1.0 - margin)).max(0.0).powi(2);
+    for r in 0..a.t.len() {
+        for i in 0..2 {
+            let (e2, ea) = (a.e[i][r], b.e[r * 2 + i]);
+            let (r2, ra) = (e2.abs() / a.bound[i][r], ea.abs() / b.bound[r * 2 + i]);
+            de[i] = de[i].max((e2 - ea).abs());
+            dratio[i] = dratio[i].max((r2 - ra).abs());
+            // Every row weighted dt (the last one's weight is 0 or dt): an upper bound.
+            dviolation += dt * (v(r2) - v(ra)).abs();
+            // The last row is where the run stopped: the 2-link loop logs the torque held
+            // before it, the arm loop none; neither applies it.
+            if r + 1 < a.t.len() {
+                dtau[i] += 2.0 * substeps as f64 * (a.tau[i][r] - b.tau[r * 2 + i]).abs();
+            }
+        }
+    }
+    // (metric, 2-link values, arm values, the bound the states imply on each difference)
+    type Compared<'a> = (&'static str, &'a [f64], &'a [f64], &'a [f64]);
+    let pairs: [Compared; 6] = [
+        ("max_error_ratio", &m2.max_error_ratio, &ma.max_error_ratio, &dratio),
+        ("final_max_error", &m2.final_max_error, &ma.final_max_error, &de),
+        ("rms_commanded_torque", &m2.rms_commanded_torque, &ma.rms_commanded_torque, &[0.0; 2]),
+        ("torque_variation", &m2.torque_variation, &ma.torque_variation, &dtau),
+        ("violation", &[m2.violation], &[ma.violation], &[dviolation]),
+        ("electrical_energy", &[m2.electrical_energy], &[ma.electrical_energy], &[0.0]),
+    ];
+    pairs
+        .iter()
+        .map(|&(name, two, arm, implied)| {
+            assert_eq!(two.len(), arm.len(), "{label}: {name} has one entry per joint");
+            let (mut worst, mut widened) = (0.0f64, None::<f64>);
+            for (j, (&x, &y)) in two.iter().zip(arm).enumerate() {
+                let (diff, scale) = ((x - y).abs(), x.abs().max(y.abs()));
+                let tight = (1e-9 * scale).max(1e-12);
+                assert!(
+                    diff <= tight.max(implied[j]),
+                    "{label}: {name}[{j}] {x:e} (2-link) vs {y:e} (arm), beyond {tight:e} and the states' {:e}",
+                    implied[j]
+                );
+                if diff > tight {
+                    widened = Some(widened.unwrap_or(0.0).max(implied[j] / scale));
+                }
+                if scale > 0.0 {
+                    worst = worst.max(diff / scale);
+                }
+            }
+            (name, worst, widened)
+        })
+        .collect()
 }
 
 #[test]
@@ -108,6 +211,151 @@ fn a_breach_is_the_same_breach_in_both_loops() {
     let sets = ["sim.duration=3.0", "controller.k=[0.5, 0.5]", "controller.c=[0.5, 0.5]"];
     assert!(simulate(&resolved("paper-exp-sine-smc", &sets)).unwrap().metrics.breach.is_some(), "must breach");
     agree("paper-exp-sine-smc", &sets);
+}
+
+/// What the comparisons above compare is not vacuous: on a complete DC-motor run (the SMC sine
+/// experiment) every summary metric is non-zero in both loops; with an ideal actuator (the
+/// unsaturated PCC, which breaches before the last 20 % of its run) the energy and the late
+/// error are 0 in both, as the 2-link rules say, and the rest are not.
+#[test]
+fn the_summary_metrics_compared_are_not_trivially_zero() {
+    let both = |preset: &str, sets: &[&str]| {
+        let cfg = resolved(preset, sets);
+        let m2 = simulate(&cfg).unwrap().metrics;
+        let ma = simulate_arm(&ArmConfig::from_resolved(&cfg).unwrap()).unwrap().metrics;
+        (cfg, m2, ma)
+    };
+    let (cfg, m2, ma) = both("paper-exp-sine-smc", &[]);
+    assert!(m2.completed && ma.completed);
+    assert!(m2.electrical_energy > 0.0 && ma.electrical_energy > 0.0, "{m2:?}\n{ma:?}");
+    let ticks = (cfg.sim.duration / cfg.sim.sample_period).round() as u64;
+    assert_eq!((m2.steps, ma.steps), (ticks, ticks), "every tick counted once");
+    let all = |m: [&[f64]; 4]| m.iter().all(|v| v.iter().all(|&x| x > 0.0));
+    assert!(all([&m2.rms_commanded_torque, &m2.torque_variation, &m2.final_max_error, &m2.max_error_ratio]));
+    assert!(all([&ma.rms_commanded_torque, &ma.torque_variation, &ma.final_max_error, &ma.max_error_ratio]));
+
+    let (cfg, m2, ma) = both("paper-exp-sine-pcc", &["actuator={kind=\"ideal\"}"]);
+    let stop = ma.breach.expect("the unsaturated PCC breaches").t;
+    assert!(stop < 0.8 * cfg.sim.duration, "{stop}: the run must end before its last 20 % for this check");
+    assert!(m2.electrical_energy == 0.0 && ma.electrical_energy == 0.0, "an ideal actuator draws nothing");
+    let zero = |v: &[f64]| v.iter().all(|&x| x == 0.0);
+    assert!(zero(&m2.final_max_error) && zero(&ma.final_max_error), "{m2:?}\n{ma:?}");
+    assert!(all([&m2.rms_commanded_torque, &m2.torque_variation, &m2.max_error_ratio, &[m2.violation]]));
+    assert!(all([&ma.rms_commanded_torque, &ma.torque_variation, &ma.max_error_ratio, &[ma.violation]]));
+    assert_eq!(m2.steps, ma.steps);
+}
+
+/// `sim.violation_margin` reaches the arm loop and means there what it means in the 2-link
+/// loop: with margins the run crosses (the threshold 1 − m at a half and a quarter of the run's
+/// own largest |e|/F) the violation is positive, grows with the margin and is the 2-link value;
+/// with margin 0 on a run that never leaves its funnel it is exactly 0. The margin is a
+/// metric's: the runs themselves are the same.
+#[test]
+fn the_violation_margin_means_the_same_in_both_loops() {
+    let clean = resolved("paper-exp-sine-smc", &[]);
+    let arm_clean = ArmConfig::from_resolved(&clean).unwrap();
+    assert_eq!(arm_clean.sim.violation_margin.to_bits(), clean.sim.violation_margin.to_bits());
+    let m0 = simulate_arm(&arm_clean).unwrap().metrics;
+    assert!(m0.completed && m0.breach.is_none(), "a clean run: {m0:?}");
+    assert!(m0.violation == 0.0 && simulate(&clean).unwrap().metrics.violation == 0.0);
+    let peak = m0.max_error_ratio.iter().copied().fold(0.0, f64::max);
+    assert!(peak > 0.0 && peak < 1.0, "{peak}");
+    let mut last = 0.0;
+    for threshold in [0.5 * peak, 0.25 * peak] {
+        let margin = format!("sim.violation_margin={:?}", 1.0 - threshold);
+        let cfg = resolved("paper-exp-sine-smc", &[margin.as_str()]);
+        let arm_cfg = ArmConfig::from_resolved(&cfg).unwrap();
+        let mapped = arm_cfg.sim.violation_margin.to_bits() == cfg.sim.violation_margin.to_bits();
+        assert!(mapped, "from_resolved maps the margin");
+        let (m2, ma) = (simulate(&cfg).unwrap().metrics, simulate_arm(&arm_cfg).unwrap().metrics);
+        assert!(ma.violation > last, "{margin}: violation {} after {last}", ma.violation);
+        let rel = (m2.violation - ma.violation).abs() / m2.violation;
+        assert!(rel < 1e-9, "{margin}: {} (2-link) vs {} (arm)", m2.violation, ma.violation);
+        eprintln!("disagreement {:>20}: {rel:.3e} rel  ({margin})", "violation");
+        assert_eq!(format!("{:?}", ma.tracking_rmse), format!("{:?}", m0.tracking_rmse));
+        last = ma.violation;
+    }
+}
+
+/// The summary metrics of a 6-joint run are what its own trajectory, logged at every tick, says:
+/// per joint, not just on joints 1 and 2. With an ideal actuator and no torque limit the applied
+/// torque is the command, held over the period, so the tick samples are the substeps' values.
+#[test]
+fn the_summary_metrics_of_a_6_joint_run_are_its_trajectorys() {
+    let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    (cfg.sim.duration, cfg.sim.log_period) = (2.0, cfg.sim.sample_period);
+    cfg.sim.violation_margin = 0.8;
+    let run = simulate_arm(&cfg).unwrap();
+    let (m, tr) = (&run.metrics, run.trajectory.as_ref().unwrap());
+    let n = tr.n;
+    assert!(m.completed && n == 6, "{m:?}");
+    let ticks = (cfg.sim.duration / cfg.sim.sample_period).round() as usize;
+    assert_eq!((m.steps, tr.len()), (ticks as u64, ticks + 1), "a row per tick and the end's");
+    let dt = cfg.sim.sample_period;
+    let (mut ratio, mut late, mut tv, mut cmd_sq) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n], vec![0.0; n]);
+    let mut violation = 0.0;
+    for r in 0..tr.len() {
+        // The last row is the end of the run: in the maxima, not in the integrals.
+        let w = if r + 1 < tr.len() { dt } else { 0.0 };
+        for i in 0..n {
+            let (e, b, tau) = (tr.e[r * n + i], tr.bound[r * n + i], tr.tau[r * n + i]);
+            ratio[i] = ratio[i].max(e.abs() / b);
+            if tr.t[r] >= 0.8 * (ticks as f64 * dt) {
+                late[i] = late[i].max(e.abs());
+            }
+            let v = (e.abs() / b - (1.0 - cfg.sim.violation_margin)).max(0.0);
+            violation += w * v * v;
+            if r + 1 < tr.len() {
+                cmd_sq[i] += w * tau * tau;
+                if r > 0 {
+                    tv[i] += (tau - tr.tau[(r - 1) * n + i]).abs();
+                }
+            }
+        }
+    }
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * x.abs().max(y.abs());
+    let rms: Vec<f64> = cmd_sq.iter().map(|s| (s / (ticks as f64 * dt)).sqrt()).collect();
+    for i in 0..n {
+        assert!(
+            close(m.max_error_ratio[i], ratio[i]),
+            "max_error_ratio[{i}]: {} vs {}",
+            m.max_error_ratio[i],
+            ratio[i]
+        );
+        assert!(close(m.final_max_error[i], late[i]), "final_max_error[{i}]: {} vs {}", m.final_max_error[i], late[i]);
+        assert!(close(m.torque_variation[i], tv[i]), "torque_variation[{i}]: {} vs {}", m.torque_variation[i], tv[i]);
+        // Σ over substeps of h τ² against Σ over ticks of T_s τ²: the same value, summed differently.
+        assert!((m.rms_commanded_torque[i] - rms[i]).abs() <= 1e-9 * rms[i], "rms_commanded_torque[{i}]");
+    }
+    assert!(violation > 0.0, "the threshold 1 − 0.8 is below |e(0)|/F(0) = 0.05 / 0.2 on every joint");
+    assert!(close(m.violation, violation), "violation: {} vs {violation}", m.violation);
+    assert!(m.electrical_energy == 0.0, "an ideal actuator draws nothing");
+}
+
+/// A margin outside [0, 1) is refused as the 2-link loop refuses it: the field, the value and
+/// the range, word for word.
+#[test]
+fn a_bad_violation_margin_is_refused_naming_field_value_and_range() {
+    for bad in [-0.1, 1.0, 1.5, f64::NAN, f64::INFINITY] {
+        let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+        cfg.sim.violation_margin = bad;
+        let e = ArmSim::new(&cfg).err().expect("refused").to_string();
+        assert!(e.contains("sim.violation_margin") && e.contains(&bad.to_string()) && e.contains("[0, 1)"), "{e}");
+        // TOML spells them `nan` and `inf`.
+        let set = format!("sim.violation_margin={}", format!("{bad:?}").to_lowercase());
+        let mut two = Layers::preset("paper-exp-sine-pcc").unwrap();
+        two.set(&set).unwrap();
+        let two = two.build().expect_err("the 2-link loop refuses it too").to_string();
+        assert_eq!(e, two, "the same check in both loops");
+        let arm = ArmConfig::from_sources(Some("puma560-pcc"), &[], &[set.as_str()]).unwrap_err().to_string();
+        assert_eq!(arm, e, "through an override as set directly");
+    }
+    // The ends of the range that are in it.
+    for ok in [0.0, 0.999] {
+        let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+        cfg.sim.violation_margin = ok;
+        assert!(ArmSim::new(&cfg).is_ok(), "{ok}");
+    }
 }
 
 #[test]
@@ -210,6 +458,31 @@ fn an_unstable_arm_ends_as_a_divergence_with_time_and_joint_and_no_nan() {
     }
     let nums = m.rms_torque.iter().chain(&m.peak_torque).chain(&m.min_margin).chain(&m.tracking_rmse);
     assert!(nums.copied().chain([m.torque_sq_integral, m.duration]).all(f64::is_finite), "{m:?}");
+    // Every field, the summary metrics of a blow-up included (an overflow is f64::MAX).
+    assert!(m.is_finite(), "{m:?}");
+}
+
+/// `ArmMetrics::is_finite` sees one non-finite number in any of the summary metrics, as a
+/// driver checking metrics it did not compute needs it to.
+#[test]
+fn one_non_finite_summary_metric_makes_arm_metrics_not_finite() {
+    let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+    cfg.sim.duration = 0.1;
+    let good = simulate_arm(&cfg).unwrap().metrics;
+    assert!(good.is_finite(), "{good:?}");
+    let edits: [fn(&mut ArmMetrics); 6] = [
+        |m| m.rms_commanded_torque[5] = f64::NAN,
+        |m| m.max_error_ratio[0] = f64::INFINITY,
+        |m| m.final_max_error[3] = f64::NAN,
+        |m| m.torque_variation[1] = f64::INFINITY,
+        |m| m.electrical_energy = f64::NAN,
+        |m| m.violation = f64::INFINITY,
+    ];
+    for (k, edit) in edits.iter().enumerate() {
+        let mut m = good.clone();
+        edit(&mut m);
+        assert!(!m.is_finite(), "edit {k}");
+    }
 }
 
 /// A joint at its position limit is at its mechanical stop, which the rigid model does not

@@ -474,6 +474,9 @@ pub struct ArmSimSettings {
     pub max_velocity: f64,
     /// Stop at the first spec breach (a PCC always does: it is undefined outside its funnel).
     pub stop_on_breach: bool,
+    /// Margin m of the graded violation metric ∫ Σ_i max(0, |e_i|/F_i − (1 − m))² dt
+    /// (0 ≤ m < 1), the 2-link `sim.violation_margin`.
+    pub violation_margin: f64,
 }
 
 impl Default for ArmSimSettings {
@@ -486,6 +489,8 @@ impl Default for ArmSimSettings {
             log_period: 0.0,
             max_velocity: 1e3,
             stop_on_breach: false,
+            // The 2-link default, so a margin left out means the same in both loops.
+            violation_margin: crate::config::SimConfig::default().violation_margin,
         }
     }
 }
@@ -521,6 +526,11 @@ impl ArmSimSettings {
             ));
         }
         check::positive("sim.max_velocity", self.max_velocity)?;
+        // The 2-link check's range and wording (`Config::validate`), so a margin is valid in
+        // one loop exactly when it is in the other.
+        if !(self.violation_margin >= 0.0 && self.violation_margin < 1.0) {
+            return Err(Error::invalid("sim.violation_margin", self.violation_margin, "in [0, 1)"));
+        }
         Ok(())
     }
 }

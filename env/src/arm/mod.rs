@@ -257,6 +257,7 @@ impl ArmConfig {
                 log_period: cfg.sim.log_period,
                 max_velocity: cfg.sim.max_velocity,
                 stop_on_breach: cfg.sim.stop_on_breach,
+                violation_margin: cfg.sim.violation_margin,
             },
         })
     }

@@ -12,7 +12,7 @@ use crate::funnel::Funnel;
 use crate::metrics::{Breach, Divergence, FunnelKind};
 use crate::rbf::RbfLayout;
 
-use super::config::{ArmConfig, ArmController};
+use super::config::{ArmActuator, ArmConfig, ArmController};
 use super::parts::{ArmAct, ArmDist, ArmMeasurement, ArmRef, ArmSensor};
 
 /// Summary of one arm rollout; per-joint vectors have n entries.
@@ -33,12 +33,27 @@ pub struct ArmMetrics {
     pub peak_torque: Vec<f64>,
     /// ∫ ‖τ‖² dt (N²·m²·s).
     pub torque_sq_integral: f64,
+    /// RMS of the controller's commanded torque per joint, before the actuator (N·m).
+    pub rms_commanded_torque: Vec<f64>,
     /// Fraction of the time at the voltage or torque limit, per joint.
     pub saturated_fraction: Vec<f64>,
+    /// max over the ticks of |e| / F per joint (spec funnel).
+    pub max_error_ratio: Vec<f64>,
     /// min over the ticks of (F − |e|) / F per joint (spec funnel); ≤ 0 after a breach.
     pub min_margin: Vec<f64>,
     /// RMS tracking error per joint (rad).
     pub tracking_rmse: Vec<f64>,
+    /// max |e| per joint over the final 20 % of `sim.duration` (rad); 0 if the run ended before.
+    pub final_max_error: Vec<f64>,
+    /// Total variation Σ |τ_k − τ_{k−1}| of the applied torque per joint (N·m), a chattering
+    /// measure.
+    pub torque_variation: Vec<f64>,
+    /// ∫ Σ V_i I_i dt drawn from the supply (J); 0 for the ideal actuator.
+    pub electrical_energy: f64,
+    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s).
+    pub violation: f64,
+    /// Controller ticks.
+    pub steps: u64,
     /// RK4 substeps per period used.
     pub substeps: usize,
 }
@@ -58,14 +73,31 @@ impl ArmMetrics {
             rms_torque,
             peak_torque,
             torque_sq_integral,
+            rms_commanded_torque,
             saturated_fraction,
+            max_error_ratio,
             min_margin,
             tracking_rmse,
+            final_max_error,
+            torque_variation,
+            electrical_energy,
+            violation,
+            steps: _,
             substeps: _,
         } = self;
-        let lists = [rms_torque, peak_torque, saturated_fraction, min_margin, tracking_rmse];
-        duration.is_finite()
-            && torque_sq_integral.is_finite()
+        let scalars = [*duration, *torque_sq_integral, *electrical_energy, *violation];
+        let lists = [
+            rms_torque,
+            peak_torque,
+            rms_commanded_torque,
+            saturated_fraction,
+            max_error_ratio,
+            min_margin,
+            tracking_rmse,
+            final_max_error,
+            torque_variation,
+        ];
+        scalars.iter().all(|v| v.is_finite())
             && lists.iter().all(|l| l.iter().all(|v| v.is_finite()))
             && breach.is_none_or(|b| b.t.is_finite() && b.error.is_finite() && b.bound.is_finite())
             && divergence.as_ref().is_none_or(|d| d.t.is_finite())
@@ -187,19 +219,59 @@ pub struct ArmSim {
     initial: Option<ArmMeasurement>,
     last_tau: JointVector,
     last_cmd: JointVector,
+    /// The DC motors' electrical constants, for the power drawn (`None`: ideal actuator).
+    supply: Option<Supply>,
 }
 
-/// Running sums of the metrics.
+/// What the electrical power of the DC motors needs beyond [`ArmAct`]'s torque constants: the
+/// back-EMF constant through the gearing N K_b and the winding resistance R, per joint.
+struct Supply {
+    k_b_n: JointVector,
+    r: JointVector,
+}
+
+impl Supply {
+    fn new(cfg: &ArmActuator, gear_ratio: &[f64]) -> Option<Self> {
+        let ArmActuator::DcMotor { back_emf_constant: kb, resistance, .. } = cfg else { return None };
+        let (mut k_b_n, mut r) = (JointVector::zeros(), JointVector::zeros());
+        for (i, n) in gear_ratio.iter().enumerate() {
+            (k_b_n[i], r[i]) = (n * kb[i], resistance[i]);
+        }
+        Some(Self { k_b_n, r })
+    }
+
+    /// Σ V_i I_i with I = (V − N K_b q̇)/R (W): the 2-link `Actuator::power`'s operations, in
+    /// joint order, so a 2-joint arm draws the same bits.
+    #[inline]
+    fn power(&self, n: usize, voltage: &JointVector, dq: &JointVector) -> f64 {
+        (0..n).map(|i| voltage[i] * (voltage[i] - self.k_b_n[i] * dq[i]) / self.r[i]).sum()
+    }
+}
+
+/// Running sums of the metrics, each accumulated as the 2-link `metrics::Accumulator` does (the
+/// same samples, weights and order), so the 2-link chain reports the 2-link loop's numbers.
 #[derive(Default)]
 struct Acc {
     t: f64,
+    /// 1 − sim.violation_margin: the ratio |e|/F above which the violation grows.
+    threshold: f64,
+    /// The start of the final 20 % of the run, for `final_max_error`.
+    final_from: f64,
     tau_sq: JointVector,
+    cmd_sq: JointVector,
     peak: JointVector,
     sat_time: JointVector,
+    tv: JointVector,
+    last_tau: Option<JointVector>,
     torque_time: f64,
     err_sq: JointVector,
     err_time: f64,
+    max_ratio: JointVector,
     min_margin: JointVector,
+    final_max: JointVector,
+    energy: f64,
+    violation: f64,
+    steps: u64,
     breach: Option<Breach>,
     divergence: Option<Divergence>,
     joint_limit: Option<JointLimitHit>,
@@ -280,12 +352,19 @@ impl ArmSim {
             max_velocity: cfg.sim.max_velocity,
             log_every,
             traj: (log_every > 0).then(|| ArmTrajectory { n, ..ArmTrajectory::default() }),
-            acc: Acc { min_margin, ..Acc::default() },
+            acc: Acc {
+                min_margin,
+                threshold: 1.0 - cfg.sim.violation_margin,
+                // Of the ticks actually run, as the 2-link loop's `Accumulator::new`.
+                final_from: 0.8 * (ticks as f64 * dt),
+                ..Acc::default()
+            },
             finished: false,
             measured: None,
             initial: None,
             last_tau: JointVector::zeros(),
             last_cmd: JointVector::zeros(),
+            supply: Supply::new(&cfg.actuator, &gear),
             chain,
         })
     }
@@ -329,8 +408,15 @@ impl ArmSim {
             let (upper, lower) = self.spec[i].sides(t);
             bound[i] = if e >= 0.0 { upper } else { lower };
             let ratio = e.abs() / bound[i];
-            self.acc.err_sq[i] += weight * e * e;
-            self.acc.min_margin[i] = self.acc.min_margin[i].min(1.0 - ratio);
+            let acc = &mut self.acc;
+            acc.err_sq[i] += weight * e * e;
+            acc.max_ratio[i] = acc.max_ratio[i].max(ratio);
+            acc.min_margin[i] = acc.min_margin[i].min(1.0 - ratio);
+            if t >= acc.final_from {
+                acc.final_max[i] = acc.final_max[i].max(e.abs());
+            }
+            let v = (ratio - acc.threshold).max(0.0);
+            acc.violation += weight * v * v;
         }
         self.acc.err_time += weight;
         self.acc.t = self.acc.t.max(t);
@@ -392,7 +478,8 @@ impl ArmSim {
             self.log(t, &refs, &bound, &tau0);
         }
         let before = (self.q, self.dq);
-        self.integrate(t, &drive);
+        self.integrate(t, &drive, &u);
+        self.acc.steps += 1;
         self.k += 1;
         let t1 = self.time();
         if let Some(hit) = self.joint_limit(t1) {
@@ -521,8 +608,9 @@ impl ArmSim {
     }
 
     /// The chain over one period with the actuator input held: `substeps` RK4 steps, F_d at the
-    /// stage times t0 + j h/2; the torque metrics accumulate per substep.
-    fn integrate(&mut self, t0: f64, drive: &super::parts::ArmDrive) {
+    /// stage times t0 + j h/2; the torque metrics accumulate per substep, at its start (the
+    /// commanded torque `cmd` held over the period).
+    fn integrate(&mut self, t0: f64, drive: &super::parts::ArmDrive, cmd: &JointVector) {
         let h = self.dt / self.substeps as f64;
         self.dist.eval_grid(t0, 0.5 * h, &mut self.stage);
         let (act, chain, acc, n) = (&self.act, &self.chain, &mut self.acc, self.n);
@@ -531,10 +619,18 @@ impl ArmSim {
             let tau = act.torque(&drive.input, &dq);
             for i in 0..n {
                 acc.tau_sq[i] += h * tau[i] * tau[i];
+                acc.cmd_sq[i] += h * cmd[i] * cmd[i];
                 acc.peak[i] = acc.peak[i].max(tau[i].abs());
                 if drive.saturated[i] {
                     acc.sat_time[i] += h;
                 }
+                if let Some(last) = &acc.last_tau {
+                    acc.tv[i] += (tau[i] - last[i]).abs();
+                }
+            }
+            acc.last_tau = Some(tau);
+            if let Some(supply) = &self.supply {
+                acc.energy += h * supply.power(n, &drive.input, &dq);
             }
             acc.torque_time += h;
             let d = &self.stage[2 * s..2 * s + 3];
@@ -603,11 +699,18 @@ impl ArmSim {
             rms_torque: rms(&a.tau_sq, a.torque_time),
             peak_torque: (0..n).map(|i| finite(a.peak[i])).collect(),
             torque_sq_integral: finite((0..n).map(|i| a.tau_sq[i]).sum()),
+            rms_commanded_torque: rms(&a.cmd_sq, a.torque_time),
             saturated_fraction: (0..n)
                 .map(|i| if a.torque_time > 0.0 { a.sat_time[i] / a.torque_time } else { 0.0 })
                 .collect(),
+            max_error_ratio: (0..n).map(|i| finite(a.max_ratio[i])).collect(),
             min_margin: (0..n).map(|i| if a.min_margin[i].is_finite() { a.min_margin[i] } else { f64::MIN }).collect(),
             tracking_rmse: rms(&a.err_sq, a.err_time),
+            final_max_error: (0..n).map(|i| finite(a.final_max[i])).collect(),
+            torque_variation: (0..n).map(|i| finite(a.tv[i])).collect(),
+            electrical_energy: finite(a.energy),
+            violation: finite(a.violation),
+            steps: a.steps,
             substeps: self.substeps,
         };
         ArmRollout { metrics, trajectory: self.traj }
