@@ -48,6 +48,9 @@ count = 1
 [validation]
 count = 1
 substeps = 2
+[certify]
+epsilon = 0.2
+delta = 0.01
 [benchmark]
 enabled = false
 [rounds]

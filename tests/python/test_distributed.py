@@ -50,6 +50,9 @@ budget = 24
 screen_budget = 40
 [falsify]
 budget = 60
+[certify]
+epsilon = 0.2
+delta = 0.01
 """
 
 FALSIFY_ARGS = ["--preset", "bench-pcc-1khz", "--set", "sim.duration=1.0", "--budget", "90", "--seed", "3"]

@@ -299,6 +299,8 @@ pub struct TuneConfig {
     pub falsify: crate::falsify::FalsifySettings,
     /// Counterexample-guided rounds (`[rounds]`, see [`crate::rounds`]).
     pub rounds: RoundsConfig,
+    /// The statistical certificate of the final gains (`[certify]`).
+    pub certify: CertifyConfig,
     /// Training scenarios beyond the drawn ones: the counterexamples earlier rounds added (a
     /// user may list scenarios of their own too). Each is a named deviation, like `[scenarios]`
     /// draws.
@@ -432,8 +434,40 @@ impl Default for TuneConfig {
             limits: Limits::default(),
             falsify: crate::falsify::FalsifySettings::default(),
             rounds: RoundsConfig::default(),
+            certify: CertifyConfig::default(),
             counterexamples: Vec::new(),
         }
+    }
+}
+
+/// `[certify]`: after the rounds, `tune` draws N = ⌈ln(1/δ)/ε⌉ arms from the falsification box
+/// and bounds the breach probability of the final gains ([`crate::falsify::certify`]). The
+/// defaults are [`crate::falsify::CertifySettings`]'s: 2,764 draws, about 16 s of the default
+/// problem on this project's 2-core VM.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CertifyConfig {
+    /// Run it (default true).
+    pub enabled: bool,
+    /// The breach probability to certify, in (0, 1).
+    pub epsilon: f64,
+    /// One minus the confidence, in (0, 1).
+    pub delta: f64,
+    /// Seed of the draws.
+    pub seed: u64,
+}
+
+impl Default for CertifyConfig {
+    fn default() -> Self {
+        let s = crate::falsify::CertifySettings::default();
+        Self { enabled: true, epsilon: s.epsilon, delta: s.delta, seed: s.seed }
+    }
+}
+
+impl CertifyConfig {
+    /// The certificate's settings.
+    pub fn settings(&self) -> crate::falsify::CertifySettings {
+        crate::falsify::CertifySettings { epsilon: self.epsilon, delta: self.delta, seed: self.seed }
     }
 }
 
@@ -458,6 +492,9 @@ impl TuneConfig {
         self.limits.validate()?;
         let (s, lim) = (&self.search, &self.limits);
         self.falsify.validate()?;
+        if self.certify.enabled {
+            self.certify.settings().validate()?;
+        }
         self.rounds.validate()?;
         for (k, c) in self.counterexamples.iter().enumerate() {
             c.deviation.validate().map_err(|e| match e {

@@ -83,6 +83,46 @@ pub struct Robustness {
     pub tuned: Option<funnelbot_tuner::rounds::FalsifySummary>,
     /// The same falsification of the paper's gains.
     pub paper: Option<funnelbot_tuner::rounds::FalsifySummary>,
+    /// The statistical certificate of the tuned gains over the same box (`None` with
+    /// `certify.enabled = false` or without a feasible point).
+    pub certificate: Option<CertificateSummary>,
+}
+
+/// The certificate in `result.json`: what `falsify --certify` writes, without the failing
+/// points (they are counterexamples of the final gains, reproducible by `falsify --certify` with
+/// the same box and seed).
+#[derive(Clone, Debug, Serialize)]
+pub struct CertificateSummary {
+    pub statement: String,
+    pub epsilon: f64,
+    pub delta: f64,
+    pub seed: u64,
+    pub draws: u64,
+    pub failures: u64,
+    pub breach_probability_bound: f64,
+    pub certified: bool,
+    /// The lowest spec robustness among the draws.
+    pub worst_robustness: f64,
+    /// Wall time (not saved: result.json holds no timings).
+    #[serde(skip)]
+    pub seconds: f64,
+}
+
+impl CertificateSummary {
+    pub fn of<P, M>(c: &funnelbot_tuner::falsify::Certificate<P, M>, seconds: f64) -> Self {
+        Self {
+            statement: c.statement(),
+            epsilon: c.settings.epsilon,
+            delta: c.settings.delta,
+            seed: c.settings.seed,
+            draws: c.draws,
+            failures: c.failures,
+            breach_probability_bound: c.breach_probability_bound,
+            certified: c.certified,
+            worst_robustness: c.worst.robustness,
+            seconds,
+        }
+    }
 }
 
 /// Admissible initial errors of the tuned and the paper's controller, and the largest |e(0)| the
@@ -479,6 +519,19 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
             p.seed,
             took(p.seconds),
             p.line()
+        );
+    }
+    if let Some(c) = &rb.certificate {
+        let _ = writeln!(
+            s,
+            "- Statistical certificate of the tuned gains over the same box (seed {}{}): {}; lowest \
+             robustness among the draws ρ = {:+.4}. A bound on the breach rate of arms drawn from the box \
+             (exact Clopper–Pearson), not a proof that none breaches: the search above looks for the rare \
+             ones.",
+            c.seed,
+            took(c.seconds),
+            c.statement,
+            c.worst_robustness
         );
     }
     let _ = writeln!(

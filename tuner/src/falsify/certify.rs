@@ -29,7 +29,7 @@ use crate::evaluator::{Evaluator, evaluate};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CertifySettings {
-    /// The breach probability to certify, in (0, 1). Default 1e-3.
+    /// The breach probability to certify, in (0, 1). Default 5e-3.
     pub epsilon: f64,
     /// One minus the confidence, in (0, 1). Default 1e-6.
     pub delta: f64,
@@ -37,9 +37,11 @@ pub struct CertifySettings {
     pub seed: u64,
 }
 
+/// ε = 5·10⁻³ and δ = 10⁻⁶: 2,764 draws, so that `tune` certifies its default result in about
+/// 16 s here (ε = 10⁻³ would take 13,816 draws, longer than the rest of the default tune).
 impl Default for CertifySettings {
     fn default() -> Self {
-        Self { epsilon: 1e-3, delta: 1e-6, seed: 0 }
+        Self { epsilon: 5e-3, delta: 1e-6, seed: 0 }
     }
 }
 

@@ -275,7 +275,8 @@ fn a_joint_at_its_position_limit_is_a_counterexample() {
 #[test]
 fn the_certificates_draw_count_and_bound_are_the_scenario_bound() {
     let s = CertifySettings::default();
-    assert_eq!(s.draws(), 13_816, "⌈ln(10⁶)/10⁻³⌉");
+    assert_eq!(s.draws(), 2_764, "⌈ln(10⁶)/(5·10⁻³)⌉");
+    assert_eq!(CertifySettings { epsilon: 1e-3, ..s }.draws(), 13_816, "⌈ln(10⁶)/10⁻³⌉");
     // No failure in N draws: p_u = 1 − δ^{1/N} ≤ ε.
     let p0 = clopper_pearson_upper(0, s.draws(), s.delta);
     assert!(p0 <= s.epsilon && p0 > 0.99 * s.epsilon, "{p0}");

@@ -58,6 +58,9 @@ count = 2
 [validation]
 count = {validation}
 substeps = 2
+[certify]
+epsilon = 0.2
+delta = 0.01
 {extra}"#
     )
 }

@@ -61,7 +61,7 @@ struct Args {
     /// is at most ε, 3 otherwise.
     #[arg(long, conflicts_with_all = ["settings", "budget"])]
     certify: bool,
-    /// --certify: the breach probability to certify, in (0, 1) (default 1e-3).
+    /// --certify: the breach probability to certify, in (0, 1) (default 5e-3).
     #[arg(long, requires = "certify")]
     epsilon: Option<f64>,
     /// --certify: one minus the confidence, in (0, 1) (default 1e-6).

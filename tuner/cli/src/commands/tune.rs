@@ -13,7 +13,7 @@ use crate::report::{Assessment, Robustness, TuneResult, assemble, benchmark, fai
 use funnelbot_cmaes::CmaEs;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{Falsification, FalsifySettings, falsify};
+use funnelbot_tuner::falsify::{Falsification, FalsifySettings, certify, falsify};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::rounds::{
     FalsifySummary, Finished, Outcome, Round, RoundsState, falsification_box, next_round, round_settings,
@@ -224,6 +224,28 @@ fn falsify_with_bar(
     Ok((f, summary))
 }
 
+/// The statistical certificate of the final point `x` over the falsification box (`[certify]`);
+/// `None` when it is off or `x` is not a valid candidate (no feasible point).
+fn certify_final(
+    problem: &Problem,
+    evaluator: &dyn Evaluator,
+    x: &[f64],
+) -> Result<Option<crate::report::CertificateSummary>, TunerError> {
+    let c = &problem.config.certify;
+    let Some(candidate) = c.enabled.then(|| problem.candidate_config(x).ok()).flatten() else { return Ok(None) };
+    let settings = c.settings();
+    let bar = ProgressBar::new(settings.draws()).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} draws  ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("certify tuned gains");
+    let started = Instant::now();
+    let cert = certify(&candidate, &falsification_box(problem), &settings, evaluator, &mut |n| bar.set_position(n))?;
+    bar.finish_and_clear();
+    Ok(Some(crate::report::CertificateSummary::of(&cert, started.elapsed().as_secs_f64())))
+}
+
 /// A round's falsification of its best point `x`: a screening search first, and the full one
 /// when the screening finds nothing (only a full search may call a point robust; see `rounds`).
 fn falsify_round(
@@ -397,11 +419,13 @@ fn assess(
         }
         None => None,
     };
+    let certificate = certify_final(problem, evaluator, x)?;
     let robustness = Robustness {
         outcome: *outcome,
         falsification_box: falsification_box(problem),
         tuned: final_falsification.clone(),
         paper: paper_falsification,
+        certificate,
     };
     let tuned = Assessment {
         training: evaluate(problem, evaluator, x, false)?,
@@ -432,7 +456,7 @@ fn result_line(result: &TuneResult) -> String {
     let feasible = result.feasible;
     let (n, t_rms, p_rms) = fair_comparison(result);
     format!(
-        "{}: {} {} = {:.4} {} after {} evaluations; {}; held-out breaches: tuned {}/{}, paper {}/{}{}{}",
+        "{}: {} {} = {:.4} {} after {} evaluations; {}{}; held-out breaches: tuned {}/{}, paper {}/{}{}{}",
         result.controller,
         if feasible { "best feasible" } else { "NO FEASIBLE POINT; least violating" },
         result.objective,
@@ -442,6 +466,13 @@ fn result_line(result: &TuneResult) -> String {
         match &result.robustness.tuned {
             Some(f) => format!("{}; final falsification: {}", result.robustness.outcome.describe(), f.line()),
             None => result.robustness.outcome.describe().to_string(),
+        },
+        match &result.robustness.certificate {
+            Some(c) => format!(
+                "; certificate: P(breach) ≤ {:.2e} at confidence 1 − {:.0e} ({} draws, {} failures)",
+                c.breach_probability_bound, c.delta, c.draws, c.failures
+            ),
+            None => String::new(),
         },
         result.tuned.held_out.breaches(),
         result.tuned.held_out.scenarios.len(),

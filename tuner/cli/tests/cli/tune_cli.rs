@@ -101,6 +101,12 @@ fn tuned_toml_reproduces_the_nominal_rollout() {
     let r: serde_json::Value = serde_json::from_str(&result(&d)).unwrap();
     let nominal = &r["tuned"]["training"]["scenarios"][0];
     assert_eq!(nominal["scenario"], "nominal");
+    // The certificate of the final gains ([certify] of the small problem: ε 0.2, δ 0.01).
+    let c = &r["robustness"]["certificate"];
+    assert_eq!(c["draws"], 24, "{c}");
+    assert!(c["statement"].as_str().unwrap().starts_with("P(breach) ≤"), "{c}");
+    let report = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(report.contains("Statistical certificate of the tuned gains"), "{report}");
     let sim = Command::new(env!("CARGO_BIN_EXE_simulate"))
         .args(["--config", d.join("tuned.toml").to_str().unwrap()])
         .output()

@@ -25,6 +25,9 @@ count = 1
 [validation]
 count = 1
 substeps = 2
+[certify]
+epsilon = 0.2
+delta = 0.01
 [benchmark]
 enabled = false
 # One CMA-ES run: the counterexample rounds have their own tests (rounds_cli.rs).

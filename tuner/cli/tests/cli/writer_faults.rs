@@ -63,7 +63,7 @@ fn a_checkpoint_that_cannot_be_written_stops_the_run_cleanly() {
     let cfg = d.join("tune.toml");
     std::fs::write(
         &cfg,
-        "set = [\"sim.duration=1.0\"]\n[search]\nbudget = 16\npopulation = 8\n[scenarios]\ncount = 1\n[validation]\ncount = 1\n[benchmark]\nenabled = false\n",
+        "set = [\"sim.duration=1.0\"]\n[search]\nbudget = 16\npopulation = 8\n[scenarios]\ncount = 1\n[validation]\ncount = 1\n[benchmark]\nenabled = false\n[certify]\nepsilon = 0.2\ndelta = 0.01\n",
     )
     .unwrap();
     let out_dir = d.join("out");
