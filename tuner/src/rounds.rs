@@ -84,6 +84,10 @@ pub struct FalsifySummary {
     /// Counterexamples per kind, in the order spec, controller funnel, rejected initial, divergence.
     pub by_kind: Vec<(BreachKind, usize)>,
     pub methods: Vec<MethodSummary>,
+    /// The deviation of the worst evaluation: `falsify --config` with the searched config
+    /// reproduces it, and the report plots the tuned gains on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worst_deviation: Option<funnelbot_env::Deviation>,
     /// The seed it ran with.
     pub seed: u64,
     /// Wall time of this process's run of it (0 when it ran before a `--resume`). Not saved:
@@ -105,6 +109,7 @@ impl FalsifySummary {
                 .filter(|(_, n)| *n > 0)
                 .collect(),
             methods: f.methods.clone(),
+            worst_deviation: Some(f.worst.deviation.clone()),
             seed,
             seconds,
         }

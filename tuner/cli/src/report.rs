@@ -13,6 +13,7 @@ use funnelbot_cmaes::{CmaEs, Fitness, Generation};
 use funnelbot_mintorque::{MinTorque, minimum_torque};
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
+use funnelbot_tuner::falsify::{Subject, TwoLink};
 use funnelbot_tuner::files::write_atomic;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::run::{SetResults, best_point};
@@ -352,6 +353,16 @@ pub fn write_all(
     };
     let (tt, tp) = (log(&tuned), log(&paper));
     plots(dir, result, tt.as_ref(), tp.as_ref())?;
+    // The tuned gains on the final falsification's worst point, as the search evaluated it.
+    let worst = match result.robustness.tuned.as_ref().and_then(|f| f.worst_deviation.as_ref()) {
+        Some(d) => {
+            let mut c = TwoLink::evaluation_config(&problem.candidate_config(x)?, d)?;
+            c.sim.stop_on_breach = false;
+            log(&c).map(|tr| (tr, result.robustness.tuned.as_ref().map_or(0.0, |f| f.worst_robustness)))
+        }
+        None => None,
+    };
+    margin_plot(dir, problem.config.margin, tt.as_ref(), tp.as_ref(), worst.as_ref())?;
     if let (Some(b), Some(t)) = (benchmark.and_then(|b| b.solution.as_ref()), tt.as_ref()) {
         benchmark_plot(dir, b, t)?;
     }
@@ -414,6 +425,50 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
         )?;
     }
     Ok(())
+}
+
+/// |e|/F on each joint's active side of the spec funnel: 1 is the funnel wall.
+fn ratio(tr: &Trajectory, j: usize) -> Vec<f64> {
+    tr.e[j].iter().zip(&tr.bound[j]).map(|(e, b)| if *b > 0.0 { e.abs() / b } else { f64::NAN }).collect()
+}
+
+/// `margins.png`: the normalised error |e|/F per joint against the wall (1) and the tuner's
+/// constraint (1 − m), on a linear axis where the late, narrow funnel is as visible as the
+/// early one: the tuned and the paper's gains on the nominal scenario, and the tuned gains on
+/// the final falsification's worst point.
+fn margin_plot(
+    dir: &Path,
+    margin: f64,
+    tuned: Option<&Trajectory>,
+    paper: Option<&Trajectory>,
+    worst: Option<&(Trajectory, f64)>,
+) -> Result<(), TunerError> {
+    let Some(t) = tuned else { return Ok(()) };
+    let limits = |p: Panel, tr: &Trajectory| {
+        let (t0, t1) = (tr.t.first().copied().unwrap_or(0.0), tr.t.last().copied().unwrap_or(1.0));
+        p.with_series(Series::dashed("wall |e| = F", vec![t0, t1], vec![1.0, 1.0]).with_color(6)).with_series(
+            Series::dashed(format!("constraint 1 − {margin}"), vec![t0, t1], vec![1.0 - margin; 2]).with_color(3),
+        )
+    };
+    let mut panels = Vec::new();
+    for j in 0..2 {
+        let mut p = Panel::new(format!("Nominal, joint {}", j + 1), "t (s)", "|e| / F");
+        if let Some(p_tr) = paper {
+            p.push(Series::line("paper gains", p_tr.t.clone(), ratio(p_tr, j)).with_color(1));
+        }
+        p.push(Series::line("tuned", t.t.clone(), ratio(t, j)).with_color(0));
+        panels.push(limits(p, t).with_y_range(0.0, 1.2));
+    }
+    if let Some((w, rho)) = worst {
+        for j in 0..2 {
+            let p = Panel::new(format!("Worst case found (ρ = {rho:+.4}), joint {}", j + 1), "t (s)", "|e| / F")
+                .with_series(Series::line("tuned", w.t.clone(), ratio(w, j)).with_color(0));
+            panels.push(limits(p, w).with_y_range(0.0, 1.2));
+        }
+    }
+    let fig =
+        Figure::new(panels).with_columns(2).with_title("Normalised tracking error |e|/F: distance to the funnel wall");
+    write_png(&dir.join("margins.png"), &fig)
 }
 
 /// `benchmark.png`: τ* against the tuned controller's torque, and both errors in the funnel.
@@ -697,7 +752,7 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
     benchmark_section(&mut s, r, benchmark);
     let _ = writeln!(
         s,
-        "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![torques](torques.png)\n"
+        "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![margins](margins.png)\n\n![torques](torques.png)\n"
     );
     if matches!(problem.paper.actuator, funnelbot_env::actuator::ActuatorConfig::DcMotor { .. }) {
         let _ = writeln!(s, "![voltages](voltages.png)\n");

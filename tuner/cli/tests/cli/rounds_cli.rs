@@ -80,6 +80,11 @@ fn counterexamples_join_the_training_set_and_the_next_round_holds_on_them() {
     let report = std::fs::read_to_string(d.join("report.md")).unwrap();
     assert!(report.contains("## Robustness"), "{report}");
     assert!(report.contains("falsification of the paper's gains"), "{report}");
+    // The final falsification's worst point is kept, and the margin figure shows the tuned
+    // gains on it.
+    let worst = &result["robustness"]["tuned"]["worst_deviation"];
+    assert!(worst["seed"].is_u64(), "{worst}");
+    assert!(d.join("margins.png").is_file() && report.contains("![margins](margins.png)"));
 }
 
 #[test]
