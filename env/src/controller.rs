@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check;
 use crate::error::Error;
-use crate::funnel::{Funnel, FunnelConfig};
+use crate::funnel::{Funnel, FunnelAt, FunnelConfig};
 use crate::rbf::{Rbf, RbfLayout};
 
 /// Everything a decentralized controller of joint i may read (measured q_i, q̇_i).
@@ -325,6 +325,16 @@ pub enum Law {
     Fsmc { beta: f64, gamma: f64, zeta: f64, k1: f64, k2: f64 },
 }
 
+impl Law {
+    /// A PCC's funnel.
+    pub(crate) fn funnel(&self) -> Option<&Funnel> {
+        match self {
+            Law::Pcc { funnel, .. } => Some(funnel),
+            Law::Smc { .. } | Law::Fsmc { .. } => None,
+        }
+    }
+}
+
 /// Adaptive-law constants of one joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Adaptation {
@@ -413,10 +423,42 @@ impl JointController {
         sigma_hat: f64,
         dw: &mut [f64],
     ) -> Result<JointOutput, Singular> {
-        self.rbf.eval(s.q, s.dq, &mut self.phi);
+        self.features(s.q, s.dq);
+        self.respond(s, w, sigma_hat, dw, |f, e| f.bound(s.t, e))
+    }
+
+    /// Φ(q, q̇), the first part of [`JointController::evaluate`].
+    #[inline]
+    pub(crate) fn features(&mut self, q: f64, dq: f64) {
+        self.rbf.eval(q, dq, &mut self.phi);
+    }
+
+    /// The rest of [`JointController::evaluate`], after [`JointController::features`] of s.q,
+    /// s.dq, with a PCC's funnel at s.t given: the same bits.
+    #[inline]
+    pub(crate) fn evaluate_features(
+        &self,
+        s: &JointSignals,
+        funnel: &FunnelAt,
+        w: &[f64],
+        sigma_hat: f64,
+        dw: &mut [f64],
+    ) -> Result<JointOutput, Singular> {
+        self.respond(s, w, sigma_hat, dw, |_, e| funnel.bound(e))
+    }
+
+    #[inline(always)]
+    fn respond(
+        &self,
+        s: &JointSignals,
+        w: &[f64],
+        sigma_hat: f64,
+        dw: &mut [f64],
+        bound: impl FnOnce(&Funnel, f64) -> (f64, f64),
+    ) -> Result<JointOutput, Singular> {
         let f_hat: f64 = w.iter().zip(&self.phi).map(|(w, p)| w * p).sum();
         let a = self.adaptation;
-        let out = law_output(&self.law, self.nominal_inertia, &a, s, f_hat, sigma_hat);
+        let out = law_output(&self.law, self.nominal_inertia, &a, s, f_hat, sigma_hat, bound);
         if out.refused {
             return Err(Singular { error: s.q - s.qd, bound: out.bound });
         }
@@ -438,10 +480,11 @@ pub(crate) struct LawOutput {
     pub bound: f64,
 }
 
-/// The control law u, r of one joint from its signals, RBF estimate f̂ and σ̂. Free of branches
-/// but the law's kind (a PCC's refusal is a flag, not an early return), so that a loop over
-/// SIMD lanes of one law vectorises; [`JointController::evaluate`] and the batched engine both
-/// call it, which is what makes a lane's numbers a single rollout's.
+/// The control law u, r of one joint from its signals, RBF estimate f̂ and σ̂, a PCC's
+/// (F_a, Ḟ_a) from `bound(funnel, e)` (`funnel.bound(s.t, e)`, or values the scalar tick computed
+/// at its start). Free of branches but the law's kind (a PCC's refusal is a flag, not an early
+/// return), so that a loop over SIMD lanes of one law vectorises; [`JointController::evaluate`]
+/// and the batched engine both call it, which is what makes a lane's numbers a single rollout's.
 #[inline(always)]
 pub(crate) fn law_output(
     law: &Law,
@@ -450,12 +493,13 @@ pub(crate) fn law_output(
     s: &JointSignals,
     f_hat: f64,
     sigma_hat: f64,
+    bound: impl FnOnce(&Funnel, f64) -> (f64, f64),
 ) -> LawOutput {
     let e = s.q - s.qd;
     let de = s.dq - s.dqd;
     let (u, r, refused, bound) = match *law {
         Law::Pcc { c, k, sdot, funnel } => {
-            let (f, df) = funnel.bound(s.t, e);
+            let (f, df) = bound(&funnel, e);
             let d = f - e.abs();
             let refused = !(d > 0.0);
             let r = c * e / d + de;

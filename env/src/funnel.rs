@@ -32,7 +32,14 @@ impl Envelope {
     /// F(t) and Ḟ(t) = −a (ρ0 − ρ∞) e^{−a t}, sharing the exponential.
     #[inline(always)]
     pub fn value_rate(&self, t: f64) -> (f64, f64) {
-        let x = (self.rho0 - self.rho_inf) * math::exp(-self.decay * t);
+        self.value_rate_decayed(math::exp(-self.decay * t))
+    }
+
+    /// [`Envelope::value_rate`] from `decayed` = e^{−a t}, so that envelopes of one rate a can
+    /// share one exponential.
+    #[inline(always)]
+    fn value_rate_decayed(&self, decayed: f64) -> (f64, f64) {
+        let x = (self.rho0 - self.rho_inf) * decayed;
         (x + self.rho_inf, -self.decay * x)
     }
 
@@ -98,6 +105,28 @@ impl SidesLanes {
     }
 }
 
+/// A funnel's two sides at one instant, (F, Ḟ) each: all of it that depends on t alone, which a
+/// tick computes before its measurement, off the chain of operations that leads to the torque.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct FunnelAt {
+    upper: (f64, f64),
+    lower: (f64, f64),
+}
+
+impl FunnelAt {
+    /// [`Funnel::bound`] at this instant.
+    #[inline(always)]
+    pub(crate) fn bound(&self, e: f64) -> (f64, f64) {
+        if e >= 0.0 { self.upper } else { self.lower }
+    }
+
+    /// [`Funnel::sides`] at this instant.
+    #[inline(always)]
+    pub(crate) fn sides(&self) -> (f64, f64) {
+        (self.upper.0, self.lower.0)
+    }
+}
+
 /// The funnel of one joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Funnel {
@@ -132,6 +161,30 @@ impl Funnel {
                 (f, f)
             }
             Funnel::Asymmetric { upper, lower } => (upper.value(t), lower.value(t)),
+        }
+    }
+
+    /// Both sides at t with the bits of [`Funnel::bound`] and [`Funnel::sides`]; `decayed` is
+    /// e^{−a t} for a = [`Funnel::decay`], when the caller has it already.
+    #[inline(always)]
+    pub(crate) fn at(&self, t: f64, decayed: Option<f64>) -> FunnelAt {
+        let side = |e: &Envelope| e.value_rate_decayed(decayed.unwrap_or_else(|| math::exp(-e.decay * t)));
+        match self {
+            Funnel::Symmetric { envelope } => {
+                let s = side(envelope);
+                FunnelAt { upper: s, lower: s }
+            }
+            Funnel::Asymmetric { upper, lower } => FunnelAt { upper: side(upper), lower: side(lower) },
+        }
+    }
+
+    /// The decay rate of every envelope of this funnel, if they share one.
+    pub(crate) fn decay(&self) -> Option<f64> {
+        match self {
+            Funnel::Symmetric { envelope } => Some(envelope.decay),
+            Funnel::Asymmetric { upper, lower } => {
+                (upper.decay.to_bits() == lower.decay.to_bits()).then_some(upper.decay)
+            }
         }
     }
 

@@ -43,9 +43,9 @@ pub fn exp(x: f64) -> f64 {
 /// [`exp`] for |x| ≤ 708 (garbage beyond; NaN stays NaN), with the same bits: there k is within
 /// [−1021, 1021] and y·2^k is a normal number, so one exact scaling gives what the two do. It
 /// is a multiplication and two selects shorter, which counts where an exponential sits on a
-/// chain of dependent operations (the friction tanh in every RK4 stage).
+/// chain of dependent operations (the friction tanh in every RK4 stage, the RBF factors).
 #[inline(always)]
-fn exp_normal(x: f64) -> f64 {
+pub(crate) fn exp_normal(x: f64) -> f64 {
     let (y, kf) = exp_reduced(x);
     y * pow2(kf)
 }

@@ -136,9 +136,11 @@ impl Axis {
         let d = x - self.centres[0];
         if let Some((step, tail)) = &self.even {
             let growth = 2.0 * self.k * step * d;
-            // Keep every factor of the product well inside the f64 range.
+            // Keep every factor of the product well inside the f64 range; both arguments are
+            // then within ±600, where `exp_normal` gives `exp`'s bits sooner (these two start
+            // the chain from the measurement to the torque).
             if self.k * d * d < 600.0 && growth.abs() * (out.len() as f64) < 600.0 {
-                let (mut head, ratio) = (math::exp(-self.k * d * d), math::exp(growth));
+                let (mut head, ratio) = (math::exp_normal(-self.k * d * d), math::exp_normal(growth));
                 for (o, t) in out.iter_mut().zip(tail) {
                     *o = head * t;
                     head *= ratio;

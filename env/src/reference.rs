@@ -290,10 +290,13 @@ impl Reference {
     #[inline]
     pub fn eval(&self, t: f64) -> [JointRef; 2] {
         match &self.cfg {
-            ReferenceConfig::Sine { amplitude, omega, phase, offset } => [0, 1].map(|i| {
-                let (s, c) = math::sin_cos(omega[i] * t + phase[i]);
-                sine_at(amplitude[i], omega[i], offset[i], s, c)
-            }),
+            ReferenceConfig::Sine { amplitude, omega, phase, offset } => {
+                let x = [0, 1].map(|i| omega[i] * t + phase[i]);
+                let (s0, c0) = math::sin_cos(x[0]);
+                // The joints usually share ω and φ: one sin_cos of the common phase then.
+                let (s1, c1) = if x[1].to_bits() == x[0].to_bits() { (s0, c0) } else { math::sin_cos(x[1]) };
+                [sine_at(amplitude[0], omega[0], offset[0], s0, c0), sine_at(amplitude[1], omega[1], offset[1], s1, c1)]
+            }
             ReferenceConfig::Circle { centre, radius, omega, phase, elbow } => {
                 let (s, c) = math::sin_cos(omega * t + phase);
                 let p = Vector2::new(centre[0] + radius * c, centre[1] + radius * s);

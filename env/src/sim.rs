@@ -29,7 +29,8 @@ use crate::config::{Config, Mode, Resolved, continuous_step_budget};
 use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
 use crate::disturbance::Disturbance;
 use crate::error::Error;
-use crate::funnel::Funnel;
+use crate::funnel::{Funnel, FunnelAt};
+use crate::math;
 use crate::metrics::{Accumulator, Breach, Divergence, FunnelKind, Metrics, Row, Trajectory};
 use crate::ode::{Dopri5, StepFailure};
 use crate::plant::Plant;
@@ -93,6 +94,9 @@ pub(crate) struct Parts {
     pcc: bool,
     /// A PCC whose own funnel is the spec funnel: its refusing a state is a spec breach.
     pcc_funnel_is_spec: bool,
+    /// The decay rate a of every envelope of the spec funnels and a PCC's own, when they share
+    /// one (they do in every preset): one e^{−a t} per instant then serves all of them.
+    shared_decay: Option<f64>,
     stop_on_breach: bool,
     pub(crate) max_velocity: f64,
 }
@@ -140,15 +144,22 @@ impl Parts {
             ControllerConfig::Pcc { funnel, .. } => (true, funnel.as_ref() == Some(&cfg.funnel)),
             _ => (false, false),
         };
+        let spec = cfg.funnel.joints();
+        let own = match &control {
+            Control::Feedback(joints) => [joints[0].law.funnel(), joints[1].law.funnel()],
+            Control::OpenLoop(_) => [None; 2],
+        };
+        let shared_decay = shared_decay(spec.iter().chain(own.into_iter().flatten()));
         Ok(Self {
             plant,
             actuator: Actuator::new(&cfg.actuator, cfg.plant.gear_ratio),
             disturbance: Disturbance::new(&cfg.disturbance, cfg.sim.seed),
             reference: Reference::new(&cfg.reference, cfg.plant.length),
-            spec: cfg.funnel.joints(),
+            spec,
             control,
             pcc,
             pcc_funnel_is_spec,
+            shared_decay,
             stop_on_breach: cfg.sim.stop_on_breach,
             max_velocity: cfg.sim.max_velocity,
         })
@@ -168,14 +179,40 @@ impl Parts {
     /// Spec bounds at t for errors e: (active, upper, lower).
     #[inline]
     pub(crate) fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
-        let mut out = ([0.0; 2], [0.0; 2], [0.0; 2]);
-        for i in 0..2 {
-            let (upper, lower) = self.spec[i].sides(t);
-            out.0[i] = if e[i] >= 0.0 { upper } else { lower };
-            out.1[i] = upper;
-            out.2[i] = lower;
+        bounds_of(&self.spec_at(t, self.decayed(t)), e)
+    }
+
+    /// e^{−a t} for the decay rate a the funnels share, if they share one.
+    #[inline]
+    fn decayed(&self, t: f64) -> Option<f64> {
+        self.shared_decay.map(|a| math::exp(-a * t))
+    }
+
+    /// The spec funnels at t; `decayed` as [`Funnel::at`].
+    #[inline]
+    fn spec_at(&self, t: f64, decayed: Option<f64>) -> [FunnelAt; 2] {
+        [self.spec[0].at(t, decayed), self.spec[1].at(t, decayed)]
+    }
+
+    /// A PCC's own funnels at t (defaults for another controller); `decayed` as [`Funnel::at`].
+    #[inline]
+    fn controller_at(&self, t: f64, decayed: Option<f64>) -> [FunnelAt; 2] {
+        match &self.control {
+            Control::Feedback(joints) => {
+                [0, 1].map(|i| joints[i].law.funnel().map_or_else(FunnelAt::default, |f| f.at(t, decayed)))
+            }
+            Control::OpenLoop(_) => [FunnelAt::default(); 2],
         }
-        out
+    }
+
+    /// The spec funnels and the controller's at t, with one exponential for all of them when
+    /// they share their decay rate.
+    #[inline]
+    fn funnels_at(&self, t: f64) -> FunnelsAt {
+        let decayed = self.decayed(t);
+        let spec = self.spec_at(t, decayed);
+        let controller = if self.pcc_funnel_is_spec { spec } else { self.controller_at(t, decayed) };
+        FunnelsAt { spec, controller }
     }
 
     /// Every joint's controller output at one instant; Ŵ̇ goes to `dw`.
@@ -187,6 +224,7 @@ impl Parts {
         q: [f64; 2],
         dq: [f64; 2],
         refs: &[JointRef; 2],
+        funnels: &[FunnelAt; 2],
         w: [&[f64]; 2],
         sigma: [f64; 2],
         dw: [&mut [f64]; 2],
@@ -195,11 +233,17 @@ impl Parts {
             Control::OpenLoop(table) => Ok(ControlOut { u: table.at(t), ..ControlOut::default() }),
             Control::Feedback(joints) => {
                 let mut out = ControlOut::default();
+                // Both networks first: their exponentials then overlap, instead of the second
+                // joint's waiting behind the first joint's law.
+                for i in 0..2 {
+                    joints[i].features(q[i], dq[i]);
+                }
                 for (i, dw) in dw.into_iter().enumerate() {
                     // Decentralized: joint i's controller gets joint i's signals and nothing else.
                     let signals =
                         JointSignals { t, q: q[i], dq: dq[i], qd: refs[i].q, dqd: refs[i].dq, ddqd: refs[i].ddq };
-                    let o = joints[i].evaluate(&signals, w[i], sigma[i], dw).map_err(|s| (i, s))?;
+                    let o =
+                        joints[i].evaluate_features(&signals, &funnels[i], w[i], sigma[i], dw).map_err(|s| (i, s))?;
                     out.u[i] = o.u;
                     out.r[i] = o.r;
                     out.dsigma[i] = o.dsigma;
@@ -208,6 +252,40 @@ impl Parts {
             }
         }
     }
+}
+
+/// The decay rate of every envelope of `funnels`, if they share one.
+fn shared_decay<'a>(funnels: impl Iterator<Item = &'a Funnel>) -> Option<f64> {
+    let mut rate: Option<f64> = None;
+    for f in funnels {
+        let a = f.decay()?;
+        if rate.is_some_and(|r| r.to_bits() != a.to_bits()) {
+            return None;
+        }
+        rate = Some(a);
+    }
+    rate
+}
+
+/// Spec bounds for errors e: (active, upper, lower).
+#[inline]
+fn bounds_of(spec: &[FunnelAt; 2], e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
+    let mut out = ([0.0; 2], [0.0; 2], [0.0; 2]);
+    for i in 0..2 {
+        let (upper, lower) = spec[i].sides();
+        out.0[i] = if e[i] >= 0.0 { upper } else { lower };
+        out.1[i] = upper;
+        out.2[i] = lower;
+    }
+    out
+}
+
+/// The funnels at one instant.
+#[derive(Clone, Copy, Debug)]
+struct FunnelsAt {
+    spec: [FunnelAt; 2],
+    /// A PCC's own (unused by another controller).
+    controller: [FunnelAt; 2],
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -434,10 +512,11 @@ impl SampledSim {
         }
         let t = self.time();
         let p = &mut self.parts;
+        let funnels = p.funnels_at(t);
         let refs = p.reference.eval(t);
         let (q, dq) = ([self.q[0], self.q[1]], [self.dq[0], self.dq[1]]);
         let e = [q[0] - refs[0].q, q[1] - refs[1].q];
-        let (bound, upper, lower) = p.bounds(t, e);
+        let (bound, upper, lower) = bounds_of(&funnels.spec, e);
         let at_end = self.k >= self.ticks;
         self.acc.error(if at_end { 0.0 } else { self.dt }, t, e, bound);
         let logging = self.traj.is_some();
@@ -472,7 +551,7 @@ impl SampledSim {
         self.measured = Some(m);
         let [w0, w1] = &self.w;
         let [d0, d1] = &mut self.dw;
-        let out = match p.control(t, m.q, m.dq, &refs, [w0, w1], self.sigma, [d0, d1]) {
+        let out = match p.control(t, m.q, m.dq, &refs, &funnels.controller, [w0, w1], self.sigma, [d0, d1]) {
             Ok(o) => o,
             Err((i, s)) => {
                 self.acc.breach.get_or_insert(Breach {
@@ -621,10 +700,11 @@ impl Continuous {
         let (q, dq, a, b) = self.split(y);
         let c = b + self.n[1];
         let refs = self.parts.reference.eval(t);
+        let funnels = self.parts.controller_at(t, self.parts.decayed(t));
         let (head, tail) = dy.split_at_mut(b);
         let (dw1, rest) = tail.split_at_mut(self.n[1]);
-        let out =
-            self.parts.control(t, q, dq, &refs, [&y[a..b], &y[b..c]], [y[c], y[c + 1]], [&mut head[a..b], dw1])?;
+        let (w, sigma) = ([&y[a..b], &y[b..c]], [y[c], y[c + 1]]);
+        let out = self.parts.control(t, q, dq, &refs, &funnels, w, sigma, [&mut head[a..b], dw1])?;
         let p = &self.parts;
         let drive = p.actuator.command(out.u, dq);
         let dqv = Vector2::new(dq[0], dq[1]);

@@ -222,7 +222,7 @@ impl JointLanes {
             let a = self.adaptation.get(l);
             let sigma = self.sigma[l];
             let LawOutput { u, r: rl, refused, bound } =
-                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma);
+                law_output(&law(l), self.nominal_inertia[l], &a, &s, f_hat[l], sigma, |f, e| f.bound(s.t, e));
             (out.u[l], r[l], out.refused[l], out.bound[l], out.error[l]) = (u, rl, refused, bound, s.q - s.qd);
             out.dsigma[l] = sigma_rate(&a, rl, sigma);
         }
