@@ -55,7 +55,7 @@ fmt: ## Format the code
 
 # pin (Pinocchio) and example-robot-data: the independent rigid-body library and the URDF arms
 # that tests/python/test_chain.py checks the serial chain against.
-PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*" pin example-robot-data
+PIP_PACKAGES = "maturin>=1.16,<2" gymnasium numpy pytest pytest-xdist hypothesis mypy stable-baselines3 tqdm rich matplotlib "ray==2.61.*" pin example-robot-data
 
 # The stamp is named by the package list, so a venv kept between runs (CI passes one outside the
 # checkout: installing PyTorch for stable-baselines3 is most of a cold run) is refreshed exactly
@@ -77,7 +77,9 @@ test-py: py-dev ## Python tests (tests/python) and the stub check, in the venv o
 	# The same target set as test-rust, so after it this builds nothing (`--bin simulate` alone
 	# would resolve other dependency features and rebuild half the workspace).
 	$(CARGO) build --workspace --all-targets
-	FUNNELBOT_SIMULATE=$(CURDIR)/target/debug/simulate $(VENV)/bin/python -m pytest tests/python -q
+	# Two pytest workers, one test file each at a time (the Ray cluster's module fixture stays in
+	# one process): 70 s instead of 92 s here.
+	FUNNELBOT_SIMULATE=$(CURDIR)/target/debug/simulate $(VENV)/bin/python -m pytest tests/python -q -n 2 --dist loadfile
 	$(VENV)/bin/python -m mypy.stubtest funnelbot._core
 
 .PHONY: py-dev py-release test-py
