@@ -319,7 +319,7 @@ fn assess(
 }
 
 /// The files a `tune` run writes into its directory (what `--fresh` deletes).
-pub const RUN_FILES: [&str; 11] = [
+pub const RUN_FILES: [&str; 12] = [
     "checkpoint.json",
     "rounds.json",
     "falsification_box.toml",
@@ -328,6 +328,7 @@ pub const RUN_FILES: [&str; 11] = [
     "tuned.toml",
     "convergence.png",
     "errors.png",
+    "margins.png",
     "torques.png",
     "voltages.png",
     "benchmark.png",
