@@ -345,6 +345,48 @@ def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
         assert _timeless(json.loads((far / name).read_text())) == _timeless(json.loads((local / name).read_text()))
 
 
+#: An n-joint tune: the 5-axis Scorbot at 500 Hz with a funnel narrowing to 1 mrad, small enough
+#: budgets for seconds, coarse enough that round 1 finds counterexamples to retune on.
+ARM_TUNE_TOML = """base = "scorbot-er4u-5axis-pcc"
+set = ["sim.duration=1.0", "sim.sample_period=0.002", "funnel.decay=[4.0, 4.0, 4.0, 4.0, 4.0]", "funnel.rho_inf=[0.001, 0.001, 0.001, 0.001, 0.001]"]
+[search]
+budget = 24
+population = 8
+[scenarios]
+count = 1
+payload = [0.0, 3.0]
+friction_scale = [0.3, 4.0]
+[validation]
+count = 1
+substeps = 2
+[falsify]
+budget = 24
+local_restarts = 1
+[rounds]
+max = 2
+add = 2
+budget = 16
+screen_budget = 12
+[certify]
+epsilon = 0.5
+delta = 0.2
+"""
+
+
+def test_a_distributed_arm_tune_is_the_local_one(tmp_path, evaluator):
+    config = tmp_path / "tune.toml"
+    config.write_text(ARM_TUNE_TOML)
+    local, far = tmp_path / "local", tmp_path / "far"
+    code_local = _core.tune_main(["tune", "--config", str(config), "--out", str(local)])
+    assert code_local in (0, 3), code_local
+    assert distributed.tune(config, far, evaluator=evaluator) == code_local
+    rounds = json.loads((far / "rounds.json").read_text())["state"]["rounds"]
+    assert len(rounds) == 2 and rounds[0]["added"], "the first round's search found no counterexample to retune on"
+    assert (far / "checkpoint.json").read_bytes() == (local / "checkpoint.json").read_bytes()
+    for name in ("result.json", "rounds.json"):
+        assert _timeless(json.loads((far / name).read_text())) == _timeless(json.loads((local / name).read_text()))
+
+
 def _timeless(doc):
     if isinstance(doc, dict):
         return {k: _timeless(v) for k, v in doc.items() if k not in ("seconds", "content_hash")}

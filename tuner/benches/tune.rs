@@ -7,6 +7,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::TuneConfig;
 use rand::{Rng, SeedableRng};
@@ -14,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 fn generation(c: &mut Criterion) {
-    let problem = Problem::new(TuneConfig::default()).unwrap();
+    let problem = Problem::<TwoLink>::new(TuneConfig::default()).unwrap();
     // A fixed population around the paper's gains (what the first generations look like).
     let x0 = problem.paper_point();
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -9,7 +9,7 @@ use funnelbot_env::{Config, Uncertainty};
 
 use crate::error::TunerError;
 use crate::evaluator::evaluate_json;
-use crate::falsify::{AnyArm, Context};
+use crate::falsify::{AnyArm, Context, TwoLink};
 use crate::problem::Problem;
 use crate::tune_config::TuneConfig;
 
@@ -18,6 +18,7 @@ use crate::tune_config::TuneConfig;
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 enum Description {
     Tune { config: Box<TuneConfig> },
+    TuneArm { config: Box<TuneConfig> },
     Falsify { config: Box<Config>, uncertainty: Box<Uncertainty> },
     FalsifyArm { config: Box<ArmConfig>, uncertainty: Box<Uncertainty> },
 }
@@ -25,6 +26,7 @@ enum Description {
 /// A job rebuilt on a worker from its description.
 pub enum Worker {
     Tune(Box<Problem>),
+    TuneArm(Box<Problem<AnyArm>>),
     Falsify(Box<Context>),
     FalsifyArm(Box<Context<AnyArm>>),
 }
@@ -36,7 +38,8 @@ impl Worker {
         let job: Description = toml::from_str(text)
             .map_err(|e| TunerError::invalid("job", e, "a job written by funnelbot's driver (same version)"))?;
         Ok(match job {
-            Description::Tune { config } => Worker::Tune(Box::new(Problem::new(*config)?)),
+            Description::Tune { config } => Worker::Tune(Box::new(Problem::<TwoLink>::new(*config)?)),
+            Description::TuneArm { config } => Worker::TuneArm(Box::new(Problem::<AnyArm>::new(*config)?)),
             Description::Falsify { config, uncertainty } => {
                 Worker::Falsify(Box::new(Context::new(*config, *uncertainty)?))
             }
@@ -52,6 +55,7 @@ impl Worker {
     pub fn evaluate_json(&self, cells: &[String]) -> Result<Vec<String>, TunerError> {
         match self {
             Worker::Tune(p) => evaluate_json(&**p, cells),
+            Worker::TuneArm(p) => evaluate_json(&**p, cells),
             Worker::Falsify(c) => evaluate_json(&**c, cells),
             Worker::FalsifyArm(c) => evaluate_json(&**c, cells),
         }

@@ -37,8 +37,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::TunerError;
 use crate::falsify::{BreachKind, Evaluation, Falsification, FalsifySettings, MethodSummary};
 use crate::files::write_atomic;
-use crate::problem::Problem;
-use crate::tune_config::{Counterexample, TuneConfig};
+use crate::problem::{Problem, Tunable};
+use crate::tune_config::TuneConfig;
 
 /// How the rounds ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -88,6 +88,9 @@ pub struct FalsifySummary {
     /// reproduces it, and the report plots the tuned gains on it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_deviation: Option<funnelbot_env::Deviation>,
+    /// The same for an arm base: the worst evaluation's point, one value per joint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worst_arm_deviation: Option<funnelbot_env::arm::ArmDeviation>,
     /// The seed it ran with.
     pub seed: u64,
     /// Wall time of this process's run of it (0 when it ran before a `--resume`). Not saved:
@@ -97,7 +100,8 @@ pub struct FalsifySummary {
 }
 
 impl FalsifySummary {
-    pub fn of(f: &Falsification, seed: u64, seconds: f64) -> Self {
+    pub fn of<S: Tunable>(f: &Falsification<S::Point, S::Metrics>, seed: u64, seconds: f64) -> Self {
+        let worst = S::store(String::new(), &f.worst.deviation);
         Self {
             evaluations: f.evaluations,
             worst_robustness: f.worst.robustness,
@@ -109,7 +113,8 @@ impl FalsifySummary {
                 .filter(|(_, n)| *n > 0)
                 .collect(),
             methods: f.methods.clone(),
-            worst_deviation: Some(f.worst.deviation.clone()),
+            worst_deviation: worst.deviation,
+            worst_arm_deviation: worst.arm_deviation,
             seed,
             seconds,
         }
@@ -280,7 +285,7 @@ impl RoundsState {
 }
 
 /// The falsification box of a problem (module docs).
-pub fn falsification_box(problem: &Problem) -> Uncertainty {
+pub fn falsification_box<S: Tunable>(problem: &Problem<S>) -> Uncertainty {
     let mut u = problem.config.scenarios.uncertainty.clone();
     if u.substeps.is_none() {
         u.substeps = Some([1, problem.config.validation.substeps.max(1)]);
@@ -330,7 +335,7 @@ pub fn distinct_worst(worst_first: &[&[f64]], n: usize) -> Vec<usize> {
 
 /// Indices of `worst_first` taken one kind at a time, in turn (spec, controller funnel, refused
 /// initial error, divergence; each kind worst first), so the first picks cover every kind found.
-pub fn interleave_by_kind(worst_first: &[Evaluation]) -> Vec<usize> {
+pub fn interleave_by_kind<P, M>(worst_first: &[Evaluation<P, M>]) -> Vec<usize> {
     let mut queues: Vec<std::collections::VecDeque<usize>> = BreachKind::ALL
         .iter()
         .map(|&k| (0..worst_first.len()).filter(|&i| worst_first[i].kind == Some(k)).collect())
@@ -345,7 +350,12 @@ pub fn interleave_by_kind(worst_first: &[Evaluation]) -> Vec<usize> {
 /// The config of the next round: the `rounds.add` worst distinct counterexamples
 /// ([`distinct_worst`]) join the training set,
 /// CMA-ES warm-starts from `x` with the rounds' budget and σ0. Returns it and the names added.
-pub fn next_round(config: &TuneConfig, round: usize, x: &[f64], f: &Falsification) -> (TuneConfig, Vec<String>) {
+pub fn next_round<S: Tunable>(
+    config: &TuneConfig,
+    round: usize,
+    x: &[f64],
+    f: &Falsification<S::Point, S::Metrics>,
+) -> (TuneConfig, Vec<String>) {
     let mut next = config.clone();
     let mut names = Vec::new();
     // Every kind gets its turn: ordered by ρ alone, the spec breaches would crowd out the
@@ -361,7 +371,7 @@ pub fn next_round(config: &TuneConfig, round: usize, x: &[f64], f: &Falsificatio
         let e = &f.counterexamples[order[i]];
         let name = format!("counterexample-{round}-{}", k + 1);
         names.push(name.clone());
-        next.counterexamples.push(Counterexample { name, deviation: e.deviation.clone() });
+        next.counterexamples.push(S::store(name, &e.deviation));
     }
     next.search.x0 = Some(x.to_vec());
     next.search.budget = config.rounds.budget;
@@ -372,6 +382,7 @@ pub fn next_round(config: &TuneConfig, round: usize, x: &[f64], f: &Falsificatio
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::falsify::TwoLink;
     use crate::tune_config::RoundsConfig;
 
     #[test]
@@ -392,13 +403,13 @@ mod tests {
 
     #[test]
     fn the_falsification_box_adds_the_integration_setting() {
-        let problem = Problem::new(TuneConfig::default()).unwrap();
+        let problem = Problem::<TwoLink>::new(TuneConfig::default()).unwrap();
         let u = falsification_box(&problem);
         assert_eq!(u.substeps, Some([1, problem.config.validation.substeps]));
         assert!(u.dimensions().iter().any(|d| d.name == "substeps"));
         let mut given = TuneConfig::default();
         given.scenarios.uncertainty.substeps = Some([4, 4]);
-        assert_eq!(falsification_box(&Problem::new(given).unwrap()).substeps, Some([4, 4]));
+        assert_eq!(falsification_box(&Problem::<TwoLink>::new(given).unwrap()).substeps, Some([4, 4]));
     }
 
     #[test]
@@ -428,6 +439,6 @@ mod tests {
         let (s, c, d) = (BreachKind::Spec, BreachKind::ControllerFunnel, BreachKind::Divergence);
         let worst_first = [e(s), e(s), e(c), e(c), e(c), e(d)];
         assert_eq!(interleave_by_kind(&worst_first), vec![0, 2, 5, 1, 3, 4]);
-        assert!(interleave_by_kind(&[]).is_empty());
+        assert!(interleave_by_kind::<Deviation, Metrics>(&[]).is_empty());
     }
 }

@@ -41,7 +41,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::TunerError;
 use crate::evaluator::Evaluator;
 use crate::files::{DirLock, write_atomic};
-use crate::problem::{Gains, Problem, ScenarioCell, ScenarioResult, ScenarioSet, fitness_of};
+use crate::problem::{Gains, Problem, ScenarioCell, ScenarioResult, ScenarioSet, Tunable, fitness_of};
 use crate::tune_config::TuneConfig;
 use funnelbot_cmaes::{Batched, Bounds, CmaEs, CmaesError, Fitness, Settings, default_population_size};
 
@@ -88,7 +88,7 @@ pub fn config_hash(config: &TuneConfig) -> Result<String, TunerError> {
 }
 
 /// A fresh solver for a problem, starting from the paper's gains, in the box [0, 10]ⁿ.
-pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
+pub fn new_solver<S: Tunable>(problem: &Problem<S>) -> Result<CmaEs, TunerError> {
     let s = &problem.config.search;
     let n = problem.params.len();
     let settings = Settings {
@@ -128,8 +128,8 @@ pub fn new_solver(problem: &Problem) -> Result<CmaEs, TunerError> {
 /// Run generations until CMA-ES stops (or `stop_after` generations have been done in total, an
 /// interruption), every rollout on `evaluator`, checkpointing into `dir` after each one;
 /// `progress` is called after every generation.
-pub fn optimise(
-    problem: &Problem,
+pub fn optimise<S: Tunable>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     mut solver: CmaEs,
     dir: &Path,
@@ -225,7 +225,7 @@ pub fn load_checkpoint(dir: &Path) -> Result<Checkpoint, TunerError> {
 /// The solver of `DIR/checkpoint.json`, checked against `problem` (built from the checkpoint's
 /// own config): its settings, start and box must be those a fresh solver of the problem would
 /// have, and its state must satisfy the solver's invariants.
-pub fn resume_solver(problem: &Problem, dir: &Path) -> Result<CmaEs, TunerError> {
+pub fn resume_solver<S: Tunable>(problem: &Problem<S>, dir: &Path) -> Result<CmaEs, TunerError> {
     let ck = load_checkpoint(dir)?;
     let path = dir.join("checkpoint.json");
     if ck.config != problem.config {
@@ -270,48 +270,52 @@ pub fn best_point(solver: &CmaEs) -> (Vec<f64>, Fitness, bool) {
 
 /// One controller's results on a scenario set.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct SetResults {
+pub struct SetResults<M = funnelbot_env::Metrics> {
     pub fitness: Fitness,
-    pub scenarios: Vec<ScenarioResult>,
+    pub scenarios: Vec<ScenarioResult<M>>,
 }
 
-impl SetResults {
+impl<M> SetResults<M> {
     pub fn breaches(&self) -> usize {
         self.scenarios.iter().filter(|s| !s.feasible).count()
     }
 }
 
 /// Evaluate a box point on a scenario set, every rollout on `evaluator`.
-pub fn evaluate(
-    problem: &Problem,
+pub fn evaluate<S: Tunable>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     x: &[f64],
     held_out: bool,
-) -> Result<SetResults, TunerError> {
+) -> Result<SetResults<S::Metrics>, TunerError> {
     problem.candidate_config(x)?;
     assess(problem, evaluator, Gains::Point(x.to_vec()), held_out)
 }
 
 /// The paper's gains on a scenario set.
-pub fn evaluate_paper(problem: &Problem, evaluator: &dyn Evaluator, held_out: bool) -> Result<SetResults, TunerError> {
+pub fn evaluate_paper<S: Tunable>(
+    problem: &Problem<S>,
+    evaluator: &dyn Evaluator,
+    held_out: bool,
+) -> Result<SetResults<S::Metrics>, TunerError> {
     assess(problem, evaluator, Gains::Paper, held_out)
 }
 
 /// One candidate on every scenario of a set. The objective averages over every held-out
 /// scenario and over the training set's nominal and drawn ones (not its counterexamples:
 /// [`Problem::objective_scenarios`]).
-fn assess(
-    problem: &Problem,
+fn assess<S: Tunable>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     gains: Gains,
     held_out: bool,
-) -> Result<SetResults, TunerError> {
+) -> Result<SetResults<S::Metrics>, TunerError> {
     let (set, objective_runs) = if held_out {
         (ScenarioSet::HeldOut, problem.held_out.len())
     } else {
         (ScenarioSet::Training, problem.objective_scenarios)
     };
-    let n = set.of(problem).len();
+    let n = problem.set(set).len();
     let cells: Vec<ScenarioCell> = (0..n).map(|index| ScenarioCell { gains: gains.clone(), set, index }).collect();
     let runs = crate::evaluator::evaluate(evaluator, problem, &cells)?;
     let fitness = fitness_of(&runs, objective_runs, problem.config.objective, problem.config.margin);
@@ -347,7 +351,7 @@ pub enum Claim {
 
 /// Take `dir` for the run of `problem` (see the module docs): create it, hold its lock, and
 /// check (or, with [`Claim::Fresh`], delete) the files of any other run in it.
-pub fn claim_dir(dir: &Path, problem: &Problem, claim: Claim) -> Result<DirLock, TunerError> {
+pub fn claim_dir<S: Tunable>(dir: &Path, problem: &Problem<S>, claim: Claim) -> Result<DirLock, TunerError> {
     let lock = crate::files::lock_dir(dir, "tune")?;
     let ours = config_hash(&problem.config)?;
     let mut found = run_identities(dir)?;

@@ -2,7 +2,7 @@
 //! checks that need no base config ([`TuneConfig::validate`]; [`crate::problem::Problem::new`]
 //! does the rest). Every field has a default; the defaults are the built-in problem.
 
-use funnelbot_env::{Deviation, Metrics, Uncertainty};
+use funnelbot_env::{Deviation, Uncertainty};
 use serde::{Deserialize, Serialize};
 
 use crate::error::TunerError;
@@ -75,19 +75,6 @@ impl Objective {
             Objective::RmsTorque | Objective::PeakTorque => "N·m",
             Objective::TorqueSqIntegral => "N²·m²·s",
             Objective::ElectricalEnergy => "J",
-        }
-    }
-
-    /// The objective over a set of completed rollouts.
-    pub fn of(self, runs: &[Metrics]) -> f64 {
-        let n = runs.len().max(1) as f64;
-        match self {
-            Objective::RmsTorque => {
-                (runs.iter().map(|m| m.torque_sq_integral / m.duration.max(f64::MIN_POSITIVE)).sum::<f64>() / n).sqrt()
-            }
-            Objective::PeakTorque => runs.iter().map(|m| m.peak_torque[0].max(m.peak_torque[1])).fold(0.0, f64::max),
-            Objective::TorqueSqIntegral => runs.iter().map(|m| m.torque_sq_integral).sum::<f64>() / n,
-            Objective::ElectricalEnergy => runs.iter().map(|m| m.electrical_energy).sum::<f64>() / n,
         }
     }
 }
@@ -408,10 +395,13 @@ impl TuneConfig {
     }
 
     /// The same problem for another controller family: that family's base preset and default
-    /// parameters unless it is the family already configured.
+    /// parameters unless it is the family already configured. An arm base is kept (the arm
+    /// presets are PCC only: another family on one is refused naming the base's controller).
     pub fn for_family(mut self, family: Family) -> Self {
         if family != self.controller {
-            self.base = None;
+            if !self.base.as_deref().is_some_and(|b| funnelbot_env::arm::ARM_PRESET_NAMES.contains(&b)) {
+                self.base = None;
+            }
             self.search.params.clear();
         }
         self.controller = family;
@@ -472,13 +462,18 @@ impl CertifyConfig {
 }
 
 /// A counterexample a round added to the training set (`[[counterexamples]]` of `tune.toml`):
-/// its name and its deviation as a table of its own, so an unknown key in it is refused (the
-/// flattened [`Scenario`](crate::problem::Scenario) could not refuse one).
+/// its name and its point of the box as a table of its own, so an unknown key in it is refused
+/// (the flattened [`Scenario`](crate::problem::Scenario) could not refuse one). The table is
+/// `deviation` on a 2-link base and `arm_deviation` (one value per joint) on an arm base;
+/// exactly one is given ([`crate::problem::Tunable::stored`] checks it against the base).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Counterexample {
     pub name: String,
-    pub deviation: Deviation,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deviation: Option<Deviation>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm_deviation: Option<funnelbot_env::arm::ArmDeviation>,
 }
 
 /// Most RK4 substeps per sample period anywhere in a tuning run (the simulation's own ceiling).
@@ -497,7 +492,8 @@ impl TuneConfig {
         }
         self.rounds.validate()?;
         for (k, c) in self.counterexamples.iter().enumerate() {
-            c.deviation.validate().map_err(|e| match e {
+            let Some(deviation) = &c.deviation else { continue };
+            deviation.validate().map_err(|e| match e {
                 funnelbot_env::Error::InvalidField { field, value, expected } => {
                     TunerError::invalid(format!("counterexamples[{}].{field}", k + 1), value, expected)
                 }

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Local;
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::run::{
     CHECKPOINT_VERSION, checkpoint_hash, config_hash, load_checkpoint, new_solver, optimise, resume_solver,
@@ -42,7 +43,7 @@ fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
         let config: TuneConfig = toml::from_str(&small()).unwrap();
-        let problem = Problem::new(config).unwrap();
+        let problem = Problem::<TwoLink>::new(config).unwrap();
         let dir = fresh_dir();
         let solver = optimise(&problem, &Local, new_solver(&problem).unwrap(), &dir, Some(2), &mut |_| {}).unwrap();
         assert_eq!(solver.generations(), 2);
@@ -176,7 +177,7 @@ fn a_changed_controller_family_is_refused() {
     let text = edited(family, true);
     let mut doc: Value = serde_json::from_str(&text).unwrap();
     let config: TuneConfig = serde_json::from_value(doc["config"].take()).unwrap();
-    let problem = Problem::new(config).unwrap();
+    let problem = Problem::<TwoLink>::new(config).unwrap();
     let dir = fresh_dir();
     std::fs::write(dir.join("checkpoint.json"), &text).unwrap();
     let e = resume_solver(&problem, &dir).unwrap_err();

@@ -13,7 +13,7 @@ use funnelbot_env::actuator::ActuatorConfig;
 use funnelbot_env::{Layers, Uncertainty};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::{Batch, Evaluator, Job, Local, evaluate};
-use funnelbot_tuner::falsify::{FalsifySettings, falsify};
+use funnelbot_tuner::falsify::{FalsifySettings, TwoLink, falsify};
 use funnelbot_tuner::jobs::Worker;
 use funnelbot_tuner::problem::{Gains, Problem, ScenarioCell, ScenarioSet};
 use funnelbot_tuner::run::{new_solver, optimise};
@@ -54,7 +54,7 @@ fn temp(name: &str) -> Scratch {
 #[test]
 fn a_remote_tuning_writes_the_local_checkpoint() {
     let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
-    let problem = Problem::new(config).unwrap();
+    let problem = Problem::<TwoLink>::new(config).unwrap();
     let run = |evaluator: &dyn Evaluator, name: &str| {
         let dir = temp(name);
         optimise(&problem, evaluator, new_solver(&problem).unwrap(), &dir, Some(3), &mut |_| {}).unwrap();
@@ -79,9 +79,9 @@ fn both_falsifications(preset: &str) {
     let config = layers.build().unwrap().into_inner();
     let uncertainty = Uncertainty::default();
     let settings = FalsifySettings { budget: 120, seed: 4, local_restarts: 2, ..FalsifySettings::default() };
-    let local = falsify(&config, &uncertainty, &settings, &Local, &mut |_| {}).unwrap();
+    let local = falsify::<TwoLink>(&config, &uncertainty, &settings, &Local, &mut |_| {}).unwrap();
     let far = remote(7);
-    let distributed = falsify(&config, &uncertainty, &settings, &far, &mut |_| {}).unwrap();
+    let distributed = falsify::<TwoLink>(&config, &uncertainty, &settings, &far, &mut |_| {}).unwrap();
     assert_eq!(serde_json::to_string(&local).unwrap(), serde_json::to_string(&distributed).unwrap());
     assert_eq!(far.seen.lock().unwrap().0 as u64, local.evaluations);
 }
@@ -166,7 +166,7 @@ impl Evaluator for Forged {
 #[test]
 fn results_for_other_cells_are_refused() {
     let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
-    let problem = Problem::new(config).unwrap();
+    let problem = Problem::<TwoLink>::new(config).unwrap();
     let box_config = Layers::preset("bench-pcc-1khz").unwrap().build().unwrap().into_inner();
     let settings = FalsifySettings { budget: 8, seed: 1, ..FalsifySettings::default() };
     for repeat in [false, true] {
@@ -174,7 +174,7 @@ fn results_for_other_cells_are_refused() {
         let dir = temp(&format!("shuffled-{repeat}"));
         let e = optimise(&problem, &bad, new_solver(&problem).unwrap(), &dir, Some(1), &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("answers another cell"), "{e}");
-        let e = falsify(&box_config, &Uncertainty::default(), &settings, &bad, &mut |_| {}).unwrap_err();
+        let e = falsify::<TwoLink>(&box_config, &Uncertainty::default(), &settings, &bad, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("answers another cell"), "{e}");
     }
     // Forged values are refused too: every number of a result is checked against what its cell
@@ -188,7 +188,7 @@ fn results_for_other_cells_are_refused() {
             .unwrap_err()
             .to_string();
         assert!(e.contains("is not the result of cell 0") && e.contains(tune_says), "{e}");
-        let e = falsify(&box_config, &Uncertainty::default(), &settings, &Forged(forgery), &mut |_| {})
+        let e = falsify::<TwoLink>(&box_config, &Uncertainty::default(), &settings, &Forged(forgery), &mut |_| {})
             .unwrap_err()
             .to_string();
         assert!(e.contains("is not the result of cell 0") && e.contains(falsify_says), "{e}");
@@ -202,7 +202,7 @@ fn a_worker_refuses_what_is_not_its_job() {
     let bad = Worker::from_text("kind = \"tune\"").err().expect("refused");
     assert!(bad.to_string().contains("`job`"), "{bad}");
     let config: TuneConfig = toml::from_str(&common::small_problem(1, "[benchmark]\nenabled = false\n")).unwrap();
-    let problem = Problem::new(config).unwrap();
+    let problem = Problem::<TwoLink>::new(config).unwrap();
     let worker = Worker::from_text(&problem.describe().unwrap()).unwrap();
     let short = "{\"gains\": {\"kind\": \"point\", \"x\": [1.0]}, \"set\": \"training\", \"index\": 0}";
     for (cell, field) in [

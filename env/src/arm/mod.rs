@@ -21,8 +21,8 @@
 //! 2-link mapping.
 //!
 //! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, the
-//! batched lanes, the Gymnasium envs and the tuner run the closed-form 2-link loop
-//! ([`crate::sim`]); [`ArmConfig::from_resolved`] maps a 2-link config onto this engine, and the
+//! batched lanes and the Scorbot Gymnasium envs run the closed-form 2-link loop ([`crate::sim`]);
+//! the falsifier, the tuner and the arm envs run this one for any chain; [`ArmConfig::from_resolved`] maps a 2-link config onto this engine, and the
 //! tests hold the two to 1e-9 rad over whole closed-loop rollouts (except where the loop itself
 //! is chaotic: `docs/model.md` §Any serial arm).
 
@@ -106,7 +106,14 @@ impl ArmConfig {
         for s in sets {
             layers.set(s.as_ref())?;
         }
-        let cfg: ArmConfig = crate::config::deserialize_table(layers.table())?;
+        Self::from_table(layers.table())
+    }
+
+    /// A merged `arm.toml` table → arm config, checked against its chain (every per-joint
+    /// length); an error names the key's full path. What [`ArmConfig::from_sources`] ends with,
+    /// and what the tuner builds each candidate with.
+    pub fn from_table(table: &toml::Table) -> Result<Self, Error> {
+        let cfg: ArmConfig = crate::config::deserialize_table(table)?;
         cfg.validate(&crate::chain::Chain::actual(&cfg.chain_config()?)?)?;
         Ok(cfg)
     }

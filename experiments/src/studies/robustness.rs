@@ -14,6 +14,7 @@ use funnelbot_plot::Heatmap;
 use funnelbot_tuner::evaluator::Local;
 
 use crate::common::write_heatmap_png;
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::{Problem, Scenario, draw_scenarios};
 use funnelbot_tuner::run::{best_point, new_solver, optimise};
 use funnelbot_tuner::tune_config::TuneConfig;
@@ -135,7 +136,9 @@ fn grid(ctx: &Ctx, base: &Config, scen: &[Scenario]) -> Result<Vec<Vec<Cell>>, E
             s.deviation.payload = ps[pi];
             s.deviation.friction_scale = [fs[fi]; 2];
             let mut cfg = base.clone();
-            s.apply(&mut cfg).map_err(|source| ExpError::Config { context: "robustness cell".into(), source })?;
+            s.deviation
+                .apply(&mut cfg)
+                .map_err(|source| ExpError::Config { context: "robustness cell".into(), source })?;
             cfg.sim.log_period = 0.0;
             if ctx.quick {
                 cfg.sim.duration = cfg.sim.duration.min(QUICK_DURATION);
@@ -172,7 +175,7 @@ pub(crate) fn run(ctx: &Ctx) -> Result<Outputs, ExpError> {
     }
     let sc = &problem.config.scenarios;
     let n = scenarios_per_cell(ctx);
-    let scen = draw_scenarios(&sc.uncertainty, n - 1, sc.seed ^ 0x5eed, problem.paper.initial.error, "robust-");
+    let scen = draw_scenarios::<TwoLink>(&problem.paper, &sc.uncertainty, n - 1, sc.seed ^ 0x5eed, "robust-");
     let (ps, fs) = (payloads(ctx), frictions(ctx));
     let mut out = Outputs::default();
     let mut md = String::from("## Study 4: robustness over payload × friction (PCC, §4.2 sine, 1 kHz)\n\n");

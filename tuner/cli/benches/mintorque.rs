@@ -9,13 +9,14 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use funnelbot_mintorque::{MinTorqueSettings, minimum_torque};
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::TuneConfig;
 
 fn bound(c: &mut Criterion) {
-    let problem = Problem::new(TuneConfig::default()).unwrap();
+    let problem = Problem::<TwoLink>::new(TuneConfig::default()).unwrap();
     let mut cfg = problem.paper.clone();
-    problem.scenarios[0].apply(&mut cfg).unwrap();
+    problem.scenarios[0].deviation.apply(&mut cfg).unwrap();
     let settings = MinTorqueSettings { dt: 0.01, margin: problem.config.margin, ..MinTorqueSettings::default() };
     let b = minimum_torque(&cfg, None, &settings).unwrap();
     eprintln!(

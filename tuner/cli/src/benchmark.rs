@@ -1,9 +1,15 @@
 //! The minimum-torque benchmark as a tune uses it: its settings from `tune.toml`'s
 //! `[benchmark]`, the check that a tuning problem's benchmark can be set up (made before any
-//! rollout), and its errors as the tuner's (the same messages and exit codes).
+//! rollout), the solve after tuning with its summary for `result.json`, and its errors as the
+//! tuner's (the same messages and exit codes). The 2-link arm only (its transcription is of the
+//! 2-link model).
 
-use funnelbot_mintorque::{MinTorqueError, MinTorqueSettings};
+use funnelbot_env::{Config, Resolved};
+use funnelbot_mintorque::{MinTorque, MinTorqueError, MinTorqueSettings, minimum_torque};
+use serde::Serialize;
+
 use funnelbot_tuner::TunerError;
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::{BenchmarkConfig, TuneConfig};
 
@@ -15,7 +21,7 @@ pub fn settings(benchmark: &BenchmarkConfig, margin: f64) -> MinTorqueSettings {
 /// The tuning problem of `config`, with its benchmark checked against the base config (grid,
 /// ranges) when it is enabled: a run that would fail after tuning fails before it starts.
 pub fn problem(config: TuneConfig) -> Result<Problem, TunerError> {
-    let problem = Problem::new(config)?;
+    let problem = Problem::<TwoLink>::new(config)?;
     let c = &problem.config;
     if c.benchmark.enabled {
         funnelbot_mintorque::check(&problem.paper, &settings(&c.benchmark, c.margin)).map_err(tuner_error)?;
@@ -32,4 +38,87 @@ pub fn tuner_error(e: MinTorqueError) -> TunerError {
         MinTorqueError::Optimiser(m) => TunerError::Optimiser(m),
         other => TunerError::Optimiser(other.to_string()),
     }
+}
+
+/// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
+/// (N²·m²·s), gaps (controller − benchmark) / benchmark. A local optimum with the plant and the
+/// disturbance known: a yardstick, not a certified lower bound (see `funnelbot_mintorque`).
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchmarkSummary {
+    /// `converged`, `stalled`, `max_iterations`, or `infeasible` / `failed` (then `message`
+    /// says why and there is no cost).
+    pub status: String,
+    pub message: Option<String>,
+    pub cost: Option<f64>,
+    /// √(cost / T) (N·m).
+    pub rms_torque: Option<f64>,
+    /// The tuned controller's nominal rollout (`None` if it breached).
+    pub tuned_cost: Option<f64>,
+    pub gap: Option<f64>,
+    /// The paper's gains on the same scenario (`None` if they breached).
+    pub paper_cost: Option<f64>,
+    pub paper_gap: Option<f64>,
+    /// SCP iterations (convex subproblems).
+    pub iterations: usize,
+    pub dt: f64,
+    pub margin: f64,
+}
+
+/// The benchmark solved for a tuning run, with what the report plots.
+pub struct Benchmark {
+    pub summary: BenchmarkSummary,
+    pub solution: Option<MinTorque>,
+    /// Wall time of the solve (s), for report.md only (result.json stays deterministic).
+    pub seconds: f64,
+}
+
+/// Solve the benchmark on the nominal scenario, warm-started from the tuned controller's
+/// rollout, and compare both controllers with it. A failed solve is reported, not fatal.
+///
+/// `tuned` and `paper` are the two controllers on the nominal scenario (`tuned.toml` and the
+/// paper's gains as the report runs them).
+pub fn benchmark(problem: &Problem, mut tuned: Config, mut paper: Config) -> Result<Option<Benchmark>, TunerError> {
+    let bc = &problem.config.benchmark;
+    if !bc.enabled {
+        return Ok(None);
+    }
+    let settings = settings(bc, problem.config.margin);
+    let started = std::time::Instant::now();
+    tuned.sim.log_period = tuned.sim.sample_period;
+    let tuned_run = funnelbot_env::simulate(&Resolved::new(tuned.clone())?)?;
+    paper.sim.log_period = 0.0;
+    let paper_run = funnelbot_env::simulate(&Resolved::new(paper)?)?;
+    let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
+    let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
+    let mut summary = BenchmarkSummary {
+        status: String::new(),
+        message: None,
+        cost: None,
+        rms_torque: None,
+        tuned_cost,
+        gap: None,
+        paper_cost,
+        paper_gap: None,
+        iterations: 0,
+        dt: settings.dt,
+        margin: settings.margin,
+    };
+    let solution = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(tuner_error) {
+        Ok(b) => {
+            summary.status = b.status.name().into();
+            summary.cost = Some(b.cost);
+            summary.rms_torque = Some(b.rms_torque);
+            summary.gap = tuned_cost.map(|c| funnelbot_mintorque::gap(&b, c));
+            summary.paper_gap = paper_cost.map(|c| funnelbot_mintorque::gap(&b, c));
+            summary.iterations = b.iterations.len();
+            Some(b)
+        }
+        Err(e @ TunerError::InvalidField { .. }) => return Err(e),
+        Err(e) => {
+            summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
+            summary.message = Some(e.to_string());
+            None
+        }
+    };
+    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
 }

@@ -5,19 +5,21 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use funnelbot_env::{Config, Resolved, Trajectory};
+use funnelbot_env::{Deviation, Metrics};
 use serde::Serialize;
 
 use crate::io::write_png;
 use funnelbot_cmaes::{CmaEs, Fitness, Generation};
-use funnelbot_mintorque::{MinTorque, minimum_torque};
+use funnelbot_mintorque::MinTorque;
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::falsify::{Subject, TwoLink};
 use funnelbot_tuner::files::write_atomic;
-use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::problem::{Problem, ScenarioResult, TuneMetrics};
 use funnelbot_tuner::run::{SetResults, best_point};
 use funnelbot_tuner::tune_config::TuneConfig;
+
+use crate::benchmark::{Benchmark, BenchmarkSummary};
+use crate::tuned::{Reported, Traces};
 
 /// One searched parameter in the result.
 #[derive(Clone, Debug, Serialize)]
@@ -34,14 +36,14 @@ pub struct ParamResult {
 
 /// Training and held-out results of one controller.
 #[derive(Clone, Debug, Serialize)]
-pub struct Assessment {
-    pub training: SetResults,
-    pub held_out: SetResults,
+pub struct Assessment<M = Metrics> {
+    pub training: SetResults<M>,
+    pub held_out: SetResults<M>,
 }
 
-/// `result.json`.
+/// `result.json` (of a 2-link tune by default; an arm's holds its points and metrics).
 #[derive(Clone, Debug, Serialize)]
-pub struct TuneResult {
+pub struct TuneResult<P = Deviation, M = Metrics> {
     pub funnelbot_version: &'static str,
     pub controller: &'static str,
     pub seed: u64,
@@ -56,12 +58,12 @@ pub struct TuneResult {
     pub evaluations: u64,
     pub generations: u64,
     pub restarts: usize,
-    pub tuned: Assessment,
-    pub paper: Assessment,
+    pub tuned: Assessment<M>,
+    pub paper: Assessment<M>,
     pub history: Vec<Generation>,
     /// The training and held-out scenarios as drawn (so other optimisers can pose the same problem).
-    pub scenarios: Vec<funnelbot_tuner::problem::Scenario>,
-    pub held_out_scenarios: Vec<funnelbot_tuner::problem::Scenario>,
+    pub scenarios: Vec<funnelbot_tuner::problem::Scenario<P>>,
+    pub held_out_scenarios: Vec<funnelbot_tuner::problem::Scenario<P>>,
     /// The counterexample rounds, in order (empty with `rounds.max = 0`). `config` is the last
     /// round's (with the counterexamples it added); `rounds.json` keeps the one the run began with.
     pub rounds: Vec<funnelbot_tuner::rounds::Round>,
@@ -131,105 +133,21 @@ impl CertificateSummary {
 #[derive(Clone, Debug, Serialize)]
 pub struct Admissible {
     /// `None` when the reported point is not a valid candidate (no feasible point found).
-    pub tuned: Option<[[f64; 2]; 2]>,
-    pub paper: [[f64; 2]; 2],
-    pub uncertainty: [f64; 2],
-}
-
-/// The minimum-torque benchmark in `result.json`: costs are ∫‖τ‖²dt over the nominal scenario
-/// (N²·m²·s), gaps (controller − benchmark) / benchmark. A local optimum with the plant and the
-/// disturbance known: a yardstick, not a certified lower bound (see `funnelbot_mintorque`).
-#[derive(Clone, Debug, Serialize)]
-pub struct BenchmarkSummary {
-    /// `converged`, `stalled`, `max_iterations`, or `infeasible` / `failed` (then `message`
-    /// says why and there is no cost).
-    pub status: String,
-    pub message: Option<String>,
-    pub cost: Option<f64>,
-    /// √(cost / T) (N·m).
-    pub rms_torque: Option<f64>,
-    /// The tuned controller's nominal rollout (`None` if it breached).
-    pub tuned_cost: Option<f64>,
-    pub gap: Option<f64>,
-    /// The paper's gains on the same scenario (`None` if they breached).
-    pub paper_cost: Option<f64>,
-    pub paper_gap: Option<f64>,
-    /// SCP iterations (convex subproblems).
-    pub iterations: usize,
-    pub dt: f64,
-    pub margin: f64,
-}
-
-/// The benchmark solved for a tuning run, with what the report plots.
-pub struct Benchmark {
-    pub summary: BenchmarkSummary,
-    pub solution: Option<MinTorque>,
-    /// Wall time of the solve (s), for report.md only (result.json stays deterministic).
-    pub seconds: f64,
-}
-
-/// Solve the benchmark on the nominal scenario, warm-started from the tuned controller's
-/// rollout, and compare both controllers with it. A failed solve is reported, not fatal.
-pub fn benchmark(problem: &Problem, x: &[f64]) -> Result<Option<Benchmark>, TunerError> {
-    let bc = &problem.config.benchmark;
-    if !bc.enabled {
-        return Ok(None);
-    }
-    let settings = crate::benchmark::settings(bc, problem.config.margin);
-    let started = std::time::Instant::now();
-    let mut tuned = tuned_config(problem, x)?;
-    tuned.sim.log_period = tuned.sim.sample_period;
-    let tuned_run = funnelbot_env::simulate(&Resolved::new(tuned.clone())?)?;
-    let mut paper = problem.paper.clone();
-    problem.scenarios[0].apply(&mut paper)?;
-    paper.sim.log_period = 0.0;
-    let paper_run = funnelbot_env::simulate(&Resolved::new(paper)?)?;
-    let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
-    let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
-    let mut summary = BenchmarkSummary {
-        status: String::new(),
-        message: None,
-        cost: None,
-        rms_torque: None,
-        tuned_cost,
-        gap: None,
-        paper_cost,
-        paper_gap: None,
-        iterations: 0,
-        dt: settings.dt,
-        margin: settings.margin,
-    };
-    let solution =
-        match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(crate::benchmark::tuner_error) {
-            Ok(b) => {
-                summary.status = b.status.name().into();
-                summary.cost = Some(b.cost);
-                summary.rms_torque = Some(b.rms_torque);
-                summary.gap = tuned_cost.map(|c| funnelbot_mintorque::gap(&b, c));
-                summary.paper_gap = paper_cost.map(|c| funnelbot_mintorque::gap(&b, c));
-                summary.iterations = b.iterations.len();
-                Some(b)
-            }
-            Err(e @ TunerError::InvalidField { .. }) => return Err(e),
-            Err(e) => {
-                summary.status = if matches!(e, TunerError::Infeasible(_)) { "infeasible" } else { "failed" }.into();
-                summary.message = Some(e.to_string());
-                None
-            }
-        };
-    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
+    pub tuned: Option<Vec<[f64; 2]>>,
+    pub paper: Vec<[f64; 2]>,
+    pub uncertainty: Vec<f64>,
 }
 
 /// Assemble the result from a finished solver.
-pub fn assemble(
-    problem: &Problem,
+pub fn assemble<S: Reported>(
+    problem: &Problem<S>,
     solver: &CmaEs,
-    tuned: Assessment,
-    paper: Assessment,
+    tuned: Assessment<S::Metrics>,
+    paper: Assessment<S::Metrics>,
     benchmark: Option<BenchmarkSummary>,
     rounds: Vec<funnelbot_tuner::rounds::Round>,
     robustness: Robustness,
-) -> TuneResult {
+) -> TuneResult<S::Point, S::Metrics> {
     let (x, fitness, feasible) = best_point(solver);
     let values = problem.decode(&x);
     let paper_x = problem.paper_point();
@@ -271,28 +189,16 @@ pub fn assemble(
         rounds,
         robustness,
         admissible_initial_error: Admissible {
-            tuned: problem.candidate_config(&x).ok().map(|c| funnelbot_tuner::problem::admissible_initial_error(&c)),
-            paper: funnelbot_tuner::problem::admissible_initial_error(&problem.paper),
+            tuned: problem.candidate_config(&x).ok().map(|c| S::admissible_initial_error(&c)),
+            paper: S::admissible_initial_error(&problem.paper),
             uncertainty: problem.max_initial_error(),
         },
         benchmark,
     }
 }
 
-/// `tuned.toml`: the tuned controller on the nominal scenario, with a trajectory logged.
-pub fn tuned_config(problem: &Problem, x: &[f64]) -> Result<Config, TunerError> {
-    let mut cfg = problem.candidate_config(x)?;
-    problem.scenarios[0].apply(&mut cfg)?;
-    cfg.sim.log_period = problem.paper.sim.log_period;
-    cfg.sim.stop_on_breach = problem.paper.sim.stop_on_breach;
-    // The RBF layout and M_n follow the reference (as they do for every drawn scenario), so a
-    // user who changes the reference of tuned.toml gets the controller the tuner evaluated.
-    cfg.controller.follow_reference();
-    Ok(cfg)
-}
-
-fn breach_text(r: &funnelbot_tuner::problem::ScenarioResult) -> String {
-    match (&r.metrics.breach, &r.metrics.divergence) {
+fn breach_text<M: TuneMetrics>(r: &ScenarioResult<M>) -> String {
+    match (r.metrics.breach(), r.metrics.divergence()) {
         (Some(b), _) => format!("joint {} at {:.3} s", b.joint, b.t),
         (None, Some(d)) => format!("diverged at {:.3} s", d.t),
         (None, None) if !r.feasible => "inside margin".into(),
@@ -301,7 +207,7 @@ fn breach_text(r: &funnelbot_tuner::problem::ScenarioResult) -> String {
 }
 
 /// Held-out comparison where the paper's gains do not breach: (count, tuned mean RMS, paper mean RMS).
-pub fn fair_comparison(r: &TuneResult) -> (usize, f64, f64) {
+pub fn fair_comparison<P, M: TuneMetrics>(r: &TuneResult<P, M>) -> (usize, f64, f64) {
     let pairs: Vec<_> = r
         .tuned
         .held_out
@@ -317,10 +223,10 @@ pub fn fair_comparison(r: &TuneResult) -> (usize, f64, f64) {
 }
 
 /// Write result.json, tuned.toml, the plots and report.md into `dir`.
-pub fn write_all(
+pub fn write_all<S: Reported>(
     dir: &Path,
-    problem: &Problem,
-    result: &TuneResult,
+    problem: &Problem<S>,
+    result: &TuneResult<S::Point, S::Metrics>,
     x: &[f64],
     benchmark: Option<&Benchmark>,
     wall_seconds: f64,
@@ -328,14 +234,15 @@ pub fn write_all(
 ) -> Result<(), TunerError> {
     let json = serde_json::to_vec_pretty(result).map_err(|e| TunerError::serialize("result.json", e))?;
     write_atomic(&dir.join("result.json"), &json)?;
-    let tuned = tuned_config(problem, x)?;
+    let tuned = S::tuned_config(problem, x)?;
     let header = format!(
-        "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate --config tuned.toml` reproduces its nominal rollout. The RBF layout and M_n are\n# not written: they follow the config's reference (derived when it is loaded), as in tuning.\n\n",
+        "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate {} tuned.toml` reproduces its nominal rollout. The RBF layout and M_n are\n# not written: they follow the config's reference (derived when it is loaded), as in tuning.\n\n",
         problem.config.controller.name(),
         problem.config.base.clone().unwrap_or_else(|| problem.config.controller.default_base().into()),
-        problem.config.search.seed
+        problem.config.search.seed,
+        S::SIMULATE,
     );
-    write_atomic(&dir.join("tuned.toml"), format!("{header}{}", tuned.to_toml()).as_bytes())?;
+    write_atomic(&dir.join("tuned.toml"), format!("{header}{}", S::toml(&tuned)?).as_bytes())?;
     let boxed = toml::to_string(&result.robustness.falsification_box)
         .map_err(|e| TunerError::serialize("falsification_box.toml", e))?;
     write_atomic(
@@ -344,24 +251,14 @@ pub fn write_all(
     )?;
 
     // Nominal rollouts with trajectories, for the figures.
-    let mut paper = problem.paper.clone();
-    problem.scenarios[0].apply(&mut paper)?;
-    let log = |c: &Config| {
-        let mut c = c.clone();
-        c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
-        Resolved::new(c).and_then(|c| funnelbot_env::simulate(&c)).ok().and_then(|r| r.trajectory)
-    };
-    let (tt, tp) = (log(&tuned), log(&paper));
+    let (tt, tp) = (S::traces(&tuned), S::traces(&S::paper_config(problem)?));
     plots(dir, result, tt.as_ref(), tp.as_ref())?;
     // The tuned gains on the final falsification's worst point, as the search evaluated it.
-    let worst = match result.robustness.tuned.as_ref().and_then(|f| f.worst_deviation.as_ref()) {
-        Some(d) => {
-            let mut c = TwoLink::evaluation_config(&problem.candidate_config(x)?, d)?;
-            c.sim.stop_on_breach = false;
-            log(&c).map(|tr| (tr, result.robustness.tuned.as_ref().map_or(0.0, |f| f.worst_robustness)))
-        }
-        None => None,
-    };
+    let worst = result
+        .robustness
+        .tuned
+        .as_ref()
+        .and_then(|f| S::worst_traces(problem, x, f).map(|tr| (tr, f.worst_robustness)));
     margin_plot(dir, problem.config.margin, tt.as_ref(), tp.as_ref(), worst.as_ref())?;
     if let (Some(b), Some(t)) = (benchmark.and_then(|b| b.solution.as_ref()), tt.as_ref()) {
         benchmark_plot(dir, b, t)?;
@@ -370,7 +267,12 @@ pub fn write_all(
     write_atomic(&dir.join("report.md"), md.as_bytes())
 }
 
-fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&Trajectory>) -> Result<(), TunerError> {
+fn plots<P, M>(
+    dir: &Path,
+    r: &TuneResult<P, M>,
+    tuned: Option<&Traces>,
+    paper: Option<&Traces>,
+) -> Result<(), TunerError> {
     let evals: Vec<f64> = r.history.iter().map(|g| g.evaluations as f64).collect();
     let best: Vec<f64> = r.history.iter().map(|g| g.best_feasible_objective.unwrap_or(f64::NAN)).collect();
     let gen_best: Vec<f64> = r.history.iter().map(|g| g.generation_best_objective.unwrap_or(f64::NAN)).collect();
@@ -391,12 +293,12 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
     write_png(&dir.join("convergence.png"), &fig)?;
 
     let (Some(t), Some(p)) = (tuned, paper) else { return Ok(()) };
-    let joint_panels = |title: &str, unit: &str, pick: &dyn Fn(&Trajectory, usize) -> Vec<f64>, funnel: bool| {
-        (0..2)
+    let joint_panels = |title: &str, unit: &str, pick: &dyn Fn(&Traces, usize) -> Vec<f64>, funnel: bool| {
+        (0..t.joints())
             .map(|j| {
                 let mut panel = Panel::new(format!("{title}, joint {}", j + 1), "t (s)", unit.to_string());
                 if funnel {
-                    panel = panel.with_funnel("±F (spec)", &t.t, &t.bound_upper[j], &t.bound_lower[j], 6);
+                    panel = panel.with_funnel("±F (spec)", &t.t, &t.upper[j], &t.lower[j], 6);
                 }
                 panel.push(Series::line("paper gains", p.t.clone(), pick(p, j)).with_color(1));
                 panel.push(Series::line("tuned", t.t.clone(), pick(t, j)).with_color(0));
@@ -417,7 +319,7 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
         "Applied joint torque (nominal scenario)",
         joint_panels("Torque τ", "N·m", &|tr, j| tr.tau[j].clone(), false),
     )?;
-    if !t.voltage[0].is_empty() {
+    if t.voltage.first().is_some_and(|v| !v.is_empty()) {
         write(
             "voltages.png",
             "Motor voltage (nominal scenario)",
@@ -428,7 +330,7 @@ fn plots(dir: &Path, r: &TuneResult, tuned: Option<&Trajectory>, paper: Option<&
 }
 
 /// |e|/F on each joint's active side of the spec funnel: 1 is the funnel wall.
-fn ratio(tr: &Trajectory, j: usize) -> Vec<f64> {
+fn ratio(tr: &Traces, j: usize) -> Vec<f64> {
     tr.e[j].iter().zip(&tr.bound[j]).map(|(e, b)| if *b > 0.0 { e.abs() / b } else { f64::NAN }).collect()
 }
 
@@ -439,19 +341,19 @@ fn ratio(tr: &Trajectory, j: usize) -> Vec<f64> {
 fn margin_plot(
     dir: &Path,
     margin: f64,
-    tuned: Option<&Trajectory>,
-    paper: Option<&Trajectory>,
-    worst: Option<&(Trajectory, f64)>,
+    tuned: Option<&Traces>,
+    paper: Option<&Traces>,
+    worst: Option<&(Traces, f64)>,
 ) -> Result<(), TunerError> {
     let Some(t) = tuned else { return Ok(()) };
-    let limits = |p: Panel, tr: &Trajectory| {
+    let limits = |p: Panel, tr: &Traces| {
         let (t0, t1) = (tr.t.first().copied().unwrap_or(0.0), tr.t.last().copied().unwrap_or(1.0));
         p.with_series(Series::dashed("wall |e| = F", vec![t0, t1], vec![1.0, 1.0]).with_color(6)).with_series(
             Series::dashed(format!("constraint 1 − {margin}"), vec![t0, t1], vec![1.0 - margin; 2]).with_color(3),
         )
     };
     let mut panels = Vec::new();
-    for j in 0..2 {
+    for j in 0..t.joints() {
         let mut p = Panel::new(format!("Nominal, joint {}", j + 1), "t (s)", "|e| / F");
         if let Some(p_tr) = paper {
             p.push(Series::line("paper gains", p_tr.t.clone(), ratio(p_tr, j)).with_color(1));
@@ -460,7 +362,7 @@ fn margin_plot(
         panels.push(limits(p, t).with_y_range(0.0, 1.2));
     }
     if let Some((w, rho)) = worst {
-        for j in 0..2 {
+        for j in 0..w.joints() {
             let p = Panel::new(format!("Worst case found (ρ = {rho:+.4}), joint {}", j + 1), "t (s)", "|e| / F")
                 .with_series(Series::line("tuned", w.t.clone(), ratio(w, j)).with_color(0));
             panels.push(limits(p, w).with_y_range(0.0, 1.2));
@@ -472,7 +374,7 @@ fn margin_plot(
 }
 
 /// `benchmark.png`: τ* against the tuned controller's torque, and both errors in the funnel.
-fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Trajectory) -> Result<(), TunerError> {
+fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Traces) -> Result<(), TunerError> {
     let n = b.tau[0].len();
     let mut panels = Vec::new();
     for j in 0..2 {
@@ -507,7 +409,7 @@ fn took(seconds: f64) -> String {
 }
 
 /// The robustness section of report.md: the counterexample rounds and the final falsifications.
-fn robustness_section(s: &mut String, r: &TuneResult) {
+fn robustness_section<P, M>(s: &mut String, r: &TuneResult<P, M>, flag: &str) {
     let rb = &r.robustness;
     let _ = writeln!(s, "## Robustness: worst-case search and counterexample rounds\n");
     let _ = writeln!(s, "**Outcome: {}.**\n", rb.outcome.describe());
@@ -591,12 +493,20 @@ fn robustness_section(s: &mut String, r: &TuneResult) {
     }
     let _ = writeln!(
         s,
-        "\nReproduce or extend the search: `cargo run --release --bin falsify -- --config tuned.toml --uncertainty falsification_box.toml --seed S --budget N`.\n"
+        "\nReproduce or extend the search: `cargo run --release --bin falsify -- {flag} tuned.toml --uncertainty falsification_box.toml --seed S --budget N`.\n"
     );
 }
 
 /// The benchmark section of report.md.
-fn benchmark_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmark>) {
+fn benchmark_section<P, M>(s: &mut String, r: &TuneResult<P, M>, benchmark: Option<&Benchmark>, arm: bool) {
+    if arm {
+        let _ = writeln!(
+            s,
+            "\n## Minimum-torque benchmark\n\nNot available on an arm base: the benchmark's transcription is of the \
+             2-link model (`[benchmark]` is not used).\n"
+        );
+        return;
+    }
     let Some(b) = &r.benchmark else { return };
     let _ = writeln!(s, "\n## Minimum-torque benchmark\n");
     let Some(cost) = b.cost else {
@@ -632,7 +542,13 @@ fn benchmark_section(s: &mut String, r: &TuneResult, benchmark: Option<&Benchmar
     let _ = writeln!(s, "\n![benchmark](benchmark.png)\n");
 }
 
-fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wall: f64, threads: usize) -> String {
+fn markdown<S: Reported>(
+    problem: &Problem<S>,
+    r: &TuneResult<S::Point, S::Metrics>,
+    benchmark: Option<&Benchmark>,
+    wall: f64,
+    threads: usize,
+) -> String {
     let mut s = String::new();
     let c = &problem.config;
     let base = c.base.clone().unwrap_or_else(|| c.controller.default_base().into());
@@ -691,16 +607,19 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         );
     }
     let a = &r.admissible_initial_error;
-    let range = |v: &[[f64; 2]; 2]| {
-        (0..2).map(|j| format!("e_{}(0) ∈ ({:.4}, {:.4})", j + 1, v[j][0], v[j][1])).collect::<Vec<_>>().join(", ")
+    let range = |v: &Vec<[f64; 2]>| {
+        v.iter()
+            .enumerate()
+            .map(|(j, r)| format!("e_{}(0) ∈ ({:.4}, {:.4})", j + 1, r[0], r[1]))
+            .collect::<Vec<_>>()
+            .join(", ")
     };
     let _ = writeln!(
         s,
-        "\n**Admissible initial errors** (rad): tuned {}; paper {}. The uncertainty set draws |e_i(0)| up to {:.4}, {:.4}.",
+        "\n**Admissible initial errors** (rad): tuned {}; paper {}. The uncertainty set draws |e_i(0)| up to {}.",
         a.tuned.as_ref().map_or("— (no valid point)".into(), range),
         range(&a.paper),
-        a.uncertainty[0],
-        a.uncertainty[1]
+        a.uncertainty.iter().map(|e| format!("{e:.4}")).collect::<Vec<_>>().join(", ")
     );
     let (n, t_rms, p_rms) = fair_comparison(r);
     let _ = writeln!(s, "\n## Held-out scenarios\n");
@@ -735,12 +654,12 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
             "| {} | {:.3} | {:.2} | {:.3} | {} | {:.3} | {:.2} | {:.3} | {} |",
             t.scenario,
             mt.rms_norm(),
-            mt.peak_torque[0].max(mt.peak_torque[1]),
-            mt.min_margin[0].min(mt.min_margin[1]),
+            largest(mt.peak_torque()),
+            least(mt.min_margin()),
             breach_text(t),
             mp.rms_norm(),
-            mp.peak_torque[0].max(mp.peak_torque[1]),
-            mp.min_margin[0].min(mp.min_margin[1]),
+            largest(mp.peak_torque()),
+            least(mp.min_margin()),
             breach_text(p)
         );
     }
@@ -748,20 +667,31 @@ fn markdown(problem: &Problem, r: &TuneResult, benchmark: Option<&Benchmark>, wa
         s,
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
-    robustness_section(&mut s, r);
-    benchmark_section(&mut s, r, benchmark);
+    robustness_section(&mut s, r, S::SIMULATE);
+    benchmark_section(&mut s, r, benchmark, crate::tuned::arm_base(c));
     let _ = writeln!(
         s,
         "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![margins](margins.png)\n\n![torques](torques.png)\n"
     );
-    if matches!(problem.paper.actuator, funnelbot_env::actuator::ActuatorConfig::DcMotor { .. }) {
+    if S::has_voltages(&problem.paper) {
         let _ = writeln!(s, "![voltages](voltages.png)\n");
     }
     let _ = writeln!(
         s,
-        "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- --config tuned.toml`."
+        "`tuned.toml` reproduces the tuned nominal rollout: `cargo run --release --bin simulate -- {} tuned.toml`.",
+        S::SIMULATE
     );
     s
+}
+
+/// The largest of per-joint values (joint by joint with `f64::max`).
+fn largest(v: &[f64]) -> f64 {
+    v.iter().copied().reduce(f64::max).unwrap_or(f64::NAN)
+}
+
+/// The least of per-joint values (joint by joint with `f64::min`).
+fn least(v: &[f64]) -> f64 {
+    v.iter().copied().reduce(f64::min).unwrap_or(f64::NAN)
 }
 
 /// The solver's stop reason as result.json and rounds.json write it (`"none"` while running).

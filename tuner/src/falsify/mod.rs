@@ -65,7 +65,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use funnelbot_env::arm::{ArmConfig, ArmDeviation, ArmMetrics};
 use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use certify::{Certificate, CertifySettings, MAX_DRAWS, clopper_pearson_upper};
@@ -276,7 +275,7 @@ pub struct MethodSummary {
     pub counterexamples: u64,
 }
 
-/// The result of [`falsify`] (of [`falsify_arm`]: `Falsification<ArmDeviation, ArmMetrics>`).
+/// The result of [`falsify`] (for [`AnyArm`]: `Falsification<ArmDeviation, ArmMetrics>`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Falsification<P = Deviation, M = Metrics> {
     /// Simulations run.
@@ -292,59 +291,27 @@ pub struct Falsification<P = Deviation, M = Metrics> {
     pub methods: Vec<MethodSummary>,
 }
 
-/// Search `uncertainty` around `config` (a complete simulate config, e.g. `tuned.toml` or the
-/// tuner's candidate) for the lowest robustness, every rollout on `evaluator`
-/// ([`crate::evaluator::Local`]: inside the caller's rayon pool). Deterministic for a seed at
-/// any thread count and on any evaluator. `progress(evaluations_done)` after every batch.
-pub fn falsify(
-    config: &Config,
-    uncertainty: &Uncertainty,
-    settings: &FalsifySettings,
-    evaluator: &dyn Evaluator,
-    progress: &mut dyn FnMut(u64),
-) -> Result<Falsification, TunerError> {
-    falsify_subject::<TwoLink>(config, uncertainty, settings, evaluator, progress)
-}
-
-/// [`falsify`] around any serial arm: the same box (per-joint fields one dimension per joint of
-/// the chain), the same search and score; a joint reaching its position limit is a
-/// counterexample ([`BreachKind::JointLimit`]).
-pub fn falsify_arm(
-    config: &ArmConfig,
-    uncertainty: &Uncertainty,
-    settings: &FalsifySettings,
-    evaluator: &dyn Evaluator,
-    progress: &mut dyn FnMut(u64),
-) -> Result<Falsification<ArmDeviation, ArmMetrics>, TunerError> {
-    falsify_subject::<AnyArm>(config, uncertainty, settings, evaluator, progress)
-}
-
-/// The statistical certificate around a 2-link config: N = ⌈ln(1/δ)/ε⌉ i.i.d. draws from the
+/// The statistical certificate around a config of `S`: N = ⌈ln(1/δ)/ε⌉ i.i.d. draws from the
 /// box's law, and the exact Clopper–Pearson bound on the probability that a drawn arm breaches
 /// ([`clopper_pearson_upper`]; docs/tuning.md, "The statistical certificate").
-pub fn certify(
-    config: &Config,
+pub fn certify<S: Subject>(
+    config: &S::Config,
     uncertainty: &Uncertainty,
     settings: &CertifySettings,
     evaluator: &dyn Evaluator,
     progress: &mut dyn FnMut(u64),
-) -> Result<Certificate<Deviation, Metrics>, TunerError> {
-    certify::certify_subject::<TwoLink>(config, uncertainty, settings, evaluator, progress)
+) -> Result<Certificate<S::Point, S::Metrics>, TunerError> {
+    certify::certify_subject::<S>(config, uncertainty, settings, evaluator, progress)
 }
 
-/// [`certify`] around any serial arm.
-pub fn certify_arm(
-    config: &ArmConfig,
-    uncertainty: &Uncertainty,
-    settings: &CertifySettings,
-    evaluator: &dyn Evaluator,
-    progress: &mut dyn FnMut(u64),
-) -> Result<Certificate<ArmDeviation, ArmMetrics>, TunerError> {
-    certify::certify_subject::<AnyArm>(config, uncertainty, settings, evaluator, progress)
-}
-
-/// The search, around any [`Subject`].
-fn falsify_subject<S: Subject>(
+/// Search `uncertainty` around `config` (a complete simulate config of the arm `S`, e.g.
+/// `tuned.toml` or the tuner's candidate; for [`AnyArm`] an `arm.toml`, whose per-joint fields
+/// of the box are one dimension per joint of the chain and where a joint reaching its position
+/// limit is a counterexample, [`BreachKind::JointLimit`]) for the lowest robustness, every
+/// rollout on `evaluator` ([`crate::evaluator::Local`]: inside the caller's rayon pool).
+/// Deterministic for a seed at any thread count and on any evaluator.
+/// `progress(evaluations_done)` after every batch.
+pub fn falsify<S: Subject>(
     config: &S::Config,
     uncertainty: &Uncertainty,
     settings: &FalsifySettings,

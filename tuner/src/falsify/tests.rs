@@ -37,7 +37,7 @@ fn small(budget: u64) -> FalsifySettings {
 }
 
 fn run(config: &Config, box_: &Uncertainty, settings: &FalsifySettings) -> Falsification {
-    falsify(config, box_, settings, &Local, &mut |_| {}).unwrap()
+    falsify::<TwoLink>(config, box_, settings, &Local, &mut |_| {}).unwrap()
 }
 
 fn pool(threads: usize) -> rayon::ThreadPool {
@@ -210,7 +210,7 @@ fn run_arm(
     box_: &Uncertainty,
     settings: &FalsifySettings,
 ) -> Falsification<funnelbot_env::arm::ArmDeviation, funnelbot_env::arm::ArmMetrics> {
-    falsify_arm(config, box_, settings, &Local, &mut |_| {}).unwrap()
+    falsify::<AnyArm>(config, box_, settings, &Local, &mut |_| {}).unwrap()
 }
 
 #[test]
@@ -319,7 +319,7 @@ fn a_planted_weakness_is_not_certified_and_its_failures_reproduce() {
     l.set("funnel.decay=[4, 4]").unwrap();
     let config = l.build().unwrap().into_inner();
     let settings = CertifySettings { epsilon: 0.05, delta: 1e-3, seed: 4 };
-    let c = certify(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap();
+    let c = certify::<TwoLink>(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap();
     assert_eq!(c.draws, 139);
     assert!(c.failures > 0 && !c.certified, "{}", c.statement());
     assert_eq!(c.failures as usize, c.counterexamples.len());
@@ -331,14 +331,15 @@ fn a_planted_weakness_is_not_certified_and_its_failures_reproduce() {
             assert_eq!(simulate(&Resolved::new(cfg).unwrap()).unwrap().metrics, e.metrics);
         }
     }
-    let again = pool(1).install(|| certify(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap());
+    let again = pool(1)
+        .install(|| certify::<TwoLink>(&config, &Uncertainty::default(), &settings, &Local, &mut |_| {}).unwrap());
     assert_eq!(again, c, "the same draws at any thread count");
 }
 
 #[test]
 fn a_wide_margin_is_certified_on_the_arm_too() {
     let settings = CertifySettings { epsilon: 0.2, delta: 0.01, seed: 1 };
-    let c = certify_arm(&puma(0.3), &payload_box(0.01), &settings, &Local, &mut |_| {}).unwrap();
+    let c = certify::<AnyArm>(&puma(0.3), &payload_box(0.01), &settings, &Local, &mut |_| {}).unwrap();
     assert_eq!(c.draws, 24);
     assert!(c.certified && c.failures == 0, "{}", c.statement());
     assert!(c.statement().contains("certified at"));

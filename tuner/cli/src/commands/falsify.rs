@@ -14,9 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::cli::{ConfigArgs, ThreadArgs};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{
-    AnyArm, CertifySettings, FalsifySettings, TwoLink, certify, certify_arm, falsify, falsify_arm,
-};
+use funnelbot_tuner::falsify::{AnyArm, CertifySettings, FalsifySettings, TwoLink, certify, falsify};
 
 use crate::falsify_output::{CERTIFICATE, SEARCH, check_output_dir, write_certificate, write_outputs};
 
@@ -133,13 +131,13 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
     // (counterexamples, simulations, worst robustness, falsify.md)
     let (found, evaluations, worst, markdown) = match &base {
         Base::TwoLink(config) => {
-            let f = pool.install(|| falsify(config, &uncertainty, &settings, evaluator, &mut progress))?;
+            let f = pool.install(|| falsify::<TwoLink>(config, &uncertainty, &settings, evaluator, &mut progress))?;
             bar.finish_and_clear();
             let out = write_outputs::<TwoLink>(&args.out, config, &uncertainty, &settings, &f, SAVED_COUNTEREXAMPLES)?;
             (f.counterexamples.len(), f.evaluations, f.worst.robustness, out.markdown)
         }
         Base::Arm(arm) => {
-            let f = pool.install(|| falsify_arm(arm, &uncertainty, &settings, evaluator, &mut progress))?;
+            let f = pool.install(|| falsify::<AnyArm>(arm, &uncertainty, &settings, evaluator, &mut progress))?;
             bar.finish_and_clear();
             let out = write_outputs::<AnyArm>(&args.out, arm, &uncertainty, &settings, &f, SAVED_COUNTEREXAMPLES)?;
             (f.counterexamples.len(), f.evaluations, f.worst.robustness, out.markdown)
@@ -184,13 +182,13 @@ fn run_certificate(
     let mut progress = |n| bar.set_position(n);
     let (statement, certified, markdown) = match base {
         Base::TwoLink(config) => {
-            let c = pool.install(|| certify(config, uncertainty, &settings, evaluator, &mut progress))?;
+            let c = pool.install(|| certify::<TwoLink>(config, uncertainty, &settings, evaluator, &mut progress))?;
             bar.finish_and_clear();
             let out = write_certificate::<TwoLink>(&args.out, config, uncertainty, &c, SAVED_COUNTEREXAMPLES)?;
             (c.statement(), c.certified, out.markdown)
         }
         Base::Arm(arm) => {
-            let c = pool.install(|| certify_arm(arm, uncertainty, &settings, evaluator, &mut progress))?;
+            let c = pool.install(|| certify::<AnyArm>(arm, uncertainty, &settings, evaluator, &mut progress))?;
             bar.finish_and_clear();
             let out = write_certificate::<AnyArm>(&args.out, arm, uncertainty, &c, SAVED_COUNTEREXAMPLES)?;
             (c.statement(), c.certified, out.markdown)

@@ -9,11 +9,11 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::ThreadArgs;
-use crate::report::{Assessment, Robustness, TuneResult, assemble, benchmark, fair_comparison, write_all};
+use crate::report::{Assessment, Robustness, TuneResult, assemble, fair_comparison, write_all};
 use funnelbot_cmaes::CmaEs;
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{Falsification, FalsifySettings, certify, falsify};
+use funnelbot_tuner::falsify::{AnyArm, Falsification, FalsifySettings, Subject, TwoLink, certify, falsify};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::rounds::{
     FalsifySummary, Finished, Outcome, Round, RoundsState, falsification_box, next_round, round_settings,
@@ -24,6 +24,8 @@ use funnelbot_tuner::run::{
     Claim, claim_dir, evaluate, evaluate_paper, load_checkpoint, new_solver, optimise, resume_solver,
 };
 use funnelbot_tuner::tune_config::{Family, TuneConfig};
+
+use crate::tuned::{Reported, arm_base};
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 /// `--controller pcc|smc|fsmc`, listed in `--help` and in clap's error for anything else.
@@ -137,7 +139,7 @@ struct Summary {
 }
 
 impl Summary {
-    fn of(result: &TuneResult) -> Self {
+    fn of<P, M>(result: &TuneResult<P, M>) -> Self {
         Summary {
             family: result.controller,
             feasible: result.feasible,
@@ -165,8 +167,8 @@ impl Summary {
 }
 
 /// One round's CMA-ES, with a progress bar; `None` when interrupted (`--stop-after-generations`).
-fn search(
-    problem: &Problem,
+fn search<S: Reported>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     solver: CmaEs,
     dir: &std::path::Path,
@@ -203,14 +205,17 @@ fn search(
     Ok(Some(solver))
 }
 
+/// A falsification of one kind of arm and its summary for result.json.
+type Found<S> = (Falsification<<S as Subject>::Point, <S as Subject>::Metrics>, FalsifySummary);
+
 /// Falsify `config` over the problem's falsification box, with a progress bar.
-fn falsify_with_bar(
-    config: &funnelbot_env::Config,
-    problem: &Problem,
+fn falsify_with_bar<S: Reported>(
+    config: &S::Config,
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     settings: &FalsifySettings,
     label: &str,
-) -> Result<(Falsification, FalsifySummary), TunerError> {
+) -> Result<Found<S>, TunerError> {
     let bar = ProgressBar::new(settings.budget).with_style(
         ProgressStyle::with_template("{prefix} [{bar:28}] {pos}/{len} runs  ETA {eta}")
             .expect("valid template")
@@ -218,16 +223,16 @@ fn falsify_with_bar(
     );
     bar.set_prefix(label.to_string());
     let started = Instant::now();
-    let f = falsify(config, &falsification_box(problem), settings, evaluator, &mut |n| bar.set_position(n))?;
+    let f = falsify::<S>(config, &falsification_box(problem), settings, evaluator, &mut |n| bar.set_position(n))?;
     bar.finish_and_clear();
-    let summary = FalsifySummary::of(&f, settings.seed, started.elapsed().as_secs_f64());
+    let summary = FalsifySummary::of::<S>(&f, settings.seed, started.elapsed().as_secs_f64());
     Ok((f, summary))
 }
 
 /// The statistical certificate of the final point `x` over the falsification box (`[certify]`);
 /// `None` when it is off or `x` is not a valid candidate (no feasible point).
-fn certify_final(
-    problem: &Problem,
+fn certify_final<S: Reported>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     x: &[f64],
 ) -> Result<Option<crate::report::CertificateSummary>, TunerError> {
@@ -241,19 +246,20 @@ fn certify_final(
     );
     bar.set_prefix("certify tuned gains");
     let started = Instant::now();
-    let cert = certify(&candidate, &falsification_box(problem), &settings, evaluator, &mut |n| bar.set_position(n))?;
+    let cert =
+        certify::<S>(&candidate, &falsification_box(problem), &settings, evaluator, &mut |n| bar.set_position(n))?;
     bar.finish_and_clear();
     Ok(Some(crate::report::CertificateSummary::of(&cert, started.elapsed().as_secs_f64())))
 }
 
 /// A round's falsification of its best point `x`: a screening search first, and the full one
 /// when the screening finds nothing (only a full search may call a point robust; see `rounds`).
-fn falsify_round(
-    problem: &Problem,
+fn falsify_round<S: Reported>(
+    problem: &Problem<S>,
     evaluator: &dyn Evaluator,
     x: &[f64],
     round: usize,
-) -> Result<(Falsification, FalsifySummary), TunerError> {
+) -> Result<Found<S>, TunerError> {
     let candidate = problem.candidate_config(x)?;
     if let Some(screen) = screen_settings(&problem.config, round) {
         let found = falsify_with_bar(&candidate, problem, evaluator, &screen, &format!("screen round {round}"))?;
@@ -265,7 +271,7 @@ fn falsify_round(
     falsify_with_bar(&candidate, problem, evaluator, &settings, &format!("falsify round {round}"))
 }
 
-fn tune_one(
+fn tune_one<S: Reported>(
     config: TuneConfig,
     evaluator: &dyn Evaluator,
     dir: &std::path::Path,
@@ -277,7 +283,7 @@ fn tune_one(
     // The rounds done so far (an interrupted run's, on --resume) and the config the run began with.
     let state =
         if claim == Claim::Resume { RoundsState::load_or_new(dir, &config)? } else { RoundsState::new(config.clone()) };
-    let problem = crate::benchmark::problem(config)?;
+    let problem = S::problem(config)?;
     let _lock = claim_dir(dir, &problem, claim)?;
     let Some(done) = run_rounds(problem, state, evaluator, dir, claim == Claim::Resume, stop)? else {
         return Ok(None);
@@ -294,24 +300,40 @@ fn tune_one(
     Ok(Some(summary))
 }
 
+/// [`tune_one`] for the kind of arm the config's base is ([`arm_base`]).
+fn tune_routed(
+    config: TuneConfig,
+    evaluator: &dyn Evaluator,
+    dir: &std::path::Path,
+    claim: Claim,
+    threads: usize,
+    stop: StopAt,
+) -> Result<Option<Summary>, TunerError> {
+    if arm_base(&config) {
+        tune_one::<AnyArm>(config, evaluator, dir, claim, threads, stop)
+    } else {
+        tune_one::<TwoLink>(config, evaluator, dir, claim, threads, stop)
+    }
+}
+
 /// `--resume` of a run that wrote all its outputs: its summary line and exit code, read from
 /// its (hash-checked) rounds.json, when the directory holds one run (as for any resume), the
 /// rounds end with the checkpoint's config, and its result.json and report.md are still there;
 /// `None` when the run has work left (or its outputs were removed: the last step is redone).
-fn finished_run(dir: &std::path::Path, config: &TuneConfig) -> Result<Option<Finished>, TunerError> {
-    let problem = crate::benchmark::problem(config.clone())?;
+fn finished_run<S: Reported>(dir: &std::path::Path, config: &TuneConfig) -> Result<Option<Finished>, TunerError> {
+    let problem = S::problem(config.clone())?;
     let _lock = claim_dir(dir, &problem, Claim::Resume)?;
     let state = RoundsState::load_or_new(dir, config)?;
     let Some(finished) = state.finished else { return Ok(None) };
-    let last = crate::benchmark::problem(state.next.unwrap_or(state.original))?;
+    let last = S::problem(state.next.unwrap_or(state.original))?;
     let outputs = ["result.json", "report.md"].iter().all(|f| std::fs::symlink_metadata(dir.join(f)).is_ok());
     Ok((outputs && last.config == problem.config).then_some(finished))
 }
 
 /// What the counterexample rounds end with: the last round's problem and solver, its best
 /// point, how the rounds ended and the final falsification of that point.
-struct RoundsDone {
-    problem: Problem,
+struct RoundsDone<S: Reported> {
+    problem: Problem<S>,
     state: RoundsState,
     solver: CmaEs,
     x: Vec<f64>,
@@ -322,18 +344,18 @@ struct RoundsDone {
 /// Search, falsify, add the counterexamples, search again, until a round ends the run
 /// ([`Round::outcome`]); resumes where an interrupted run stopped. `None`: stopped on request
 /// (`stop`) or interrupted, with the state saved for `--resume`.
-fn run_rounds(
-    mut problem: Problem,
+fn run_rounds<S: Reported>(
+    mut problem: Problem<S>,
     mut state: RoundsState,
     evaluator: &dyn Evaluator,
     dir: &std::path::Path,
     mut resume: bool,
     stop: StopAt,
-) -> Result<Option<RoundsDone>, TunerError> {
+) -> Result<Option<RoundsDone<S>>, TunerError> {
     // Killed between a round's end and the next round's first checkpoint: the checkpoint is
     // the finished round's, rounds.json holds the next round's config.
     if let Some(next) = state.next.as_ref().filter(|next| resume && **next != problem.config) {
-        problem = crate::benchmark::problem(next.clone())?;
+        problem = S::problem(next.clone())?;
         resume = false;
     }
     // Killed after the last round was recorded: report it (the checkpoint holds its best point).
@@ -382,7 +404,7 @@ fn run_rounds(
                 }
                 (None, None) => unreachable!("Round::outcome is Some for a round without a falsification"),
             };
-            let (next, added) = next_round(&problem.config, round, &x, &f);
+            let (next, added) = next_round::<S>(&problem.config, round, &x, &f);
             eprintln!(
                 "round {round}: {} {:.4} {}; falsification: {}; adding {} counterexample(s)",
                 problem.config.objective.label(),
@@ -393,7 +415,7 @@ fn run_rounds(
             );
             record.added = added;
             state.rounds.push(record);
-            problem = crate::benchmark::problem(next)?;
+            problem = S::problem(next)?;
             state.next = Some(problem.config.clone());
             state.save(dir)?;
             if stop.after_round == Some(round) {
@@ -407,10 +429,11 @@ fn run_rounds(
 
 /// The tuned and the paper's gains on the training and held-out scenarios, the paper gains'
 /// falsification (same seed as the tuned gains' final one) and the benchmark, as one result.
-fn assess(
-    done: &RoundsDone,
+#[allow(clippy::type_complexity)]
+fn assess<S: Reported>(
+    done: &RoundsDone<S>,
     evaluator: &dyn Evaluator,
-) -> Result<(TuneResult, Option<crate::report::Benchmark>), TunerError> {
+) -> Result<(TuneResult<S::Point, S::Metrics>, Option<crate::benchmark::Benchmark>), TunerError> {
     let RoundsDone { problem, state, solver, x, outcome, final_falsification } = done;
     let paper_falsification = match &final_falsification {
         Some(t) => {
@@ -435,10 +458,10 @@ fn assess(
         training: evaluate_paper(problem, evaluator, false)?,
         held_out: evaluate_paper(problem, evaluator, true)?,
     };
-    if problem.config.benchmark.enabled {
+    if problem.config.benchmark.enabled && !arm_base(&problem.config) {
         eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
     }
-    let bench = benchmark(problem, x)?;
+    let bench = S::benchmark(problem, x)?;
     let result = assemble(
         problem,
         solver,
@@ -452,7 +475,7 @@ fn assess(
 }
 
 /// The run's one-line summary.
-fn result_line(result: &TuneResult) -> String {
+fn result_line<P, M: funnelbot_tuner::problem::TuneMetrics>(result: &TuneResult<P, M>) -> String {
     let feasible = result.feasible;
     let (n, t_rms, p_rms) = fair_comparison(result);
     format!(
@@ -509,7 +532,12 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
             print!("{}", toml::to_string(&config).map_err(|e| TunerError::serialize("the tuning config", e))?);
             return Ok(0);
         }
-        if let Some(finished) = finished_run(dir, &config)? {
+        let finished = if arm_base(&config) {
+            finished_run::<AnyArm>(dir, &config)?
+        } else {
+            finished_run::<TwoLink>(dir, &config)?
+        };
+        if let Some(finished) = finished {
             eprintln!("{}: finished already, nothing to resume; its summary: {}", dir.display(), finished.summary);
             return Ok(finished.exit_code);
         }
@@ -518,14 +546,19 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
             return Err(TunerError::Usage("--resume DIR writes into DIR; drop --out".into()));
         }
         return pool
-            .install(|| tune_one(config, evaluator, dir, Claim::Resume, threads, stop))
+            .install(|| tune_routed(config, evaluator, dir, Claim::Resume, threads, stop))
             .map(|s| s.map_or(0, |s| s.exit_code()));
     }
     let config = load(&args)?;
     if args.dump_config {
-        let problem = crate::benchmark::problem(config)?;
-        let mut c = problem.config.clone();
-        c.search.params = problem.params.clone();
+        let (mut c, params) = if arm_base(&config) {
+            let problem = AnyArm::problem(config)?;
+            (problem.config, problem.params)
+        } else {
+            let problem = TwoLink::problem(config)?;
+            (problem.config, problem.params)
+        };
+        c.search.params = params;
         print!("{}", toml::to_string(&c).map_err(|e| TunerError::serialize("the tuning config", e))?);
         return Ok(0);
     }
@@ -533,16 +566,23 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
     if !args.compare {
         let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/tune"));
         return pool
-            .install(|| tune_one(config, evaluator, &dir, claim, threads, stop))
+            .install(|| tune_routed(config, evaluator, &dir, claim, threads, stop))
             .map(|s| s.map_or(0, |s| s.exit_code()));
     }
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
+    if arm_base(&config) {
+        return Err(TunerError::invalid(
+            "base",
+            format!("\"{}\" with --compare", config.base.as_deref().unwrap_or_default()),
+            "a 2-link base: --compare tunes every family on its paper preset, and the arm presets are PCC only (tune an arm family by family with its own base)",
+        ));
+    }
     let mut rows = Vec::new();
     for family in Family::ALL {
         let c = config.clone().for_family(family);
-        if let Some(row) =
-            pool.install(|| tune_one(c, evaluator, &dir.join(family.name()), claim, threads, StopAt::default()))?
-        {
+        if let Some(row) = pool.install(|| {
+            tune_one::<TwoLink>(c, evaluator, &dir.join(family.name()), claim, threads, StopAt::default())
+        })? {
             rows.push(row);
         }
     }

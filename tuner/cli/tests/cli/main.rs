@@ -11,6 +11,7 @@ mod falsify_cli;
 mod mintorque;
 mod rounds_cli;
 mod simulate_cli;
+mod tune_arm_cli;
 mod tune_cli;
 mod tune_config;
 mod tune_outdir;

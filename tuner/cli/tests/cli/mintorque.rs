@@ -16,15 +16,16 @@ use funnelbot_env::reference::Reference;
 use funnelbot_env::{Config, Resolved, simulate};
 use funnelbot_mintorque::MinTorqueError;
 use funnelbot_mintorque::{MinTorque, MinTorqueSettings, gap, minimum_torque};
+use funnelbot_tuner::falsify::TwoLink;
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::TuneConfig;
 use nalgebra::Vector2;
 
 /// The tuner's default problem, nominal scenario, shortened to `duration`.
 fn nominal(duration: f64) -> Config {
-    let problem = Problem::new(TuneConfig::default()).unwrap();
+    let problem = Problem::<TwoLink>::new(TuneConfig::default()).unwrap();
     let mut cfg = problem.paper.clone();
-    problem.scenarios[0].apply(&mut cfg).unwrap();
+    problem.scenarios[0].deviation.apply(&mut cfg).unwrap();
     cfg.sim.duration = duration;
     cfg
 }

@@ -13,11 +13,7 @@
 
 use argmin::core::{CostFunction, Error as ArgminError};
 use funnelbot_env::config::path;
-use funnelbot_env::controller::ControllerConfig;
-use funnelbot_env::funnel::FunnelConfig;
-use funnelbot_env::{
-    Config, Deviation, Error as EnvError, Layers, Metrics, Resolved, Rollout, Uncertainty, simulate_batch,
-};
+use funnelbot_env::{Deviation, Metrics, Uncertainty};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -25,8 +21,13 @@ use toml::{Table, Value};
 
 use crate::error::TunerError;
 use crate::evaluator::{Evaluator, Job, Local, evaluate};
-use crate::tune_config::{Family, FunnelSearch, Objective, Param, ScenarioConfig, TuneConfig};
+use crate::falsify::TwoLink;
+use crate::tune_config::{Objective, TuneConfig};
 use funnelbot_cmaes::Fitness;
+
+mod tunable;
+
+pub use tunable::{Tunable, TuneMetrics};
 
 /// A controller funnel must admit this multiple of the largest initial error of the uncertainty
 /// set: room for the encoder's quantisation and noise on the first measurement (the measured
@@ -34,27 +35,12 @@ use funnelbot_cmaes::Fitness;
 /// ρ0 at the same multiple.
 pub const INITIAL_ERROR_ROOM: f64 = 1.1;
 
-/// The open interval (lo, hi) of initial errors e(0) a config admits, per joint: inside the spec
-/// funnel at t = 0 and, for PCC, inside its own funnel (where the error variable is defined).
-pub fn admissible_initial_error(cfg: &Config) -> [[f64; 2]; 2] {
-    let spec = cfg.funnel.joints();
-    let own = match &cfg.controller {
-        ControllerConfig::Pcc { funnel: Some(f), .. } => Some(f.joints()),
-        _ => None,
-    };
-    std::array::from_fn(|j| {
-        let (p, n) = spec[j].sides(0.0);
-        let (cp, cn) = own.map_or((p, n), |f| f[j].sides(0.0));
-        [-n.min(cn), p.min(cp)]
-    })
-}
-
-/// One scenario: a named point of the uncertainty box.
+/// One scenario: a named point of the uncertainty box (for the 2-link arm by default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Scenario {
+pub struct Scenario<P = Deviation> {
     pub name: String,
     #[serde(flatten)]
-    pub deviation: Deviation,
+    pub deviation: P,
 }
 
 impl Scenario {
@@ -65,84 +51,73 @@ impl Scenario {
             deviation: Deviation { initial_error: Some(initial_error), ..Deviation::none() },
         }
     }
-
-    /// Apply to a config ([`Deviation::apply`]).
-    pub fn apply(&self, cfg: &mut Config) -> Result<(), funnelbot_env::Error> {
-        self.deviation.apply(cfg)
-    }
 }
 
-/// Draw a scenario set: the nominal scenario and `count` seeded draws from the box.
-pub fn draw_scenarios(
+/// Draw a scenario set around `base`: the nominal scenario (the base's own initial error) and
+/// `count` seeded draws from the box.
+pub fn draw_scenarios<S: Tunable>(
+    base: &S::Config,
     uncertainty: &Uncertainty,
     count: usize,
     seed: u64,
-    nominal_error: [f64; 2],
     prefix: &str,
-) -> Vec<Scenario> {
+) -> Vec<Scenario<S::Point>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut out = vec![Scenario::nominal(nominal_error)];
+    let nominal = Scenario { name: "nominal".into(), deviation: S::nominal(base, &S::initial_error(base)) };
+    let mut out = vec![nominal];
     out.extend(
-        (0..count).map(|k| Scenario { name: format!("{prefix}{}", k + 1), deviation: uncertainty.draw(&mut rng) }),
+        (0..count)
+            .map(|k| Scenario { name: format!("{prefix}{}", k + 1), deviation: S::draw(base, uncertainty, &mut rng) }),
     );
     out
 }
 
 /// What one candidate did on one scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ScenarioResult {
+pub struct ScenarioResult<M = Metrics> {
     pub scenario: String,
-    pub metrics: Metrics,
+    pub metrics: M,
     /// No breach, no divergence and |e|/F < 1 − m throughout.
     pub feasible: bool,
 }
 
-/// The assembled problem: what CMA-ES minimises.
+/// The assembled problem: what CMA-ES minimises, on the 2-link arm ([`TwoLink`], the default)
+/// or any serial arm ([`crate::falsify::AnyArm`]).
 #[derive(Clone, Debug)]
-pub struct Problem {
+pub struct Problem<S: Tunable = TwoLink> {
     pub config: TuneConfig,
-    pub params: Vec<Param>,
+    pub params: Vec<crate::tune_config::Param>,
     /// Unresolved base table (with the PCC's own funnel made explicit), params applied on top.
     base: Table,
     /// The base config's controller: the paper's gains.
-    pub paper: Config,
+    pub paper: S::Config,
     /// The training scenarios: nominal, drawn, then the counterexamples of earlier rounds.
-    pub scenarios: Vec<Scenario>,
+    pub scenarios: Vec<Scenario<S::Point>>,
     /// How many of `scenarios` the objective averages over: the nominal and drawn ones. The
     /// counterexamples constrain (the candidate must not breach on them) but do not weigh the
     /// torque: they are worst cases, not typical operation, and with them in the average each
     /// round's objective would measure another mix and the rounds' torques would not compare.
     pub objective_scenarios: usize,
-    pub held_out: Vec<Scenario>,
-    spec: FunnelConfig,
+    pub held_out: Vec<Scenario<S::Point>>,
 }
 
-impl Problem {
+impl<S: Tunable> Problem<S> {
     pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
         config.validate()?;
         let c = &config;
         let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
-        let layers = Layers::from_sources(Some(&base_name), &[], &c.set)?;
-        let paper = layers.build()?.into_inner();
-        check_rollout_steps(c, &paper)?;
-        if paper.controller.name() != c.controller.name() {
+        let (mut base, paper) = S::base(&base_name, &c.set)?;
+        check_rollout_steps::<S>(c, &paper)?;
+        if S::controller_name(&paper) != c.controller.name() {
             return Err(TunerError::invalid(
                 "controller",
                 format!("\"{}\"", c.controller.name()),
-                format!("\"{}\", the controller.kind of base `{base_name}`", paper.controller.name()),
+                format!("\"{}\", the controller.kind of base `{base_name}`", S::controller_name(&paper)),
             ));
         }
-        check_box_corners(c, &paper, &base_name)?;
-        check_counterexamples(c, &paper, &base_name)?;
-        let mut base = layers.table().clone();
-        let spec = paper.funnel.clone();
-        if c.controller == Family::Pcc
-            && let Some(Value::Table(ctrl)) = base.get_mut("controller")
-            && !ctrl.contains_key("funnel")
-        {
-            let f = Table::try_from(&spec).map_err(|e| TunerError::serialize("the spec funnel", e))?;
-            ctrl.insert("funnel".into(), Value::Table(f));
-        }
+        check_box_corners::<S>(c, &paper, &base_name)?;
+        let counterexamples = stored_counterexamples::<S>(c, &paper, &base_name)?;
+        S::explicit_funnel(&mut base, &paper)?;
         // Metrics only, with the constraint margin in the graded violation.
         path::set(&mut base, "sim.log_period", Value::Float(0.0))?;
         path::set(&mut base, "sim.violation_margin", Value::Float(c.margin))?;
@@ -151,17 +126,17 @@ impl Problem {
         // The box must fit the base: e.g. a circle reference takes one amplitude and frequency
         // factor for both joints. A probe point with a different coordinate in every dimension
         // (so the joints differ wherever the box lets them) finds such a misfit before any run.
-        let d = sc.uncertainty.dimensions().len();
+        let d = S::dimensions(&paper, &sc.uncertainty)?.len();
         let probe: Vec<f64> = (0..d).map(|k| (k + 1) as f64 / (d + 1) as f64).collect();
-        sc.uncertainty.at(&probe)?.apply(&mut paper.clone()).map_err(|e| match e {
-            funnelbot_env::Error::InvalidField { field, value, expected } => {
+        let point = S::point(&paper, &sc.uncertainty, &probe)?;
+        S::evaluation_config(&paper, &point).map_err(|e| match e {
+            TunerError::Config(funnelbot_env::Error::InvalidField { field, value, expected }) => {
                 TunerError::invalid(format!("scenarios.{field}"), value, format!("{expected} (base `{base_name}`)"))
             }
-            other => TunerError::Config(other),
+            other => other,
         })?;
-        let e0 = paper.initial.error;
         let params = if c.search.params.is_empty() {
-            default_params(c.controller, &paper, sc, c.search.funnel)?
+            S::default_params(c.controller, &paper, sc, c.search.funnel)?
         } else {
             c.search.params.clone()
         };
@@ -188,16 +163,15 @@ impl Problem {
                 ),
             ));
         }
-        let mut scenarios = draw_scenarios(&sc.uncertainty, sc.count, sc.seed, e0, "train-");
+        let mut scenarios = draw_scenarios::<S>(&paper, &sc.uncertainty, sc.count, sc.seed, "train-");
         let objective_scenarios = scenarios.len();
-        scenarios.extend(
-            c.counterexamples.iter().map(|c| Scenario { name: c.name.clone(), deviation: c.deviation.clone() }),
-        );
-        let mut held_out = draw_scenarios(&sc.uncertainty, c.validation.count, c.validation.seed, e0, "held-out-");
+        scenarios.extend(counterexamples);
+        let mut held_out =
+            draw_scenarios::<S>(&paper, &sc.uncertainty, c.validation.count, c.validation.seed, "held-out-");
         for s in &mut held_out {
-            s.deviation.substeps = Some(c.validation.substeps);
+            S::with_substeps(&mut s.deviation, c.validation.substeps);
         }
-        let problem = Self { config, params, base, paper, scenarios, objective_scenarios, held_out, spec };
+        let problem = Self { config, params, base, paper, scenarios, objective_scenarios, held_out };
         // The infeasible-spec check: the paper's own controller at the nominal point must be valid.
         problem.candidate_config(&problem.paper_point())?;
         Ok(problem)
@@ -215,29 +189,20 @@ impl Problem {
     }
 
     /// The simulation config of a candidate (no scenario applied).
-    pub fn candidate_config(&self, x: &[f64]) -> Result<Config, TunerError> {
+    pub fn candidate_config(&self, x: &[f64]) -> Result<S::Config, TunerError> {
         let mut t = self.base.clone();
         for (p, v) in self.params.iter().zip(self.decode(x)) {
             path::set(&mut t, &p.path, Value::Float(v))?;
         }
-        let cfg = Config::from_table(t)?.into_inner();
-        if let ControllerConfig::Pcc { funnel: Some(f), .. } = &cfg.controller {
-            let (fc, fs) = (f.joints(), self.spec.joints());
-            if let Some(j) = (0..2).find(|&j| !fc[j].inside(&fs[j])) {
-                return Err(TunerError::invalid(
-                    "controller.funnel",
-                    format!("joint {}'s funnel", j + 1),
-                    "a funnel inside the spec funnel for all t ≥ 0",
-                ));
-            }
-        }
+        let cfg = S::from_table(t)?;
+        S::check_inside_spec(&cfg, &self.paper)?;
         // The controller must admit every initial error the uncertainty set allows: a constraint
         // of the search, not a rejection at `simulate` time. The PCC's own funnel needs
         // INITIAL_ERROR_ROOM (it sees the measured error); the spec funnel the true error.
         let e = self.max_initial_error();
-        let room = if matches!(cfg.controller, ControllerConfig::Pcc { .. }) { INITIAL_ERROR_ROOM } else { 1.0 };
-        let admissible = admissible_initial_error(&cfg);
-        if let Some(j) = (0..2).find(|&j| !(admissible[j][0] < -room * e[j] && room * e[j] < admissible[j][1])) {
+        let room = if S::controller_name(&cfg) == "pcc" { INITIAL_ERROR_ROOM } else { 1.0 };
+        let admissible = S::admissible_initial_error(&cfg);
+        if let Some(j) = (0..e.len()).find(|&j| !(admissible[j][0] < -room * e[j] && room * e[j] < admissible[j][1])) {
             return Err(TunerError::invalid(
                 format!("controller.funnel (joint {})", j + 1),
                 format!("admissible initial errors ({:.4}, {:.4}) rad", admissible[j][0], admissible[j][1]),
@@ -253,56 +218,57 @@ impl Problem {
 
     /// Largest |initial error| per joint over the scenarios: the box's `initial_error` and the
     /// base config's own (the nominal scenario's) initial error.
-    pub fn max_initial_error(&self) -> [f64; 2] {
-        let e0 = self.paper.initial.error;
+    pub fn max_initial_error(&self) -> Vec<f64> {
         let e = self.config.scenarios.uncertainty.initial_error;
-        [e.max(e0[0].abs()), e.max(e0[1].abs())]
+        S::initial_error(&self.paper).iter().map(|e0| e.max(e0.abs())).collect()
     }
 
-    /// Run configs on scenarios (metrics only), in order: their rollouts in one batch of the
-    /// lockstep engine ([`simulate_batch`], the same bits as one `simulate` each).
-    pub fn run_scenarios(&self, runs: &[(&Config, &Scenario)]) -> Vec<ScenarioResult> {
+    /// Run configs on scenarios (metrics only), in order ([`crate::falsify::Subject::simulate`]:
+    /// for the 2-link arm one batch of the lockstep engine, the same bits as one `simulate` each).
+    pub fn run_scenarios(&self, runs: &[(&S::Config, &Scenario<S::Point>)]) -> Vec<ScenarioResult<S::Metrics>> {
         let mut configs = Vec::with_capacity(runs.len());
-        let slots: Vec<Result<usize, EnvError>> = runs
+        // Per run: its index in `configs`, or why its scenario does not apply.
+        let slots: Vec<Result<usize, String>> = runs
             .iter()
             .map(|(cfg, s)| {
-                let mut c = (*cfg).clone();
-                let resolved = s.apply(&mut c).and_then(|()| Resolved::new(c))?;
-                configs.push(resolved);
+                let c = S::apply(cfg, &s.deviation).map_err(|e| e.to_string())?;
+                configs.push(c);
                 Ok(configs.len() - 1)
             })
             .collect();
-        let mut rollouts: Vec<Option<Result<Rollout, EnvError>>> =
-            simulate_batch(&configs).into_iter().map(Some).collect();
+        let mut rollouts: Vec<Option<_>> = S::simulate(configs).into_iter().map(Some).collect();
         runs.iter()
             .zip(slots)
-            .map(|((_, s), slot)| self.scenario_result(s, slot.and_then(|k| rollouts[k].take().expect("used once"))))
+            .map(|((_, s), slot)| {
+                let outcome = slot.and_then(|k| rollouts[k].take().expect("used once").map_err(|e| e.to_string()));
+                self.scenario_result(s, outcome)
+            })
             .collect()
     }
 
-    fn scenario_result(&self, s: &Scenario, outcome: Result<Rollout, EnvError>) -> ScenarioResult {
+    fn scenario_result(
+        &self,
+        s: &Scenario<S::Point>,
+        outcome: Result<S::Metrics, String>,
+    ) -> ScenarioResult<S::Metrics> {
         match outcome {
-            Ok(r) => {
-                let feasible = self.feasible(&r.metrics);
-                ScenarioResult { scenario: s.name.clone(), metrics: r.metrics, feasible }
+            Ok(metrics) => {
+                let feasible = self.feasible(&metrics);
+                ScenarioResult { scenario: s.name.clone(), metrics, feasible }
             }
-            Err(e) => {
-                // A scenario the config rejects (e.g. initial error outside a searched
-                // funnel, or a reference change the base cannot take) counts as an immediate breach.
-                let m = Metrics {
-                    divergence: Some(funnelbot_env::Divergence { t: 0.0, joint: 0, reason: e.to_string() }),
-                    ..Metrics::default()
-                };
-                ScenarioResult { scenario: s.name.clone(), metrics: m, feasible: false }
+            // A scenario the config rejects (e.g. initial error outside a searched funnel, or a
+            // reference change the base cannot take) counts as an immediate breach.
+            Err(reason) => {
+                ScenarioResult { scenario: s.name.clone(), metrics: S::Metrics::refused(reason), feasible: false }
             }
         }
     }
 
-    fn feasible(&self, m: &Metrics) -> bool {
-        m.completed
-            && m.breach.is_none()
-            && m.divergence.is_none()
-            && m.max_error_ratio.iter().all(|r| *r < 1.0 - self.config.margin)
+    fn feasible(&self, m: &S::Metrics) -> bool {
+        m.completed()
+            && m.breach().is_none()
+            && m.divergence().is_none()
+            && m.max_error_ratio().iter().all(|r| *r < 1.0 - self.config.margin)
     }
 
     /// Fitness of a candidate over the training scenarios, its rollouts on this machine.
@@ -337,6 +303,14 @@ impl Problem {
             })
             .collect())
     }
+
+    /// The scenarios of a set.
+    pub fn set(&self, set: ScenarioSet) -> &[Scenario<S::Point>] {
+        match set {
+            ScenarioSet::Training => &self.scenarios,
+            ScenarioSet::HeldOut => &self.held_out,
+        }
+    }
 }
 
 /// The fitness of a candidate that cannot run (outside the spec funnel, an invalid combination).
@@ -347,27 +321,50 @@ fn ranked_last() -> Fitness {
 /// Deb-compatible fitness: objective over the first `objective_runs` rollouts, violation over all
 /// = Σ (graded funnel violation + the fraction of the run lost to a stop), +∞ for divergence;
 /// g = max ratio − (1 − m) over all.
-pub fn fitness_of(runs: &[ScenarioResult], objective_runs: usize, objective: Objective, margin: f64) -> Fitness {
+pub fn fitness_of<M: TuneMetrics + Clone>(
+    runs: &[ScenarioResult<M>],
+    objective_runs: usize,
+    objective: Objective,
+    margin: f64,
+) -> Fitness {
     let mut violation = 0.0;
     let mut g = f64::NEG_INFINITY;
-    let metrics: Vec<Metrics> = runs.iter().take(objective_runs).map(|r| r.metrics.clone()).collect();
+    let metrics: Vec<&M> = runs.iter().take(objective_runs).map(|r| &r.metrics).collect();
     for r in runs {
         let m = &r.metrics;
-        if m.divergence.is_some() {
+        if m.divergence().is_some() {
             return Fitness::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
         }
-        let lost = if m.completed { 0.0 } else { 1.0 };
-        violation += m.violation + lost;
-        g = g.max(m.max_error_ratio[0].max(m.max_error_ratio[1]) - (1.0 - margin));
-        if !r.feasible && m.violation + lost <= 0.0 {
+        let lost = if m.completed() { 0.0 } else { 1.0 };
+        violation += m.violation() + lost;
+        g = g.max(largest(m.max_error_ratio()) - (1.0 - margin));
+        if !r.feasible && m.violation() + lost <= 0.0 {
             // Breach recorded exactly at the threshold: keep it infeasible.
             violation += f64::MIN_POSITIVE;
         }
     }
-    Fitness::new(objective.of(&metrics), violation, g)
+    Fitness::new(objective_of(objective, &metrics), violation, g)
 }
 
-impl CostFunction for Problem {
+/// The objective over a set of completed rollouts.
+pub fn objective_of<M: TuneMetrics>(objective: Objective, runs: &[&M]) -> f64 {
+    let n = runs.len().max(1) as f64;
+    match objective {
+        Objective::RmsTorque => {
+            (runs.iter().map(|m| m.torque_sq_integral() / m.duration().max(f64::MIN_POSITIVE)).sum::<f64>() / n).sqrt()
+        }
+        Objective::PeakTorque => runs.iter().map(|m| largest(m.peak_torque())).fold(0.0, f64::max),
+        Objective::TorqueSqIntegral => runs.iter().map(|m| m.torque_sq_integral()).sum::<f64>() / n,
+        Objective::ElectricalEnergy => runs.iter().map(|m| m.electrical_energy()).sum::<f64>() / n,
+    }
+}
+
+/// The largest of per-joint values (`f64::max` joint by joint, as `a.max(b)` for two joints).
+pub(crate) fn largest(v: &[f64]) -> f64 {
+    v.iter().copied().reduce(f64::max).unwrap_or(f64::NEG_INFINITY)
+}
+
+impl<S: Tunable> CostFunction for Problem<S> {
     type Param = Vec<f64>;
     type Output = Fitness;
 
@@ -378,20 +375,20 @@ impl CostFunction for Problem {
 
 /// One rollout's RK4 steps (duration / sample period × the most substeps any scenario uses)
 /// within `limits.rollout_steps`.
-fn check_rollout_steps(c: &TuneConfig, paper: &Config) -> Result<(), TunerError> {
-    let sim = &paper.sim;
-    let substeps = [sim.substeps, c.validation.substeps, c.scenarios.uncertainty.substeps.map_or(1, |s| s[1])]
+fn check_rollout_steps<S: Tunable>(c: &TuneConfig, paper: &S::Config) -> Result<(), TunerError> {
+    let (duration, sample_period, base_substeps) = S::timing(paper);
+    let substeps = [base_substeps, c.validation.substeps, c.scenarios.uncertainty.substeps.map_or(1, |s| s[1])]
         .into_iter()
         .max()
         .unwrap_or(1);
-    let steps = (sim.duration / sim.sample_period).ceil() * substeps as f64;
+    let steps = (duration / sample_period).ceil() * substeps as f64;
     let limit = c.limits.rollout_steps;
     if steps <= limit as f64 {
         return Ok(());
     }
     Err(TunerError::invalid(
         "sim.duration",
-        sim.duration,
+        duration,
         format!(
             "at most {limit} RK4 steps per rollout (sim.duration / sim.sample_period × {substeps} substeps = {steps:.3e}; `limits.rollout_steps`, raise it in the [limits] table if so long a run is meant)"
         ),
@@ -404,16 +401,15 @@ fn check_rollout_steps(c: &TuneConfig, paper: &Config) -> Result<(), TunerError>
 /// the spec funnel or a perturbation the plant refuses is an input error now rather than a
 /// per-scenario failure after the whole run. Each check the config makes is monotone in
 /// these ranges, so the corners stand for the box.
-fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<(), TunerError> {
+fn check_box_corners<S: Tunable>(c: &TuneConfig, paper: &S::Config, base_name: &str) -> Result<(), TunerError> {
     let u = &c.scenarios.uncertainty;
-    let n = u.dimensions().len();
+    let n = S::dimensions(paper, u)?.len();
     for (corner, at) in [("low", 0.0), ("high", 1.0)] {
-        let mut d = u.at(&vec![at; n])?;
-        for substeps in [d.substeps, Some(c.validation.substeps)] {
-            d.substeps = substeps;
-            let mut cfg = paper.clone();
-            let checked = d.apply(&mut cfg).and_then(|()| Resolved::new(cfg)).map_err(|e| e.to_string());
-            if let Err(e) = checked.and_then(|r| finite_dynamics(&r)) {
+        let corner_point = S::point(paper, u, &vec![at; n])?;
+        let mut validation = corner_point.clone();
+        S::with_substeps(&mut validation, c.validation.substeps);
+        for point in [corner_point, validation] {
+            if let Err(e) = S::runs(paper, &point) {
                 return Err(TunerError::invalid(
                     "scenarios",
                     format!("the box's {corner} corner on base `{base_name}`"),
@@ -425,88 +421,25 @@ fn check_box_corners(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<
     Ok(())
 }
 
-/// Every `[[counterexamples]]` entry is a valid config of the base (applied, resolved, with
-/// finite dynamics): one that is not would make every candidate infeasible and be found only
-/// after the whole run, as "no feasible point".
-fn check_counterexamples(c: &TuneConfig, paper: &Config, base_name: &str) -> Result<(), TunerError> {
+/// The `[[counterexamples]]` entries as scenarios, each a valid config of the base (applied,
+/// resolved, with finite dynamics): one that is not would make every candidate infeasible and
+/// be found only after the whole run, as "no feasible point".
+fn stored_counterexamples<S: Tunable>(
+    c: &TuneConfig,
+    paper: &S::Config,
+    base_name: &str,
+) -> Result<Vec<Scenario<S::Point>>, TunerError> {
+    let mut out = Vec::with_capacity(c.counterexamples.len());
     for (k, cx) in c.counterexamples.iter().enumerate() {
-        let mut cfg = paper.clone();
-        let checked = cx.deviation.apply(&mut cfg).and_then(|()| Resolved::new(cfg)).map_err(|e| e.to_string());
-        if let Err(e) = checked.and_then(|r| finite_dynamics(&r)) {
+        let point = S::stored(cx, k + 1)?;
+        if let Err(e) = S::runs(paper, &point) {
             return Err(TunerError::invalid(
                 format!("counterexamples[{}]", k + 1),
                 format!("`{}` on base `{base_name}`", cx.name),
                 format!("a deviation that makes a valid config of the base; there: {e}"),
             ));
         }
-    }
-    Ok(())
-}
-
-/// The plant's dynamics are finite at the start of the reference: a valid but absurd arm (a
-/// payload of 1e300 kg makes det M infinite) diverges on its first step, in every candidate.
-fn finite_dynamics(cfg: &Config) -> Result<(), String> {
-    use funnelbot_env::plant::Plant;
-    use nalgebra::Vector2;
-    let r = funnelbot_env::reference::Reference::new(&cfg.reference, cfg.plant.length).eval(0.0);
-    let (q, dq) = (Vector2::new(r[0].q, r[1].q), Vector2::new(r[0].dq, r[1].dq));
-    let plant = Plant::actual(&cfg.plant);
-    let det = plant.mass_matrix(q).determinant();
-    let ddq = plant.acceleration(q, dq, Vector2::zeros());
-    if det.is_finite() && det > 0.0 && ddq.iter().all(|a| a.is_finite()) {
-        Ok(())
-    } else {
-        Err("the plant's dynamics are not finite at t = 0 (masses, inertias, payload and friction of a physical arm)"
-            .into())
-    }
-}
-
-/// The family's default search space (see the module docs for the funnel bounds).
-fn default_params(
-    family: Family,
-    paper: &Config,
-    sc: &ScenarioConfig,
-    funnel: FunnelSearch,
-) -> Result<Vec<Param>, TunerError> {
-    let p = |path: String, lo: f64, hi: f64| Param { path, lo, hi, log: true };
-    let mut out = Vec::new();
-    match family {
-        Family::Pcc => {
-            for j in 1..=2 {
-                out.push(p(format!("controller.c[{j}]"), 0.01, 50.0));
-                out.push(p(format!("controller.k[{j}]"), 0.1, 100.0));
-            }
-            match &paper.funnel {
-                _ if funnel == FunnelSearch::Spec => {}
-                FunnelConfig::Symmetric { rho0, rho_inf, decay } => {
-                    let e0 = paper.initial.error.iter().fold(sc.uncertainty.initial_error, |a, e| a.max(e.abs()));
-                    for j in 1..=2 {
-                        let i = j - 1;
-                        if INITIAL_ERROR_ROOM * e0 < rho0[i] {
-                            out.push(p(format!("controller.funnel.rho0[{j}]"), INITIAL_ERROR_ROOM * e0, rho0[i]));
-                        }
-                        out.push(p(format!("controller.funnel.rho_inf[{j}]"), rho_inf[i] / 20.0, rho_inf[i]));
-                        out.push(p(format!("controller.funnel.decay[{j}]"), decay[i], 10.0 * decay[i]));
-                    }
-                }
-                // Asymmetric specs: only the gains are searched by default (give params to search
-                // the controller's own upper/lower envelopes).
-                FunnelConfig::Asymmetric { .. } => {}
-            }
-        }
-        Family::Smc => {
-            for j in 1..=2 {
-                out.push(p(format!("controller.c[{j}]"), 0.5, 500.0));
-                out.push(p(format!("controller.k[{j}]"), 0.5, 500.0));
-            }
-        }
-        Family::Fsmc => {
-            for j in 1..=2 {
-                out.push(p(format!("controller.k1[{j}]"), 0.5, 500.0));
-                out.push(p(format!("controller.k2[{j}]"), 0.01, 50.0));
-                out.push(p(format!("controller.beta[{j}]"), 0.05, 20.0));
-            }
-        }
+        out.push(Scenario { name: cx.name.clone(), deviation: point });
     }
     Ok(out)
 }
@@ -529,16 +462,6 @@ pub enum ScenarioSet {
     HeldOut,
 }
 
-impl ScenarioSet {
-    /// The scenarios of this set in `problem`.
-    pub fn of(self, problem: &Problem) -> &[Scenario] {
-        match self {
-            ScenarioSet::Training => &problem.scenarios,
-            ScenarioSet::HeldOut => &problem.held_out,
-        }
-    }
-}
-
 /// One cell of a tuning problem: `gains` on scenario `index` of a set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -548,9 +471,9 @@ pub struct ScenarioCell {
     pub index: usize,
 }
 
-impl Job for Problem {
+impl<S: Tunable> Job for Problem<S> {
     type Cell = ScenarioCell;
-    type Output = ScenarioResult;
+    type Output = ScenarioResult<S::Metrics>;
 
     fn describe(&self) -> Result<String, TunerError> {
         #[derive(Serialize)]
@@ -558,18 +481,18 @@ impl Job for Problem {
             kind: &'static str,
             config: &'a TuneConfig,
         }
-        toml::to_string(&Description { kind: "tune", config: &self.config })
+        toml::to_string(&Description { kind: S::TUNE_JOB, config: &self.config })
             .map_err(|e| TunerError::serialize("a tuning job", e))
     }
 
-    fn evaluate_many(&self, cells: &[ScenarioCell]) -> Result<Vec<ScenarioResult>, TunerError> {
+    fn evaluate_many(&self, cells: &[ScenarioCell]) -> Result<Vec<Self::Output>, TunerError> {
         let runs = cells.iter().map(|cell| self.cell_run(cell)).collect::<Result<Vec<_>, _>>()?;
-        let runs: Vec<(&Config, &Scenario)> = runs.iter().map(|(c, s)| (c, *s)).collect();
+        let runs: Vec<(&S::Config, &Scenario<S::Point>)> = runs.iter().map(|(c, s)| (c, *s)).collect();
         Ok(self.run_scenarios(&runs))
     }
 
-    fn check(&self, cell: &ScenarioCell, r: &ScenarioResult) -> Result<(), String> {
-        if cell.set.of(self).get(cell.index).is_none_or(|sc| sc.name != r.scenario) {
+    fn check(&self, cell: &ScenarioCell, r: &Self::Output) -> Result<(), String> {
+        if self.set(cell.set).get(cell.index).is_none_or(|sc| sc.name != r.scenario) {
             return Err(format!("it is the result of scenario `{}`", r.scenario));
         }
         if !r.metrics.is_finite() {
@@ -584,11 +507,11 @@ impl Job for Problem {
     }
 }
 
-impl Problem {
+impl<S: Tunable> Problem<S> {
     /// The candidate config and scenario a cell runs.
-    fn cell_run(&self, cell: &ScenarioCell) -> Result<(Config, &Scenario), TunerError> {
+    fn cell_run(&self, cell: &ScenarioCell) -> Result<(S::Config, &Scenario<S::Point>), TunerError> {
         let ScenarioCell { gains, set, index } = cell;
-        let scenarios = set.of(self);
+        let scenarios = self.set(*set);
         let scenario = scenarios.get(*index).ok_or_else(|| {
             TunerError::invalid("cell.index", index, format!("0..{} (the {set:?} scenarios)", scenarios.len()))
         })?;
@@ -615,16 +538,17 @@ mod tests {
     #![allow(clippy::float_cmp)]
     use super::*;
     use funnelbot_env::step::{ActionMode, RewardWeights, StepSpec, Stepper};
+    use funnelbot_env::{Resolved, Uncertainty};
 
     /// A training scenario and a Python episode with the same deviation run the same plant,
     /// sensor, disturbance, initial state, seed and substeps.
     #[test]
     fn a_deviation_applies_the_same_through_the_tuner_and_the_stepper() {
-        let problem = Problem::new(TuneConfig::default()).unwrap();
+        let problem = Problem::<TwoLink>::new(TuneConfig::default()).unwrap();
         let scenario = &problem.held_out[3];
         assert!(scenario.deviation.encoder_noise.is_some() && scenario.deviation.substeps.is_some());
         let mut tuned = problem.paper.clone();
-        scenario.apply(&mut tuned).unwrap();
+        scenario.deviation.apply(&mut tuned).unwrap();
         let tuned = Resolved::new(tuned).unwrap();
         let spec = StepSpec {
             mode: ActionMode::Residual,
@@ -643,6 +567,36 @@ mod tests {
         assert_eq!(tuned.initial, episode.initial);
         assert_eq!((tuned.sim.seed, tuned.sim.substeps), (episode.sim.seed, episode.sim.substeps));
         assert_ne!(tuned.plant, problem.paper.plant, "the scenario perturbs the plant");
+    }
+
+    /// An arm base: the default search space is the family's gains of every joint, the
+    /// scenarios are n-joint points drawn with the box's law (draw for draw), the paper's point
+    /// decodes to the preset's gains, and the 2-link problem refuses the arm preset.
+    #[test]
+    fn an_arm_problem_searches_every_joints_gains_on_n_joint_scenarios() {
+        use crate::falsify::AnyArm;
+        let config = TuneConfig {
+            base: Some("puma560-pcc".into()),
+            set: vec!["sim.duration=0.2".into()],
+            ..TuneConfig::default()
+        };
+        let p = Problem::<AnyArm>::new(config.clone()).unwrap();
+        let paths: Vec<&str> = p.params.iter().map(|q| q.path.as_str()).collect();
+        assert_eq!(paths.len(), 12);
+        assert_eq!((paths[0], paths[11]), ("controller.c[1]", "controller.k[6]"));
+        let mut rng = ChaCha8Rng::seed_from_u64(p.config.scenarios.seed);
+        for s in &p.scenarios[1..] {
+            assert_eq!(s.deviation, p.config.scenarios.uncertainty.draw_arm(6, &mut rng));
+        }
+        assert_eq!(p.scenarios[0].deviation.initial_error, Some(vec![0.05, -0.05, 0.05, -0.05, 0.05, -0.05]));
+        assert!(p.held_out.iter().all(|s| s.deviation.substeps == Some(p.config.validation.substeps)));
+        for (q, v) in p.params.iter().zip(p.decode(&p.paper_point())) {
+            let preset = if q.path.starts_with("controller.c") { 5.0 } else { 50.0 };
+            assert!((v / preset - 1.0).abs() < 1e-12, "{}: {v}", q.path);
+        }
+        p.candidate_config(&p.paper_point()).unwrap();
+        let e = Problem::<TwoLink>::new(config).unwrap_err().to_string();
+        assert!(e.contains("base") && e.contains("puma560-pcc"), "{e}");
     }
 
     /// `[bound]`, the benchmark table's old name, is refused naming `[benchmark]`; an unknown key

@@ -1,0 +1,163 @@
+//! `tune` on an n-joint arm base (the 5-axis Scorbot preset), end to end on a small problem:
+//! counterexample rounds whose counterexamples are n-joint points, the outputs (result.json with
+//! one gain pair per joint, `tuned.toml` that `simulate --arm` reruns bit for bit, the report),
+//! kill and `--resume` inside, between and after the rounds, and the refusals an arm base has.
+
+use crate::common;
+
+use common::Scratch;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+/// The 5-axis Scorbot at 500 Hz with a funnel narrowing to 1 mrad: coarse enough sampling that
+/// round 1's point (24 evaluations) breaches somewhere in the box, so round 2 trains on n-joint
+/// counterexamples.
+const SMALL_ARM: &str = r#"base = "scorbot-er4u-5axis-pcc"
+set = ["sim.duration=1.0", "sim.sample_period=0.002", "funnel.decay=[4.0, 4.0, 4.0, 4.0, 4.0]", "funnel.rho_inf=[0.001, 0.001, 0.001, 0.001, 0.001]"]
+[search]
+budget = 24
+population = 8
+[scenarios]
+count = 1
+payload = [0.0, 3.0]
+friction_scale = [0.3, 4.0]
+[validation]
+count = 1
+substeps = 2
+[falsify]
+budget = 24
+local_restarts = 1
+[rounds]
+max = 2
+add = 2
+budget = 16
+screen_budget = 12
+[certify]
+epsilon = 0.5
+delta = 0.2
+"#;
+
+fn tune(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tune")).args(args).output().expect("run tune")
+}
+
+/// Run tune with `config` into a fresh `name` dir; returns the dir and the output.
+fn run(name: &str, config: &str, extra: &[&str]) -> (Scratch, Output) {
+    let d = Scratch::new("tune-arm", name);
+    let c = Scratch::new("tune-arm-config", name);
+    let cfg = c.join("tune.toml");
+    std::fs::write(&cfg, config).unwrap();
+    let mut args = vec!["--config", cfg.to_str().unwrap(), "--out", d.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let out = tune(&args);
+    (d, out)
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn an_arm_base_is_tuned_through_rounds_of_n_joint_counterexamples() {
+    let (d, out) = run("rounds", SMALL_ARM, &["--threads", "2"]);
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
+    let rounds = json(&d.join("rounds.json"));
+    let first = &rounds["state"]["rounds"][0];
+    assert!(!first["added"].as_array().unwrap().is_empty(), "needs counterexamples in round 1: {first}");
+    // The counterexamples joined the next round's config as arm points, one value per joint.
+    let cx = &rounds["state"]["next"]["counterexamples"][0];
+    assert!(cx.get("deviation").is_none(), "{cx}");
+    assert_eq!(cx["arm_deviation"]["friction_scale"].as_array().unwrap().len(), 5, "{cx}");
+
+    let result = json(&d.join("result.json"));
+    let paths: Vec<&str> = result["params"].as_array().unwrap().iter().map(|p| p["path"].as_str().unwrap()).collect();
+    let expected: Vec<String> =
+        (1..=5).flat_map(|j| [format!("controller.c[{j}]"), format!("controller.k[{j}]")]).collect();
+    assert_eq!(paths, expected);
+    assert_eq!(result["admissible_initial_error"]["paper"].as_array().unwrap().len(), 5);
+    assert!(result["benchmark"].is_null(), "the benchmark is 2-link only");
+    let tuned = &result["robustness"]["tuned"];
+    assert_eq!(tuned["worst_arm_deviation"]["mass_scale"].as_array().unwrap().len(), 5, "{tuned}");
+    assert!(tuned.get("worst_deviation").is_none(), "{tuned}");
+    let report = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(report.contains("Not available on an arm base"), "{report}");
+    assert!(report.contains("simulate -- --arm tuned.toml"), "{report}");
+    for png in ["convergence.png", "errors.png", "margins.png", "torques.png"] {
+        assert!(d.join(png).exists(), "{png}");
+    }
+
+    // tuned.toml is a complete arm config whose rollout is the tuned nominal one, to the bit.
+    let sim = Scratch::new("tune-arm", "rerun");
+    let out = Command::new(env!("CARGO_BIN_EXE_simulate"))
+        .args(["--arm", d.join("tuned.toml").to_str().unwrap(), "--out", sim.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rerun = json(&sim.join("metrics.json"));
+    let nominal = &result["tuned"]["training"]["scenarios"][0];
+    assert_eq!(nominal["scenario"], "nominal");
+    for key in ["rms_torque", "max_error_ratio", "torque_sq_integral", "steps"] {
+        assert_eq!(rerun[key], nominal["metrics"][key], "{key}");
+    }
+}
+
+#[test]
+fn an_arm_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result() {
+    let (reference, out) = run("whole", SMALL_ARM, &["--threads", "1"]);
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
+    let expected = std::fs::read_to_string(reference.join("result.json")).unwrap();
+    assert_eq!(json(&reference.join("rounds.json"))["state"]["rounds"].as_array().unwrap().len(), 2, "needs round 2");
+    for (name, stop) in [
+        ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "1"]),
+        ("between", vec!["--stop-after-round", "1"]),
+        ("after-last", vec!["--stop-after-round", "2"]),
+    ] {
+        let (d, out) = run(name, SMALL_ARM, &stop);
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        assert!(!d.join("result.json").exists(), "{name}: an interrupted run must not write a result");
+        let out = tune(&["--resume", d.to_str().unwrap(), "--threads", "2"]);
+        assert!(matches!(out.status.code(), Some(0 | 3)), "{name}: {}", stderr(&out));
+        assert_eq!(std::fs::read_to_string(d.join("result.json")).unwrap(), expected, "{name}: resumed result differs");
+    }
+}
+
+/// What an arm base refuses, each with exit 2 naming the key: a comparison of the families
+/// (the arm presets are PCC only), another family than the base's, a searched funnel (the arm's
+/// PCC enforces the spec funnel itself), and a counterexample table of the other kind of arm.
+#[test]
+fn an_arm_base_refuses_what_it_cannot_tune_naming_the_key() {
+    let arm_point = "[[counterexamples]]\nname = \"mine\"\n[counterexamples.arm_deviation]\npayload = 0.0\nfriction_scale = [1.0, 1.0]\nmass_scale = [1.0, 1.0]\ninertia_scale = [1.0, 1.0]\ndisturbance_scale = 1.0\nseed = 0\nencoder_resolution = 0.001\nvelocity_cutoff_hz = 50.0\nreference_amplitude_scale = [1.0, 1.0]\nreference_offset = [0.0, 0.0]\nreference_frequency_scale = [1.0, 1.0]\n";
+    let two_link_point = "[[counterexamples]]\nname = \"theirs\"\n[counterexamples.deviation]\npayload = 0.1\n";
+    for (name, config, extra, needle) in [
+        ("compare", SMALL_ARM.to_string(), vec!["--compare"], "base"),
+        ("family", SMALL_ARM.to_string(), vec!["--controller", "smc"], "controller"),
+        ("funnel", SMALL_ARM.replace("[search]\n", "[search]\nfunnel = \"searched\"\n"), vec![], "search.funnel"),
+        ("two-link-point", format!("{SMALL_ARM}{two_link_point}"), vec![], "counterexamples[1]"),
+        ("arm-point-on-two-link", format!("{}{arm_point}", common::small_problem(1, "")), vec![], "counterexamples[1]"),
+    ] {
+        let (_d, out) = run(name, &config, &extra);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(needle), "{name}: {err}");
+    }
+}
+
+/// The shipped arm tuning configs (experiments/configs/) are valid problems: `--dump-config`
+/// builds each and prints its 2n searched gains.
+#[test]
+fn the_shipped_arm_configs_build() {
+    for (file, joints) in [("tune-puma560.toml", 6), ("tune-scorbot5.toml", 5)] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/configs").join(file);
+        let out = tune(&["--config", path.to_str().unwrap(), "--dump-config"]);
+        assert!(out.status.success(), "{file}: {}", stderr(&out));
+        let dumped = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(dumped.matches("[[search.params]]").count(), 2 * joints, "{file}: {dumped}");
+    }
+}
