@@ -409,14 +409,14 @@ fn took(seconds: f64) -> String {
 }
 
 /// The robustness section of report.md: the counterexample rounds and the final falsifications.
-fn robustness_section<P, M>(s: &mut String, r: &TuneResult<P, M>, flag: &str) {
+fn robustness_section<P, M>(s: &mut String, r: &TuneResult<P, M>, joints: usize, flag: &str) {
     let rb = &r.robustness;
     let _ = writeln!(s, "## Robustness: worst-case search and counterexample rounds\n");
     let _ = writeln!(s, "**Outcome: {}.**\n", rb.outcome.describe());
     if r.rounds.is_empty() {
         return;
     }
-    let dims: Vec<String> = rb.falsification_box.dimensions().into_iter().map(|d| d.name).collect();
+    let dims: Vec<String> = rb.falsification_box.dimensions_for(joints).into_iter().map(|d| d.name).collect();
     let _ = writeln!(
         s,
         "After each CMA-ES round the falsifier searches the box below for the lowest spec robustness \
@@ -667,7 +667,7 @@ fn markdown<S: Reported>(
         s,
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
-    robustness_section(&mut s, r, S::SIMULATE);
+    robustness_section(&mut s, r, S::joints(&problem.paper), S::SIMULATE);
     benchmark_section(&mut s, r, benchmark, crate::tuned::arm_base(c));
     let _ = writeln!(
         s,

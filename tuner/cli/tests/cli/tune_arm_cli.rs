@@ -89,6 +89,8 @@ fn an_arm_base_is_tuned_through_rounds_of_n_joint_counterexamples() {
     let report = std::fs::read_to_string(d.join("report.md")).unwrap();
     assert!(report.contains("Not available on an arm base"), "{report}");
     assert!(report.contains("simulate -- --arm tuned.toml"), "{report}");
+    // The box as searched: 4 + 7n dimensions, with the seed and the substeps added.
+    assert!(report.contains("The box (40 dimensions)") && report.contains("friction_scale[5]"), "{report}");
     for png in ["convergence.png", "errors.png", "margins.png", "torques.png"] {
         assert!(d.join(png).exists(), "{png}");
     }
