@@ -212,3 +212,50 @@ def test_long_source_files_say_why_they_are_whole():
                 if len(lines) > MAX_LINES and not any("Why one file" in x for x in lines[:60]):
                     long.append(f"{p.relative_to(ROOT)}: {len(lines)} lines")
     assert not long, "\n".join(long)
+
+
+def build_only_packages() -> set[str]:
+    """Packages reachable from the workspace only through a proc macro or a build script."""
+    import json
+    import subprocess
+
+    meta = json.loads(
+        subprocess.run(
+            ["cargo", "metadata", "--format-version", "1", "--locked"],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+    )
+    packages = {p["id"]: p for p in meta["packages"]}
+    nodes = {n["id"]: n for n in meta["resolve"]["nodes"]}
+
+    def proc_macro(pid: str) -> bool:
+        return any("proc-macro" in t["kind"] for t in packages[pid]["targets"])
+
+    runtime, stack = set(), list(meta["workspace_members"])
+    while stack:
+        pid = stack.pop()
+        if pid in runtime:
+            continue
+        runtime.add(pid)
+        for dep in nodes[pid]["deps"]:
+            kinds = {k["kind"] for k in dep["dep_kinds"]}
+            if kinds & {None, "dev"} and not proc_macro(dep["pkg"]):
+                stack.append(dep["pkg"])
+    return {p["name"] for p in meta["packages"]} - {packages[pid]["name"] for pid in runtime}
+
+
+def test_the_build_time_crates_are_the_ones_built_unoptimised():
+    """Cargo.toml builds every build-time-only package at opt-level 0 (and nothing else): a new
+    proc macro or build helper is named there, a package that became a run-time dependency is
+    not left unoptimised."""
+    import tomllib
+
+    profile = tomllib.loads((ROOT / "Cargo.toml").read_text())["profile"]["dev"]["package"]
+    unoptimised = {name for name, p in profile.items() if p.get("opt-level") == 0}
+    expected = build_only_packages()
+    assert unoptimised == expected, (
+        f"name in Cargo.toml: {sorted(expected - unoptimised)}; remove: {sorted(unoptimised - expected)}"
+    )
