@@ -345,32 +345,8 @@ def test_a_distributed_tune_writes_the_local_checkpoint(tmp_path, evaluator):
         assert _timeless(json.loads((far / name).read_text())) == _timeless(json.loads((local / name).read_text()))
 
 
-#: An n-joint tune: the 5-axis Scorbot at 500 Hz with a funnel narrowing to 1 mrad, small enough
-#: budgets for seconds, coarse enough that round 1 finds counterexamples to retune on.
-ARM_TUNE_TOML = """base = "scorbot-er4u-5axis-pcc"
-set = ["sim.duration=1.0", "sim.sample_period=0.002", "funnel.decay=[4.0, 4.0, 4.0, 4.0, 4.0]", "funnel.rho_inf=[0.001, 0.001, 0.001, 0.001, 0.001]"]
-[search]
-budget = 24
-population = 8
-[scenarios]
-count = 1
-payload = [0.0, 3.0]
-friction_scale = [0.3, 4.0]
-[validation]
-count = 1
-substeps = 2
-[falsify]
-budget = 24
-local_restarts = 1
-[rounds]
-max = 2
-add = 2
-budget = 16
-screen_budget = 12
-[certify]
-epsilon = 0.5
-delta = 0.2
-"""
+#: An n-joint tune (the tests' shared small arm problem, tests/data/tune-arm-small.toml).
+ARM_TUNE_TOML = (Path(__file__).resolve().parents[1] / "data" / "tune-arm-small.toml").read_text()
 
 
 def test_a_distributed_arm_tune_is_the_local_one(tmp_path, evaluator):

@@ -49,89 +49,56 @@ pub trait TuneMetrics {
     fn refused(reason: String) -> Self;
 }
 
-impl TuneMetrics for Metrics {
-    fn completed(&self) -> bool {
-        self.completed
-    }
-    fn breach(&self) -> Option<&Breach> {
-        self.breach.as_ref()
-    }
-    fn divergence(&self) -> Option<&Divergence> {
-        self.divergence.as_ref()
-    }
-    fn min_margin(&self) -> &[f64] {
-        &self.min_margin
-    }
-    fn rms_norm(&self) -> f64 {
-        Metrics::rms_norm(self)
-    }
-    fn violation(&self) -> f64 {
-        self.violation
-    }
-    fn max_error_ratio(&self) -> &[f64] {
-        &self.max_error_ratio
-    }
-    fn peak_torque(&self) -> &[f64] {
-        &self.peak_torque
-    }
-    fn torque_sq_integral(&self) -> f64 {
-        self.torque_sq_integral
-    }
-    fn duration(&self) -> f64 {
-        self.duration
-    }
-    fn electrical_energy(&self) -> f64 {
-        self.electrical_energy
-    }
-    fn is_finite(&self) -> bool {
-        Metrics::is_finite(self)
-    }
-    fn refused(reason: String) -> Self {
-        Metrics { divergence: Some(Divergence { t: 0.0, joint: 0, reason }), ..Metrics::default() }
-    }
+/// The two metrics types have the same fields under the same names (the arm's per-joint ones
+/// as vectors, the 2-link ones as pairs); only the torque norm and the refusal differ.
+macro_rules! tune_metrics {
+    ($metrics:ty, $rms_norm:expr) => {
+        impl TuneMetrics for $metrics {
+            fn completed(&self) -> bool {
+                self.completed
+            }
+            fn breach(&self) -> Option<&Breach> {
+                self.breach.as_ref()
+            }
+            fn divergence(&self) -> Option<&Divergence> {
+                self.divergence.as_ref()
+            }
+            fn min_margin(&self) -> &[f64] {
+                &self.min_margin
+            }
+            fn rms_norm(&self) -> f64 {
+                $rms_norm(self)
+            }
+            fn violation(&self) -> f64 {
+                self.violation
+            }
+            fn max_error_ratio(&self) -> &[f64] {
+                &self.max_error_ratio
+            }
+            fn peak_torque(&self) -> &[f64] {
+                &self.peak_torque
+            }
+            fn torque_sq_integral(&self) -> f64 {
+                self.torque_sq_integral
+            }
+            fn duration(&self) -> f64 {
+                self.duration
+            }
+            fn electrical_energy(&self) -> f64 {
+                self.electrical_energy
+            }
+            fn is_finite(&self) -> bool {
+                <$metrics>::is_finite(self)
+            }
+            fn refused(reason: String) -> Self {
+                Self { divergence: Some(Divergence { t: 0.0, joint: 0, reason }), ..Self::default() }
+            }
+        }
+    };
 }
 
-impl TuneMetrics for ArmMetrics {
-    fn completed(&self) -> bool {
-        self.completed
-    }
-    fn breach(&self) -> Option<&Breach> {
-        self.breach.as_ref()
-    }
-    fn divergence(&self) -> Option<&Divergence> {
-        self.divergence.as_ref()
-    }
-    fn min_margin(&self) -> &[f64] {
-        &self.min_margin
-    }
-    fn rms_norm(&self) -> f64 {
-        self.rms_torque.iter().fold(0.0, |a: f64, r| a.hypot(*r))
-    }
-    fn violation(&self) -> f64 {
-        self.violation
-    }
-    fn max_error_ratio(&self) -> &[f64] {
-        &self.max_error_ratio
-    }
-    fn peak_torque(&self) -> &[f64] {
-        &self.peak_torque
-    }
-    fn torque_sq_integral(&self) -> f64 {
-        self.torque_sq_integral
-    }
-    fn duration(&self) -> f64 {
-        self.duration
-    }
-    fn electrical_energy(&self) -> f64 {
-        self.electrical_energy
-    }
-    fn is_finite(&self) -> bool {
-        ArmMetrics::is_finite(self)
-    }
-    fn refused(reason: String) -> Self {
-        ArmMetrics { divergence: Some(Divergence { t: 0.0, joint: 0, reason }), ..ArmMetrics::default() }
-    }
-}
+tune_metrics!(Metrics, Metrics::rms_norm);
+tune_metrics!(ArmMetrics, |m: &ArmMetrics| m.rms_torque.iter().fold(0.0, |a: f64, r| a.hypot(*r)));
 
 /// One kind of arm a tuning problem can be posed on (module docs).
 pub trait Tunable: Subject<Metrics: TuneMetrics> {

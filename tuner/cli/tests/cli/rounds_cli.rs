@@ -6,12 +6,9 @@
 // The tuner crate's test helpers (scratch directories, the small problem), shared, not copied.
 use crate::common;
 
-use common::Scratch;
+use common::{Scratch, json, stderr};
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-use serde_json::Value;
+use std::process::Output;
 
 /// Two rounds of at most two counterexamples each. The default box (with its reference family)
 /// is far wider than 3 training scenarios cover, so round 1's point has counterexamples.
@@ -22,33 +19,9 @@ fn small(max_rounds: usize) -> String {
     )
 }
 
-fn dir(name: &str) -> Scratch {
-    Scratch::new("rounds", name)
-}
-
-fn tune(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tune")).args(args).output().expect("run tune")
-}
-
 /// Run tune with `config` into a fresh `name` dir; returns the dir and the output.
 fn run(name: &str, config: &str, extra: &[&str]) -> (Scratch, Output) {
-    let d = dir(name);
-    // Beside the output directory, not in it (tune refuses a directory with strange files).
-    let c = Scratch::new("rounds-config", name);
-    let cfg = c.join("tune.toml");
-    std::fs::write(&cfg, config).unwrap();
-    let mut args = vec!["--config", cfg.to_str().unwrap(), "--out", d.to_str().unwrap()];
-    args.extend_from_slice(extra);
-    let out = tune(&args);
-    (d, out)
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    common::run_with_config(env!("CARGO_BIN_EXE_tune"), "rounds", name, config, extra)
 }
 
 #[test]
@@ -115,18 +88,12 @@ fn a_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result() {
         "needs a second round"
     );
 
-    for (name, stop) in [
+    let stops = [
         ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "2"]),
         ("between", vec!["--stop-after-round", "1"]),
         ("after-last", vec!["--stop-after-round", "2"]),
-    ] {
-        let (d, out) = run(name, &config, &stop);
-        assert!(out.status.success(), "{name}: {}", stderr(&out));
-        assert!(!d.join("result.json").exists(), "{name}: an interrupted run must not write a result");
-        let out = tune(&["--resume", d.to_str().unwrap(), "--threads", "2"]);
-        assert!(matches!(out.status.code(), Some(0 | 3)), "{name}: {}", stderr(&out));
-        assert_eq!(std::fs::read_to_string(d.join("result.json")).unwrap(), expected, "{name}: resumed result differs");
-    }
+    ];
+    common::assert_resumes_to(env!("CARGO_BIN_EXE_tune"), "rounds", &config, &expected, &stops);
 }
 
 /// Every edit of a rounds.json is refused on `--resume` (exit 2, naming the file and the field):

@@ -5,40 +5,15 @@
 
 use crate::common;
 
-use common::Scratch;
+use common::{Scratch, json, stderr};
 
 use std::path::Path;
 use std::process::{Command, Output};
 
-use serde_json::Value;
-
 /// The 5-axis Scorbot at 500 Hz with a funnel narrowing to 1 mrad: coarse enough sampling that
 /// round 1's point (24 evaluations) breaches somewhere in the box, so round 2 trains on n-joint
-/// counterexamples.
-const SMALL_ARM: &str = r#"base = "scorbot-er4u-5axis-pcc"
-set = ["sim.duration=1.0", "sim.sample_period=0.002", "funnel.decay=[4.0, 4.0, 4.0, 4.0, 4.0]", "funnel.rho_inf=[0.001, 0.001, 0.001, 0.001, 0.001]"]
-[search]
-budget = 24
-population = 8
-[scenarios]
-count = 1
-payload = [0.0, 3.0]
-friction_scale = [0.3, 4.0]
-[validation]
-count = 1
-substeps = 2
-[falsify]
-budget = 24
-local_restarts = 1
-[rounds]
-max = 2
-add = 2
-budget = 16
-screen_budget = 12
-[certify]
-epsilon = 0.5
-delta = 0.2
-"#;
+/// counterexamples (the Ray test runs the same problem on a cluster).
+const SMALL_ARM: &str = include_str!("../../../../tests/data/tune-arm-small.toml");
 
 fn tune(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_tune")).args(args).output().expect("run tune")
@@ -46,22 +21,7 @@ fn tune(args: &[&str]) -> Output {
 
 /// Run tune with `config` into a fresh `name` dir; returns the dir and the output.
 fn run(name: &str, config: &str, extra: &[&str]) -> (Scratch, Output) {
-    let d = Scratch::new("tune-arm", name);
-    let c = Scratch::new("tune-arm-config", name);
-    let cfg = c.join("tune.toml");
-    std::fs::write(&cfg, config).unwrap();
-    let mut args = vec!["--config", cfg.to_str().unwrap(), "--out", d.to_str().unwrap()];
-    args.extend_from_slice(extra);
-    let out = tune(&args);
-    (d, out)
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
+    common::run_with_config(env!("CARGO_BIN_EXE_tune"), "tune-arm", name, config, extra)
 }
 
 #[test]
@@ -116,18 +76,12 @@ fn an_arm_run_killed_inside_between_or_after_rounds_resumes_to_the_same_result()
     assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
     let expected = std::fs::read_to_string(reference.join("result.json")).unwrap();
     assert_eq!(json(&reference.join("rounds.json"))["state"]["rounds"].as_array().unwrap().len(), 2, "needs round 2");
-    for (name, stop) in [
+    let stops = [
         ("inside", vec!["--stop-in-round", "2", "--stop-after-generations", "1"]),
         ("between", vec!["--stop-after-round", "1"]),
         ("after-last", vec!["--stop-after-round", "2"]),
-    ] {
-        let (d, out) = run(name, SMALL_ARM, &stop);
-        assert!(out.status.success(), "{name}: {}", stderr(&out));
-        assert!(!d.join("result.json").exists(), "{name}: an interrupted run must not write a result");
-        let out = tune(&["--resume", d.to_str().unwrap(), "--threads", "2"]);
-        assert!(matches!(out.status.code(), Some(0 | 3)), "{name}: {}", stderr(&out));
-        assert_eq!(std::fs::read_to_string(d.join("result.json")).unwrap(), expected, "{name}: resumed result differs");
-    }
+    ];
+    common::assert_resumes_to(env!("CARGO_BIN_EXE_tune"), "tune-arm", SMALL_ARM, &expected, &stops);
 }
 
 /// What an arm base refuses, each with exit 2 naming the key: a comparison of the families
