@@ -136,6 +136,8 @@ struct Summary {
     /// The final falsification of the tuned and of the paper's gains (one line each).
     falsified: Option<String>,
     paper_falsified: Option<String>,
+    /// The tuned gains' certificate, one line.
+    certificate: Option<String>,
 }
 
 impl Summary {
@@ -152,6 +154,12 @@ impl Summary {
             outcome: result.robustness.outcome,
             falsified: result.robustness.tuned.as_ref().map(|f| f.line()),
             paper_falsified: result.robustness.paper.as_ref().map(|f| f.line()),
+            certificate: result.robustness.certificate.as_ref().map(|c| {
+                format!(
+                    "P(breach) ≤ {:.2e} at 1 − {:.0e} ({} draws, {} failures)",
+                    c.breach_probability_bound, c.delta, c.draws, c.failures
+                )
+            }),
         }
     }
 
@@ -587,16 +595,17 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
         }
     }
     let mut md = String::from(
-        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios, budget and counterexample rounds (`tune --compare`); every result faces the same worst-case search (the final falsification), and the paper's gains the same one.\n\n| controller | feasible | least feasible objective | outcome | final falsification (tuned) | falsification (paper gains) | held-out breaches (tuned) | held-out breaches (paper gains) | nominal gap to the minimum-torque benchmark |\n|---|---|---|---|---|---|---|---|---|\n",
+        "# Price of honouring the funnel, per controller\n\nEach family tuned on the same spec funnel, scenarios, budget and counterexample rounds (`tune --compare`); every result faces the same worst-case search (the final falsification), and the paper's gains the same one.\n\n| controller | feasible | least feasible objective | outcome | final falsification (tuned) | certificate (tuned) | falsification (paper gains) | held-out breaches (tuned) | held-out breaches (paper gains) | nominal gap to the minimum-torque benchmark |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |\n",
             r.family,
             if r.feasible { "yes" } else { "no" },
             if r.feasible { format!("{:.4} {}", r.objective, r.unit) } else { "—".into() },
             r.outcome.describe(),
             r.falsified.as_deref().unwrap_or("—"),
+            r.certificate.as_deref().unwrap_or("—"),
             r.paper_falsified.as_deref().unwrap_or("—"),
             r.held_out_breaches,
             r.held_out,

@@ -155,3 +155,22 @@ fn an_infinite_round_objective_round_trips() {
     let back: funnelbot_tuner::rounds::Round = serde_json::from_str(&text).unwrap();
     assert!(back.objective.is_infinite() && back.objective > 0.0);
 }
+
+/// `tune --compare` tunes every family through the same rounds on its paper preset and tables
+/// each: tuned torque, the final falsification, the certificate, the paper gains' falsification.
+#[test]
+fn compare_tables_every_family_through_the_same_rounds() {
+    let (d, out) = run("compare", &small(1), &["--compare", "--threads", "2"]);
+    assert!(matches!(out.status.code(), Some(0 | 1 | 3)), "{}", stderr(&out));
+    let md = std::fs::read_to_string(d.join("compare.md")).unwrap();
+    assert!(md.contains("| final falsification (tuned) | certificate (tuned) | falsification (paper gains) |"), "{md}");
+    for family in ["pcc", "smc", "fsmc"] {
+        let row = md.lines().find(|l| l.starts_with(&format!("| {family} |"))).unwrap_or_else(|| panic!("{md}"));
+        let result = json(&d.join(family).join("result.json"));
+        assert_eq!(result["controller"], family);
+        assert!(result["robustness"]["paper"]["evaluations"].as_u64().unwrap() > 0, "{family}: paper gains falsified");
+        if result["feasible"].as_bool().unwrap() {
+            assert!(row.contains("P(breach) ≤"), "{family}: {row}");
+        }
+    }
+}
