@@ -267,6 +267,11 @@ pub struct TuneConfig {
     /// Preset giving plant, actuator, reference, spec funnel, timing and the paper's gains;
     /// default: the family's §4.2 preset.
     pub base: Option<String>,
+    /// An n-joint arm of the user's own instead of a preset (`tune --arm FILE` fills it): the
+    /// tables of an `arm.toml` inline (its chain a DH table, a URDF's `[chain]` table, ...), so
+    /// the tuning job carries it whole to every worker. With it `base` is not given.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub arm: Option<toml::Table>,
     /// `key.path=value` overrides of the base config (same syntax as `simulate --set`).
     pub set: Vec<String>,
     pub objective: Objective,
@@ -394,12 +399,28 @@ impl TuneConfig {
         Self::deserialize(table).map_err(|e| parse(e.to_string()))
     }
 
+    /// Whether the problem is posed on an n-joint arm: an `[arm]` table, or a `base` that names
+    /// an arm preset.
+    pub fn is_arm(&self) -> bool {
+        self.arm.is_some() || self.base.as_deref().is_some_and(|b| funnelbot_env::arm::ARM_PRESET_NAMES.contains(&b))
+    }
+
+    /// How reports and messages name the base: the preset, `[arm]` for an arm given inline, or
+    /// the family's default preset.
+    pub fn base_label(&self) -> String {
+        match (&self.base, &self.arm) {
+            (Some(b), _) => b.clone(),
+            (None, Some(_)) => "[arm]".into(),
+            (None, None) => self.controller.default_base().into(),
+        }
+    }
+
     /// The same problem for another controller family: that family's base preset and default
     /// parameters unless it is the family already configured. An arm base is kept (the arm
     /// presets are PCC only: another family on one is refused naming the base's controller).
     pub fn for_family(mut self, family: Family) -> Self {
         if family != self.controller {
-            if !self.base.as_deref().is_some_and(|b| funnelbot_env::arm::ARM_PRESET_NAMES.contains(&b)) {
+            if !self.is_arm() {
                 self.base = None;
             }
             self.search.params.clear();
@@ -414,6 +435,7 @@ impl Default for TuneConfig {
         Self {
             controller: Family::Pcc,
             base: None,
+            arm: None,
             set: Vec::new(),
             objective: Objective::RmsTorque,
             margin: 0.02,

@@ -238,7 +238,7 @@ pub fn write_all<S: Reported>(
     let header = format!(
         "# funnelbot tune: {} tuned on the nominal scenario of `{}` (seed {}).\n# `simulate {} tuned.toml` reproduces its nominal rollout. The RBF layout and M_n are\n# not written: they follow the config's reference (derived when it is loaded), as in tuning.\n\n",
         problem.config.controller.name(),
-        problem.config.base.clone().unwrap_or_else(|| problem.config.controller.default_base().into()),
+        problem.config.base_label(),
         problem.config.search.seed,
         S::SIMULATE,
     );
@@ -551,7 +551,7 @@ fn markdown<S: Reported>(
 ) -> String {
     let mut s = String::new();
     let c = &problem.config;
-    let base = c.base.clone().unwrap_or_else(|| c.controller.default_base().into());
+    let base = c.base_label();
     let _ = writeln!(s, "# Tuning report: {} on `{base}`\n", c.controller.name());
     let _ = writeln!(
         s,

@@ -4,7 +4,7 @@
 //! exists (the 2-link arm only). The 2-link arm ([`TwoLink`]) and any serial arm ([`AnyArm`])
 //! implement it; `tune` routes a config by its base (an arm preset name is tuned as an arm).
 
-use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmTrajectory, simulate_arm};
+use funnelbot_env::arm::{ArmConfig, ArmTrajectory, simulate_arm};
 use funnelbot_env::{Config, Resolved, Trajectory};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::falsify::{AnyArm, Subject, TwoLink};
@@ -15,9 +15,9 @@ use funnelbot_tuner::tune_config::TuneConfig;
 use crate::benchmark::Benchmark;
 use crate::falsify_output::Shown;
 
-/// Whether `config` tunes an n-joint arm: its `base` names an arm preset.
+/// Whether `config` tunes an n-joint arm ([`TuneConfig::is_arm`]).
 pub fn arm_base(config: &TuneConfig) -> bool {
-    config.base.as_deref().is_some_and(|b| ARM_PRESET_NAMES.contains(&b))
+    config.is_arm()
 }
 
 /// A logged rollout as the figures draw it: a time axis and, per joint, the error, the spec

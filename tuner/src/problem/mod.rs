@@ -105,8 +105,8 @@ impl<S: Tunable> Problem<S> {
     pub fn new(config: TuneConfig) -> Result<Self, TunerError> {
         config.validate()?;
         let c = &config;
-        let base_name = c.base.clone().unwrap_or_else(|| c.controller.default_base().to_string());
-        let (mut base, paper) = S::base(&base_name, &c.set)?;
+        let base_name = c.base_label();
+        let (mut base, paper) = S::base(c)?;
         check_rollout_steps::<S>(c, &paper)?;
         if S::controller_name(&paper) != c.controller.name() {
             return Err(TunerError::invalid(

@@ -5,7 +5,7 @@
 //! and the funnel ([`TuneMetrics`]). Two arms implement it, as they implement [`Subject`]: the
 //! 2-link arm ([`TwoLink`]) and any serial arm ([`AnyArm`]).
 
-use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmController, ArmDeviation, ArmMetrics};
+use funnelbot_env::arm::{ArmConfig, ArmController, ArmDeviation, ArmMetrics};
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::funnel::FunnelConfig;
 use funnelbot_env::{Breach, Config, Deviation, Divergence, Layers, Metrics, Resolved, Uncertainty};
@@ -14,7 +14,7 @@ use toml::{Table, Value};
 
 use crate::error::TunerError;
 use crate::falsify::{AnyArm, Subject, TwoLink};
-use crate::tune_config::{Counterexample, Family, FunnelSearch, Param, ScenarioConfig};
+use crate::tune_config::{Counterexample, Family, FunnelSearch, Param, ScenarioConfig, TuneConfig};
 
 use super::INITIAL_ERROR_ROOM;
 
@@ -105,9 +105,9 @@ pub trait Tunable: Subject<Metrics: TuneMetrics> {
     /// The job kind a worker rebuilds such a tuning problem from ([`crate::jobs`]).
     const TUNE_JOB: &'static str;
 
-    /// The base config: the preset `name` with the `key.path=value` overrides `sets`, as the
-    /// table the candidates' parameters are written into and as the config it builds.
-    fn base(name: &str, sets: &[String]) -> Result<(Table, Self::Config), TunerError>;
+    /// The base config of `config` (its preset or its `[arm]` table, then its `set` overrides),
+    /// as the table the candidates' parameters are written into and as the config it builds.
+    fn base(config: &TuneConfig) -> Result<(Table, Self::Config), TunerError>;
 
     /// The config a table (the base with parameters written in) builds.
     fn from_table(table: Table) -> Result<Self::Config, TunerError>;
@@ -196,15 +196,16 @@ fn gain_params(family: Family, joints: usize) -> Vec<Param> {
 impl Tunable for TwoLink {
     const TUNE_JOB: &'static str = "tune";
 
-    fn base(name: &str, sets: &[String]) -> Result<(Table, Config), TunerError> {
-        if ARM_PRESET_NAMES.contains(&name) {
+    fn base(config: &TuneConfig) -> Result<(Table, Config), TunerError> {
+        let name = config.base_label();
+        if config.is_arm() {
             return Err(TunerError::invalid(
-                "base",
+                if config.arm.is_some() { "arm" } else { "base" },
                 format!("\"{name}\""),
-                "a 2-link preset here (an arm preset is tuned as an arm: `tune` routes it by its name)",
+                "a 2-link preset here (an arm is tuned as an arm: `tune` routes it by its base)",
             ));
         }
-        let layers = Layers::from_sources(Some(name), &[], sets)?;
+        let layers = Layers::from_sources(Some(&name), &[], &config.set)?;
         let config = layers.build()?.into_inner();
         Ok((layers.table().clone(), config))
     }
@@ -365,8 +366,23 @@ fn arm_joints(config: &ArmConfig) -> usize {
 impl Tunable for AnyArm {
     const TUNE_JOB: &'static str = "tune_arm";
 
-    fn base(name: &str, sets: &[String]) -> Result<(Table, ArmConfig), TunerError> {
-        let config = ArmConfig::from_sources(Some(name), &[], sets)?;
+    fn base(tune: &TuneConfig) -> Result<(Table, ArmConfig), TunerError> {
+        let config = match (&tune.base, &tune.arm) {
+            (Some(name), None) => ArmConfig::from_sources(Some(name), &[], &tune.set)?,
+            (None, Some(table)) => {
+                let text = toml::to_string(table).map_err(|e| TunerError::serialize("the [arm] table", e))?;
+                let texts = [funnelbot_env::ConfigText { name: "tune.toml [arm]", text: &text }];
+                ArmConfig::from_sources(None, &texts, &tune.set)?
+            }
+            (Some(name), Some(_)) => {
+                return Err(TunerError::invalid(
+                    "base",
+                    format!("\"{name}\" with an [arm] table"),
+                    "either a preset in `base` or an arm in `[arm]`, not both",
+                ));
+            }
+            (None, None) => return Err(TunerError::invalid("base", "missing", "an arm preset or an [arm] table")),
+        };
         let table = Table::try_from(&config).map_err(|e| TunerError::serialize("the base arm config", e))?;
         Ok((table, config))
     }

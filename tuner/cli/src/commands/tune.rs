@@ -44,6 +44,10 @@ struct Args {
     /// Controller family (overrides the config).
     #[arg(long, value_parser = family_parser())]
     controller: Option<Family>,
+    /// An n-joint arm of your own to tune (an `arm.toml`, as `simulate --arm` reads it): its
+    /// tables become the tuning config's `[arm]` (give no `base` then).
+    #[arg(long, value_name = "arm.toml")]
+    arm: Option<PathBuf>,
     /// CMA-ES evaluations of the first round (overrides search.budget; later rounds use
     /// rounds.budget).
     #[arg(long)]
@@ -64,7 +68,7 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Continue an interrupted run from DIR/checkpoint.json (its config is used as saved).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "budget", "seed", "falsify_budget", "rounds", "compare", "fresh"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "controller", "arm", "budget", "seed", "falsify_budget", "rounds", "compare", "fresh"])]
     resume: Option<PathBuf>,
     /// Delete the files of another run found in the output directory before starting (without
     /// it, such a directory is refused).
@@ -104,6 +108,14 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
             TuneConfig::from_toml(&text, path)?
         }
     };
+    if let Some(path) = &args.arm {
+        let text = funnelbot_tuner::files::read_input(path, "an arm config (arm.toml, a TOML file)")?;
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| TunerError::Parse {
+            path: path.clone(),
+            message: e.to_string().trim().to_string(),
+        })?;
+        cfg.arm = Some(table);
+    }
     if let Some(c) = args.controller {
         cfg = cfg.for_family(c);
     }

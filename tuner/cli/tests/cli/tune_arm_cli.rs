@@ -117,3 +117,38 @@ fn the_shipped_arm_configs_build() {
         assert_eq!(dumped.matches("[[search.params]]").count(), 2 * joints, "{file}: {dumped}");
     }
 }
+
+/// An arm of one's own, given as a file (`tune --arm arm.toml`, here the 5-axis Scorbot's preset
+/// written out by `simulate --dump-config`), is tuned exactly as its preset: the same searched
+/// gains, objective and falsification, its tables carried in the config's `[arm]`. An arm preset
+/// in `base` beside it is refused naming the key.
+#[test]
+fn an_arm_file_is_tuned_as_its_preset() {
+    let files = Scratch::new("tune-arm", "file-config");
+    let dumped = Command::new(env!("CARGO_BIN_EXE_simulate"))
+        .args(["--arm-preset", "scorbot-er4u-5axis-pcc", "--dump-config"])
+        .output()
+        .unwrap();
+    assert!(dumped.status.success(), "{}", stderr(&dumped));
+    let arm = files.join("my-arm.toml");
+    std::fs::write(&arm, &dumped.stdout).unwrap();
+    let without_base: String = SMALL_ARM.lines().filter(|l| !l.starts_with("base = ")).collect::<Vec<_>>().join("\n");
+    let (from_file, out) = run("file", &without_base, &["--arm", arm.to_str().unwrap(), "--rounds", "1"]);
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
+    let (from_preset, out) = run("preset", SMALL_ARM, &["--rounds", "1"]);
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", stderr(&out));
+    let (a, b) = (json(&from_file.join("result.json")), json(&from_preset.join("result.json")));
+    assert!(
+        a["config"]["arm"]["chain"].is_null() && a["config"]["arm"]["arm"] == "scorbot-er4u-5axis",
+        "{}",
+        a["config"]
+    );
+    for key in ["params", "fitness", "tuned"] {
+        assert_eq!(a[key], b[key], "{key}");
+    }
+    assert_eq!(a["robustness"]["tuned"], b["robustness"]["tuned"]);
+
+    let (_d, out) = run("both", SMALL_ARM, &["--arm", arm.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("`base`") && stderr(&out).contains("not both"), "{}", stderr(&out));
+}
