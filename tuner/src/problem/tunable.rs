@@ -371,7 +371,7 @@ impl Tunable for AnyArm {
             (Some(name), None) => ArmConfig::from_sources(Some(name), &[], &tune.set)?,
             (None, Some(table)) => {
                 let text = toml::to_string(table).map_err(|e| TunerError::serialize("the [arm] table", e))?;
-                let texts = [funnelbot_env::ConfigText { name: "tune.toml [arm]", text: &text }];
+                let texts = [funnelbot_env::ConfigText { name: "the [arm] table", text: &text }];
                 ArmConfig::from_sources(None, &texts, &tune.set)?
             }
             (Some(name), Some(_)) => {

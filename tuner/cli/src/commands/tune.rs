@@ -110,6 +110,10 @@ fn load(args: &Args) -> Result<TuneConfig, TunerError> {
     };
     if let Some(path) = &args.arm {
         let text = funnelbot_tuner::files::read_input(path, "an arm config (arm.toml, a TOML file)")?;
+        // Checked as written first, so an error names the file and its line.
+        let name = path.display().to_string();
+        let source = [funnelbot_env::ConfigText { name: &name, text: &text }];
+        funnelbot_env::arm::ArmConfig::from_sources(None, &source, &[] as &[String])?;
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| TunerError::Parse {
             path: path.clone(),
             message: e.to_string().trim().to_string(),

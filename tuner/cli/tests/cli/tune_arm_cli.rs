@@ -151,4 +151,10 @@ fn an_arm_file_is_tuned_as_its_preset() {
     let (_d, out) = run("both", SMALL_ARM, &["--arm", arm.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("`base`") && stderr(&out).contains("not both"), "{}", stderr(&out));
+    // A bad arm file is refused before any work, naming the file and the line.
+    let bad = files.join("bad-arm.toml");
+    std::fs::write(&bad, format!("gains = 3\n{}", String::from_utf8_lossy(&dumped.stdout))).unwrap();
+    let (_d, out) = run("bad-file", &without_base, &["--arm", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("bad-arm.toml") && stderr(&out).contains("gains"), "{}", stderr(&out));
 }
