@@ -14,7 +14,7 @@ use funnelbot_mintorque::MinTorque;
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::files::write_atomic;
-use funnelbot_tuner::problem::{Problem, ScenarioResult, TuneMetrics};
+use funnelbot_tuner::problem::{Problem, ScenarioResult, TuneMetrics, largest};
 use funnelbot_tuner::run::{SetResults, best_point};
 use funnelbot_tuner::tune_config::TuneConfig;
 
@@ -668,7 +668,7 @@ fn markdown<S: Reported>(
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
     robustness_section(&mut s, r, S::joints(&problem.paper), S::SIMULATE);
-    benchmark_section(&mut s, r, benchmark, crate::tuned::arm_base(c));
+    benchmark_section(&mut s, r, benchmark, c.is_arm());
     let _ = writeln!(
         s,
         "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![margins](margins.png)\n\n![torques](torques.png)\n"
@@ -682,11 +682,6 @@ fn markdown<S: Reported>(
         S::SIMULATE
     );
     s
-}
-
-/// The largest of per-joint values (joint by joint with `f64::max`).
-fn largest(v: &[f64]) -> f64 {
-    v.iter().copied().reduce(f64::max).unwrap_or(f64::NAN)
 }
 
 /// The least of per-joint values (joint by joint with `f64::min`).

@@ -15,11 +15,6 @@ use funnelbot_tuner::tune_config::TuneConfig;
 use crate::benchmark::Benchmark;
 use crate::falsify_output::Shown;
 
-/// Whether `config` tunes an n-joint arm ([`TuneConfig::is_arm`]).
-pub fn arm_base(config: &TuneConfig) -> bool {
-    config.is_arm()
-}
-
 /// A logged rollout as the figures draw it: a time axis and, per joint, the error, the spec
 /// funnel's active bound and its two sides (positive widths), the applied torque and the motor
 /// voltage (empty without a DC motor).
@@ -67,6 +62,11 @@ impl Traces {
             voltage: vec![Vec::new(); n],
         }
     }
+}
+
+/// The whole number of sample periods nearest 5 ms (at least one): the figures' log period.
+fn about_5_ms(sample_period: f64) -> f64 {
+    sample_period * (0.005 / sample_period).round().max(1.0)
 }
 
 /// What a tune's outputs need of one kind of arm (module docs).
@@ -132,7 +132,7 @@ impl Reported for TwoLink {
 
     fn traces(config: &Config) -> Option<Traces> {
         let mut c = config.clone();
-        c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
+        c.sim.log_period = about_5_ms(c.sim.sample_period);
         let run = Resolved::new(c).and_then(|c| funnelbot_env::simulate(&c)).ok()?;
         run.trajectory.as_ref().map(Traces::of_two_link)
     }
@@ -179,7 +179,7 @@ impl Reported for AnyArm {
 
     fn traces(config: &ArmConfig) -> Option<Traces> {
         let mut c = config.clone();
-        c.sim.log_period = c.sim.sample_period * (0.005 / c.sim.sample_period).round().max(1.0);
+        c.sim.log_period = about_5_ms(c.sim.sample_period);
         let run = simulate_arm(&c).ok()?;
         run.trajectory.as_ref().map(Traces::of_arm)
     }

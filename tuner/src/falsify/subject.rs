@@ -46,6 +46,9 @@ pub trait Subject: Send + Sync + 'static {
     /// The point that changes nothing.
     fn unchanged(config: &Self::Config) -> Result<Self::Point, TunerError>;
 
+    /// `point` applied to `config`, nothing else changed.
+    fn apply(config: &Self::Config, point: &Self::Point) -> Result<Self::Config, EnvError>;
+
     /// `config` with `point` applied, stopping at the first breach and logging nothing: the
     /// config a point is simulated with, which `simulate` reproduces bit for bit.
     fn evaluation_config(config: &Self::Config, point: &Self::Point) -> Result<Self::Config, TunerError>;
@@ -86,9 +89,14 @@ impl Subject for TwoLink {
         Ok(Deviation::none())
     }
 
-    fn evaluation_config(config: &Config, point: &Deviation) -> Result<Config, TunerError> {
+    fn apply(config: &Config, point: &Deviation) -> Result<Config, EnvError> {
         let mut cfg = config.clone();
         point.apply(&mut cfg)?;
+        Ok(cfg)
+    }
+
+    fn evaluation_config(config: &Config, point: &Deviation) -> Result<Config, TunerError> {
+        let mut cfg = Self::apply(config, point)?;
         cfg.sim.stop_on_breach = true;
         cfg.sim.log_period = 0.0;
         Ok(cfg)
@@ -162,9 +170,14 @@ impl Subject for AnyArm {
         Ok(ArmDeviation::none(joints(config)?))
     }
 
-    fn evaluation_config(config: &ArmConfig, point: &ArmDeviation) -> Result<ArmConfig, TunerError> {
+    fn apply(config: &ArmConfig, point: &ArmDeviation) -> Result<ArmConfig, EnvError> {
         let mut cfg = config.clone();
         point.apply(&mut cfg)?;
+        Ok(cfg)
+    }
+
+    fn evaluation_config(config: &ArmConfig, point: &ArmDeviation) -> Result<ArmConfig, TunerError> {
+        let mut cfg = Self::apply(config, point)?;
         cfg.sim.stop_on_breach = true;
         cfg.sim.log_period = 0.0;
         Ok(cfg)

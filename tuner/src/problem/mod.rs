@@ -360,7 +360,7 @@ pub fn objective_of<M: TuneMetrics>(objective: Objective, runs: &[&M]) -> f64 {
 }
 
 /// The largest of per-joint values (`f64::max` joint by joint, as `a.max(b)` for two joints).
-pub(crate) fn largest(v: &[f64]) -> f64 {
+pub fn largest(v: &[f64]) -> f64 {
     v.iter().copied().reduce(f64::max).unwrap_or(f64::NEG_INFINITY)
 }
 

@@ -143,10 +143,6 @@ pub trait Tunable: Subject<Metrics: TuneMetrics> {
     /// A seeded draw from the box.
     fn draw(config: &Self::Config, uncertainty: &Uncertainty, rng: &mut impl Rng) -> Self::Point;
 
-    /// `point` applied to `config`, nothing else changed (what a scenario runs; the problem's
-    /// base already logs nothing and stops at a breach, the paper's config is run as given).
-    fn apply(config: &Self::Config, point: &Self::Point) -> Result<Self::Config, funnelbot_env::Error>;
-
     /// The point with its RK4 substeps replaced.
     fn with_substeps(point: &mut Self::Point, substeps: usize);
 
@@ -278,19 +274,12 @@ impl Tunable for TwoLink {
         uncertainty.draw(rng)
     }
 
-    fn apply(config: &Config, point: &Deviation) -> Result<Config, funnelbot_env::Error> {
-        let mut cfg = config.clone();
-        point.apply(&mut cfg)?;
-        Ok(cfg)
-    }
-
     fn with_substeps(point: &mut Deviation, substeps: usize) {
         point.substeps = Some(substeps);
     }
 
     fn runs(config: &Config, point: &Deviation) -> Result<(), String> {
-        let mut cfg = config.clone();
-        let resolved = point.apply(&mut cfg).and_then(|()| Resolved::new(cfg)).map_err(|e| e.to_string())?;
+        let resolved = Self::apply(config, point).and_then(Resolved::new).map_err(|e| e.to_string())?;
         finite_dynamics(&resolved)
     }
 
@@ -437,19 +426,12 @@ impl Tunable for AnyArm {
         uncertainty.draw_arm(arm_joints(config), rng)
     }
 
-    fn apply(config: &ArmConfig, point: &ArmDeviation) -> Result<ArmConfig, funnelbot_env::Error> {
-        let mut cfg = config.clone();
-        point.apply(&mut cfg)?;
-        Ok(cfg)
-    }
-
     fn with_substeps(point: &mut ArmDeviation, substeps: usize) {
         point.substeps = Some(substeps);
     }
 
     fn runs(config: &ArmConfig, point: &ArmDeviation) -> Result<(), String> {
-        let mut cfg = config.clone();
-        point.apply(&mut cfg).map_err(|e| e.to_string())?;
+        let cfg = Self::apply(config, point).map_err(|e| e.to_string())?;
         funnelbot_env::arm::ArmSim::new(&cfg).map(|_| ()).map_err(|e| e.to_string())
     }
 

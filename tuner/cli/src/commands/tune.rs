@@ -25,7 +25,7 @@ use funnelbot_tuner::run::{
 };
 use funnelbot_tuner::tune_config::{Family, TuneConfig};
 
-use crate::tuned::{Reported, arm_base};
+use crate::tuned::Reported;
 
 /// Tune PCC / SMC / FSMC for minimum torque subject to never breaching the funnel.
 /// `--controller pcc|smc|fsmc`, listed in `--help` and in clap's error for anything else.
@@ -324,7 +324,7 @@ fn tune_one<S: Reported>(
     Ok(Some(summary))
 }
 
-/// [`tune_one`] for the kind of arm the config's base is ([`arm_base`]).
+/// [`tune_one`] for the kind of arm the config's base is ([`TuneConfig::is_arm`]).
 fn tune_routed(
     config: TuneConfig,
     evaluator: &dyn Evaluator,
@@ -333,7 +333,7 @@ fn tune_routed(
     threads: usize,
     stop: StopAt,
 ) -> Result<Option<Summary>, TunerError> {
-    if arm_base(&config) {
+    if config.is_arm() {
         tune_one::<AnyArm>(config, evaluator, dir, claim, threads, stop)
     } else {
         tune_one::<TwoLink>(config, evaluator, dir, claim, threads, stop)
@@ -482,7 +482,7 @@ fn assess<S: Reported>(
         training: evaluate_paper(problem, evaluator, false)?,
         held_out: evaluate_paper(problem, evaluator, true)?,
     };
-    if problem.config.benchmark.enabled && !arm_base(&problem.config) {
+    if problem.config.benchmark.enabled && !problem.config.is_arm() {
         eprintln!("solving the minimum-torque benchmark on the nominal scenario...");
     }
     let bench = S::benchmark(problem, x)?;
@@ -556,7 +556,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
             print!("{}", toml::to_string(&config).map_err(|e| TunerError::serialize("the tuning config", e))?);
             return Ok(0);
         }
-        let finished = if arm_base(&config) {
+        let finished = if config.is_arm() {
             finished_run::<AnyArm>(dir, &config)?
         } else {
             finished_run::<TwoLink>(dir, &config)?
@@ -575,7 +575,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
     }
     let config = load(&args)?;
     if args.dump_config {
-        let (mut c, params) = if arm_base(&config) {
+        let (mut c, params) = if config.is_arm() {
             let problem = AnyArm::problem(config)?;
             (problem.config, problem.params)
         } else {
@@ -594,7 +594,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<u8, TunerError> {
             .map(|s| s.map_or(0, |s| s.exit_code()));
     }
     let dir = args.out.clone().unwrap_or_else(|| PathBuf::from("out/compare"));
-    if arm_base(&config) {
+    if config.is_arm() {
         return Err(TunerError::invalid(
             "base",
             format!("\"{}\" with --compare", config.base.as_deref().unwrap_or_default()),
