@@ -189,10 +189,10 @@ fn arm_ticks(c: &mut Criterion) {
         cfg.sim.duration = TICKS as f64 * cfg.sim.sample_period;
         arms.push((name, cfg));
     }
-    for (name, cfg) in arms {
-        g.bench_function(name, |b| {
+    for (name, cfg) in &arms {
+        g.bench_function(*name, |b| {
             b.iter_batched(
-                || ArmSim::new(&cfg).unwrap(),
+                || ArmSim::new(cfg).unwrap(),
                 |mut sim| {
                     while sim.tick() {}
                     black_box(sim.finish())
@@ -200,6 +200,21 @@ fn arm_ticks(c: &mut Criterion) {
                 BatchSize::SmallInput,
             )
         });
+    }
+    g.finish();
+    // The same arms, LANES rollouts at once on the n-joint lockstep engine (each its own initial
+    // error, so the lanes differ): ticks per second of all lanes together, on one core.
+    let mut g = c.benchmark_group("arm_ticks_lanes");
+    g.throughput(Throughput::Elements(TICKS * funnelbot_env::lanes::LANES as u64));
+    for (name, cfg) in &arms {
+        let cfgs: Vec<_> = (0..funnelbot_env::lanes::LANES)
+            .map(|l| {
+                let mut c = cfg.clone();
+                c.initial.error.iter_mut().for_each(|e| *e *= 1.0 - 0.05 * l as f64);
+                c
+            })
+            .collect();
+        g.bench_function(*name, |b| b.iter(|| black_box(funnelbot_env::batch::simulate_arm_batch(&cfgs))));
     }
     g.finish();
 }

@@ -167,7 +167,7 @@ fn a_10s_rk4_rollout_matches_the_closed_form() {
             let held: Vector2<f64> = (target - qp) * kp - dqp * kd;
             let tau = jv(held.as_slice());
             (qp, dqp) = plant.rk4_step(h, qp, dqp, [[0.0; 2]; 3], |_| held);
-            (qc, dqc) = chain.rk4_step(h, &qc, &dqc, |_, _| tau);
+            (qc, dqc) = chain.rk4_step(h, &qc, &dqc, |_, _, _| tau);
             worst = worst.max((v2(&qc) - qp).abs().max());
         }
         assert!(worst <= 1e-9, "{name}: q differs by up to {worst:e} rad");
@@ -384,7 +384,7 @@ fn puma560_conserves_energy_without_friction() {
     let zero = JointVector::zeros();
     let (mut drift, mut peak_kinetic): (f64, f64) = (0.0, 0.0);
     for _ in 0..100_000 {
-        (q, dq) = chain.rk4_step(1e-4, &q, &dq, |_, _| zero);
+        (q, dq) = chain.rk4_step(1e-4, &q, &dq, |_, _, _| zero);
         drift = drift.max((chain.energy(&q, &dq) - e0).abs());
         peak_kinetic = peak_kinetic.max(0.5 * dq.dot(&(chain.mass_matrix(&q) * dq)));
     }

@@ -31,7 +31,7 @@ fn chain_dynamics_do_not_allocate() {
             let mut sum = 0.0;
             for _ in 0..1000 {
                 let target = q;
-                (q, dq) = chain.rk4_step(5e-4, &q, &dq, |q, dq| 20.0 * (target - q) - 2.0 * dq);
+                (q, dq) = chain.rk4_step(5e-4, &q, &dq, |_, q, dq| 20.0 * (target - q) - 2.0 * dq);
                 sum += chain.mass_matrix(&q)[(0, 0)]
                     + chain.bias(&q, &dq)[0]
                     + chain.gravity(&q)[0]

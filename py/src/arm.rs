@@ -94,6 +94,46 @@ pub fn simulate_arm<'py>(
     Ok((metrics, traj, config))
 }
 
+/// Many arm rollouts in parallel (metrics only), each thread's share on the n-joint SIMD lanes
+/// (the same bits as one `simulate_arm` each). Returns one metrics JSON per config, in order; an
+/// error names the first config (in order) that fails.
+#[pyfunction]
+#[pyo3(signature = (configs, threads=0))]
+pub fn rollout_arm_batch(py: Python<'_>, configs: Vec<crate::BatchItem>, threads: usize) -> PyResult<Vec<String>> {
+    use rayon::prelude::*;
+    let pool = crate::pool(threads)?;
+    let built: Vec<Result<ArmConfig, Error>> = py.detach(|| {
+        pool.install(|| {
+            configs
+                .par_iter()
+                .map(|(p, t, j, o)| {
+                    let mut cfg = arm_config(p.as_deref(), t.as_deref(), j.as_deref(), o)?;
+                    cfg.sim.log_period = 0.0;
+                    Ok(cfg)
+                })
+                .collect()
+        })
+    });
+    let cfgs = built
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}"))))
+        .collect::<PyResult<Vec<_>>>()?;
+    let results: Vec<_> = py.detach(|| {
+        pool.install(|| {
+            let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
+            let chunks: Vec<_> = cfgs.par_chunks(chunk).map(funnelbot_env::batch::simulate_arm_batch).collect();
+            chunks.into_iter().flatten().collect()
+        })
+    });
+    let mut out = Vec::with_capacity(results.len());
+    for (i, r) in results.into_iter().enumerate() {
+        let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
+        out.push(serde_json::to_string(&r.metrics).map_err(|e| value_error(parse_error(e)))?);
+    }
+    Ok(out)
+}
+
 /// The built-in arm loops (`simulate_arm(preset=...)`).
 #[pyfunction]
 pub fn arm_preset_names() -> Vec<&'static str> {

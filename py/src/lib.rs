@@ -95,7 +95,7 @@ fn config_of(
 
 /// A rayon pool of `threads` threads (0: rayon's default, one per core); more than
 /// [`MAX_THREADS`] is refused, as by the CLIs' `--threads`.
-fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
+pub(crate) fn pool(threads: usize) -> PyResult<rayon::ThreadPool> {
     if threads > MAX_THREADS {
         return Err(PyValueError::new_err(format!(
             "invalid `threads` = {threads}: expected 1..={MAX_THREADS} (0: one per core)"
@@ -145,7 +145,7 @@ fn simulate<'py>(
 }
 
 /// One config of a batch: (preset, config TOML text, config JSON, overrides).
-type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
+pub(crate) type BatchItem = (Option<String>, Option<String>, Option<String>, Vec<String>);
 
 /// The configs of a batch, resolved and checked (trajectories off), in parallel in the current
 /// rayon pool; the error names the first config (in order) that fails.
@@ -628,6 +628,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<cluster::CellWorker>()?;
     m.add_class::<chain::PyChain>()?;
     m.add_function(wrap_pyfunction!(arm::simulate_arm, m)?)?;
+    m.add_function(wrap_pyfunction!(arm::rollout_arm_batch, m)?)?;
     m.add_function(wrap_pyfunction!(arm::arm_preset_names, m)?)?;
     m.add_class::<arm_env::ArmCore>()?;
     m.add("OBS_DIM", OBS_DIM)?;

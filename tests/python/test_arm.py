@@ -2,7 +2,7 @@
 inside its funnel; the trajectory's arrays are (T, n); a dict, a file and overrides layer as
 for `simulate`; the log does not change the run; the GIL is released; bad input is a
 `ValueError` naming the field; the metrics are the CLI's (`simulate --arm-preset`); a URDF arm
-runs through its `[chain]` table."""
+runs through its `[chain]` table; a batch (`rollout_arm_batch`) is each config run alone."""
 
 from __future__ import annotations
 
@@ -153,3 +153,28 @@ def test_metrics_equal_the_cli() -> None:
     py = funnelbot.simulate_arm(PUMA, overrides=["sim.duration=0.2", "controller.k[3]=70"]).metrics
     assert list(py) == list(cli)
     assert py == cli
+
+
+def test_a_batch_of_arms_is_each_run_alone_at_any_thread_count() -> None:
+    """`rollout_arm_batch`: the n-joint lanes give each config `simulate_arm`'s metrics, bit for
+    bit, in input order at any thread count; the table has one column per joint."""
+    items = [
+        {"overrides": [f"initial.error[1]={0.01 * (1 + i % 4)}", "sim.substeps=4"]} for i in range(11)
+    ] + [{"preset": "scorbot-er4u-5axis-pcc", "overrides": ["sim.duration=0.15"]}]
+    alone = [
+        funnelbot.simulate_arm(it.get("preset", PUMA), overrides=[*SHORT, *it["overrides"]], log=False).metrics
+        for it in items
+    ]
+    for threads in (1, 2):
+        table = funnelbot.rollout_arm_batch(items, preset=PUMA, overrides=SHORT, threads=threads)
+        assert table.rows == alone, threads
+    # One column per joint of the longest arm; the 5-joint row has none for joint 6.
+    assert table.columns["rms_torque_6"].shape == (12,)
+    assert np.isnan(table.columns["rms_torque_6"][-1]) and not np.isnan(table.columns["rms_torque_6"][:-1]).any()
+    np.testing.assert_array_equal(table.columns["rms_torque_2"], [m["rms_torque"][1] for m in alone])
+    assert not table.columns["joint_limit_hit"].any()
+
+
+def test_a_bad_config_in_an_arm_batch_is_named_by_its_place() -> None:
+    with pytest.raises(ValueError, match=r"config 1: .*controller\.k"):
+        funnelbot.rollout_arm_batch([{}, {"overrides": ["controller.k=[1.0, 2.0]"]}], preset=PUMA)

@@ -15,19 +15,23 @@
 //!
 //! Layout, each module naming only those above it: `task` (task-space references by inverse
 //! kinematics, a leaf), `config` (`arm.toml`, validated against the chain's joint count),
-//! `deviation` (a point of the uncertainty box and how it changes a config), `parts`
-//! (reference, actuator, sensor and disturbance per joint), `sim` (the loop and its metrics),
+//! `deviation` (a point of the uncertainty box and how it changes a config), `metrics` (what a
+//! rollout reports), `parts` (reference, actuator, sensor and disturbance per joint), `sim` (the
+//! loop),
 //! `step` (the episode logic of the arm's RL envs, over `sim`), and here the presets and the
 //! 2-link mapping.
 //!
-//! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, the
+//! This is the general engine beside the 2-link one, not yet behind it: the 2-link presets, their
 //! batched lanes and the Scorbot Gymnasium envs run the closed-form 2-link loop ([`crate::sim`]);
-//! the falsifier, the tuner and the arm envs run this one for any chain; [`ArmConfig::from_resolved`] maps a 2-link config onto this engine, and the
-//! tests hold the two to 1e-9 rad over whole closed-loop rollouts (except where the loop itself
-//! is chaotic: `docs/model.md` §Any serial arm).
+//! the falsifier, the tuner and the arm envs run this one for any chain, many rollouts at once on
+//! its own batched lanes ([`crate::batch::simulate_arm_batch`], which drives the tick in three
+//! parts: [`ArmSim`]'s start of a tick, the lanes' integration, its end). [`ArmConfig::from_resolved`]
+//! maps a 2-link config onto this engine, and the tests hold the two to 1e-9 rad over whole
+//! closed-loop rollouts (except where the loop itself is chaotic: `docs/model.md` §Any serial arm).
 
 mod config;
 mod deviation;
+mod metrics;
 mod parts;
 mod sim;
 pub mod step;
@@ -38,7 +42,10 @@ pub use config::{
     ArmReference, ArmSimSettings, MAX_ARM_TICKS,
 };
 pub use deviation::ArmDeviation;
-pub use sim::{ArmMetrics, ArmRollout, ArmSim, ArmTrajectory, JointLimitHit, simulate_arm};
+pub use metrics::{ArmMetrics, ArmRollout, ArmTrajectory, JointLimitHit};
+pub(crate) use parts::Held;
+pub(crate) use sim::HeldTick;
+pub use sim::{ArmSim, simulate_arm};
 pub use task::{KNOT_STEP, MAX_KNOTS, MIN_SINGULAR_RATIO, TaskPath, TaskReference};
 
 use crate::chain::ChainConfig;

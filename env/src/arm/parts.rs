@@ -7,6 +7,7 @@ use super::config::{ArmActuator, ArmDisturbance, ArmReference};
 use super::task::TaskRef;
 use crate::chain::{Chain, JointVector, MAX_JOINTS};
 use crate::error::Error;
+use crate::lanes::{Packed, Real};
 use crate::math;
 use crate::reference::JointRef;
 use crate::sensor::{Encoder, SensorConfig};
@@ -132,12 +133,53 @@ impl ArmAct {
         d
     }
 
-    /// The joint torque of the held input at the true velocity.
+    /// The input `input` held over a period, as a torque law of the true velocity.
     #[inline]
-    pub(crate) fn torque(&self, input: &JointVector, dq: &JointVector) -> JointVector {
+    pub(crate) fn held(&self, input: &JointVector) -> Held {
         match self {
-            Self::Ideal { .. } => *input,
-            Self::Motor { k_tau, b_e, .. } => k_tau.component_mul(input) - b_e.component_mul(dq),
+            Self::Ideal { .. } => {
+                Held { motor: false, input: *input, k_tau: JointVector::zeros(), b_e: JointVector::zeros() }
+            }
+            Self::Motor { k_tau, b_e, .. } => Held { motor: true, input: *input, k_tau: *k_tau, b_e: *b_e },
+        }
+    }
+}
+
+/// The actuators' torque over one period with their input held: the input itself (ideal
+/// actuators) or K_τ V − B_e q̇ at the true velocity (DC motors), per joint. Generic over the
+/// number type, so that the batched engine holds [`LANES`](crate::lanes::LANES) rollouts' inputs
+/// in one (all of one kind).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Held<T: Real = f64> {
+    motor: bool,
+    input: JointVector<T>,
+    k_tau: JointVector<T>,
+    b_e: JointVector<T>,
+}
+
+impl<T: Real> Held<T> {
+    /// The joint torque at the true velocity `dq`.
+    #[inline(always)]
+    pub(crate) fn torque(&self, dq: &JointVector<T>) -> JointVector<T> {
+        if self.motor { self.k_tau.component_mul(&self.input) - self.b_e.component_mul(dq) } else { self.input }
+    }
+}
+
+impl Held<Packed> {
+    /// Zero inputs of one kind of actuator (DC motors or not) in every lane.
+    pub(crate) fn lanes(motor: bool) -> Self {
+        let z = JointVector::zeros();
+        Held { motor, input: z, k_tau: z, b_e: z }
+    }
+
+    /// Lane `l` becomes `held` (of this one's kind).
+    #[inline]
+    pub(crate) fn set_lane(&mut self, l: usize, held: &Held) {
+        debug_assert_eq!(self.motor, held.motor, "one kind of actuator per batch");
+        for i in 0..held.input.len() {
+            self.input[i].0[l] = held.input[i];
+            self.k_tau[i].0[l] = held.k_tau[i];
+            self.b_e[i].0[l] = held.b_e[i];
         }
     }
 }

@@ -10,180 +10,25 @@ use crate::controller::{Adaptation, JointController, JointSignals, Law};
 use crate::error::Error;
 use crate::funnel::Funnel;
 use crate::metrics::{Breach, Divergence, FunnelKind};
+
+use super::metrics::{ArmMetrics, ArmRollout, ArmTrajectory, JointLimitHit};
 use crate::rbf::RbfLayout;
 
 use super::config::{ArmActuator, ArmConfig, ArmController};
-use super::parts::{ArmAct, ArmDist, ArmMeasurement, ArmRef, ArmSensor};
-
-/// Summary of one arm rollout; per-joint vectors have n entries.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ArmMetrics {
-    /// Simulated time reached (s).
-    pub duration: f64,
-    /// The run reached `sim.duration`.
-    pub completed: bool,
-    pub breach: Option<Breach>,
-    pub divergence: Option<Divergence>,
-    /// A joint reached its position limit (`links[i].limits`), which ends the run: the arm is at
-    /// its mechanical stop, where the rigid model no longer holds.
-    pub joint_limit: Option<JointLimitHit>,
-    /// RMS of the applied torque per joint (N·m).
-    pub rms_torque: Vec<f64>,
-    /// Peak |applied torque| per joint (N·m).
-    pub peak_torque: Vec<f64>,
-    /// ∫ ‖τ‖² dt (N²·m²·s).
-    pub torque_sq_integral: f64,
-    /// RMS of the controller's commanded torque per joint, before the actuator (N·m).
-    pub rms_commanded_torque: Vec<f64>,
-    /// Fraction of the time at the voltage or torque limit, per joint.
-    pub saturated_fraction: Vec<f64>,
-    /// max over the ticks of |e| / F per joint (spec funnel).
-    pub max_error_ratio: Vec<f64>,
-    /// min over the ticks of (F − |e|) / F per joint (spec funnel); ≤ 0 after a breach.
-    pub min_margin: Vec<f64>,
-    /// RMS tracking error per joint (rad).
-    pub tracking_rmse: Vec<f64>,
-    /// max |e| per joint over the final 20 % of `sim.duration` (rad); 0 if the run ended before.
-    pub final_max_error: Vec<f64>,
-    /// Total variation Σ |τ_k − τ_{k−1}| of the applied torque per joint (N·m), a chattering
-    /// measure.
-    pub torque_variation: Vec<f64>,
-    /// ∫ Σ V_i I_i dt drawn from the supply (J); 0 for the ideal actuator.
-    pub electrical_energy: f64,
-    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s).
-    pub violation: f64,
-    /// Controller ticks.
-    pub steps: u64,
-    /// RK4 substeps per period used.
-    pub substeps: usize,
-}
-
-impl ArmMetrics {
-    /// Whether every number in the metrics is finite, as a rollout reports them (an overflow is
-    /// `f64::MAX`, a margin never computed `f64::MIN`): what a driver checks of metrics it did
-    /// not compute itself.
-    pub fn is_finite(&self) -> bool {
-        // Destructured field by field, so a field added to `ArmMetrics` must be added here.
-        let ArmMetrics {
-            duration,
-            completed: _,
-            breach,
-            divergence,
-            joint_limit,
-            rms_torque,
-            peak_torque,
-            torque_sq_integral,
-            rms_commanded_torque,
-            saturated_fraction,
-            max_error_ratio,
-            min_margin,
-            tracking_rmse,
-            final_max_error,
-            torque_variation,
-            electrical_energy,
-            violation,
-            steps: _,
-            substeps: _,
-        } = self;
-        let scalars = [*duration, *torque_sq_integral, *electrical_energy, *violation];
-        let lists = [
-            rms_torque,
-            peak_torque,
-            rms_commanded_torque,
-            saturated_fraction,
-            max_error_ratio,
-            min_margin,
-            tracking_rmse,
-            final_max_error,
-            torque_variation,
-        ];
-        scalars.iter().all(|v| v.is_finite())
-            && lists.iter().all(|l| l.iter().all(|v| v.is_finite()))
-            && breach.is_none_or(|b| b.t.is_finite() && b.error.is_finite() && b.bound.is_finite())
-            && divergence.as_ref().is_none_or(|d| d.t.is_finite())
-            && joint_limit.is_none_or(|l| l.t.is_finite() && l.q.is_finite() && l.limit.is_finite())
-    }
-}
-
-/// The first joint found beyond its position limit at the end of a controller period.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct JointLimitHit {
-    /// Time (s).
-    pub t: f64,
-    /// Joint, from 1.
-    pub joint: usize,
-    /// Its angle (rad).
-    pub q: f64,
-    /// The limit it passed (rad).
-    pub limit: f64,
-}
-
-/// Rows of a logged arm rollout, each a time and n values per signal (row-major: joint i of row
-/// r is at `r * n + i`); [`ArmTrajectory::SIGNALS`] names the per-joint signals in order.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ArmTrajectory {
-    pub n: usize,
-    pub t: Vec<f64>,
-    /// True joint angle (rad) and velocity (rad/s).
-    pub q: Vec<f64>,
-    pub dq: Vec<f64>,
-    /// Reference angle (rad) and velocity (rad/s).
-    pub qd: Vec<f64>,
-    pub dqd: Vec<f64>,
-    /// Tracking error q − q_d (rad).
-    pub e: Vec<f64>,
-    /// The active spec bound on the side of the error (rad).
-    pub bound: Vec<f64>,
-    /// The upper spec bound F_p and the lower one F_n as a positive width (rad).
-    pub upper: Vec<f64>,
-    pub lower: Vec<f64>,
-    /// Applied torque at the tick (N·m).
-    pub tau: Vec<f64>,
-}
-
-impl ArmTrajectory {
-    /// The per-joint signals, in the order of [`ArmTrajectory::signal`].
-    pub const SIGNALS: [&'static str; 9] = ["q", "dq", "qd", "dqd", "e", "bound", "upper", "lower", "tau"];
-
-    /// A per-joint signal by name ([`ArmTrajectory::SIGNALS`]), row-major.
-    pub fn signal(&self, name: &str) -> Option<&[f64]> {
-        Some(match name {
-            "q" => &self.q,
-            "dq" => &self.dq,
-            "qd" => &self.qd,
-            "dqd" => &self.dqd,
-            "e" => &self.e,
-            "bound" => &self.bound,
-            "upper" => &self.upper,
-            "lower" => &self.lower,
-            "tau" => &self.tau,
-            _ => return None,
-        })
-    }
-
-    /// Number of rows.
-    pub fn len(&self) -> usize {
-        self.t.len()
-    }
-
-    /// No row.
-    pub fn is_empty(&self) -> bool {
-        self.t.is_empty()
-    }
-}
-
-/// A finished arm rollout.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ArmRollout {
-    pub metrics: ArmMetrics,
-    pub trajectory: Option<ArmTrajectory>,
-}
+use super::parts::{ArmAct, ArmDist, ArmMeasurement, ArmRef, ArmSensor, Held};
 
 /// Run an arm's closed loop to the end.
 pub fn simulate_arm(cfg: &ArmConfig) -> Result<ArmRollout, Error> {
-    let mut sim = ArmSim::new(cfg)?;
-    while sim.tick() {}
-    Ok(sim.finish())
+    Ok(ArmSim::new(cfg)?.run())
+}
+
+/// What a tick holds over its period: the actuators' input (and as a torque law of the true
+/// velocity), which joints saturated, and the commanded torque.
+pub(crate) struct HeldTick {
+    pub(crate) held: Held,
+    pub(crate) input: JointVector,
+    pub(crate) saturated: [bool; MAX_JOINTS],
+    pub(crate) cmd: JointVector,
 }
 
 /// An n-joint sampled-time rollout, stepped tick by tick.
@@ -374,6 +219,52 @@ impl ArmSim {
         self.n
     }
 
+    /// The true chain the loop integrates.
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+
+    /// The controller period T_s (s).
+    pub fn period(&self) -> f64 {
+        self.dt
+    }
+
+    /// RK4 substeps per period.
+    pub fn substeps(&self) -> usize {
+        self.substeps
+    }
+
+    /// Whether the actuators are DC motors (their torque then depends on the true velocity).
+    pub fn has_motors(&self) -> bool {
+        self.supply.is_some()
+    }
+
+    /// Whether the run logs a trajectory.
+    pub fn logs(&self) -> bool {
+        self.log_every > 0
+    }
+
+    /// The rest of the run, alone, and its metrics (and trajectory).
+    pub fn run(mut self) -> ArmRollout {
+        while self.tick() {}
+        self.finish()
+    }
+
+    /// The true state (q, q̇) as joint-space vectors.
+    pub(crate) fn state_vectors(&self) -> (JointVector, JointVector) {
+        (self.q, self.dq)
+    }
+
+    /// Set the true state at the end of an integration done elsewhere (the batched engine's).
+    pub(crate) fn set_state(&mut self, q: JointVector, dq: JointVector) {
+        (self.q, self.dq) = (q, dq);
+    }
+
+    /// F_d at the RK4 stage times of the period [`ArmSim::begin_tick`] started.
+    pub(crate) fn stages(&self) -> &[JointVector] {
+        &self.stage
+    }
+
     /// Current time (s).
     pub fn time(&self) -> f64 {
         self.k as f64 * self.dt
@@ -394,8 +285,19 @@ impl ArmSim {
     /// policy's torque. Without `feedback` the controllers are not run (nor their adaptive
     /// states): the command is `extra` alone, a policy's own torque.
     pub fn tick_with(&mut self, extra: &JointVector, feedback: bool) -> bool {
+        let Some(held) = self.begin_tick(extra, feedback) else { return false };
+        let before = (self.q, self.dq);
+        self.integrate(&held);
+        self.end_tick(before)
+    }
+
+    /// A tick up to the integration: the spec check, the sensor, the controllers and the
+    /// actuator; the input to hold over the period, or `None` when the run has ended (at a
+    /// breach, a singular controller or the end). The batched engine runs this per lane, then
+    /// integrates all lanes at once.
+    pub(crate) fn begin_tick(&mut self, extra: &JointVector, feedback: bool) -> Option<HeldTick> {
         if self.finished {
-            return false;
+            return None;
         }
         let n = self.n;
         let t = self.time();
@@ -431,11 +333,13 @@ impl ArmSim {
                 funnel: FunnelKind::Spec,
             });
             if self.stops_at_breach {
-                return self.stop(t, &refs, &bound, &JointVector::zeros());
+                self.stop(t, &refs, &bound, &JointVector::zeros());
+                return None;
             }
         }
         if at_end {
-            return self.stop(t, &refs, &bound, &JointVector::zeros());
+            self.stop(t, &refs, &bound, &JointVector::zeros());
+            return None;
         }
         let m = match self.initial.take() {
             Some(m) => m,
@@ -459,7 +363,8 @@ impl ArmSim {
                         bound: singular.bound,
                         funnel: FunnelKind::Controller,
                     });
-                    return self.stop(t, &refs, &bound, &JointVector::zeros());
+                    self.stop(t, &refs, &bound, &JointVector::zeros());
+                    return None;
                 }
             }
         }
@@ -472,13 +377,21 @@ impl ArmSim {
             u[i] += extra[i];
         }
         let drive = self.act.command(n, &u, &m.dq);
-        let tau0 = self.act.torque(&drive.input, &self.dq);
+        let held = self.act.held(&drive.input);
+        let tau0 = held.torque(&self.dq);
         (self.last_tau, self.last_cmd) = (tau0, u);
         if self.log_every > 0 && self.k.is_multiple_of(self.log_every) {
             self.log(t, &refs, &bound, &tau0);
         }
-        let before = (self.q, self.dq);
-        self.integrate(t, &drive, &u);
+        let h = self.dt / self.substeps as f64;
+        self.dist.eval_grid(t, 0.5 * h, &mut self.stage);
+        Some(HeldTick { held, input: drive.input, saturated: drive.saturated, cmd: u })
+    }
+
+    /// A tick after the integration (`before`: the state it started from): the clock, the joint
+    /// limits and the divergence check; `false` once the run has ended.
+    pub(crate) fn end_tick(&mut self, before: (JointVector, JointVector)) -> bool {
+        let n = self.n;
         self.acc.steps += 1;
         self.k += 1;
         let t1 = self.time();
@@ -608,46 +521,40 @@ impl ArmSim {
     }
 
     /// The chain over one period with the actuator input held: `substeps` RK4 steps, F_d at the
-    /// stage times t0 + j h/2; the torque metrics accumulate per substep, at its start (the
-    /// commanded torque `cmd` held over the period).
-    fn integrate(&mut self, t0: f64, drive: &super::parts::ArmDrive, cmd: &JointVector) {
+    /// stage times t0 + j h/2 (put in `stage` by [`ArmSim::begin_tick`]).
+    fn integrate(&mut self, tick: &HeldTick) {
         let h = self.dt / self.substeps as f64;
-        self.dist.eval_grid(t0, 0.5 * h, &mut self.stage);
-        let (act, chain, acc, n) = (&self.act, &self.chain, &mut self.acc, self.n);
         let (mut q, mut dq) = (self.q, self.dq);
         for s in 0..self.substeps {
-            let tau = act.torque(&drive.input, &dq);
-            for i in 0..n {
-                acc.tau_sq[i] += h * tau[i] * tau[i];
-                acc.cmd_sq[i] += h * cmd[i] * cmd[i];
-                acc.peak[i] = acc.peak[i].max(tau[i].abs());
-                if drive.saturated[i] {
-                    acc.sat_time[i] += h;
-                }
-                if let Some(last) = &acc.last_tau {
-                    acc.tv[i] += (tau[i] - last[i]).abs();
-                }
-            }
-            acc.last_tau = Some(tau);
-            if let Some(supply) = &self.supply {
-                acc.energy += h * supply.power(n, &drive.input, &dq);
-            }
-            acc.torque_time += h;
+            self.account_substep(h, tick, &dq);
             let d = &self.stage[2 * s..2 * s + 3];
-            let accel = |d: &JointVector, q: &JointVector, dq: &JointVector| {
-                chain.forward_dynamics(q, dq, &(act.torque(&drive.input, dq) - d))
-            };
-            let a1 = accel(&d[0], &q, &dq);
-            let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-            let a2 = accel(&d[1], &q2, &v2);
-            let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-            let a3 = accel(&d[1], &q3, &v3);
-            let (q4, v4) = (q + h * v3, dq + h * a3);
-            let a4 = accel(&d[2], &q4, &v4);
-            q += (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4);
-            dq += (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+            (q, dq) = self.chain.rk4_step(h, &q, &dq, |k, _, dq| tick.held.torque(dq) - d[k]);
         }
         (self.q, self.dq) = (q, dq);
+    }
+
+    /// The torque metrics of one substep of length `h`, at its start (true velocity `dq`; the
+    /// commanded torque held over the period).
+    #[inline]
+    pub(crate) fn account_substep(&mut self, h: f64, tick: &HeldTick, dq: &JointVector) {
+        let (acc, n, cmd) = (&mut self.acc, self.n, &tick.cmd);
+        let tau = tick.held.torque(dq);
+        for i in 0..n {
+            acc.tau_sq[i] += h * tau[i] * tau[i];
+            acc.cmd_sq[i] += h * cmd[i] * cmd[i];
+            acc.peak[i] = acc.peak[i].max(tau[i].abs());
+            if tick.saturated[i] {
+                acc.sat_time[i] += h;
+            }
+            if let Some(last) = &acc.last_tau {
+                acc.tv[i] += (tau[i] - last[i]).abs();
+            }
+        }
+        acc.last_tau = Some(tau);
+        if let Some(supply) = &self.supply {
+            acc.energy += h * supply.power(n, &tick.input, dq);
+        }
+        acc.torque_time += h;
     }
 
     fn log(&mut self, t: f64, refs: &super::parts::Refs, bound: &[f64; MAX_JOINTS], tau: &JointVector) {

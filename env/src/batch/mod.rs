@@ -1,5 +1,8 @@
 //! Many sampled rollouts in lockstep on SIMD lanes.
 //!
+//! Layout: `lockstep.rs` is the 2-link engine, `arm.rs` the n-joint one; here the entry points
+//! and the choice of instructions.
+//!
 //! [`simulate_batch`] runs its configs [`LANES`] at a time through the sampled loop of
 //! [`crate::sim::SampledSim::tick`]: each lane is one rollout, and every step of the tick (the controller
 //! with its RBF network and adaptive laws, the actuator, the RK4 plant) is a loop over the lanes
@@ -34,7 +37,13 @@
 //! evenly spaced grid RBF networks (every sampled preset and tuning scenario), metrics only. Others
 //! (continuous time, open-loop torque tables, general RBF layouts, logged trajectories) run on
 //! the scalar engine inside the same call, with the same results either way.
+//!
+//! **Any serial arm.** [`simulate_arm_batch`] does the same for n-joint arm configs
+//! (`arm.rs`): there the chain's integration, most of an n-joint tick, runs on the lanes through
+//! the chain's own code generic over the number type, and the rest of each lane's tick with the
+//! arm loop's scalar code.
 
+mod arm;
 mod lockstep;
 
 use pulp::Arch;
@@ -44,6 +53,7 @@ use crate::error::Error;
 use crate::lanes::LANES;
 use crate::sim::{Rollout, SampledSim, simulate};
 
+pub use arm::{ARM_MIN_GROUP, arm_runs_on_lanes, simulate_arm_batch, simulate_arm_batch_on};
 pub(crate) use lockstep::{Lockstep, Shape};
 use lockstep::{MIN_GROUP, Queued};
 
@@ -89,6 +99,21 @@ impl Instructions {
         }
     }
 
+    /// `pulp`'s dispatcher for these instructions; an error when this CPU lacks them.
+    fn arch(self) -> Result<Arch, Error> {
+        let missing = || Error::invalid("instructions", format!("{self:?}"), "instructions this CPU has");
+        Ok(match self {
+            Instructions::Best => Arch::new(),
+            Instructions::Scalar => Arch::Scalar,
+            #[cfg(target_arch = "x86_64")]
+            Instructions::Avx512 => Arch::V4(pulp::x86::V4::try_new().ok_or_else(missing)?),
+            #[cfg(target_arch = "x86_64")]
+            Instructions::Avx2 => Arch::V3(pulp::x86::V3::try_new().ok_or_else(missing)?),
+            #[cfg(not(target_arch = "x86_64"))]
+            Instructions::Avx512 | Instructions::Avx2 => return Err(missing()),
+        })
+    }
+
     /// Lower-case name: "avx512", "avx2" or "scalar" ("best" for [`Instructions::Best`]).
     pub fn name(self) -> &'static str {
         match self {
@@ -103,18 +128,7 @@ impl Instructions {
 /// [`simulate_batch`] on chosen instructions (to compare them, or to check they agree: the
 /// results are the same bits on all). Errors when this CPU lacks them.
 pub fn simulate_batch_on(instructions: Instructions, cfgs: &[Resolved]) -> Result<Vec<Result<Rollout, Error>>, Error> {
-    let missing = || Error::invalid("instructions", format!("{instructions:?}"), "instructions this CPU has");
-    let arch = match instructions {
-        Instructions::Best => Arch::new(),
-        Instructions::Scalar => Arch::Scalar,
-        #[cfg(target_arch = "x86_64")]
-        Instructions::Avx512 => Arch::V4(pulp::x86::V4::try_new().ok_or_else(missing)?),
-        #[cfg(target_arch = "x86_64")]
-        Instructions::Avx2 => Arch::V3(pulp::x86::V3::try_new().ok_or_else(missing)?),
-        #[cfg(not(target_arch = "x86_64"))]
-        Instructions::Avx512 | Instructions::Avx2 => return Err(missing()),
-    };
-    Ok(run(arch, cfgs))
+    Ok(run(instructions.arch()?, cfgs))
 }
 
 fn run(arch: Arch, cfgs: &[Resolved]) -> Vec<Result<Rollout, Error>> {

@@ -23,42 +23,42 @@
 //! algorithm against itself. ABA would pay off for long chains, which this type does not model.
 //!
 //! Every per-call array lives on the stack (fixed capacity [`MAX_JOINTS`]): nothing here
-//! allocates.
+//! allocates. The algorithms are generic over the number type ([`Real`]): one rollout's `f64`,
+//! or [`Packed`](crate::lanes::Packed) lanes (the batched engine), each lane then computing the
+//! bits one `f64` call gives.
 
 use nalgebra::Vector3;
 
 use super::model::{Chain, JointMatrix, JointVector, MAX_JOINTS};
-use super::spatial::{Force, Inertia, Motion, Pose};
-use crate::math;
+use super::spatial::{Force, Motion, Pose};
+use crate::lanes::Real;
 
 /// The parent → body transforms at q, one per joint.
-type Poses = [Pose; MAX_JOINTS];
+type Poses<T> = [Pose<T>; MAX_JOINTS];
 
-impl Chain {
-    /// Each link's body frame in the previous link's body frame at q.
-    #[inline]
-    fn poses(&self, q: &JointVector) -> Poses {
-        let mut x = [Pose::IDENTITY; MAX_JOINTS];
+impl<T: Real> Chain<T> {
+    /// Each link's body frame in the previous link's body frame at q (entries n.. unused).
+    #[inline(always)]
+    fn poses(&self, q: &JointVector<T>) -> Poses<T> {
+        let mut x = [self.joints[0].tree; MAX_JOINTS];
         for (i, j) in self.joints.iter().enumerate() {
-            x[i] = Pose { rot: j.tree.rot * Pose::axis_angle(&j.axis, q[i]), pos: j.tree.pos };
+            x[i] = Pose { rot: Pose::rotated(&j.tree.rot, &j.axis, q[i]), pos: j.tree.pos };
         }
         x
     }
 
     /// RNEA: M q̈ + C q̇ + (G if `with_gravity`), rotor inertia included, friction not.
-    #[inline]
-    fn rnea(&self, x: &Poses, dq: &JointVector, ddq: &JointVector, with_gravity: bool) -> JointVector {
+    #[inline(always)]
+    fn rnea(&self, x: &Poses<T>, dq: &JointVector<T>, ddq: &JointVector<T>, with_gravity: bool) -> JointVector<T> {
         let n = self.n_joints();
-        let mut f = [Force::default(); MAX_JOINTS];
-        let mut v = Motion::ZERO;
+        let mut f = [Force { ang: Vector3::zeros(), lin: Vector3::zeros() }; MAX_JOINTS];
+        let mut v = Motion::zero();
         // Gravity as an upward acceleration of the base: every link then feels −g.
         let mut a = Motion { ang: Vector3::zeros(), lin: if with_gravity { -self.gravity } else { Vector3::zeros() } };
         for (i, j) in self.joints.iter().enumerate() {
-            let s_dq = Motion { ang: j.axis * dq[i], lin: Vector3::zeros() };
+            let s_dq = Motion::rotation(j.axis * dq[i]);
             v = x[i].motion_to_child(&v) + s_dq;
-            a = x[i].motion_to_child(&a)
-                + Motion { ang: j.axis * ddq[i], lin: Vector3::zeros() }
-                + v.cross_motion(&s_dq);
+            a = x[i].motion_to_child(&a) + Motion::rotation(j.axis * ddq[i]) + v.cross_motion(&s_dq);
             f[i] = j.body.apply(&a) + v.cross_force(&j.body.apply(&v));
         }
         let mut tau = JointVector::zeros();
@@ -74,10 +74,10 @@ impl Chain {
     }
 
     /// CRBA: the joint-space inertia matrix, rotor inertia on the diagonal.
-    #[inline]
-    fn crba(&self, x: &Poses) -> JointMatrix {
+    #[inline(always)]
+    fn crba(&self, x: &Poses<T>) -> JointMatrix<T> {
         let n = self.n_joints();
-        let mut ic = [Inertia::default(); MAX_JOINTS];
+        let mut ic = [self.joints[0].body; MAX_JOINTS];
         for (i, j) in self.joints.iter().enumerate() {
             ic[i] = j.body;
         }
@@ -88,7 +88,7 @@ impl Chain {
         let mut m = JointMatrix::zeros();
         for i in 0..n {
             let axis = self.joints[i].axis;
-            let mut f = ic[i].apply(&Motion { ang: axis, lin: Vector3::zeros() });
+            let mut f = ic[i].apply(&Motion::rotation(axis));
             m[(i, i)] = axis.dot(&f.ang) + self.joints[i].rotor;
             for k in (0..i).rev() {
                 f = x[k + 1].force_to_parent(&f);
@@ -100,6 +100,60 @@ impl Chain {
         m
     }
 
+    /// Friction torque F_f(q̇) = F_v q̇ + F_c tanh(q̇ / ε) (N·m).
+    #[inline(always)]
+    pub fn friction(&self, dq: &JointVector<T>) -> JointVector<T> {
+        let mut out = JointVector::zeros();
+        for (i, j) in self.joints.iter().enumerate() {
+            out[i] = j.viscous_friction * dq[i] + j.coulomb_friction * (dq[i] * self.inv_eps).tanh();
+        }
+        out
+    }
+
+    /// Forward dynamics q̈ = M⁻¹ (τ − C q̇ − G − F_f) (rad/s²), by CRBA and Cholesky. All NaN when
+    /// M is not numerically positive definite at q (a chain whose links carry no inertia about
+    /// some joint axis) or the input is not finite.
+    #[inline(always)]
+    pub fn forward_dynamics(&self, q: &JointVector<T>, dq: &JointVector<T>, tau: &JointVector<T>) -> JointVector<T> {
+        let x = self.poses(q);
+        let rhs = tau - self.rnea(&x, dq, &JointVector::zeros(), true) - self.friction(dq);
+        let mut m = self.crba(&x);
+        let mut ddq = solve_spd(&mut m, rhs, self.n_joints());
+        ddq.rows_mut(self.n_joints(), MAX_JOINTS - self.n_joints()).fill(T::splat(0.0));
+        ddq
+    }
+
+    /// One classical RK4 step of length `h` (s) of q̈ = [`Chain::forward_dynamics`] with the
+    /// torque `tau(k, q, q̇)` at each stage, k naming the stage's time t0 + k·h/2 (k = 0, 1, 1, 2).
+    /// Returns (q, q̇) at the end. The four stages are one loop, so that the forward dynamics are
+    /// compiled once per caller (the batched engine inlines this into each instruction set's
+    /// code).
+    #[inline(always)]
+    pub fn rk4_step(
+        &self,
+        h: f64,
+        q: &JointVector<T>,
+        dq: &JointVector<T>,
+        tau: impl Fn(usize, &JointVector<T>, &JointVector<T>) -> JointVector<T>,
+    ) -> (JointVector<T>, JointVector<T>) {
+        // Stage s is evaluated at (q + c_s v_{s−1}, q̇ + c_s a_{s−1}) with c = (h/2, h/2, h).
+        const TIME: [usize; 4] = [0, 1, 1, 2];
+        let step = [T::splat(0.5 * h), T::splat(0.5 * h), T::splat(h)];
+        let (mut v, mut a) = ([*dq; 4], [JointVector::zeros(); 4]);
+        let mut qs = *q;
+        for s in 0..4 {
+            a[s] = self.forward_dynamics(&qs, &v[s], &tau(TIME[s], &qs, &v[s]));
+            if s < 3 {
+                qs = q + v[s] * step[s];
+                v[s + 1] = dq + a[s] * step[s];
+            }
+        }
+        let (two, sixth) = (T::splat(2.0), T::splat(h / 6.0));
+        (q + (v[0] + v[1] * two + v[2] * two + v[3]) * sixth, dq + (a[0] + a[1] * two + a[2] * two + a[3]) * sixth)
+    }
+}
+
+impl Chain {
     /// Joint-space inertia matrix M(q) (kg·m²), reflected rotor inertia included.
     pub fn mass_matrix(&self, q: &JointVector) -> JointMatrix {
         self.crba(&self.poses(q))
@@ -116,15 +170,6 @@ impl Chain {
         self.rnea(&self.poses(q), dq, &JointVector::zeros(), false)
     }
 
-    /// Friction torque F_f(q̇) = F_v q̇ + F_c tanh(q̇ / ε) (N·m).
-    pub fn friction(&self, dq: &JointVector) -> JointVector {
-        let mut out = JointVector::zeros();
-        for (i, j) in self.joints.iter().enumerate() {
-            out[i] = j.viscous_friction * dq[i] + j.coulomb_friction * math::tanh(dq[i] * self.inv_eps);
-        }
-        out
-    }
-
     /// Everything but the inertial term: C q̇ + G + F_f (N·m).
     pub fn bias(&self, q: &JointVector, dq: &JointVector) -> JointVector {
         self.rnea(&self.poses(q), dq, &JointVector::zeros(), true) + self.friction(dq)
@@ -133,18 +178,6 @@ impl Chain {
     /// Inverse dynamics τ = M q̈ + C q̇ + G + F_f (N·m), by RNEA.
     pub fn inverse_dynamics(&self, q: &JointVector, dq: &JointVector, ddq: &JointVector) -> JointVector {
         self.rnea(&self.poses(q), dq, ddq, true) + self.friction(dq)
-    }
-
-    /// Forward dynamics q̈ = M⁻¹ (τ − C q̇ − G − F_f) (rad/s²), by CRBA and Cholesky. All NaN when
-    /// M is not numerically positive definite at q (a chain whose links carry no inertia about
-    /// some joint axis) or the input is not finite.
-    pub fn forward_dynamics(&self, q: &JointVector, dq: &JointVector, tau: &JointVector) -> JointVector {
-        let x = self.poses(q);
-        let rhs = tau - self.rnea(&x, dq, &JointVector::zeros(), true) - self.friction(dq);
-        let mut m = self.crba(&x);
-        let mut ddq = solve_spd(&mut m, rhs, self.n_joints());
-        ddq.rows_mut(self.n_joints(), MAX_JOINTS - self.n_joints()).fill(0.0);
-        ddq
     }
 
     /// Kinetic plus potential energy (J): Σ ½ vᵢᵀ Iᵢ vᵢ over the links' body velocities,
@@ -165,41 +198,19 @@ impl Chain {
         }
         kinetic + potential
     }
-
-    /// One classical RK4 step of length `h` (s) of q̈ = [`Chain::forward_dynamics`] with the
-    /// torque `tau(q, q̇)` evaluated at each stage. Returns (q, q̇) at the end.
-    pub fn rk4_step(
-        &self,
-        h: f64,
-        q: &JointVector,
-        dq: &JointVector,
-        tau: impl Fn(&JointVector, &JointVector) -> JointVector,
-    ) -> (JointVector, JointVector) {
-        let accel = |q: &JointVector, dq: &JointVector| self.forward_dynamics(q, dq, &tau(q, dq));
-        let a1 = accel(q, dq);
-        let (q2, v2) = (q + 0.5 * h * dq, dq + 0.5 * h * a1);
-        let a2 = accel(&q2, &v2);
-        let (q3, v3) = (q + 0.5 * h * v2, dq + 0.5 * h * a2);
-        let a3 = accel(&q3, &v3);
-        let (q4, v4) = (q + h * v3, dq + h * a3);
-        let a4 = accel(&q4, &v4);
-        (q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4), dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
-    }
 }
 
 /// Solves M x = b for a symmetric positive definite M in its top-left n × n block, by Cholesky
-/// M = L Lᵀ overwriting M's lower triangle. All NaN when a pivot is not positive and finite.
-#[inline]
-fn solve_spd(m: &mut JointMatrix, mut b: JointVector, n: usize) -> JointVector {
+/// M = L Lᵀ overwriting M's lower triangle. All NaN when a pivot is not positive and finite (a
+/// NaN pivot spreads to every entry of L after it, and so to every entry of x).
+#[inline(always)]
+fn solve_spd<T: Real>(m: &mut JointMatrix<T>, mut b: JointVector<T>, n: usize) -> JointVector<T> {
     for j in 0..n {
         let mut d = m[(j, j)];
         for k in 0..j {
             d -= m[(j, k)] * m[(j, k)];
         }
-        if !(d > 0.0 && d.is_finite()) {
-            return JointVector::from_element(f64::NAN);
-        }
-        let d = d.sqrt();
+        let d = d.positive_or_nan().sqrt();
         m[(j, j)] = d;
         for i in j + 1..n {
             let mut s = m[(i, j)];

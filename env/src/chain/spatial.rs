@@ -3,69 +3,162 @@
 //! point at the frame's origin), a force f = (n, f) (moment about the origin, force), a rigid
 //! transform between two frames, and a rigid body's inertia about a frame's origin.
 //!
-//! A leaf: it names nothing else of the crate. Everything is `Copy` and fixed-size, so the
-//! dynamics built on it allocate nothing.
+//! Everything is `Copy` and fixed-size, so the dynamics built on it allocate nothing; what the
+//! dynamics use is generic over the number type ([`Real`]: one rollout's `f64`, or a lane per
+//! rollout), what only builds a chain is `f64`. Names nothing of the crate but the number type
+//! and the elementary functions.
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::lanes::Real;
 use crate::math;
+
+// 3 × 3 products written out, with nalgebra's operations in nalgebra's order (its fixed-size
+// product accumulates column by column, (m_i0 v_0 + m_i1 v_1) + m_i2 v_2; its 3-vector dot is
+// (a_0 b_0 + a_1 b_1) + a_2 b_2), so `f64` gets nalgebra's bits. Why by hand: on `Packed` numbers
+// nalgebra's product routines are too large to be inlined, and called out of line they are
+// compiled without the batch's vector instructions and pass their 576-byte matrices through
+// memory.
+
+/// m v.
+#[inline(always)]
+fn mat_vec<T: Real>(m: &Matrix3<T>, v: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * v[0] + m[(0, 1)] * v[1] + m[(0, 2)] * v[2],
+        m[(1, 0)] * v[0] + m[(1, 1)] * v[1] + m[(1, 2)] * v[2],
+        m[(2, 0)] * v[0] + m[(2, 1)] * v[1] + m[(2, 2)] * v[2],
+    )
+}
+
+/// mᵀ v.
+#[inline(always)]
+fn mat_tr_vec<T: Real>(m: &Matrix3<T>, v: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * v[0] + m[(1, 0)] * v[1] + m[(2, 0)] * v[2],
+        m[(0, 1)] * v[0] + m[(1, 1)] * v[1] + m[(2, 1)] * v[2],
+        m[(0, 2)] * v[0] + m[(1, 2)] * v[1] + m[(2, 2)] * v[2],
+    )
+}
+
+/// a b: entry (i, j) is (a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j (written out: a closure would not be
+/// inlined).
+#[inline(always)]
+fn mat_mat<T: Real>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
+    Matrix3::new(
+        a[(0, 0)] * b[(0, 0)] + a[(0, 1)] * b[(1, 0)] + a[(0, 2)] * b[(2, 0)],
+        a[(0, 0)] * b[(0, 1)] + a[(0, 1)] * b[(1, 1)] + a[(0, 2)] * b[(2, 1)],
+        a[(0, 0)] * b[(0, 2)] + a[(0, 1)] * b[(1, 2)] + a[(0, 2)] * b[(2, 2)],
+        a[(1, 0)] * b[(0, 0)] + a[(1, 1)] * b[(1, 0)] + a[(1, 2)] * b[(2, 0)],
+        a[(1, 0)] * b[(0, 1)] + a[(1, 1)] * b[(1, 1)] + a[(1, 2)] * b[(2, 1)],
+        a[(1, 0)] * b[(0, 2)] + a[(1, 1)] * b[(1, 2)] + a[(1, 2)] * b[(2, 2)],
+        a[(2, 0)] * b[(0, 0)] + a[(2, 1)] * b[(1, 0)] + a[(2, 2)] * b[(2, 0)],
+        a[(2, 0)] * b[(0, 1)] + a[(2, 1)] * b[(1, 1)] + a[(2, 2)] * b[(2, 1)],
+        a[(2, 0)] * b[(0, 2)] + a[(2, 1)] * b[(1, 2)] + a[(2, 2)] * b[(2, 2)],
+    )
+}
+
+/// a bᵀ: entry (i, j) is (a_i0 b_j0 + a_i1 b_j1) + a_i2 b_j2.
+#[inline(always)]
+fn mat_mat_tr<T: Real>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
+    Matrix3::new(
+        a[(0, 0)] * b[(0, 0)] + a[(0, 1)] * b[(0, 1)] + a[(0, 2)] * b[(0, 2)],
+        a[(0, 0)] * b[(1, 0)] + a[(0, 1)] * b[(1, 1)] + a[(0, 2)] * b[(1, 2)],
+        a[(0, 0)] * b[(2, 0)] + a[(0, 1)] * b[(2, 1)] + a[(0, 2)] * b[(2, 2)],
+        a[(1, 0)] * b[(0, 0)] + a[(1, 1)] * b[(0, 1)] + a[(1, 2)] * b[(0, 2)],
+        a[(1, 0)] * b[(1, 0)] + a[(1, 1)] * b[(1, 1)] + a[(1, 2)] * b[(1, 2)],
+        a[(1, 0)] * b[(2, 0)] + a[(1, 1)] * b[(2, 1)] + a[(1, 2)] * b[(2, 2)],
+        a[(2, 0)] * b[(0, 0)] + a[(2, 1)] * b[(0, 1)] + a[(2, 2)] * b[(0, 2)],
+        a[(2, 0)] * b[(1, 0)] + a[(2, 1)] * b[(1, 1)] + a[(2, 2)] * b[(1, 2)],
+        a[(2, 0)] * b[(2, 0)] + a[(2, 1)] * b[(2, 1)] + a[(2, 2)] * b[(2, 2)],
+    )
+}
+
+/// u vᵀ.
+#[inline(always)]
+fn outer<T: Real>(u: &Vector3<T>, v: &Vector3<T>) -> Matrix3<T> {
+    Matrix3::new(
+        u[0] * v[0],
+        u[0] * v[1],
+        u[0] * v[2],
+        u[1] * v[0],
+        u[1] * v[1],
+        u[1] * v[2],
+        u[2] * v[0],
+        u[2] * v[1],
+        u[2] * v[2],
+    )
+}
 
 /// (angular, linear) motion vector: a velocity or an acceleration.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Motion {
-    pub ang: Vector3<f64>,
-    pub lin: Vector3<f64>,
+pub struct Motion<T: Real = f64> {
+    pub ang: Vector3<T>,
+    pub lin: Vector3<T>,
 }
 
 /// (moment, force) force vector, the moment about the frame's origin.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Force {
-    pub ang: Vector3<f64>,
-    pub lin: Vector3<f64>,
+pub struct Force<T: Real = f64> {
+    pub ang: Vector3<T>,
+    pub lin: Vector3<T>,
 }
 
 impl Motion {
     pub const ZERO: Motion = Motion { ang: Vector3::new(0.0, 0.0, 0.0), lin: Vector3::new(0.0, 0.0, 0.0) };
+}
+
+impl<T: Real> Motion<T> {
+    /// The zero motion.
+    #[inline(always)]
+    pub fn zero() -> Self {
+        Motion { ang: Vector3::zeros(), lin: Vector3::zeros() }
+    }
+
+    /// A pure rotation ω about the origin.
+    #[inline(always)]
+    pub fn rotation(ang: Vector3<T>) -> Self {
+        Motion { ang, lin: Vector3::zeros() }
+    }
 
     /// The spatial cross product m × u (motion on motion, Featherstone's crm): the rate of
     /// change of u seen from a frame moving with m.
-    #[inline]
-    pub fn cross_motion(&self, u: &Motion) -> Motion {
+    #[inline(always)]
+    pub fn cross_motion(&self, u: &Motion<T>) -> Motion<T> {
         Motion { ang: self.ang.cross(&u.ang), lin: self.ang.cross(&u.lin) + self.lin.cross(&u.ang) }
     }
 
     /// The spatial cross product m ×* f (motion on force, Featherstone's crf).
-    #[inline]
-    pub fn cross_force(&self, f: &Force) -> Force {
+    #[inline(always)]
+    pub fn cross_force(&self, f: &Force<T>) -> Force<T> {
         Force { ang: self.ang.cross(&f.ang) + self.lin.cross(&f.lin), lin: self.ang.cross(&f.lin) }
     }
 
     /// The power pairing m · f.
-    #[inline]
-    pub fn dot(&self, f: &Force) -> f64 {
+    #[inline(always)]
+    pub fn dot(&self, f: &Force<T>) -> T {
         self.ang.dot(&f.ang) + self.lin.dot(&f.lin)
     }
 }
 
-impl std::ops::Add for Motion {
-    type Output = Motion;
-    #[inline]
-    fn add(self, o: Motion) -> Motion {
+impl<T: Real> std::ops::Add for Motion<T> {
+    type Output = Motion<T>;
+    #[inline(always)]
+    fn add(self, o: Motion<T>) -> Motion<T> {
         Motion { ang: self.ang + o.ang, lin: self.lin + o.lin }
     }
 }
 
-impl std::ops::Add for Force {
-    type Output = Force;
-    #[inline]
-    fn add(self, o: Force) -> Force {
+impl<T: Real> std::ops::Add for Force<T> {
+    type Output = Force<T>;
+    #[inline(always)]
+    fn add(self, o: Force<T>) -> Force<T> {
         Force { ang: self.ang + o.ang, lin: self.lin + o.lin }
     }
 }
 
-impl std::ops::AddAssign for Force {
-    #[inline]
-    fn add_assign(&mut self, o: Force) {
+impl<T: Real> std::ops::AddAssign for Force<T> {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Force<T>) {
         self.ang += o.ang;
         self.lin += o.lin;
     }
@@ -73,11 +166,11 @@ impl std::ops::AddAssign for Force {
 
 /// The pose of a child frame C in a parent frame P: p_P = rot · p_C + pos.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pose {
+pub struct Pose<T: Real = f64> {
     /// C's axes in P's coordinates (columns).
-    pub rot: Matrix3<f64>,
+    pub rot: Matrix3<T>,
     /// C's origin in P's coordinates (m).
-    pub pos: Vector3<f64>,
+    pub pos: Vector3<T>,
 }
 
 impl Default for Pose {
@@ -141,15 +234,17 @@ impl Pose {
         }
         [r[(2, 1)].atan2(r[(2, 2)]), pitch, r[(1, 0)].atan2(r[(0, 0)])]
     }
+}
 
+impl<T: Real> Pose<T> {
     /// Rotation by `angle` (rad) about the unit `axis` (Rodrigues):
     /// R = c I + s \[k\]× + (1 − c) k kᵀ. For a coordinate axis the entries are exact sines,
     /// cosines, zeros and ones, up to the one rounding of c + (1 − c).
-    #[inline]
-    pub fn axis_angle(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
-        let (s, c) = math::sin_cos(angle);
+    #[inline(always)]
+    pub fn axis_angle(axis: &Vector3<T>, angle: T) -> Matrix3<T> {
+        let (s, c) = angle.sin_cos();
         let k = axis;
-        let v = 1.0 - c;
+        let v = T::splat(1.0) - c;
         Matrix3::new(
             c + v * k.x * k.x,
             v * k.x * k.y - s * k.z,
@@ -163,31 +258,37 @@ impl Pose {
         )
     }
 
+    /// `rot` followed by the rotation by `angle` about `axis`: rot · [`Pose::axis_angle`].
+    #[inline(always)]
+    pub fn rotated(rot: &Matrix3<T>, axis: &Vector3<T>, angle: T) -> Matrix3<T> {
+        mat_mat(rot, &Self::axis_angle(axis, angle))
+    }
+
     /// This pose followed by `child` (a frame given in this one's child frame).
-    #[inline]
-    pub fn then(&self, child: &Pose) -> Pose {
-        Pose { rot: self.rot * child.rot, pos: self.rot * child.pos + self.pos }
+    #[inline(always)]
+    pub fn then(&self, child: &Pose<T>) -> Pose<T> {
+        Pose { rot: mat_mat(&self.rot, &child.rot), pos: mat_vec(&self.rot, &child.pos) + self.pos }
     }
 
     /// A point given in the child frame, in the parent frame.
-    #[inline]
-    pub fn point(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.rot * p + self.pos
+    #[inline(always)]
+    pub fn point(&self, p: &Vector3<T>) -> Vector3<T> {
+        mat_vec(&self.rot, p) + self.pos
     }
 
     /// A motion given in the parent frame, in the child frame:
     /// ω_C = Rᵀ ω_P, v_C = Rᵀ (v_P + ω_P × pos) (the velocity of the point at C's origin).
-    #[inline]
-    pub fn motion_to_child(&self, m: &Motion) -> Motion {
-        Motion { ang: self.rot.tr_mul(&m.ang), lin: self.rot.tr_mul(&(m.lin + m.ang.cross(&self.pos))) }
+    #[inline(always)]
+    pub fn motion_to_child(&self, m: &Motion<T>) -> Motion<T> {
+        Motion { ang: mat_tr_vec(&self.rot, &m.ang), lin: mat_tr_vec(&self.rot, &(m.lin + m.ang.cross(&self.pos))) }
     }
 
     /// A force given in the child frame, in the parent frame (the dual of
     /// [`Pose::motion_to_child`]): f_P = R f_C, n_P = R n_C + pos × f_P.
-    #[inline]
-    pub fn force_to_parent(&self, f: &Force) -> Force {
-        let lin = self.rot * f.lin;
-        Force { ang: self.rot * f.ang + self.pos.cross(&lin), lin }
+    #[inline(always)]
+    pub fn force_to_parent(&self, f: &Force<T>) -> Force<T> {
+        let lin = mat_vec(&self.rot, &f.lin);
+        Force { ang: mat_vec(&self.rot, &f.ang) + self.pos.cross(&lin), lin }
     }
 }
 
@@ -195,10 +296,10 @@ impl Pose {
 /// (kg·m, c the centre of mass) and rotational inertia I_o about the origin (kg·m²), all in
 /// that frame's coordinates. Inertias of bodies rigidly joined add.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Inertia {
-    pub mass: f64,
-    pub h: Vector3<f64>,
-    pub io: Matrix3<f64>,
+pub struct Inertia<T: Real = f64> {
+    pub mass: T,
+    pub h: Vector3<T>,
+    pub io: Matrix3<T>,
 }
 
 impl Default for Inertia {
@@ -208,9 +309,9 @@ impl Default for Inertia {
 }
 
 /// \[c\]×\[c\]×ᵀ = |c|² I − c cᵀ: the rotational inertia of a unit point mass at c.
-#[inline]
-fn point_inertia(c: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::from_diagonal_element(c.norm_squared()) - c * c.transpose()
+#[inline(always)]
+fn point_inertia<T: Real>(c: &Vector3<T>) -> Matrix3<T> {
+    Matrix3::from_diagonal_element(c.norm_squared()) - outer(c, c)
 }
 
 impl Inertia {
@@ -234,26 +335,6 @@ impl Inertia {
         if self.mass > 0.0 { self.io - point_inertia(&self.h) / self.mass } else { self.io }
     }
 
-    /// I · m: the momentum of the body moving with m,
-    /// (I_o ω + h × v, m v − h × ω).
-    #[inline]
-    pub fn apply(&self, m: &Motion) -> Force {
-        Force { ang: self.io * m.ang + self.h.cross(&m.lin), lin: self.mass * m.lin - self.h.cross(&m.ang) }
-    }
-
-    /// This inertia (given in a child frame) expressed in the parent frame of `pose`:
-    /// h_P = R h + m t, I_P = R I_o Rᵀ + m \[t\]×\[t\]×ᵀ − (\[t\]×\[R h\]× + \[R h\]×\[t\]×) (the parallel-axis
-    /// rule for a shift t of the reference point).
-    #[inline]
-    pub fn to_parent(&self, pose: &Pose) -> Inertia {
-        let t = &pose.pos;
-        let rh = pose.rot * self.h;
-        let rot_io = pose.rot * self.io * pose.rot.transpose();
-        // −([t]×[y]× + [y]×[t]×) = 2 (t·y) I − t yᵀ − y tᵀ.
-        let cross = Matrix3::from_diagonal_element(2.0 * t.dot(&rh)) - t * rh.transpose() - rh * t.transpose();
-        Inertia { mass: self.mass, h: rh + self.mass * t, io: rot_io + self.mass * point_inertia(t) + cross }
-    }
-
     /// ½ mᵀ I m: the kinetic energy of the body moving with m (J).
     #[inline]
     pub fn kinetic_energy(&self, m: &Motion) -> f64 {
@@ -261,17 +342,39 @@ impl Inertia {
     }
 }
 
-impl std::ops::Add for Inertia {
-    type Output = Inertia;
-    #[inline]
-    fn add(self, o: Inertia) -> Inertia {
+impl<T: Real> Inertia<T> {
+    /// I · m: the momentum of the body moving with m,
+    /// (I_o ω + h × v, m v − h × ω).
+    #[inline(always)]
+    pub fn apply(&self, m: &Motion<T>) -> Force<T> {
+        Force { ang: mat_vec(&self.io, &m.ang) + self.h.cross(&m.lin), lin: m.lin * self.mass - self.h.cross(&m.ang) }
+    }
+
+    /// This inertia (given in a child frame) expressed in the parent frame of `pose`:
+    /// h_P = R h + m t, I_P = R I_o Rᵀ + m \[t\]×\[t\]×ᵀ − (\[t\]×\[R h\]× + \[R h\]×\[t\]×) (the parallel-axis
+    /// rule for a shift t of the reference point).
+    #[inline(always)]
+    pub fn to_parent(&self, pose: &Pose<T>) -> Inertia<T> {
+        let t = &pose.pos;
+        let rh = mat_vec(&pose.rot, &self.h);
+        let rot_io = mat_mat_tr(&mat_mat(&pose.rot, &self.io), &pose.rot);
+        // −([t]×[y]× + [y]×[t]×) = 2 (t·y) I − t yᵀ − y tᵀ.
+        let cross = Matrix3::from_diagonal_element(T::splat(2.0) * t.dot(&rh)) - outer(t, &rh) - outer(&rh, t);
+        Inertia { mass: self.mass, h: rh + t * self.mass, io: rot_io + point_inertia(t) * self.mass + cross }
+    }
+}
+
+impl<T: Real> std::ops::Add for Inertia<T> {
+    type Output = Inertia<T>;
+    #[inline(always)]
+    fn add(self, o: Inertia<T>) -> Inertia<T> {
         Inertia { mass: self.mass + o.mass, h: self.h + o.h, io: self.io + o.io }
     }
 }
 
-impl std::ops::AddAssign for Inertia {
-    #[inline]
-    fn add_assign(&mut self, o: Inertia) {
+impl<T: Real> std::ops::AddAssign for Inertia<T> {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Inertia<T>) {
         self.mass += o.mass;
         self.h += o.h;
         self.io += o.io;

@@ -10,7 +10,8 @@
 - Gymnasium IDs `funnelbot/ArmResidual-v0`, `funnelbot/ArmGains-v0`, `funnelbot/ArmTorque-v0`
   (`ArmEnv`, vector entry point `ArmVecEnv`): any serial arm's loop, spaces sized by its joints.
 - `simulate_arm(preset=..., config=..., overrides=[...])`: one rollout of the closed loop of any
-  serial arm (1-7 joints; `arm_preset_names()`), metrics dict + numpy trajectory of shape (T, n).
+  serial arm (1-7 joints; `arm_preset_names()`), metrics dict + numpy trajectory of shape (T, n);
+  `rollout_arm_batch([...])`, many of them, eight at a time on the n-joint SIMD lanes.
 - `Chain`: a general serial arm (1-7 revolute joints from a preset, a DH or URDF-style config, or
   a URDF file) and its dynamics terms M, C q̇, G, friction, inverse and forward dynamics, energy.
 - `funnelbot.distributed` (imported on its own; needs Ray): `tune`, `falsify` and
@@ -52,6 +53,7 @@ __all__ = [
     "SimResult",
     "arm_preset_names",
     "lane_instructions",
+    "rollout_arm_batch",
     "rollout_batch",
     "simulate",
     "simulate_arm",
@@ -161,7 +163,9 @@ def simulate_arm(
 @dataclass(frozen=True)
 class MetricsTable:
     """Metrics of a batch: `rows` (one metrics dict per config) and `columns` (name → array over
-    the batch; per-joint metrics split into `name_1`, `name_2`; `breach_t` NaN where none)."""
+    the batch; per-joint metrics split into `name_1`, `name_2`, … one per joint of the batch's
+    longest arm, NaN for an arm without that joint; `breach_t` NaN where none; for arms
+    `joint_limit_hit`)."""
 
     rows: list[dict[str, Any]]
     columns: dict[str, np.ndarray] = field(default_factory=dict)
@@ -171,14 +175,21 @@ class MetricsTable:
 
 
 def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    # A per-joint metric gets one column per joint of the longest arm in the batch; a row of an
+    # arm with fewer joints holds NaN there, so every column has one entry per row.
+    joints: dict[str, int] = {}
+    for row in rows:
+        for k, v in row.items():
+            if isinstance(v, list):
+                joints[k] = max(joints.get(k, 0), len(v))
     cols: dict[str, list[Any]] = {}
     for row in rows:
         for k, v in row.items():
-            if k in ("breach", "divergence"):
+            if k in ("breach", "divergence", "joint_limit"):
                 continue
             if isinstance(v, list):
-                cols.setdefault(f"{k}_1", []).append(v[0])
-                cols.setdefault(f"{k}_2", []).append(v[1])
+                for j in range(joints[k]):
+                    cols.setdefault(f"{k}_{j + 1}", []).append(v[j] if j < len(v) else np.nan)
             else:
                 cols.setdefault(k, []).append(v)
         b = row.get("breach")
@@ -186,6 +197,8 @@ def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         cols.setdefault("breach_t", []).append(np.nan if b is None else b["t"])
         cols.setdefault("breach_joint", []).append(0 if b is None else b["joint"])
         cols.setdefault("diverged", []).append(row.get("divergence") is not None)
+        if "joint_limit" in row:
+            cols.setdefault("joint_limit_hit", []).append(row["joint_limit"] is not None)
     return {k: np.asarray(v) for k, v in cols.items()}
 
 
@@ -215,6 +228,23 @@ def rollout_batch(
     """
     batch = _batch_items(configs, preset=preset, config=config, overrides=overrides)
     return _metrics_table(_core.rollout_batch(batch, check_threads(threads, zero_ok=True)))
+
+
+def rollout_arm_batch(
+    configs: Sequence[Mapping[str, Any]] | int,
+    *,
+    preset: str | None = None,
+    config: Mapping[str, Any] | str | Path | None = None,
+    overrides: Sequence[str] = (),
+    threads: int = 0,
+) -> MetricsTable:
+    """`rollout_batch` for n-joint arms (`simulate_arm`'s configs: a preset of `arm_preset_names()`
+    and/or an `arm.toml`, then overrides), metrics only: eight at a time on the n-joint SIMD lanes,
+    the same bits as one `simulate_arm(..., log=False)` each. Results are in input order and do
+    not depend on `threads`.
+    """
+    batch = _batch_items(configs, preset=preset, config=config, overrides=overrides)
+    return _metrics_table(_core.rollout_arm_batch(batch, check_threads(threads, zero_ok=True)))
 
 
 def _batch_items(

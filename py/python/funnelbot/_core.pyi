@@ -25,6 +25,7 @@ __all__ = [
     "episode_options",
     "falsify_main",
     "lane_instructions",
+    "rollout_arm_batch",
     "rollout_batch",
     "simulate",
     "simulate_arm",
@@ -64,6 +65,12 @@ def rollout_batch(
     configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
 ) -> list[str]:
     """Many rollouts in parallel; one metrics JSON per config, in order."""
+
+def rollout_arm_batch(
+    configs: list[tuple[str | None, str | None, str | None, list[str]]], threads: int = 0
+) -> list[str]:
+    """Many arm rollouts in parallel, eight at a time on the n-joint lanes; one metrics JSON per
+    config, in order."""
 
 def lane_instructions() -> str:
     """The vector instructions the batched engine's lanes use on this CPU: "avx512", "avx2" or

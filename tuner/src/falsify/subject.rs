@@ -1,12 +1,13 @@
 //! What a falsification is searched around: one kind of arm ([`Subject`]), its complete config,
 //! the point of the box that deviates it and the metrics of its rollouts. Two implement it: the
 //! 2-link arm ([`TwoLink`]: [`Config`], [`Deviation`], the lockstep engine) and any serial arm
-//! ([`AnyArm`]: [`ArmConfig`], [`ArmDeviation`], one [`simulate_arm`] per point). The search,
+//! ([`AnyArm`]: [`ArmConfig`], [`ArmDeviation`], the n-joint lockstep engine). The search,
 //! the score and the report are the same for both.
 
 use std::fmt::Debug;
 
-use funnelbot_env::arm::{ArmConfig, ArmDeviation, ArmMetrics, simulate_arm};
+use funnelbot_env::arm::{ArmConfig, ArmDeviation, ArmMetrics};
+use funnelbot_env::batch::simulate_arm_batch;
 use funnelbot_env::uncertainty::Dimension;
 use funnelbot_env::{Breach, Config, Deviation, Error as EnvError, Metrics, Resolved, Uncertainty, simulate_batch};
 use serde::Serialize;
@@ -142,8 +143,7 @@ impl Subject for TwoLink {
     }
 }
 
-/// Any serial arm: [`ArmConfig`], [`ArmDeviation`], one [`simulate_arm`] per point (the n-joint
-/// loop has no batched lanes yet).
+/// Any serial arm: [`ArmConfig`], [`ArmDeviation`], rollouts on the n-joint lockstep engine.
 #[derive(Clone, Copy, Debug)]
 pub struct AnyArm;
 
@@ -189,8 +189,10 @@ impl Subject for AnyArm {
         Ok(())
     }
 
+    /// One batch of the n-joint lockstep engine ([`simulate_arm_batch`], the same bits as one
+    /// `simulate_arm` each).
     fn simulate(configs: Vec<ArmConfig>) -> Vec<Result<ArmMetrics, EnvError>> {
-        configs.iter().map(|c| simulate_arm(c).map(|run| run.metrics)).collect()
+        simulate_arm_batch(&configs).into_iter().map(|r| r.map(|run| run.metrics)).collect()
     }
 
     fn outcome(m: &ArmMetrics) -> Outcome {
