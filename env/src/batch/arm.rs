@@ -23,9 +23,9 @@ use super::Instructions;
 
 /// The fewest rollouts of one shape worth a lockstep batch (and, at the end of a batch, the
 /// fewest left in the lanes worth keeping there): below it, they finish sooner one at a time
-/// (the same bits either way). Eight lanes advance the 5- and 6-joint presets at about 1.6–1.75×
-/// the scalar loop's ticks/s on AVX2 (BENCHMARKS.md), so five lanes are about 1.05× and four
-/// about 0.85×.
+/// (the same bits either way). Eight lanes advance the 5- and 6-joint presets at about 1.4–2×
+/// the scalar loop's ticks/s on AVX2 (BENCHMARKS.md), so five lanes are about 0.9–1.25× and four
+/// 0.7–1×.
 pub const ARM_MIN_GROUP: usize = 5;
 
 /// A rollout of a batch (its index) waiting for a lane or in one.
