@@ -64,3 +64,30 @@ fn arm_ticks_do_not_allocate() {
         assert_eq!(allocations, 0, "{name}: {allocations} allocations in 2,000 ticks");
     }
 }
+
+/// The n-joint batched lanes allocate per rollout (its loop, its metrics), never per tick: the
+/// allocations of a batch do not grow with its duration.
+#[test]
+fn the_batched_arm_lanes_allocate_per_rollout_not_per_tick() {
+    use funnelbot_env::arm::ArmConfig;
+    use funnelbot_env::batch::{arm_runs_on_lanes, simulate_arm_batch};
+    let batch = |duration: f64| -> Vec<ArmConfig> {
+        (0..10)
+            .map(|l| {
+                let mut cfg = ArmConfig::preset("puma560-pcc").unwrap();
+                (cfg.sim.duration, cfg.sim.substeps) = (duration, 3);
+                cfg.initial.error.iter_mut().for_each(|e| *e *= 1.0 - 0.05 * l as f64);
+                cfg
+            })
+            .collect()
+    };
+    let (short, long) = (batch(0.05), batch(0.25));
+    assert!(short.iter().chain(&long).all(arm_runs_on_lanes));
+    // Once outside the window: once-per-thread set-up is not a tick's cost.
+    black_box(simulate_arm_batch(&short));
+    let (runs, few) = counting(|| simulate_arm_batch(&short));
+    let (runs_long, many) = counting(|| simulate_arm_batch(&long));
+    assert!(runs.iter().chain(&runs_long).all(|r| r.as_ref().is_ok_and(|r| r.metrics.completed)));
+    // 200 more ticks per rollout, 2,000 in all: not one more allocation.
+    assert_eq!(many, few, "{few} allocations for 50-tick rollouts, {many} for 250-tick ones");
+}
