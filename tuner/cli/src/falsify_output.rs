@@ -1,7 +1,8 @@
 //! What the `falsify` binary writes: `falsify.json`, `counterexamples/NNN.toml` (complete
 //! configs that `simulate --config` reproduces, `simulate --arm` for an n-joint arm) and
-//! `falsify.md` with `worst.png`, the worst case re-simulated with a trajectory. The files are
-//! the same for both kinds of arm; [`Shown`] is what differs.
+//! `falsify.md` with `worst.png`, the worst case re-simulated with a trajectory; the
+//! certificate's and the envelope's files beside them under their own names ([`Files`]). The
+//! files are the same for both kinds of arm; [`Shown`] is what differs.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -16,8 +17,8 @@ use crate::io::write_png;
 use funnelbot_plot::{Figure, Panel, Series};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::falsify::{
-    AnyArm, BreachKind, Certificate, Evaluation, Falsification, FalsifySettings, MethodSummary, SEED_DIMENSION,
-    Subject, TwoLink,
+    AnyArm, BreachKind, Certificate, Envelope, Evaluation, Falsification, FalsifySettings, MethodSummary,
+    SEED_DIMENSION, Subject, TwoLink,
 };
 use funnelbot_tuner::files::{read_input, write_atomic};
 
@@ -64,6 +65,14 @@ pub const CERTIFICATE: Files = Files {
     markdown: "certificate.md",
     counterexamples: "certificate-failures",
     plot: "certificate-worst.png",
+};
+
+/// `falsify --envelope`'s files.
+pub const ENVELOPE: Files = Files {
+    json: "envelope.json",
+    markdown: "envelope.md",
+    counterexamples: "envelope-counterexamples",
+    plot: "envelope.png",
 };
 
 impl Files {
@@ -243,6 +252,132 @@ pub fn write_certificate<S: Shown>(
     }
     write_atomic(&markdown, md.as_bytes())?;
     Ok(WrittenOutputs { json, markdown, plot, counterexamples: written })
+}
+
+/// `envelope.json`.
+#[derive(Serialize)]
+struct EnvelopeJson<'a, P: Serialize, M: Serialize> {
+    uncertainty: &'a Uncertainty,
+    #[serde(flatten)]
+    envelope: &'a Envelope<P, M>,
+    /// Per edge, in order: its first counterexample's config file, if it has one.
+    counterexample_files: &'a [String],
+}
+
+/// Write an envelope into `dir`: `envelope.json` (settings, the stated box, every search of every
+/// direction), the first counterexample past each edge as a config in
+/// `envelope-counterexamples/NNN.toml` (in the order of the table; with the same care for
+/// earlier files as [`write_outputs`]), `envelope.png` (the worst ρ against the widening, one
+/// line per direction) and `envelope.md` (the table).
+pub fn write_envelope<S: Shown>(
+    dir: &Path,
+    config: &S::Config,
+    stated: &Uncertainty,
+    envelope: &Envelope<S::Point, S::Metrics>,
+) -> Result<WrittenOutputs, TunerError> {
+    let files = &ENVELOPE;
+    // The first counterexample past each breached edge, in the order of the edges.
+    let cx: Vec<Evaluation<S::Point, S::Metrics>> =
+        envelope.edges.iter().filter_map(|e| e.first_counterexample.clone()).collect();
+    let names: Vec<String> = (1..=cx.len()).map(|i| files.counterexample(i)).collect();
+    let doc = EnvelopeJson { uncertainty: stated, envelope, counterexample_files: &names };
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| TunerError::serialize("envelope.json", e))?;
+    let (json, written) = write_run::<S>(dir, files, config, &text, &cx, &names)?;
+    let plot = dir.join(files.plot);
+    // Edges near the stated box and far from it on one axis: log₁₀ w (the stated box, w = 0,
+    // is in the table).
+    let mut panel = Panel::new(
+        "Worst robustness found against the widening of the box",
+        "log₁₀ w (ranges reach 1 + w as far as stated)",
+        "worst ρ",
+    );
+    for (k, edge) in envelope.edges.iter().enumerate() {
+        let widened = || edge.steps.iter().filter(|s| s.widening > 0.0);
+        let x: Vec<f64> = widened().map(|s| s.widening.log10()).collect();
+        let y: Vec<f64> = widened().map(|s| s.worst_robustness).collect();
+        let series = if edge.direction == funnelbot_tuner::falsify::Direction::Whole {
+            Series::dashed(edge.direction.name(), x, y)
+        } else {
+            Series::line(edge.direction.name(), x, y)
+        };
+        panel.push(series.with_color(k));
+    }
+    let w = envelope.settings.max_widening;
+    let ends = vec![envelope.settings.smallest_widening.log10(), w.log10()];
+    panel.push(Series::dashed("ρ = 0 (breach)", ends, vec![0.0, 0.0]).with_color(envelope.edges.len()));
+    write_png(&plot, &Figure::new(vec![panel]).with_title("funnelbot falsify --envelope"))
+        .map_err(|e| TunerError::Optimiser(e.to_string()))?;
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# funnelbot falsify --envelope\n\nHow far the stated box can be widened before the falsifier finds a \
+         counterexample, one direction at a time and all at once (`whole`). A widening w scales how far a \
+         range reaches past its nominal point by 1 + w: a factor range [lo, hi] becomes [lo/(1 + w), hi(1 + w)], \
+         a range from zero (payload, encoder noise) reaches hi(1 + w), the offset and the initial error grow \
+         by 1 + w. Every search has the same settings (budget {}, seed {}); widenings double from {} up to \
+         w = {w} until one breaches, and {} bisection steps place an edge at w to w/{}. The edge is where *this search* first breaches: a wider \
+         box could still hold a counterexample the search missed, so \"clean\" is not a proof.\n",
+        envelope.falsify.budget,
+        envelope.falsify.seed,
+        envelope.settings.smallest_widening,
+        envelope.settings.bisections,
+        2u64.pow(envelope.settings.bisections as u32),
+    );
+    let _ = writeln!(
+        md,
+        "| direction | stated range | widest clean w | narrowest breached w | range there | first counterexample |\n|---|---|---:|---:|---|---|"
+    );
+    let mut file = names.iter();
+    for edge in &envelope.edges {
+        let clean = edge.clean.map_or("— (the stated box breaches)".to_string(), |c| format!("{c:.4}"));
+        let breached = edge.breached.map_or(format!("none up to {w}"), |b| format!("{b:.4}"));
+        let range = |u: &Uncertainty| range_text(u, edge.direction.name());
+        let there = edge.breached_box.as_ref().map_or("—".into(), range);
+        let cx = edge.first_counterexample.as_ref().map_or("—".to_string(), |c| {
+            format!("`{}` (ρ {:.4}, {})", file.next().map_or("", |s| s.as_str()), c.robustness, kind_name(c))
+        });
+        let _ =
+            writeln!(md, "| {} | {} | {clean} | {breached} | {there} | {cx} |", edge.direction.name(), range(stated));
+    }
+    let _ = writeln!(
+        md,
+        "\n{} simulations in all. `{} envelope-counterexamples/001.toml` reruns the first counterexample \
+         (the table gives each edge's file).\n\n![envelope]({})\n",
+        envelope.evaluations,
+        S::RERUN,
+        files.plot
+    );
+    let markdown = dir.join(files.markdown);
+    write_atomic(&markdown, md.as_bytes())?;
+    Ok(WrittenOutputs { json, markdown, plot: Some(plot), counterexamples: written })
+}
+
+/// The range of box key `name` as written in the box (`whole`: "every range").
+fn range_text(u: &Uncertainty, name: &str) -> String {
+    let pair = |r: [f64; 2]| format!("[{}, {}]", short(r[0]), short(r[1]));
+    match name {
+        "payload" => format!("{} kg", pair(u.payload)),
+        "friction_scale" => format!("×{}", pair(u.friction_scale)),
+        "mass_scale" => format!("×{}", pair(u.mass_scale)),
+        "inertia_scale" => format!("×{}", pair(u.inertia_scale)),
+        "disturbance_scale" => format!("×{}", pair(u.disturbance_scale)),
+        "encoder_noise" => format!("{} rad", pair(u.encoder_noise)),
+        "initial_error" => format!("±{} rad", short(u.initial_error)),
+        "reference_amplitude_scale" => format!("×{}", pair(u.reference_amplitude_scale)),
+        "reference_offset" => format!("{} rad", pair(u.reference_offset)),
+        "reference_frequency_scale" => format!("×{}", pair(u.reference_frequency_scale)),
+        _ => "every range".into(),
+    }
+}
+
+/// A number in four decimals (small ones in exponent form).
+fn short(x: f64) -> String {
+    if x != 0.0 && x.abs() < 1e-3 {
+        return format!("{x:.3e}");
+    }
+    let s = format!("{x:.4}");
+    let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
+    if s == "-0" { "0".into() } else { s }
 }
 
 /// The part every kind of run writes alike: claim the directory, write the JSON `text`, replace

@@ -54,6 +54,7 @@
 
 mod certify;
 mod corners;
+mod envelope;
 mod evaluate;
 mod search;
 mod subject;
@@ -69,6 +70,7 @@ use funnelbot_env::{Config, Deviation, Metrics, Uncertainty};
 
 pub use certify::{Certificate, CertifySettings, MAX_DRAWS, clopper_pearson_upper};
 pub use corners::{all_corners, covering_design};
+pub use envelope::{Direction, Edge, Envelope, EnvelopeSettings, Step, envelope};
 pub use evaluate::SEED_DIMENSION;
 pub use subject::{AnyArm, Outcome, Subject, TwoLink};
 

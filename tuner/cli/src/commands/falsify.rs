@@ -14,9 +14,17 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::cli::{ConfigArgs, ThreadArgs};
 use funnelbot_tuner::TunerError;
 use funnelbot_tuner::evaluator::Evaluator;
-use funnelbot_tuner::falsify::{AnyArm, CertifySettings, FalsifySettings, TwoLink, certify, falsify};
+use funnelbot_tuner::falsify::{
+    AnyArm, CertifySettings, Direction, EnvelopeSettings, FalsifySettings, TwoLink, certify, envelope, falsify,
+};
 
-use crate::falsify_output::{CERTIFICATE, SEARCH, check_output_dir, write_certificate, write_outputs};
+use crate::falsify_output::{
+    CERTIFICATE, ENVELOPE, SEARCH, check_output_dir, write_certificate, write_envelope, write_outputs,
+};
+
+/// `--envelope`: simulations per search when `--budget` is not given (each of its searches is
+/// a whole falsification, about twenty in all).
+const ENVELOPE_BUDGET: u64 = 500;
 
 /// How many of the worst counterexamples are written as configs.
 const SAVED_COUNTEREXAMPLES: usize = 10;
@@ -65,6 +73,31 @@ struct Args {
     /// --certify: one minus the confidence, in (0, 1) (default 1e-6).
     #[arg(long, requires = "certify")]
     delta: Option<f64>,
+    /// Instead of one search: the robustness envelope. For each direction of the box (payload,
+    /// friction, mass, inertia, disturbance, encoder noise, initial error, reference amplitude,
+    /// offset, frequency, and all at once), the widest outward widening at which the search
+    /// finds nothing and the narrowest at which it breaches, by bisection with the same search
+    /// at every step (`--budget` simulations each, default 500). Writes envelope.json,
+    /// envelope.md, envelope.png and the first counterexample past each edge as
+    /// envelope-counterexamples/NNN.toml. Exit 3 when the stated box itself breaches, 0 otherwise.
+    #[arg(long, conflicts_with = "certify")]
+    envelope: bool,
+    /// --envelope: the widest widening searched, in (0, 100] (default 4: ranges reaching 5× as far).
+    #[arg(long, requires = "envelope")]
+    max_widening: Option<f64>,
+    /// --envelope: the first widening searched past the stated box, in (0, max-widening]; the
+    /// next ones double it until one breaches (default 0.01).
+    #[arg(long, requires = "envelope")]
+    smallest_widening: Option<f64>,
+    /// --envelope: bisection steps per edge, 0..=20: an edge at w is placed to w / 2^bisections
+    /// (default 4).
+    #[arg(long, requires = "envelope")]
+    bisections: Option<usize>,
+    /// --envelope: the directions, comma-separated (default all: payload, friction_scale,
+    /// mass_scale, inertia_scale, disturbance_scale, encoder_noise, initial_error,
+    /// reference_amplitude_scale, reference_offset, reference_frequency_scale, whole).
+    #[arg(long, requires = "envelope", value_delimiter = ',')]
+    directions: Option<Vec<String>>,
     #[command(flatten)]
     threads: ThreadArgs,
     /// Output directory.
@@ -116,9 +149,13 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
         }
         None => FalsifySettings::default(),
     };
-    settings.budget = args.budget.unwrap_or(settings.budget);
+    let default_budget = if args.envelope && args.settings.is_none() { ENVELOPE_BUDGET } else { settings.budget };
+    settings.budget = args.budget.unwrap_or(default_budget);
     settings.seed = args.seed.unwrap_or(settings.seed);
     settings.validate()?;
+    if args.envelope {
+        return run_envelope(&args, &base, &uncertainty, &settings, evaluator);
+    }
     // Before the search: a directory falsify may not write into fails now, not after it.
     check_output_dir(&args.out, &SEARCH, SAVED_COUNTEREXAMPLES)?;
     // One run at a time writes into an output directory (`tune`, `falsify` and `mintorque` take
@@ -154,7 +191,7 @@ fn run(args: Args, evaluator: &dyn Evaluator) -> Result<bool, TunerError> {
 
 fn progress_bar(len: u64, what: &str) -> ProgressBar {
     ProgressBar::new(len).with_style(
-        ProgressStyle::with_template(&format!("falsify [{{bar:28}}] {{pos}}/{{len}} {what}  ETA {{eta}}"))
+        ProgressStyle::with_template(&format!("falsify [{{bar:28}}] {{pos}}/{{len}} {what}  ETA {{eta}} {{msg}}"))
             .expect("valid template")
             .progress_chars("=> "),
     )
@@ -196,6 +233,76 @@ fn run_certificate(
     };
     println!("falsify --certify: {statement} ({:.1} s); wrote {}", start.elapsed().as_secs_f64(), markdown.display());
     Ok(!certified)
+}
+
+/// `--envelope`: the searches, the edges, the files; whether the stated box itself breaches.
+fn run_envelope(
+    args: &Args,
+    base: &Base,
+    uncertainty: &Uncertainty,
+    settings: &FalsifySettings,
+    evaluator: &dyn Evaluator,
+) -> Result<bool, TunerError> {
+    let defaults = EnvelopeSettings::default();
+    let directions = match &args.directions {
+        Some(names) => names.iter().map(|n| Direction::parse(n.trim())).collect::<Result<Vec<_>, _>>()?,
+        None => defaults.directions.clone(),
+    };
+    let env_settings = EnvelopeSettings {
+        max_widening: args.max_widening.unwrap_or(defaults.max_widening),
+        smallest_widening: args.smallest_widening.unwrap_or(defaults.smallest_widening),
+        bisections: args.bisections.unwrap_or(defaults.bisections),
+        directions,
+    };
+    env_settings.validate()?;
+    // Up to one counterexample per direction is written.
+    check_output_dir(&args.out, &ENVELOPE, env_settings.directions.len())?;
+    let _lock = funnelbot_tuner::files::lock_dir(&args.out, "falsify")?;
+    let pool = args.threads.pool()?;
+    let start = Instant::now();
+    // The stated box, then per direction the doublings and the bisections (fewer when an edge is
+    // near or breaches at the stated box).
+    let doublings = (env_settings.max_widening / env_settings.smallest_widening).log2().ceil() as usize + 1;
+    let most = 1 + env_settings.directions.len() * (doublings + env_settings.bisections);
+    let bar = progress_bar(most as u64, "searches");
+    let mut progress = |d: Direction, n: usize| {
+        bar.set_message(d.name());
+        bar.set_position(n as u64);
+    };
+    let (stated_breaches, summary, markdown) = match base {
+        Base::TwoLink(config) => {
+            let e = pool.install(|| {
+                envelope::<TwoLink>(config, uncertainty, settings, &env_settings, evaluator, &mut progress)
+            })?;
+            bar.finish_and_clear();
+            let out = write_envelope::<TwoLink>(&args.out, config, uncertainty, &e)?;
+            (e.edges[0].clean.is_none(), envelope_summary(&e.edges), out.markdown)
+        }
+        Base::Arm(arm) => {
+            let e = pool
+                .install(|| envelope::<AnyArm>(arm, uncertainty, settings, &env_settings, evaluator, &mut progress))?;
+            bar.finish_and_clear();
+            let out = write_envelope::<AnyArm>(&args.out, arm, uncertainty, &e)?;
+            (e.edges[0].clean.is_none(), envelope_summary(&e.edges), out.markdown)
+        }
+    };
+    println!("falsify --envelope: {summary} ({:.1} s); wrote {}", start.elapsed().as_secs_f64(), markdown.display());
+    Ok(stated_breaches)
+}
+
+/// One line: each direction's edge (`payload 0.75–1.00`: clean at 0.75, breached at 1.00).
+fn envelope_summary<P, M>(edges: &[funnelbot_tuner::falsify::Edge<P, M>]) -> String {
+    if edges.first().is_some_and(|e| e.clean.is_none()) {
+        return "the stated box breaches (no widening is clean)".into();
+    }
+    let parts: Vec<String> = edges
+        .iter()
+        .map(|e| match e.breached {
+            Some(b) => format!("{} {:.2}–{b:.2}", e.direction.name(), e.clean.unwrap_or(0.0)),
+            None => format!("{} > {:.2}", e.direction.name(), e.clean.unwrap_or(0.0)),
+        })
+        .collect();
+    format!("widest clean widening by direction: {}", parts.join(", "))
 }
 
 /// `falsify` with these arguments (the first is the program name), every rollout on

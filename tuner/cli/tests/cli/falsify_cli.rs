@@ -371,3 +371,103 @@ fn a_clean_certificate_exits_0_and_bad_settings_exit_2() {
         assert!(text(&run).contains(needle), "{extra:?}: {}", text(&run));
     }
 }
+
+/// `--envelope` on a planted weakness (the funnel closing at 2.6 /s): the payload alone never
+/// breaches up to the widest widening, the reference amplitude and the whole box do; exit 0
+/// (the stated box is clean), the table and the picture are written, and the first
+/// counterexample past each edge reruns under `simulate --config` bit for bit.
+#[test]
+fn the_envelope_finds_each_edge_and_its_counterexamples_rerun() {
+    let out_dir = dir("envelope");
+    std::fs::create_dir_all(&*out_dir).unwrap();
+    let box_file = out_dir.join("box.toml");
+    std::fs::write(
+        &box_file,
+        "payload = [0.0, 0.1]\nfriction_scale = [1.0, 1.0]\nmass_scale = [1.0, 1.0]\ninertia_scale = [1.0, 1.0]\n\
+         disturbance_scale = [1.0, 1.0]\ninitial_error = 0.0\nencoder_resolution = 0.0\nencoder_noise = [0.0, 0.0]\n\
+         reference_amplitude_scale = [0.9, 1.1]\nreference_offset = [0.0, 0.0]\nreference_frequency_scale = [1.0, 1.0]\n",
+    )
+    .unwrap();
+    let out = out_dir.join("out");
+    let run = falsify(&[
+        "--preset",
+        "paper-exp-sine-pcc",
+        "--set",
+        "sim.duration=1.5",
+        "--set",
+        "funnel.decay=[2.6, 2.6]",
+        "--uncertainty",
+        box_file.to_str().unwrap(),
+        "--envelope",
+        "--budget",
+        "12",
+        "--directions",
+        "payload,reference_amplitude_scale,whole",
+        "--max-widening",
+        "20",
+        "--smallest-widening",
+        "0.5",
+        "--bisections",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code(&run), Some(0), "{}", text(&run));
+    let e = json(&out.join("envelope.json"));
+    let edges = e["edges"].as_array().unwrap();
+    assert_eq!(edges.len(), 3);
+    assert_eq!((edges[0]["direction"].as_str(), edges[0]["clean"].as_f64()), (Some("payload"), Some(20.0)));
+    assert!(edges[0]["breached"].is_null() && edges[0]["first_counterexample"].is_null());
+    for edge in &edges[1..] {
+        let (clean, breached) = (edge["clean"].as_f64().unwrap(), edge["breached"].as_f64().unwrap());
+        // Bracketed by a doubling, then two bisections: to a quarter of the bracket.
+        assert!(0.0 < clean && clean < breached && breached - clean <= breached / 4.0 + 1e-12, "{edge}");
+        let widened = edge["breached_box"]["reference_amplitude_scale"][1].as_f64().unwrap();
+        assert!((widened - 1.1 * (1.0 + breached)).abs() < 1e-12, "{edge}");
+    }
+    let files = e["counterexample_files"].as_array().unwrap();
+    assert_eq!(files.len(), 2);
+    for (edge, file) in edges[1..].iter().zip(files) {
+        let sim = Command::new(env!("CARGO_BIN_EXE_simulate"))
+            .args(["--config", out.join(file.as_str().unwrap()).to_str().unwrap()])
+            .output()
+            .expect("run simulate");
+        assert!(sim.status.success(), "{}", text(&sim));
+        let metrics: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+        assert_eq!(metrics, edge["first_counterexample"]["metrics"]);
+    }
+    let md = std::fs::read_to_string(out.join("envelope.md")).unwrap();
+    assert!(md.contains("| reference_amplitude_scale | ×[0.9, 1.1] |") && md.contains("not a proof"), "{md}");
+    assert!(out.join("envelope.png").is_file() && !out.join("falsify.json").exists());
+}
+
+/// The stated box itself breaching is exit 3 ("no widening is clean"); bad envelope settings
+/// are bad input (exit 2), each named.
+#[test]
+fn an_envelope_of_a_breaching_box_exits_3_and_bad_settings_exit_2() {
+    let out_dir = dir("envelope-bad");
+    let out = out_dir.to_str().unwrap();
+    let base = ["--preset", "paper-exp-sine-pcc", "--set", "sim.duration=2", "--set", "funnel.decay=[2.6, 2.6]"];
+    let mut args = base.to_vec();
+    args.extend(["--envelope", "--budget", "40", "--threads", "2", "--directions", "payload", "--out", out]);
+    let run = falsify(&args);
+    assert_eq!(code(&run), Some(3), "{}", text(&run));
+    assert!(text(&run).contains("the stated box breaches"), "{}", text(&run));
+    let e = json(&out_dir.join("envelope.json"));
+    assert!(e["edges"][0]["clean"].is_null() && e["edges"][0]["breached"] == 0.0, "{e}");
+    for (extra, needle) in [
+        (vec!["--envelope", "--directions", "payload,bogus"], "bogus"),
+        (vec!["--envelope", "--max-widening", "0"], "envelope.max_widening"),
+        (vec!["--envelope", "--smallest-widening", "5", "--max-widening", "2"], "envelope.smallest_widening"),
+        (vec!["--envelope", "--bisections", "21"], "envelope.bisections"),
+        (vec!["--bisections", "2"], "--envelope"),
+        (vec!["--envelope", "--certify"], "--certify"),
+    ] {
+        let mut args = base.to_vec();
+        args.extend(extra.iter().copied());
+        args.extend(["--out", out]);
+        let run = falsify(&args);
+        assert_eq!(code(&run), Some(2), "{extra:?}: {}", text(&run));
+        assert!(text(&run).contains(needle), "{extra:?}: {}", text(&run));
+    }
+}
