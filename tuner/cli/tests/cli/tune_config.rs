@@ -160,6 +160,27 @@ fn limits_raise_the_ceiling_they_name_and_stay_out_of_default_configs() {
     assert!(raised.contains("[limits]"), "{raised}");
 }
 
+/// The shipped 2-link config (experiments/configs/tune-wide-reference.toml) is the default
+/// problem with the wide reference family, and nothing else changed.
+#[test]
+fn the_shipped_wide_reference_config_is_the_default_with_the_wide_family() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/configs/tune-wide-reference.toml");
+    let cfg = TuneConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), &path).unwrap();
+    let u = &cfg.scenarios.uncertainty;
+    assert_eq!(
+        (u.reference_amplitude_scale, u.reference_offset, u.reference_frequency_scale),
+        ([0.5, 2.0], [-0.2, 0.2], [0.5, 1.5])
+    );
+    let mut wide = TuneConfig::default();
+    wide.scenarios.uncertainty.reference_amplitude_scale = [0.5, 2.0];
+    wide.scenarios.uncertainty.reference_offset = [-0.2, 0.2];
+    wide.scenarios.uncertainty.reference_frequency_scale = [0.5, 1.5];
+    assert_eq!(cfg, wide);
+    let p: Result<Problem, TunerError> = Problem::new(cfg);
+    assert!(p.is_ok(), "{:?}", p.err());
+}
+
 /// The default problem passes every check (a regression guard for the checks themselves).
 #[test]
 fn the_default_problem_is_accepted() {
