@@ -410,6 +410,32 @@ def test_a_distributed_certificate_is_the_local_one(tmp_path, evaluator):
     assert (tmp_path / "ray" / "certificate.json").read_bytes() == local
 
 
+def test_a_distributed_envelope_is_the_local_one(tmp_path, evaluator):
+    """`falsify --envelope` on the cluster: every widened box's search on the Ray actors, the
+    same `envelope.json` (edges, every step, every counterexample) as here."""
+    args = [
+        *FALSIFY_ARGS[:4],
+        "--envelope",
+        "--budget",
+        "16",
+        "--seed",
+        "3",
+        "--directions",
+        "payload,whole",
+        "--smallest-widening",
+        "0.5",
+        "--max-widening",
+        "2",
+        "--bisections",
+        "1",
+    ]
+    assert _core.falsify_main(["falsify", *args, "--out", str(tmp_path / "local")]) in (0, 3)
+    local = (tmp_path / "local" / "envelope.json").read_bytes()
+    assert distributed.falsify(None, tmp_path / "ray", args=args, evaluator=evaluator) in (0, 3)
+    assert (tmp_path / "ray" / "envelope.json").read_bytes() == local
+    assert b'"direction": "whole"' in local
+
+
 def test_the_command_line_runs_a_falsification_on_the_cluster(tmp_path, cluster, local_falsification):
     from funnelbot.distributed.__main__ import main
 
