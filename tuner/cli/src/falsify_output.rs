@@ -329,8 +329,14 @@ pub fn write_envelope<S: Shown>(
     );
     let mut file = names.iter();
     for edge in &envelope.edges {
-        let clean = edge.clean.map_or("— (the stated box breaches)".to_string(), |c| format!("{c:.4}"));
-        let breached = edge.breached.map_or(format!("none up to {w}"), |b| format!("{b:.4}"));
+        let (clean, breached) = if edge.widened {
+            (
+                edge.clean.map_or("— (the stated box breaches)".to_string(), |c| format!("{c:.4}")),
+                edge.breached.map_or(format!("none up to {w}"), |b| format!("{b:.4}")),
+            )
+        } else {
+            ("— (the range is the point 0: not widened)".to_string(), "—".to_string())
+        };
         let range = |u: &Uncertainty| range_text(u, edge.direction.name());
         let there = edge.breached_box.as_ref().map_or("—".into(), range);
         let cx = edge.first_counterexample.as_ref().map_or("—".to_string(), |c| {

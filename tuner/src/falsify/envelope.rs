@@ -140,7 +140,11 @@ impl EnvelopeSettings {
     /// Check every field; the error names `envelope.<field>`, the value and the allowed range.
     pub fn validate(&self) -> Result<(), TunerError> {
         if !(self.max_widening > 0.0 && self.max_widening <= 100.0) {
-            return Err(TunerError::invalid("envelope.max_widening", self.max_widening, "in (0, 100]"));
+            return Err(TunerError::invalid(
+                "envelope.max_widening",
+                format!("{:e}", self.max_widening),
+                "in (0, 100]",
+            ));
         }
         if !(self.smallest_widening > 0.0 && self.smallest_widening <= self.max_widening) {
             return Err(TunerError::invalid(
@@ -152,8 +156,26 @@ impl EnvelopeSettings {
         if self.bisections > 20 {
             return Err(TunerError::invalid("envelope.bisections", self.bisections, "0..=20"));
         }
+        // At most 20 doublings from the smallest widening to the widest: a search each.
+        if self.smallest_widening < self.max_widening / f64::from(1 << 20) {
+            return Err(TunerError::invalid(
+                "envelope.smallest_widening",
+                format!("{:e}", self.smallest_widening),
+                format!(
+                    "at least max_widening / 2^20 = {:e} (at most 20 doublings)",
+                    self.max_widening / f64::from(1 << 20)
+                ),
+            ));
+        }
         if self.directions.is_empty() {
             return Err(TunerError::invalid("envelope.directions", "[]", "at least one direction"));
+        }
+        if let Some((k, d)) = self.directions.iter().enumerate().find(|(k, d)| self.directions[..*k].contains(d)) {
+            return Err(TunerError::invalid(
+                format!("envelope.directions[{}]", k + 1),
+                d.name(),
+                "each direction once",
+            ));
         }
         Ok(())
     }
@@ -174,6 +196,10 @@ pub struct Step<P, M> {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Edge<P, M> {
     pub direction: Direction,
+    /// Whether widening changes the box in this direction at all: not for a range that is the
+    /// single point 0 (a payload of [0, 0], no encoder noise, no offset, no initial error), which
+    /// is then not searched (`clean` and `breached` are about the stated box alone).
+    pub widened: bool,
     /// The widest widening searched without a counterexample; `None` when the stated box itself
     /// has one.
     pub clean: Option<f64>,
@@ -230,7 +256,8 @@ pub fn envelope<S: Subject>(
     let mut edges = Vec::with_capacity(settings.directions.len());
     for &d in &settings.directions {
         let mut steps = vec![start.clone()];
-        if start.counterexample.is_none() {
+        let widened = d.widen(stated, settings.max_widening) != *stated;
+        if start.counterexample.is_none() && widened {
             // Doubling until a breach (or the widest), then bisecting the last bracket.
             let (mut lo, mut w) = (0.0, settings.smallest_widening);
             let breached = loop {
@@ -264,6 +291,7 @@ pub fn envelope<S: Subject>(
         let first = steps.iter().find(|s| s.counterexample.is_some());
         edges.push(Edge {
             direction: d,
+            widened,
             clean,
             breached: first.map(|s| s.widening),
             breached_box: first.map(|s| d.widen(stated, s.widening)),
@@ -302,8 +330,11 @@ mod tests {
 
         fn point(c: &f64, u: &Uncertainty, x: &[f64]) -> Result<f64, TunerError> {
             let dims = Self::dimensions(c, u)?;
-            let k = dims.iter().position(|d| d.name == "payload").expect("the box varies the payload");
-            Ok(dims[k].lo + (dims[k].hi - dims[k].lo) * x[k])
+            // A box whose payload range is one point has no payload dimension: that payload.
+            Ok(match dims.iter().position(|d| d.name == "payload") {
+                Some(k) => dims[k].lo + (dims[k].hi - dims[k].lo) * x[k],
+                None => u.payload[0],
+            })
         }
 
         fn unchanged(_: &f64) -> Result<f64, TunerError> {
@@ -408,5 +439,30 @@ mod tests {
         assert!(e.contains("payloads") && e.contains("friction_scale"), "{e}");
         let bad = EnvelopeSettings { max_widening: 0.0, ..EnvelopeSettings::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("envelope.max_widening"));
+        let twice = EnvelopeSettings {
+            directions: vec![Direction::Payload, Direction::Payload],
+            ..EnvelopeSettings::default()
+        };
+        let e = twice.validate().unwrap_err().to_string();
+        assert!(e.contains("envelope.directions[2]") && e.contains("payload") && e.contains("once"), "{e}");
+        let tiny = EnvelopeSettings { smallest_widening: 1e-300, ..EnvelopeSettings::default() };
+        assert!(tiny.validate().unwrap_err().to_string().contains("2^20"));
+    }
+
+    #[test]
+    fn a_range_that_is_the_point_zero_is_not_widened_nor_searched() {
+        let stated = Uncertainty { payload: [0.0, 0.0], ..Uncertainty::default() };
+        let only = EnvelopeSettings {
+            directions: vec![Direction::Payload, Direction::MassScale],
+            ..EnvelopeSettings::default()
+        };
+        let falsify = FalsifySettings { budget: 60, ..FalsifySettings::default() };
+        let env = envelope::<Planted>(&1.7, &stated, &falsify, &only, &Local, &mut |_, _| {}).unwrap();
+        let (payload, mass) = (&env.edges[0], &env.edges[1]);
+        // The payload is not widened (a [0, 0] range stays [0, 0]): only the stated box searched.
+        assert!(!payload.widened && payload.steps.len() == 1, "{payload:?}");
+        assert_eq!((payload.clean, payload.breached), (Some(0.0), None));
+        // The mass range widens (and, with no payload, never breaches the planted subject).
+        assert!(mass.widened && mass.clean == Some(only.max_widening) && mass.breached.is_none(), "{mass:?}");
     }
 }

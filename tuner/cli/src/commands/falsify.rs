@@ -68,10 +68,11 @@ struct Args {
     #[arg(long, conflicts_with_all = ["settings", "budget"])]
     certify: bool,
     /// --certify: the breach probability to certify, in (0, 1) (default 5e-3).
-    #[arg(long, requires = "certify")]
+    // `requires` alone is not enforced beside `--envelope`, which conflicts with `--certify`.
+    #[arg(long, requires = "certify", conflicts_with = "envelope")]
     epsilon: Option<f64>,
     /// --certify: one minus the confidence, in (0, 1) (default 1e-6).
-    #[arg(long, requires = "certify")]
+    #[arg(long, requires = "certify", conflicts_with = "envelope")]
     delta: Option<f64>,
     /// Instead of one search: the robustness envelope. For each direction of the box (payload,
     /// friction, mass, inertia, disturbance, encoder noise, initial error, reference amplitude,
@@ -298,8 +299,9 @@ fn envelope_summary<P, M>(edges: &[funnelbot_tuner::falsify::Edge<P, M>]) -> Str
     let parts: Vec<String> = edges
         .iter()
         .map(|e| match e.breached {
-            Some(b) => format!("{} {:.2}–{b:.2}", e.direction.name(), e.clean.unwrap_or(0.0)),
-            None => format!("{} > {:.2}", e.direction.name(), e.clean.unwrap_or(0.0)),
+            _ if !e.widened => format!("{} not widened", e.direction.name()),
+            Some(b) => format!("{} {:.4}–{b:.4}", e.direction.name(), e.clean.unwrap_or(0.0)),
+            None => format!("{} > {:.4}", e.direction.name(), e.clean.unwrap_or(0.0)),
         })
         .collect();
     format!("widest clean widening by direction: {}", parts.join(", "))

@@ -462,6 +462,9 @@ fn an_envelope_of_a_breaching_box_exits_3_and_bad_settings_exit_2() {
         (vec!["--envelope", "--bisections", "21"], "envelope.bisections"),
         (vec!["--bisections", "2"], "--envelope"),
         (vec!["--envelope", "--certify"], "--certify"),
+        (vec!["--envelope", "--epsilon", "0.1"], "--epsilon"),
+        (vec!["--envelope", "--directions", "payload,payload"], "envelope.directions[2]"),
+        (vec!["--envelope", "--smallest-widening", "1e-300"], "2^20"),
     ] {
         let mut args = base.to_vec();
         args.extend(extra.iter().copied());
