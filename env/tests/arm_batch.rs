@@ -9,6 +9,9 @@ use funnelbot_env::arm::{ArmConfig, ArmController, ArmReference, ArmRollout, sim
 use funnelbot_env::batch::{ARM_MIN_GROUP, Instructions, arm_runs_on_lanes, simulate_arm_batch, simulate_arm_batch_on};
 use funnelbot_env::lanes::LANES;
 
+#[path = "planar/mod.rs"]
+mod planar;
+
 /// Every field of every metric, with the bits of each float (`{:?}` of an f64 round-trips).
 fn fingerprint(r: &Result<ArmRollout, funnelbot_env::Error>) -> String {
     match r {
@@ -81,33 +84,15 @@ fn the_arm_presets_run_in_a_batch_as_alone_over_the_box() {
     }
 }
 
-/// A planar arm of `n` geared links (ideal actuators, gravity along the joint axes), PCC on
-/// every joint, as `arm.toml` text.
+/// The shared planar arm of `n` links (geared N = 100, J_m = 1e-4 kg·m²), with Coulomb friction
+/// (the friction's tanh on the lanes) and a short run of 2 substeps.
 fn planar_arm(n: usize) -> ArmConfig {
-    let list = |v: f64| format!("[{}]", vec![format!("{v:?}"); n].join(", "));
-    let mut text = String::from("[chain]\ngravity = [0.0, 0.0, -9.81]\nreflect_rotor_inertia = true\n");
-    for _ in 0..n {
-        text += "[[chain.links]]\ndh = { a = 0.2 }\nmass = 1.0\ncom = [-0.1, 0.0, 0.0]\n\
-                 inertia = [[0.002, 0.0, 0.0], [0.0, 0.004, 0.0], [0.0, 0.0, 0.004]]\n\
-                 viscous_friction = 0.1\ncoulomb_friction = 0.05\ngear_ratio = 100.0\nrotor_inertia = 1e-4\n";
+    let mut cfg = planar::planar_arm(n, 100.0, 1e-4);
+    for link in &mut cfg.chain.as_mut().expect("a chain table").links {
+        link.coulomb_friction = 0.05;
     }
-    text += &format!(
-        "[controller]\nkind = \"pcc\"\nc = {c}\nk = {k}\n\
-         adaptation = {{ gamma = 1.0, eta = 0.001, eta_sigma = 0.2, eta_sigma_prime = 0.1 }}\n\
-         [funnel]\nkind = \"symmetric\"\nrho0 = {r0}\nrho_inf = {ri}\ndecay = {d}\n\
-         [reference]\nkind = \"sine\"\namplitude = {a}\nomega = {w}\noffset = {o}\n\
-         [initial]\nerror = {e}\n[sim]\nduration = 0.2\nsubsteps = 2\n",
-        c = list(5.0),
-        k = list(20.0),
-        r0 = list(0.2),
-        ri = list(0.02),
-        d = list(1.0),
-        a = list(0.2),
-        w = list(2.0),
-        o = list(0.3),
-        e = list(0.05),
-    );
-    ArmConfig::from_toml(&text).unwrap()
+    (cfg.sim.duration, cfg.sim.substeps) = (0.2, 2);
+    cfg
 }
 
 #[test]

@@ -119,19 +119,8 @@ pub fn rollout_arm_batch(py: Python<'_>, configs: Vec<crate::BatchItem>, threads
         .enumerate()
         .map(|(i, r)| r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}"))))
         .collect::<PyResult<Vec<_>>>()?;
-    let results: Vec<_> = py.detach(|| {
-        pool.install(|| {
-            let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
-            let chunks: Vec<_> = cfgs.par_chunks(chunk).map(funnelbot_env::batch::simulate_arm_batch).collect();
-            chunks.into_iter().flatten().collect()
-        })
-    });
-    let mut out = Vec::with_capacity(results.len());
-    for (i, r) in results.into_iter().enumerate() {
-        let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
-        out.push(serde_json::to_string(&r.metrics).map_err(|e| value_error(parse_error(e)))?);
-    }
-    Ok(out)
+    let results = py.detach(|| crate::batched(&pool, &cfgs, funnelbot_env::batch::simulate_arm_batch));
+    crate::metrics_texts(results.into_iter().map(|r| r.map(|r| r.metrics)))
 }
 
 /// The built-in arm loops (`simulate_arm(preset=...)`).

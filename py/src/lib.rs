@@ -180,19 +180,32 @@ fn check_batch(configs: Vec<BatchItem>) -> PyResult<()> {
 fn rollout_batch(py: Python<'_>, configs: Vec<BatchItem>, threads: usize) -> PyResult<Vec<String>> {
     let pool = pool(threads)?;
     let cfgs = py.detach(|| pool.install(|| batch_configs(&configs)))?;
-    let results: Vec<_> = py.detach(|| {
-        pool.install(|| {
-            let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
-            let chunks: Vec<_> = cfgs.par_chunks(chunk).map(funnelbot_env::simulate_batch).collect();
-            chunks.into_iter().flatten().collect()
+    let results = py.detach(|| batched(&pool, &cfgs, funnelbot_env::simulate_batch));
+    metrics_texts(results.into_iter().map(|r| r.map(|r| r.metrics)))
+}
+
+/// `cfgs` in the pool's threads, each thread's share one call of `run` (a batched engine: eight
+/// lanes at a time), the results in order.
+pub(crate) fn batched<C: Sync, R: Send>(pool: &rayon::ThreadPool, cfgs: &[C], run: fn(&[C]) -> Vec<R>) -> Vec<R> {
+    pool.install(|| {
+        let chunk = funnelbot_env::batch::chunk_len(cfgs.len(), rayon::current_num_threads());
+        let chunks: Vec<Vec<R>> = cfgs.par_chunks(chunk).map(run).collect();
+        chunks.into_iter().flatten().collect()
+    })
+}
+
+/// One metrics JSON per rollout, in order; the error names the first config (in order) that failed.
+pub(crate) fn metrics_texts<M: serde::Serialize>(
+    results: impl IntoIterator<Item = Result<M, Error>>,
+) -> PyResult<Vec<String>> {
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let m = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
+            serde_json::to_string(&m).map_err(|e| value_error(parse_error(e)))
         })
-    });
-    let mut out = Vec::with_capacity(results.len());
-    for (i, r) in results.into_iter().enumerate() {
-        let r = r.map_err(|e| PyValueError::new_err(format!("config {i}: {e}")))?;
-        out.push(serde_json::to_string(&r.metrics).map_err(|e| value_error(parse_error(e)))?);
-    }
-    Ok(out)
+        .collect()
 }
 
 /// `a` has shape `expected` and is C-contiguous: the buffer is read or written as flat rows, and

@@ -102,19 +102,8 @@ fn run(arch: Arch, cfgs: &[ArmConfig]) -> Vec<Result<ArmRollout, Error>> {
             }
             continue;
         }
-        match ArmLockstep::new(shape, members) {
-            Ok(engine) => {
-                for (i, rollout) in arch.dispatch(engine) {
-                    out[i] = Some(Ok(rollout));
-                }
-            }
-            Err((e, members)) => {
-                // Not reached (every member has the shape's joint count); the scalar loop then.
-                debug_assert!(false, "{e}");
-                for (i, sim) in members {
-                    out[i] = Some(Ok(sim.run()));
-                }
-            }
+        for (i, rollout) in arch.dispatch(ArmLockstep::new(shape, members)) {
+            out[i] = Some(Ok(rollout));
         }
     }
     out.into_iter().map(|r| r.expect("every config answered")).collect()
@@ -150,15 +139,9 @@ struct ArmLockstep {
 }
 
 impl ArmLockstep {
-    /// The engine with its first [`LANES`] rollouts loaded; `members` back if their chains do
-    /// not pack (a joint count other than the shape's).
-    #[allow(clippy::result_large_err)] // the members come back to run alone; not a hot path
-    fn new(shape: ArmShape, members: Vec<Queued>) -> Result<Self, (Error, Vec<Queued>)> {
-        let first = &members[0].1;
-        let chain = match Chain::gather([first.chain(); LANES]) {
-            Ok(c) => c,
-            Err(e) => return Err((e, members)),
-        };
+    /// The engine of a nonempty group of one shape, its lanes empty until the first refill.
+    fn new(shape: ArmShape, members: Vec<Queued>) -> Self {
+        let chain = Chain::splat(members[0].1.chain());
         let mut me = Self {
             queue: members.into_iter(),
             lanes: std::array::from_fn(|_| None),
@@ -170,7 +153,7 @@ impl ArmLockstep {
             stages: vec![JointVector::zeros(); 2 * shape.substeps + 1],
         };
         me.done.reserve(me.queue.len());
-        Ok(me)
+        me
     }
 
     /// Lane `l`'s rollout has ended (or the lane is idle): record it and load the next one.
@@ -181,7 +164,7 @@ impl ArmLockstep {
         if let Some((i, sim)) = self.queue.next() {
             // Every member has the shape's joint count, so this cannot fail.
             let packed = self.chain.set_lane(l, sim.chain());
-            debug_assert!(packed.is_ok());
+            debug_assert!(packed.is_ok(), "{packed:?}");
             self.lanes[l] = Some((i, sim));
         }
     }
@@ -224,7 +207,6 @@ impl ArmLockstep {
         }
         let h = self.dt / self.substeps as f64;
         let (chain, held) = (&self.chain, &self.held);
-        let before = (q, dq);
         for s in 0..self.substeps {
             for (l, tick) in ticks.iter().enumerate() {
                 if let (Some(tick), Some((_, sim))) = (tick, &mut self.lanes[l]) {
@@ -236,8 +218,9 @@ impl ArmLockstep {
         }
         for (l, tick) in ticks.iter().enumerate() {
             let (Some(_), Some((_, sim))) = (tick, &mut self.lanes[l]) else { continue };
+            let before = sim.state_vectors();
             sim.set_state(lane(&q, l), lane(&dq, l));
-            if !sim.end_tick((lane(&before.0, l), lane(&before.1, l))) {
+            if !sim.end_tick(before) {
                 self.refill(l);
             }
         }

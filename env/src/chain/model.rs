@@ -2,13 +2,13 @@
 //! link's frame to the joint's frame, a unit axis in that frame, and the link the joint moves.
 //! Standard DH, modified DH and URDF descriptions all become this one form (`config.rs` and
 //! `urdf.rs` build it), so there is one dynamics code path (`dynamics.rs`). Its numbers are
-//! `f64` for one rollout; [`Chain::gather`] packs [`LANES`] chains into one of [`Packed`]
-//! numbers, whose dynamics run every lane at once with each lane's own bits.
+//! `f64` for one rollout; [`Chain::splat`] and [`Chain::set_lane`] pack [`LANES`](crate::lanes::LANES) chains into one
+//! of [`Packed`] numbers, whose dynamics run every lane at once with each lane's own bits.
 
 use nalgebra::{SMatrix, SVector, Vector3};
 
 use super::spatial::{Inertia, Pose};
-use crate::lanes::{LANES, Packed, Real, SimdValue};
+use crate::lanes::{Packed, Real, SimdValue};
 
 /// The most joints a chain may have (a 7-DOF arm); every per-call array is this long.
 pub const MAX_JOINTS: usize = 7;
@@ -89,38 +89,24 @@ impl Chain {
 }
 
 impl Chain<Packed> {
-    /// [`LANES`] chains of one joint count packed lane by lane (lane l is `chains[l]`): what the
-    /// batched engine integrates. The names, limits and tool frame are lane 0's (the dynamics do
-    /// not read them).
-    pub fn gather(chains: [&Chain; LANES]) -> Result<Self, crate::Error> {
-        let n = chains[0].n_joints();
-        if let Some(c) = chains.iter().find(|c| c.n_joints() != n) {
-            return Err(crate::Error::invalid(
-                "chain",
-                format!("{} joints", c.n_joints()),
-                format!("{n} joints, as lane 1's"),
-            ));
-        }
-        let zero = Packed::splat(0.0);
-        let joints = chains[0]
+    /// `chain` in every lane: what the batched engine starts a batch of its shape from.
+    pub fn splat(chain: &Chain) -> Self {
+        let all = |v: &Vector3<f64>| v.map(Packed::splat);
+        let joints = chain
             .joints
             .iter()
             .map(|j| Joint {
                 name: j.name.clone(),
-                tree: Pose { rot: nalgebra::Matrix3::repeat(zero), pos: Vector3::repeat(zero) },
-                axis: Vector3::repeat(zero),
-                body: Inertia { mass: zero, h: Vector3::repeat(zero), io: nalgebra::Matrix3::repeat(zero) },
-                viscous_friction: zero,
-                coulomb_friction: zero,
-                rotor: zero,
+                tree: Pose { rot: j.tree.rot.map(Packed::splat), pos: all(&j.tree.pos) },
+                axis: all(&j.axis),
+                body: Inertia { mass: Packed::splat(j.body.mass), h: all(&j.body.h), io: j.body.io.map(Packed::splat) },
+                viscous_friction: Packed::splat(j.viscous_friction),
+                coulomb_friction: Packed::splat(j.coulomb_friction),
+                rotor: Packed::splat(j.rotor),
                 limits: j.limits,
             })
             .collect();
-        let mut out = Chain { joints, gravity: Vector3::repeat(zero), inv_eps: zero, tip: chains[0].tip };
-        for (l, c) in chains.iter().enumerate() {
-            out.set_lane(l, c)?;
-        }
-        Ok(out)
+        Chain { joints, gravity: all(&chain.gravity), inv_eps: Packed::splat(chain.inv_eps), tip: chain.tip }
     }
 
     /// Lane `l` becomes `chain` (of this chain's joint count).

@@ -107,7 +107,7 @@ impl Direction {
             Direction::Whole => {}
         };
         match self {
-            Direction::Whole => Direction::ALL[..10].iter().for_each(|&d| one(d, &mut u)),
+            Direction::Whole => Direction::ALL.iter().filter(|&&d| d != Direction::Whole).for_each(|&d| one(d, &mut u)),
             d => one(d, &mut u),
         }
         u
