@@ -716,3 +716,51 @@ fn the_initial_measurement_is_the_first_ticks_and_changes_nothing() {
     while sim.tick() {}
     assert_eq!(format!("{plain:?}"), format!("{:?}", sim.finish().metrics));
 }
+
+/// The benchmark's interval map: `ArmSim::open_loop_period` from the run's state is the tick
+/// `tick_with(τ, false)` takes, bit for bit (ideal actuators on the PUMA, DC motors with their
+/// voltage clamp on the 5-axis Scorbot, both with a disturbance and its noise), and it leaves
+/// the run alone.
+#[test]
+fn the_open_loop_period_is_the_tick_without_feedback_bit_for_bit() {
+    use funnelbot_env::chain::JointVector;
+    use funnelbot_env::disturbance::Sinusoid;
+    for name in ["puma560-pcc", "scorbot-er4u-5axis-pcc"] {
+        let mut cfg = ArmConfig::preset(name).unwrap();
+        cfg.disturbance.sines = vec![Sinusoid { joint: 2, amplitude: 0.7, omega: 3.0, phase: 0.2 }];
+        let n = ArmSim::new(&cfg).unwrap().n_joints();
+        // Wide enough that the open-loop motion stays inside (a PCC run stops at a breach).
+        cfg.funnel = funnelbot_env::arm::ArmFunnel::Symmetric {
+            rho0: vec![50.0; n],
+            rho_inf: vec![50.0; n],
+            decay: vec![1.0; n],
+        };
+        cfg.sim.max_velocity = 1e6;
+        cfg.disturbance.noise = Some(funnelbot_env::arm::ArmNoise { std: vec![0.05; n], bandwidth_hz: 20.0, tones: 8 });
+        let mut sim = ArmSim::new(&cfg).unwrap();
+        let mut stage = Vec::new();
+        for k in 0..200 {
+            let mut tau = JointVector::zeros();
+            // Large enough that the 5-axis Scorbot's motors saturate on some ticks.
+            (0..n).for_each(|i| tau[i] = 40.0 * ((k * (i + 3)) as f64 * 0.01).sin());
+            let (q0, dq0) = sim.state();
+            let (q0, dq0) = (JointVector::from_fn(|i, _| q0.get(i).copied().unwrap_or(0.0)), {
+                JointVector::from_fn(|i, _| dq0.get(i).copied().unwrap_or(0.0))
+            });
+            let predicted = sim.open_loop_period(sim.time(), (&q0, &dq0), &tau, &mut stage);
+            assert_eq!(sim.state(), (&q0.as_slice()[..n], &dq0.as_slice()[..n]), "{name}: the run is not touched");
+            assert!(sim.tick_with(&tau, false), "{name}: tick {k}");
+            let (q1, dq1) = sim.state();
+            for i in 0..n {
+                assert_eq!(predicted.0[i].to_bits(), q1[i].to_bits(), "{name}: q{} at tick {k}", i + 1);
+                assert_eq!(predicted.1[i].to_bits(), dq1[i].to_bits(), "{name}: dq{} at tick {k}", i + 1);
+            }
+        }
+        let (limit, b_e) = sim.torque_bounds();
+        if sim.has_motors() {
+            assert!((0..n).all(|i| limit[i] > 0.0 && limit[i].is_finite() && b_e[i] > 0.0), "{name}: {limit:?}");
+        } else {
+            assert!((0..n).all(|i| limit[i] == f64::INFINITY && b_e[i] == 0.0), "{name}: {limit:?}");
+        }
+    }
+}

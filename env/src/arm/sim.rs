@@ -491,6 +491,50 @@ impl ArmSim {
         &self.spec
     }
 
+    /// The disturbance torque F_d of every joint at t (N·m; entries 0..n).
+    pub fn disturbance_at(&self, t: f64) -> JointVector {
+        let mut out = [JointVector::zeros()];
+        self.dist.eval_grid(t, 0.0, &mut out);
+        out[0]
+    }
+
+    /// What bounds each joint's torque at its velocity q̇: τ_i + B_e,i q̇_i ∈ [−limit_i, limit_i],
+    /// with limit = the torque limit and B_e = 0 for an ideal actuator (∞: none), and
+    /// limit = k_τ V_max for a DC motor. Returns (limit, B_e).
+    pub fn torque_bounds(&self) -> (JointVector, JointVector) {
+        match &self.act {
+            ArmAct::Ideal { limit } => (*limit, JointVector::zeros()),
+            ArmAct::Motor { k_tau, b_e, v_max } => (k_tau.component_mul(v_max), *b_e),
+        }
+    }
+
+    /// The true arm over one controller period from any state, open loop: (q, q̇) at t0 + T_s
+    /// from (q, q̇) at t0 with the torque command `tau` held as a tick without feedback
+    /// ([`ArmSim::tick_with`]`(tau, false)`) holds it under an exact sensor (the actuator's
+    /// input from `tau` at the velocity at t0, saturated; a DC motor's voltage held), with the
+    /// same RK4 substeps and disturbance. `stage` is scratch for the disturbance (resized to
+    /// 2·substeps + 1). The minimum-torque benchmark's interval map; the run's own state is
+    /// not touched.
+    pub fn open_loop_period(
+        &self,
+        t0: f64,
+        (q, dq): (&JointVector, &JointVector),
+        tau: &JointVector,
+        stage: &mut Vec<JointVector>,
+    ) -> (JointVector, JointVector) {
+        let drive = self.act.command(self.n, tau, dq);
+        let held = self.act.held(&drive.input);
+        let h = self.dt / self.substeps as f64;
+        stage.resize(2 * self.substeps + 1, JointVector::zeros());
+        self.dist.eval_grid(t0, 0.5 * h, stage);
+        let (mut q, mut dq) = (*q, *dq);
+        for s in 0..self.substeps {
+            let d = &stage[2 * s..2 * s + 3];
+            (q, dq) = self.chain.rk4_step(h, &q, &dq, |k, _, dq| held.torque(dq) - d[k]);
+        }
+        (q, dq)
+    }
+
     /// The run has ended (a tick returned `false`).
     pub fn is_finished(&self) -> bool {
         self.finished

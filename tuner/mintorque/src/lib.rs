@@ -64,18 +64,21 @@
 
 use std::time::Instant;
 
+use funnelbot_env::arm::{ArmConfig, ArmRollout, ArmSim, ArmTrajectory};
+use funnelbot_env::chain::JointVector;
 use funnelbot_env::controller::ControllerConfig;
 use funnelbot_env::{Config, Trajectory};
 use serde::{Deserialize, Serialize};
 
 mod error;
+mod model;
 mod ocp;
 mod scp;
 mod transcription;
 
 pub use error::MinTorqueError;
 use scp::{Scp, smoothing_schedule};
-use transcription::Transcription;
+use transcription::{ArmProblem, Logged, Transcription, TwoLinkProblem};
 
 /// The most SCP iterations a solve may be given (the default problem converges in about 50).
 pub const MAX_ITERATIONS: usize = 10_000;
@@ -226,7 +229,7 @@ pub struct Iteration {
 }
 
 /// The minimum-torque trajectory: grid `t` (N + 1 points), states at the grid points, torque
-/// `tau[i][k]` held on [t_k, t_{k+1}) (N values).
+/// `tau[i][k]` held on [t_k, t_{k+1}) (N values); every per-joint field has one entry per joint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MinTorque {
     pub status: MinTorqueStatus,
@@ -241,16 +244,16 @@ pub struct MinTorque {
     /// Grid times (s).
     pub t: Vec<f64>,
     /// Joint angles (rad).
-    pub q: [Vec<f64>; 2],
+    pub q: Vec<Vec<f64>>,
     /// Joint velocities (rad/s).
-    pub dq: [Vec<f64>; 2],
+    pub dq: Vec<Vec<f64>>,
     /// Tracking error q − q_d (rad).
-    pub e: [Vec<f64>; 2],
+    pub e: Vec<Vec<f64>>,
     /// Spec funnel sides F_p, F_n at the grid points (rad, both positive widths).
-    pub bound_upper: [Vec<f64>; 2],
-    pub bound_lower: [Vec<f64>; 2],
+    pub bound_upper: Vec<Vec<f64>>,
+    pub bound_lower: Vec<Vec<f64>>,
     /// Torques (N·m), zero-order hold.
-    pub tau: [Vec<f64>; 2],
+    pub tau: Vec<Vec<f64>>,
     /// Largest remaining constraint violation (≤ `violation_tol`; see [`MinTorqueSettings::penalty`]).
     pub violation: f64,
     /// max_k |e_i,k| / F_i(t_k) over k ≥ 1 (≤ 1 − m + `violation_tol`).
@@ -268,49 +271,92 @@ impl MinTorque {
         self.iterations.iter().filter(|i| i.accepted).count()
     }
 
-    /// τ* as an open-loop torque table (rows t, τ1, τ2).
-    pub fn torque_table(&self) -> Vec<[f64; 3]> {
-        (0..self.tau[0].len()).map(|k| [self.t[k], self.tau[0][k], self.tau[1][k]]).collect()
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.tau.len()
     }
 
-    /// `cfg` with its controller replaced by the open-loop replay of τ*.
-    pub fn replay_config(&self, cfg: &Config) -> Config {
-        let mut c = cfg.clone();
-        c.controller = ControllerConfig::OpenLoop { torque_table: String::new(), samples: self.torque_table() };
-        c
-    }
-
-    /// τ* as CSV `t,tau1,tau2` (the `open_loop` controller's torque-table format).
-    pub fn torque_csv(&self) -> String {
-        let mut s = String::from("t,tau1,tau2\n");
-        for r in self.torque_table() {
-            s.push_str(&format!("{},{},{}\n", r[0], r[1], r[2]));
-        }
-        s
-    }
-
-    /// The planned states as CSV `t,q1,q2,dq1,dq2,e1,e2,bound_upper1,bound_upper2,bound_lower1,bound_lower2` (SI units).
-    pub fn state_csv(&self) -> String {
-        // Column names as in the trajectory CSV (`funnelbot_env::JOINT_COLUMNS`); before, `Fp`/`Fn`.
-        let mut s = String::from("t,q1,q2,dq1,dq2,e1,e2,bound_upper1,bound_upper2,bound_lower1,bound_lower2\n");
-        for k in 0..self.t.len() {
-            s.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{},{},{}\n",
-                self.t[k],
-                self.q[0][k],
-                self.q[1][k],
-                self.dq[0][k],
-                self.dq[1][k],
-                self.e[0][k],
-                self.e[1][k],
-                self.bound_upper[0][k],
-                self.bound_upper[1][k],
-                self.bound_lower[0][k],
-                self.bound_lower[1][k]
+    /// `cfg` (a 2-link scenario) with its controller replaced by the open-loop replay of τ*
+    /// (the `open_loop` controller's torque table, rows t, τ1, τ2). Refused for a benchmark of
+    /// another joint count.
+    pub fn replay_config(&self, cfg: &Config) -> Result<Config, MinTorqueError> {
+        if self.joints() != 2 {
+            return Err(MinTorqueError::invalid(
+                "benchmark joints",
+                self.joints(),
+                "2 (the 2-link arm's replay; replay an arm's benchmark with `replay_arm`)",
             ));
         }
+        let samples = (0..self.tau[0].len()).map(|k| [self.t[k], self.tau[0][k], self.tau[1][k]]).collect();
+        let mut c = cfg.clone();
+        c.controller = ControllerConfig::OpenLoop { torque_table: String::new(), samples };
+        Ok(c)
+    }
+
+    /// Replay τ* through the arm scenario `cfg`'s own loop, open loop (each tick
+    /// `ArmSim::tick_with(τ_k, false)`: the command τ_k alone, through the actuators); the
+    /// rollout it gives (logged if `cfg` logs). Refused for a benchmark of another joint count
+    /// or grid.
+    pub fn replay_arm(&self, cfg: &ArmConfig) -> Result<ArmRollout, MinTorqueError> {
+        let mut sim = ArmSim::new(cfg)?;
+        let samples = (self.dt / sim.period()).round() as usize;
+        if sim.n_joints() != self.joints() || samples == 0 {
+            return Err(MinTorqueError::invalid(
+                "arm",
+                format!("{} joints at T_s = {} s", sim.n_joints(), sim.period()),
+                format!("the benchmark's {} joints and a sample period dividing Δt = {} s", self.joints(), self.dt),
+            ));
+        }
+        let mut tick = 0;
+        loop {
+            let k = (tick / samples).min(self.tau[0].len().saturating_sub(1));
+            let tau = JointVector::from_fn(|i, _| self.tau.get(i).map_or(0.0, |t| t[k]));
+            if !sim.tick_with(&tau, false) {
+                break;
+            }
+            tick += 1;
+        }
+        Ok(sim.finish())
+    }
+
+    /// τ* as CSV `t,tau1,…,taun` (for the 2-link arm, the `open_loop` controller's
+    /// torque-table format).
+    pub fn torque_csv(&self) -> String {
+        let mut s = csv_header(&["tau"], self.joints());
+        for k in 0..self.tau.first().map_or(0, Vec::len) {
+            let row: Vec<String> =
+                std::iter::once(self.t[k]).chain(self.tau.iter().map(|t| t[k])).map(|v| v.to_string()).collect();
+            s.push_str(&row.join(","));
+            s.push('\n');
+        }
         s
     }
+
+    /// The planned states as CSV `t,q1,…,qn,dq1,…,dqn,e1,…,en,bound_upper1,…,bound_lower1,…`
+    /// (SI units).
+    pub fn state_csv(&self) -> String {
+        // Column names as in the trajectory CSV (`funnelbot_env::JOINT_COLUMNS`); before, `Fp`/`Fn`.
+        let mut s = csv_header(&["q", "dq", "e", "bound_upper", "bound_lower"], self.joints());
+        let signals = [&self.q, &self.dq, &self.e, &self.bound_upper, &self.bound_lower];
+        for k in 0..self.t.len() {
+            let row: Vec<String> = std::iter::once(self.t[k])
+                .chain(signals.iter().flat_map(|s| s.iter().map(move |joint| joint[k])))
+                .map(|v| v.to_string())
+                .collect();
+            s.push_str(&row.join(","));
+            s.push('\n');
+        }
+        s
+    }
+}
+
+/// `t,name1,…,namen,…` for each name in turn.
+fn csv_header(names: &[&str], joints: usize) -> String {
+    let mut columns = vec!["t".to_string()];
+    for name in names {
+        columns.extend((1..=joints).map(|i| format!("{name}{i}")));
+    }
+    columns.join(",") + "\n"
 }
 
 /// Gap of a rollout to the benchmark: (rollout − bound) / bound, with both costs ∫‖τ‖²dt over
@@ -320,17 +366,93 @@ pub fn gap(bound: &MinTorque, rollout_cost: f64) -> f64 {
     (rollout_cost - bound.cost) / bound.cost
 }
 
+/// A scenario the benchmark solves: the 2-link arm ([`Config`]) or any serial arm
+/// ([`ArmConfig`], its n joints in the chain's joint slots).
+pub trait Scenario: sealed::Sealed {
+    /// A logged rollout of the scenario (a warm start).
+    type Log;
+}
+
+impl Scenario for Config {
+    type Log = Trajectory;
+}
+
+impl Scenario for ArmConfig {
+    type Log = ArmTrajectory;
+}
+
+mod sealed {
+    use super::*;
+
+    /// What [`Scenario`] asks of a scenario, out of the public API.
+    pub trait Sealed {
+        fn check(&self, settings: &MinTorqueSettings) -> Result<(), MinTorqueError>;
+        fn solve(
+            &self,
+            warm_start: Option<&<Self as Scenario>::Log>,
+            settings: &MinTorqueSettings,
+        ) -> Result<MinTorque, MinTorqueError>
+        where
+            Self: Scenario;
+    }
+
+    impl Sealed for Config {
+        fn check(&self, settings: &MinTorqueSettings) -> Result<(), MinTorqueError> {
+            TwoLinkProblem::two_link(self, settings).map(|_| ())
+        }
+
+        fn solve(
+            &self,
+            warm_start: Option<&Trajectory>,
+            settings: &MinTorqueSettings,
+        ) -> Result<MinTorque, MinTorqueError> {
+            let stage = |eps: f64| {
+                let mut smooth = self.clone();
+                smooth.plant.coulomb_smoothing = eps;
+                TwoLinkProblem::two_link(&smooth, settings)
+            };
+            let problem = TwoLinkProblem::two_link(self, settings)?;
+            continuation(&problem, warm_start.map(Logged::two_link), self.plant.coulomb_smoothing, stage, settings)
+        }
+    }
+
+    impl Sealed for ArmConfig {
+        fn check(&self, settings: &MinTorqueSettings) -> Result<(), MinTorqueError> {
+            ArmProblem::arm(self, settings).map(|_| ())
+        }
+
+        fn solve(
+            &self,
+            warm_start: Option<&ArmTrajectory>,
+            settings: &MinTorqueSettings,
+        ) -> Result<MinTorque, MinTorqueError> {
+            let chain = self.chain_config()?;
+            let stage = |eps: f64| {
+                let mut smooth = self.clone();
+                (smooth.arm, smooth.chain) = (None, Some(chain.clone()));
+                if let Some(c) = smooth.chain.as_mut() {
+                    c.coulomb_smoothing = eps;
+                }
+                ArmProblem::arm(&smooth, settings)
+            };
+            let problem = ArmProblem::arm(self, settings)?;
+            continuation(&problem, warm_start.map(Logged::arm), chain.coulomb_smoothing, stage, settings)
+        }
+    }
+}
+
 /// Check `settings` against the scenario `cfg` (grid, ranges) without solving: usage errors
 /// only, so that a tuning run fails before it starts rather than after.
-pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), MinTorqueError> {
-    match Transcription::new(cfg, settings) {
+pub fn check<S: Scenario>(cfg: &S, settings: &MinTorqueSettings) -> Result<(), MinTorqueError> {
+    match cfg.check(settings) {
         Err(e @ MinTorqueError::InvalidField { .. }) => Err(e),
         _ => Ok(()),
     }
 }
 
-/// Solve the minimum-∫‖τ‖² problem on the scenario `cfg` (its actual plant, known disturbance,
-/// reference, spec funnel, initial state and actuator limits; its controller is ignored).
+/// Solve the minimum-∫‖τ‖² problem on the scenario `cfg`, a 2-link [`Config`] or an
+/// [`ArmConfig`] (its actual plant, known disturbance, reference, spec funnel, initial state and
+/// actuator limits; its controller is ignored).
 ///
 /// The smoothed Coulomb friction tanh(q̇/ε) is what makes the problem hard: where a joint
 /// creeps at |q̇| ≈ ε the linear model holds only over tiny steps. The solve therefore runs a
@@ -339,31 +461,41 @@ pub fn check(cfg: &Config, settings: &MinTorqueSettings) -> Result<(), MinTorque
 /// is reported. An intermediate stage stops at `tol`, at a stall or after `max_iterations / 8`
 /// iterations.
 ///
-/// `warm_start`: a logged rollout of `cfg` (e.g. the tuned controller's, `sim.log_period > 0`)
+/// `warm_start`: a logged rollout of `cfg` (e.g. the tuned controller's, `sim.log_period > 0`;
+/// a [`Trajectory`] or an [`ArmTrajectory`])
 /// or `None` for a guess built from the reference; either is only the plan of the first
 /// closed-loop rollout. Errors: [`MinTorqueError::InvalidField`] for bad settings,
 /// [`MinTorqueError::Infeasible`] when the initial error is outside the funnel with margin or the
 /// constraint violation cannot be removed with the largest penalty; [`MinTorqueError::Optimiser`]
 /// for numerical failures.
-pub fn minimum_torque(
-    cfg: &Config,
-    warm_start: Option<&Trajectory>,
+pub fn minimum_torque<S: Scenario>(
+    cfg: &S,
+    warm_start: Option<&S::Log>,
+    settings: &MinTorqueSettings,
+) -> Result<MinTorque, MinTorqueError> {
+    cfg.solve(warm_start, settings)
+}
+
+/// The continuation in ε from `problem` (the plant's own smoothing `eps`), each stage's
+/// transcription made by `stage(ε)`.
+fn continuation<const J: usize, const X: usize, const Z: usize>(
+    problem: &Transcription<J, X, Z>,
+    warm_start: Option<Logged>,
+    eps: f64,
+    stage: impl Fn(f64) -> Result<Transcription<J, X, Z>, MinTorqueError>,
     settings: &MinTorqueSettings,
 ) -> Result<MinTorque, MinTorqueError> {
     let started = Instant::now();
-    let problem = Transcription::new(cfg, settings)?;
-    let mut plan = match warm_start {
+    let mut plan = match &warm_start {
         Some(tr) => problem.rollout_guess(tr),
         None => problem.reference_guess(),
     };
     let mut solver = Scp { settings, mu: settings.penalty, radius: None, iterations: Vec::new() };
-    let schedule = smoothing_schedule(cfg.plant.coulomb_smoothing);
-    let mut previous: Option<Transcription> = None;
+    let schedule = smoothing_schedule(eps);
+    let mut previous: Option<Transcription<J, X, Z>> = None;
     for (s, &eps) in schedule.iter().enumerate() {
         let last = s + 1 == schedule.len();
-        let mut smooth = cfg.clone();
-        smooth.plant.coulomb_smoothing = eps;
-        let stage = Transcription::new(&smooth, settings)?;
+        let stage = stage(eps)?;
         if let Some(p) = &previous {
             stage.adopt_friction(&mut plan, p);
         }

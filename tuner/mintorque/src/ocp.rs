@@ -1,6 +1,9 @@
 //! A primal-dual interior-point solver for the SCP's convex subproblem that uses its structure:
-//! an optimal-control QP, whose Newton systems a Riccati recursion solves in O(N) with 4 × 4
-//! and 2 × 2 blocks (the method of HPIPM, Frison & Diehl 2020).
+//! an optimal-control QP, whose Newton systems a Riccati recursion solves in O(N) with X × X
+//! and U × U blocks (the method of HPIPM, Frison & Diehl 2020). X = 2U states (q, q̇) and U
+//! torques per stage, Z = X + U: the 2-link arm's problem is `Ocp<4, 2, 6>`; an arm's is padded
+//! to [`MAX_JOINTS`](funnelbot_env::chain::MAX_JOINTS) joints (`Ocp<14, 7, 21>`), its unused
+//! joints' states and torques zero in every row, so they stay exactly zero.
 //!
 //! ```text
 //! minimise  Σ_k ½ h ‖u_k‖² + g_kᵀ u_k + Σ_j μ_j s_j
@@ -22,13 +25,13 @@
 //! (at least as strict as clarabel's normalisation). When it does not converge or stalls, the
 //! caller falls back on clarabel (`transcription.rs`).
 
-use nalgebra::{Cholesky, Const, Matrix2x4, Matrix4, Matrix4x2, Matrix6, Vector2, Vector4, Vector6};
+use nalgebra::{Cholesky, Const, SMatrix, SVector};
 
 /// One inequality row of a stage: `a · (x_k, u_k) + c s_j ≤ b` (`slack = Some((j, c))`).
-/// At the last stage (k = N) there is no u and `a[4..6]` must be zero.
+/// At the last stage (k = N) there is no u and `a[X..Z]` must be zero.
 #[derive(Clone, Debug)]
-pub(super) struct Row {
-    pub(super) a: Vector6<f64>,
+pub(super) struct Row<const Z: usize> {
+    pub(super) a: SVector<f64, Z>,
     pub(super) slack: Option<(usize, f64)>,
     pub(super) b: f64,
     /// A typical size of the row's slackness (its trust-region width): the starting point
@@ -38,13 +41,13 @@ pub(super) struct Row {
 
 /// The QP above. `rows[start[k]..start[k + 1]]` are stage k's rows, k = 0..=N.
 #[derive(Debug)]
-pub(super) struct Ocp {
-    pub(super) a: Vec<Matrix4<f64>>,
-    pub(super) b: Vec<Matrix4x2<f64>>,
+pub(super) struct Ocp<const X: usize, const U: usize, const Z: usize> {
+    pub(super) a: Vec<SMatrix<f64, X, X>>,
+    pub(super) b: Vec<SMatrix<f64, X, U>>,
     /// Hessian h (the same for every torque) and gradient g_k of the torque cost.
     pub(super) h: f64,
-    pub(super) g: Vec<Vector2<f64>>,
-    pub(super) rows: Vec<Row>,
+    pub(super) g: Vec<SVector<f64, U>>,
+    pub(super) rows: Vec<Row<Z>>,
     pub(super) start: Vec<usize>,
     /// μ_j of every slack; slack j may appear in the rows of one stage only.
     pub(super) slack_cost: Vec<f64>,
@@ -60,38 +63,38 @@ pub(super) struct Tolerances {
 }
 
 /// A solution to the tolerances, with the states of its torques.
-pub(super) struct Solution {
-    pub(super) x: Vec<Vector4<f64>>,
-    pub(super) u: Vec<Vector2<f64>>,
+pub(super) struct Solution<const X: usize, const U: usize> {
+    pub(super) x: Vec<SVector<f64, X>>,
+    pub(super) u: Vec<SVector<f64, U>>,
     pub(super) s: Vec<f64>,
     pub(super) iterations: u32,
 }
 
 /// The Riccati factors of one Newton matrix, reused by the predictor and the corrector.
-struct Factor {
+struct Factor<const X: usize, const U: usize, const Z: usize> {
     /// u = K x + κ on every stage; Cholesky factor of R̄ = R + BᵀPB; the value function's
     /// Hessians P_k, k ≥ 1 (the costate of the Newton step is P_k Δx_k + p_k; x_0 is fixed,
     /// so P_0 is not kept).
-    k: Vec<Matrix2x4<f64>>,
-    p: Vec<Matrix4<f64>>,
-    rbar: Vec<Cholesky<f64, Const<2>>>,
+    k: Vec<SMatrix<f64, U, X>>,
+    p: Vec<SMatrix<f64, X, X>>,
+    rbar: Vec<Cholesky<f64, Const<U>>>,
     /// Per slack: d_j = Σ W c² + W_s and e_j = Σ W c a (its coupling to its stage's z).
     d: Vec<f64>,
-    e: Vec<Vector6<f64>>,
+    e: Vec<SVector<f64, Z>>,
 }
 
 /// A Newton direction.
-struct Direction {
-    x: Vec<Vector4<f64>>,
-    u: Vec<Vector2<f64>>,
-    nu: Vec<Vector4<f64>>,
+struct Direction<const X: usize, const U: usize> {
+    x: Vec<SVector<f64, X>>,
+    u: Vec<SVector<f64, U>>,
+    nu: Vec<SVector<f64, X>>,
     s: Vec<f64>,
     /// Row slackness and multipliers, rows first, then one per slack (the rows s ≥ 0).
     t: Vec<f64>,
     lambda: Vec<f64>,
 }
 
-impl Ocp {
+impl<const X: usize, const U: usize, const Z: usize> Ocp<X, U, Z> {
     fn n(&self) -> usize {
         self.a.len()
     }
@@ -114,13 +117,13 @@ impl Ocp {
     }
 
     /// z_k = (x_k, u_k), with u_N = 0.
-    fn z(x: &[Vector4<f64>], u: &[Vector2<f64>], k: usize) -> Vector6<f64> {
-        let uk = u.get(k).copied().unwrap_or_else(Vector2::zeros);
-        Vector6::new(x[k][0], x[k][1], x[k][2], x[k][3], uk[0], uk[1])
+    fn z(x: &[SVector<f64, X>], u: &[SVector<f64, U>], k: usize) -> SVector<f64, Z> {
+        let uk = u.get(k).copied().unwrap_or_else(SVector::<f64, U>::zeros);
+        SVector::from_fn(|j, _| if j < X { x[k][j] } else { uk[j - X] })
     }
 
     /// Row values a·z + c s at the iterate, then one −s_j per slack.
-    fn row_values(&self, x: &[Vector4<f64>], u: &[Vector2<f64>], s: &[f64]) -> Vec<f64> {
+    fn row_values(&self, x: &[SVector<f64, X>], u: &[SVector<f64, U>], s: &[f64]) -> Vec<f64> {
         let mut v = Vec::with_capacity(self.rows.len() + s.len());
         for k in 0..=self.n() {
             let z = Self::z(x, u, k);
@@ -137,7 +140,14 @@ impl Ocp {
     }
 
     /// The primal residual r_p = G z + t − b of every row, then of every s ≥ 0.
-    fn primal_residual(&self, x: &[Vector4<f64>], u: &[Vector2<f64>], s: &[f64], t: &[f64], b: &[f64]) -> Vec<f64> {
+    fn primal_residual(
+        &self,
+        x: &[SVector<f64, X>],
+        u: &[SVector<f64, U>],
+        s: &[f64],
+        t: &[f64],
+        b: &[f64],
+    ) -> Vec<f64> {
         let v = self.row_values(x, u, s);
         (0..v.len()).map(|r| v[r] + t[r] - b[r]).collect()
     }
@@ -146,22 +156,21 @@ impl Ocp {
     /// stage (∂/∂x_k, ∂/∂u_k; the x_0 part is not a condition, x_0 being fixed), per slack.
     fn lagrangian_gradient(
         &self,
-        u: &[Vector2<f64>],
-        nu: &[Vector4<f64>],
+        u: &[SVector<f64, U>],
+        nu: &[SVector<f64, X>],
         lambda: &[f64],
-    ) -> (Vec<Vector6<f64>>, Vec<f64>) {
+    ) -> (Vec<SVector<f64, Z>>, Vec<f64>) {
         let n = self.n();
-        let mut gz = vec![Vector6::zeros(); n + 1];
+        let mut gz = vec![SVector::<f64, Z>::zeros(); n + 1];
         let mut gs = self.slack_cost.clone();
         for k in 0..=n {
             let mut gx = -nu[k];
             if k < n {
                 let gu = self.h * u[k] + self.g[k] + self.b[k].transpose() * nu[k + 1];
-                gz[k][4] = gu[0];
-                gz[k][5] = gu[1];
+                gz[k].fixed_rows_mut::<U>(X).copy_from(&gu);
                 gx += self.a[k].transpose() * nu[k + 1];
             }
-            gz[k].fixed_rows_mut::<4>(0).copy_from(&gx);
+            gz[k].fixed_rows_mut::<X>(0).copy_from(&gx);
             for r in self.start[k]..self.start[k + 1] {
                 let row = &self.rows[r];
                 gz[k] += lambda[r] * row.a;
@@ -178,25 +187,26 @@ impl Ocp {
     }
 
     /// The dual residual: the largest entry of the Lagrangian's gradient (without x_0's).
-    fn dual_residual(gz: &[Vector6<f64>], gs: &[f64]) -> f64 {
-        let x0 = gz[0].fixed_rows::<2>(4).amax();
+    fn dual_residual(gz: &[SVector<f64, Z>], gs: &[f64]) -> f64 {
+        let x0 = gz[0].fixed_rows::<U>(X).amax();
         gz[1..].iter().map(|g| g.amax()).chain(gs.iter().map(|g| g.abs())).fold(x0, f64::max)
     }
 
     /// Factor the Newton matrix for the weights W = λ / t: stage Hessians with the slacks
     /// eliminated, then the Riccati recursion. `None` if R̄ is not positive definite.
-    fn factor(&self, w: &[f64], slack_stage: &[usize]) -> Option<Factor> {
+    fn factor(&self, w: &[f64], slack_stage: &[usize]) -> Option<Factor<X, U, Z>> {
         let n = self.n();
         let m = self.rows.len();
         let ns = self.slack_cost.len();
         let mut d: Vec<f64> = (0..ns).map(|j| w[m + j]).collect();
-        let mut e = vec![Vector6::zeros(); ns];
-        let mut hess = vec![Matrix6::zeros(); n + 1];
+        let mut e = vec![SVector::<f64, Z>::zeros(); ns];
+        let mut hess = vec![SMatrix::<f64, Z, Z>::zeros(); n + 1];
         for k in 0..=n {
             let hk = &mut hess[k];
             if k < n {
-                hk[(4, 4)] = self.h;
-                hk[(5, 5)] = self.h;
+                for i in X..Z {
+                    hk[(i, i)] = self.h;
+                }
             }
             for r in self.start[k]..self.start[k + 1] {
                 let row = &self.rows[r];
@@ -213,19 +223,19 @@ impl Ocp {
                 hess[k].ger(-1.0 / d[j], &e[j], &e[j], 1.0);
             }
         }
-        let mut gains = vec![Matrix2x4::zeros(); n];
+        let mut gains = vec![SMatrix::<f64, U, X>::zeros(); n];
         let mut rbar = Vec::with_capacity(n);
-        let mut p: Matrix4<f64> = hess[n].fixed_view::<4, 4>(0, 0).into_owned();
-        let mut hessians = vec![Matrix4::zeros(); n + 1];
+        let mut p: SMatrix<f64, X, X> = hess[n].fixed_view::<X, X>(0, 0).into_owned();
+        let mut hessians = vec![SMatrix::<f64, X, X>::zeros(); n + 1];
         for k in (0..n).rev() {
             hessians[k + 1] = p;
             let (a, b, hk) = (&self.a[k], &self.b[k], &hess[k]);
             let bt_p = b.transpose() * p;
-            let r = hk.fixed_view::<2, 2>(4, 4) + bt_p * b;
-            let s = hk.fixed_view::<2, 4>(4, 0) + bt_p * a;
+            let r = hk.fixed_view::<U, U>(X, X) + bt_p * b;
+            let s = hk.fixed_view::<U, X>(X, 0) + bt_p * a;
             let chol = r.cholesky()?;
             let gain = -chol.solve(&s);
-            p = hk.fixed_view::<4, 4>(0, 0) + a.transpose() * p * a + s.transpose() * gain;
+            p = hk.fixed_view::<X, X>(0, 0) + a.transpose() * p * a + s.transpose() * gain;
             p = 0.5 * (p + p.transpose());
             gains[k] = gain;
             rbar.push(chol);
@@ -242,15 +252,15 @@ impl Ocp {
     #[allow(clippy::too_many_arguments)]
     fn direction(
         &self,
-        f: &Factor,
+        f: &Factor<X, U, Z>,
         slack_stage: &[usize],
-        gz: &[Vector6<f64>],
+        gz: &[SVector<f64, Z>],
         gs: &[f64],
         rp: &[f64],
         rc: &[f64],
         t: &[f64],
         lambda: &[f64],
-    ) -> Direction {
+    ) -> Direction<X, U> {
         let n = self.n();
         let m = self.rows.len();
         let ns = self.slack_cost.len();
@@ -273,18 +283,18 @@ impl Ocp {
             }
         }
         // Backward: the affine part κ_k of u_k = K_k x_k + κ_k.
-        let mut kappa = vec![Vector2::zeros(); n];
-        let mut p: Vector4<f64> = mz[n].fixed_rows::<4>(0).into_owned();
-        let mut nu = vec![Vector4::zeros(); n + 1];
+        let mut kappa = vec![SVector::<f64, U>::zeros(); n];
+        let mut p: SVector<f64, X> = mz[n].fixed_rows::<X>(0).into_owned();
+        let mut nu = vec![SVector::<f64, X>::zeros(); n + 1];
         for k in (0..n).rev() {
             nu[k + 1] = p;
-            let rbar = mz[k].fixed_rows::<2>(4) + self.b[k].transpose() * p;
+            let rbar = mz[k].fixed_rows::<U>(X) + self.b[k].transpose() * p;
             kappa[k] = -f.rbar[k].solve(&rbar);
-            p = mz[k].fixed_rows::<4>(0) + self.a[k].transpose() * p + f.k[k].transpose() * rbar;
+            p = mz[k].fixed_rows::<X>(0) + self.a[k].transpose() * p + f.k[k].transpose() * rbar;
         }
         // Forward from Δx_0 = 0.
-        let mut x = vec![Vector4::zeros(); n + 1];
-        let mut u = vec![Vector2::zeros(); n];
+        let mut x = vec![SVector::<f64, X>::zeros(); n + 1];
+        let mut u = vec![SVector::<f64, U>::zeros(); n];
         for k in 0..n {
             u[k] = f.k[k] * x[k] + kappa[k];
             x[k + 1] = self.a[k] * x[k] + self.b[k] * u[k];
@@ -304,7 +314,7 @@ impl Ocp {
 
     /// Solve to `tol`; `None` if the iteration fails or does not converge within
     /// `tol.max_iter` (the caller then asks clarabel).
-    pub(super) fn solve(&self, tol: &Tolerances) -> Option<Solution> {
+    pub(super) fn solve(&self, tol: &Tolerances) -> Option<Solution<X, U>> {
         let n = self.n();
         let m = self.rows.len();
         let ns = self.slack_cost.len();
@@ -312,8 +322,8 @@ impl Ocp {
         let h = self.rhs();
         // Start at δ = 0 with each slack just large enough for its rows, every row's t at
         // least its `scale` and λ = ‖g‖∞ scale / t; then Mehrotra's start below.
-        let mut x = vec![Vector4::zeros(); n + 1];
-        let mut u = vec![Vector2::zeros(); n];
+        let mut x = vec![SVector::<f64, X>::zeros(); n + 1];
+        let mut u = vec![SVector::<f64, U>::zeros(); n];
         let mut s = vec![0.0_f64; ns];
         for r in &self.rows {
             if let Some((j, c)) = r.slack
@@ -329,7 +339,7 @@ impl Ocp {
             (0..m + ns).map(|r| (h[r] - v[r]).max(row_scale[r])).collect()
         };
         let mut lambda: Vec<f64> = (0..m + ns).map(|r| gscale * row_scale[r] / t[r]).collect();
-        let mut nu = vec![Vector4::zeros(); n + 1];
+        let mut nu = vec![SVector::<f64, X>::zeros(); n + 1];
         {
             // Mehrotra's start (Nocedal & Wright §16.6): t and λ moved by the affine step
             // from there, kept at least as far from zero as before.
@@ -407,7 +417,12 @@ impl Ocp {
 }
 
 /// The largest α ≤ 1 with t + α Δt ≥ 0 and λ + α Δλ ≥ 0, times `fraction`.
-fn step_to_boundary(t: &[f64], lambda: &[f64], d: &Direction, fraction: f64) -> f64 {
+fn step_to_boundary<const X: usize, const U: usize>(
+    t: &[f64],
+    lambda: &[f64],
+    d: &Direction<X, U>,
+    fraction: f64,
+) -> f64 {
     let mut alpha = 1.0_f64 / fraction;
     for r in 0..t.len() {
         if d.t[r] < 0.0 {
@@ -422,22 +437,31 @@ fn step_to_boundary(t: &[f64], lambda: &[f64], d: &Direction, fraction: f64) -> 
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::{Matrix4, Matrix4x2, Vector2, Vector6};
     use proptest::prelude::*;
 
     use super::*;
-    use crate::transcription::{QP_TOLERANCES, Transcription, clarabel_solve};
+    use crate::transcription::{ArmProblem, QP_TOLERANCES, TwoLinkProblem, clarabel_solve};
     use crate::{MinTorqueSettings, scp::smoothing_schedule};
     use funnelbot_env::Layers;
+    use funnelbot_env::arm::ArmConfig;
 
     /// f at a solution: Σ ½ h ‖u‖² + gᵀu + μᵀs.
-    fn objective(qp: &Ocp, u: &[Vector2<f64>], s: &[f64]) -> f64 {
+    fn objective<const X: usize, const U: usize, const Z: usize>(
+        qp: &Ocp<X, U, Z>,
+        u: &[SVector<f64, U>],
+        s: &[f64],
+    ) -> f64 {
         u.iter().zip(&qp.g).map(|(u, g)| 0.5 * qp.h * u.norm_squared() + g.dot(u)).sum::<f64>()
             + s.iter().zip(&qp.slack_cost).map(|(s, m)| s * m).sum::<f64>()
     }
 
     /// The largest violation of a row, of s ≥ 0 and of the dynamics by (x, u, s).
-    fn infeasibility(qp: &Ocp, x: &[Vector4<f64>], u: &[Vector2<f64>], s: &[f64]) -> f64 {
+    fn infeasibility<const X: usize, const U: usize, const Z: usize>(
+        qp: &Ocp<X, U, Z>,
+        x: &[SVector<f64, X>],
+        u: &[SVector<f64, U>],
+        s: &[f64],
+    ) -> f64 {
         let n = qp.a.len();
         let mut worst = x[0].amax();
         for k in 0..n {
@@ -449,7 +473,7 @@ mod tests {
     }
 
     /// Both solvers on one QP: the same optimal value, both feasible, the same torques.
-    fn agree(qp: &Ocp, dt: f64) -> Result<(), String> {
+    fn agree<const X: usize, const U: usize, const Z: usize>(qp: &Ocp<X, U, Z>, dt: f64) -> Result<(), String> {
         let ours = qp.solve(&QP_TOLERANCES).ok_or("the Riccati method did not converge")?;
         let (Solution { x: cx, u: cu, s: cs, .. }, solved) = clarabel_solve(qp, dt).map_err(|e| e.to_string())?;
         if !solved {
@@ -486,7 +510,7 @@ mod tests {
         for eps in smoothing_schedule(cfg.plant.coulomb_smoothing) {
             let mut smooth = cfg.clone();
             smooth.plant.coulomb_smoothing = eps;
-            let tr = Transcription::new(&smooth, &settings).unwrap();
+            let tr = TwoLinkProblem::two_link(&smooth, &settings).unwrap();
             let guess = tr.reference_guess();
             let gains = tr.lqr_gains(&tr.linearise(&guess)).unwrap();
             let mut it = tr.rollout(&guess, &gains).unwrap();
@@ -508,59 +532,110 @@ mod tests {
         }
     }
 
-    prop_compose! {
-        /// A random optimal-control QP feasible at δ = 0 up to its slacks: dynamics near the
-        /// identity (unstable ones included), boxes on states and torques, general rows, some
-        /// with a slack and a right-hand side that δ = 0 violates.
-        fn random_qp()(
-            n in 1usize..25,
-            seed in any::<u64>(),
-        ) -> Ocp {
-            use rand::{Rng, SeedableRng};
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            let mut r = |lo: f64, hi: f64| rng.random_range(lo..hi);
-            let a: Vec<Matrix4<f64>> = (0..n).map(|_| Matrix4::identity() + Matrix4::from_fn(|_, _| r(-0.3, 0.3))).collect();
-            let b: Vec<Matrix4x2<f64>> = (0..n).map(|_| Matrix4x2::from_fn(|_, _| r(-1.0, 1.0))).collect();
-            let g = (0..n).map(|_| Vector2::new(r(-1.0, 1.0), r(-1.0, 1.0))).collect();
-            let mut rows = Vec::new();
-            let mut start = Vec::new();
-            let mut slack_cost = Vec::new();
-            for k in 0..=n {
-                start.push(rows.len());
-                let vars = if k < n { 6 } else { 4 };
-                for j in (if k == 0 { 4 } else { 0 })..vars {
-                    let w = r(0.01, 2.0);
-                    for sign in [1.0, -1.0] {
-                        let mut a = Vector6::zeros();
-                        a[j] = sign;
-                        rows.push(Row { a, slack: None, b: w, scale: w });
-                    }
+    /// The same on an arm's first subproblems: the 5-axis Scorbot with its DC motors (0.5 s),
+    /// its five joints in the seven slots.
+    #[test]
+    fn riccati_and_clarabel_agree_on_an_arms_subproblems() {
+        let mut cfg = ArmConfig::preset("scorbot-er4u-5axis-pcc").unwrap();
+        cfg.sim.duration = 0.5;
+        let settings = MinTorqueSettings::default();
+        let tr = ArmProblem::arm(&cfg, &settings).unwrap();
+        let guess = tr.reference_guess();
+        let gains = tr.lqr_gains(&tr.linearise(&guess)).unwrap();
+        let mut it = tr.rollout(&guess, &gains).unwrap();
+        let lin = tr.linearise(&it);
+        for k in 10..20 {
+            it.x[k][3] += 1.5 * tr.funnel_side(3, k);
+        }
+        for k in 25..30 {
+            it.tau[k][1] = 2.0 * tr.torque_limit(1);
+        }
+        for (rho, mu) in [(5e-3, 10.0), (5e-5, 1e4), (0.5, 10.0)] {
+            let qp = tr.convex_subproblem(&it, &lin, rho, mu);
+            assert!(qp.slack_cost.len() >= 15, "{} slacks", qp.slack_cost.len());
+            agree(&qp, settings.dt).unwrap_or_else(|e| panic!("ρ {rho}, μ {mu}: {e}"));
+        }
+    }
+
+    /// A random optimal-control QP feasible at δ = 0 up to its slacks, on the first `used` of
+    /// the U joint slots (the others without rows, as an arm's unused slots): dynamics near the
+    /// identity (unstable ones included), boxes on states and torques, general rows, some with
+    /// a slack and a right-hand side that δ = 0 violates.
+    fn random_qp<const X: usize, const U: usize, const Z: usize>(n: usize, used: usize, seed: u64) -> Ocp<X, U, Z> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut r = |lo: f64, hi: f64| rng.random_range(lo..hi);
+        // The slots of the used joints: angles, velocities, torques.
+        let active = |j: usize| (j % U) < used;
+        let mut a: Vec<SMatrix<f64, X, X>> = Vec::new();
+        let mut b: Vec<SMatrix<f64, X, U>> = Vec::new();
+        for _ in 0..n {
+            let d = SMatrix::<f64, X, X>::from_fn(|i, j| {
+                let v = f64::from(u8::from(i == j)) + r(-0.3, 0.3);
+                if active(i) && active(j) { v } else { 0.0 }
+            });
+            a.push(d);
+            b.push(SMatrix::from_fn(|i, j| if active(i) && j < used { r(-1.0, 1.0) } else { 0.0 }));
+        }
+        let g = (0..n).map(|_| SVector::from_fn(|i, _| if i < used { r(-1.0, 1.0) } else { 0.0 })).collect();
+        let mut rows = Vec::new();
+        let mut start = Vec::new();
+        let mut slack_cost = Vec::new();
+        for k in 0..=n {
+            start.push(rows.len());
+            let vars = if k < n { Z } else { X };
+            for j in (if k == 0 { X } else { 0 })..vars {
+                if !active(j) {
+                    continue;
                 }
-                for _ in 0..2 {
-                    let mut a = Vector6::from_fn(|j, _| if j < vars { r(-1.0, 1.0) } else { 0.0 });
-                    if k == 0 {
-                        a.fixed_rows_mut::<4>(0).fill(0.0);
-                        a[4] += 1.0;
-                    }
-                    let soft = r(0.0, 1.0) < 0.5;
-                    let slack = soft.then(|| {
-                        slack_cost.push(r(0.1, 100.0));
-                        (slack_cost.len() - 1, -r(0.1, 2.0))
-                    });
-                    let b = if soft { r(-0.5, 0.5) } else { r(0.01, 1.0) };
-                    rows.push(Row { a, slack, b, scale: 0.1 });
+                let w = r(0.01, 2.0);
+                for sign in [1.0, -1.0] {
+                    let mut a = SVector::<f64, Z>::zeros();
+                    a[j] = sign;
+                    rows.push(Row { a, slack: None, b: w, scale: w });
                 }
             }
-            start.push(rows.len());
-            Ocp { a, b, h: r(0.01, 2.0), g, rows, start, slack_cost }
+            for _ in 0..2 {
+                let mut a = SVector::<f64, Z>::from_fn(|j, _| if j < vars && active(j) { r(-1.0, 1.0) } else { 0.0 });
+                if k == 0 {
+                    a.fixed_rows_mut::<X>(0).fill(0.0);
+                    a[X] += 1.0;
+                }
+                let soft = r(0.0, 1.0) < 0.5;
+                let slack = soft.then(|| {
+                    slack_cost.push(r(0.1, 100.0));
+                    (slack_cost.len() - 1, -r(0.1, 2.0))
+                });
+                let b = if soft { r(-0.5, 0.5) } else { r(0.01, 1.0) };
+                rows.push(Row { a, slack, b, scale: 0.1 });
+            }
         }
+        start.push(rows.len());
+        Ocp { a, b, h: r(0.01, 2.0), g, rows, start, slack_cost }
     }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
         #[test]
-        fn riccati_and_clarabel_agree_on_random_qps(qp in random_qp()) {
+        fn riccati_and_clarabel_agree_on_random_qps(n in 1usize..25, seed in any::<u64>()) {
+            agree(&random_qp::<4, 2, 6>(n, 2, seed), 1.0).map_err(TestCaseError::fail)?;
+        }
+
+        /// An arm's QPs: its joints in the first of the seven slots, the rest without rows.
+        #[test]
+        fn riccati_and_clarabel_agree_on_random_qps_with_unused_joint_slots(
+            n in 1usize..12,
+            used in 1usize..=7,
+            seed in any::<u64>(),
+        ) {
+            let qp = random_qp::<14, 7, 21>(n, used, seed);
+            let ours = qp.solve(&QP_TOLERANCES).ok_or_else(|| TestCaseError::fail("no convergence"))?;
+            // The unused slots stay exactly zero.
+            for k in 0..n {
+                prop_assert!(ours.u[k].iter().skip(used).all(|v| *v == 0.0), "u[{k}] = {:?}", ours.u[k]);
+                prop_assert!(ours.x[k + 1].iter().enumerate().all(|(j, v)| j % 7 < used || *v == 0.0));
+            }
             agree(&qp, 1.0).map_err(TestCaseError::fail)?;
         }
     }

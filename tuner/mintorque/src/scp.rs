@@ -40,13 +40,13 @@ impl Scp<'_> {
     ///
     /// An intermediate stage (`last == false`) only prepares the next one: it stops at `tol`, at
     /// a stall or after `max_iterations / 8` iterations, whatever its violation.
-    pub(super) fn stage(
+    pub(super) fn stage<const J: usize, const X: usize, const Z: usize>(
         &mut self,
-        problem: &Transcription,
-        guess: &Iterate,
+        problem: &Transcription<J, X, Z>,
+        guess: &Iterate<J, X>,
         smoothing: f64,
         last: bool,
-    ) -> Result<(Iterate, MinTorqueStatus), MinTorqueError> {
+    ) -> Result<(Iterate<J, X>, MinTorqueStatus), MinTorqueError> {
         let tol = self.settings.tol;
         let budget = if last {
             self.settings.max_iterations

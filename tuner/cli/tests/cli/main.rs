@@ -9,6 +9,7 @@ mod common;
 
 mod falsify_cli;
 mod mintorque;
+mod mintorque_arm;
 mod rounds_cli;
 mod simulate_cli;
 mod tune_arm_cli;

@@ -55,7 +55,7 @@ fn reference_torque(cfg: &Config, b: &MinTorque) -> [Vec<f64>; 2] {
     out
 }
 
-fn relative_l2(a: &[Vec<f64>; 2], b: &[Vec<f64>; 2]) -> f64 {
+fn relative_l2(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in 0..2 {
         for (x, y) in a[i].iter().zip(&b[i]) {
@@ -104,7 +104,7 @@ fn open_loop_replay_reproduces_the_plan_inside_the_funnel() {
     let tol = MinTorqueSettings::default().violation_tol;
     assert!(b.violation <= tol, "violation {:.3e}", b.violation);
     assert!(b.max_error_ratio <= 0.98 + tol, "plan outside the margin: {}", b.max_error_ratio);
-    let mut replay = b.replay_config(&cfg);
+    let mut replay = b.replay_config(&cfg).unwrap();
     replay.sim.log_period = b.dt;
     let run = simulate(&Resolved::new(replay).unwrap()).unwrap();
     let tr = run.trajectory.unwrap();
