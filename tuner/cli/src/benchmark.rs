@@ -1,15 +1,15 @@
 //! The minimum-torque benchmark as a tune uses it: its settings from `tune.toml`'s
 //! `[benchmark]`, the check that a tuning problem's benchmark can be set up (made before any
 //! rollout), the solve after tuning with its summary for `result.json`, and its errors as the
-//! tuner's (the same messages and exit codes). The 2-link arm only (its transcription is of the
-//! 2-link model).
+//! tuner's (the same messages and exit codes). For the 2-link arm and for any serial arm.
 
+use funnelbot_env::arm::{ArmConfig, simulate_arm};
 use funnelbot_env::{Config, Resolved};
 use funnelbot_mintorque::{MinTorque, MinTorqueError, MinTorqueSettings, minimum_torque};
 use serde::Serialize;
 
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::falsify::TwoLink;
+use funnelbot_tuner::falsify::{AnyArm, TwoLink};
 use funnelbot_tuner::problem::Problem;
 use funnelbot_tuner::tune_config::{BenchmarkConfig, TuneConfig};
 
@@ -22,6 +22,16 @@ pub fn settings(benchmark: &BenchmarkConfig, margin: f64) -> MinTorqueSettings {
 /// ranges) when it is enabled: a run that would fail after tuning fails before it starts.
 pub fn problem(config: TuneConfig) -> Result<Problem, TunerError> {
     let problem = Problem::<TwoLink>::new(config)?;
+    let c = &problem.config;
+    if c.benchmark.enabled {
+        funnelbot_mintorque::check(&problem.paper, &settings(&c.benchmark, c.margin)).map_err(tuner_error)?;
+    }
+    Ok(problem)
+}
+
+/// [`problem`] for an arm base.
+pub fn arm_problem(config: TuneConfig) -> Result<Problem<AnyArm>, TunerError> {
+    let problem = Problem::<AnyArm>::new(config)?;
     let c = &problem.config;
     if c.benchmark.enabled {
         funnelbot_mintorque::check(&problem.paper, &settings(&c.benchmark, c.margin)).map_err(tuner_error)?;
@@ -58,6 +68,12 @@ pub struct BenchmarkSummary {
     /// The paper's gains on the same scenario (`None` if they breached).
     pub paper_cost: Option<f64>,
     pub paper_gap: Option<f64>,
+    /// An arm's τ* replayed through its loop: ∫‖τ‖²dt of the torque at the joints, which the
+    /// gaps are then taken to (with DC motors it drifts from the commanded τ* within each
+    /// period by B_e (q̇(t_s) − q̇(t)); ideal actuators apply τ* itself). Absent for the 2-link
+    /// arm, whose gaps are to `cost`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub applied_cost: Option<f64>,
     /// SCP iterations (convex subproblems).
     pub iterations: usize,
     pub dt: f64,
@@ -90,6 +106,50 @@ pub fn benchmark(problem: &Problem, mut tuned: Config, mut paper: Config) -> Res
     let paper_run = funnelbot_env::simulate(&Resolved::new(paper)?)?;
     let clean = |m: &funnelbot_env::Metrics| (m.completed && m.breach.is_none()).then_some(m.torque_sq_integral);
     let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
+    let solved = minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(tuner_error);
+    let (summary, solution) = summarise(&settings, tuned_cost, paper_cost, solved, |_| Ok(None))?;
+    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
+}
+
+/// [`benchmark`] for an arm base: the same solve on the arm's nominal scenario, its τ* replayed
+/// through the arm's loop for the torque at the joints ([`BenchmarkSummary::applied_cost`]), the
+/// gaps taken to that.
+pub fn arm_benchmark(
+    problem: &Problem<AnyArm>,
+    mut tuned: ArmConfig,
+    mut paper: ArmConfig,
+) -> Result<Option<Benchmark>, TunerError> {
+    let bc = &problem.config.benchmark;
+    if !bc.enabled {
+        return Ok(None);
+    }
+    let settings = settings(bc, problem.config.margin);
+    let started = std::time::Instant::now();
+    tuned.sim.log_period = tuned.sim.sample_period;
+    let tuned_run = simulate_arm(&tuned)?;
+    paper.sim.log_period = 0.0;
+    let paper_run = simulate_arm(&paper)?;
+    let clean = |m: &funnelbot_env::arm::ArmMetrics| {
+        (m.completed && m.breach.is_none() && m.joint_limit.is_none()).then_some(m.torque_sq_integral)
+    };
+    let (tuned_cost, paper_cost) = (clean(&tuned_run.metrics), clean(&paper_run.metrics));
+    let solved = minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(tuner_error);
+    let mut replay = tuned.clone();
+    replay.sim.log_period = 0.0;
+    let applied = |b: &MinTorque| Ok(Some(b.replay_arm(&replay).map_err(tuner_error)?.metrics.torque_sq_integral));
+    let (summary, solution) = summarise(&settings, tuned_cost, paper_cost, solved, applied)?;
+    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
+}
+
+/// The summary of a solve (a failed one is reported, not fatal; bad settings are), the gaps
+/// taken to `applied(τ*)` where it gives a cost, else to the benchmark's own.
+fn summarise(
+    settings: &MinTorqueSettings,
+    tuned_cost: Option<f64>,
+    paper_cost: Option<f64>,
+    solved: Result<MinTorque, TunerError>,
+    applied: impl Fn(&MinTorque) -> Result<Option<f64>, TunerError>,
+) -> Result<(BenchmarkSummary, Option<MinTorque>), TunerError> {
     let mut summary = BenchmarkSummary {
         status: String::new(),
         message: None,
@@ -99,17 +159,23 @@ pub fn benchmark(problem: &Problem, mut tuned: Config, mut paper: Config) -> Res
         gap: None,
         paper_cost,
         paper_gap: None,
+        applied_cost: None,
         iterations: 0,
         dt: settings.dt,
         margin: settings.margin,
     };
-    let solution = match minimum_torque(&tuned, tuned_run.trajectory.as_ref(), &settings).map_err(tuner_error) {
+    let solution = match solved {
         Ok(b) => {
             summary.status = b.status.name().into();
             summary.cost = Some(b.cost);
             summary.rms_torque = Some(b.rms_torque);
-            summary.gap = tuned_cost.map(|c| funnelbot_mintorque::gap(&b, c));
-            summary.paper_gap = paper_cost.map(|c| funnelbot_mintorque::gap(&b, c));
+            summary.applied_cost = applied(&b)?;
+            let gap = |c: f64| match summary.applied_cost {
+                Some(a) => (c - a) / a,
+                None => funnelbot_mintorque::gap(&b, c),
+            };
+            summary.gap = tuned_cost.map(gap);
+            summary.paper_gap = paper_cost.map(gap);
             summary.iterations = b.iterations.len();
             Some(b)
         }
@@ -120,5 +186,5 @@ pub fn benchmark(problem: &Problem, mut tuned: Config, mut paper: Config) -> Res
             None
         }
     };
-    Ok(Some(Benchmark { summary, solution, seconds: started.elapsed().as_secs_f64() }))
+    Ok((summary, solution))
 }

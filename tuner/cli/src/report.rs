@@ -373,18 +373,20 @@ fn margin_plot(
     write_png(&dir.join("margins.png"), &fig)
 }
 
-/// `benchmark.png`: τ* against the tuned controller's torque, and both errors in the funnel.
+/// `benchmark.png`: τ* against the tuned controller's torque, and both errors in the funnel;
+/// two columns, the torques of every joint, then the errors.
 fn benchmark_plot(dir: &Path, b: &MinTorque, tuned: &Traces) -> Result<(), TunerError> {
     let n = b.tau[0].len();
+    let joints = b.joints().min(tuned.joints());
     let mut panels = Vec::new();
-    for j in 0..2 {
+    for j in 0..joints {
         panels.push(
             Panel::new(format!("Torque, joint {}", j + 1), "t (s)", "N·m")
                 .with_series(Series::line("tuned", tuned.t.clone(), tuned.tau[j].clone()).with_color(0))
                 .with_series(Series::line("benchmark τ*", b.t[..n].to_vec(), b.tau[j].clone()).with_color(3)),
         );
     }
-    for j in 0..2 {
+    for j in 0..joints {
         let mut panel = Panel::new(format!("Error, joint {}", j + 1), "t (s)", "rad").with_funnel(
             "±F (spec)",
             &b.t,
@@ -498,15 +500,7 @@ fn robustness_section<P, M>(s: &mut String, r: &TuneResult<P, M>, joints: usize,
 }
 
 /// The benchmark section of report.md.
-fn benchmark_section<P, M>(s: &mut String, r: &TuneResult<P, M>, benchmark: Option<&Benchmark>, arm: bool) {
-    if arm {
-        let _ = writeln!(
-            s,
-            "\n## Minimum-torque benchmark\n\nNot available on an arm base: the benchmark's transcription is of the \
-             2-link model (`[benchmark]` is not used).\n"
-        );
-        return;
-    }
+fn benchmark_section<P, M>(s: &mut String, r: &TuneResult<P, M>, benchmark: Option<&Benchmark>) {
     let Some(b) = &r.benchmark else { return };
     let _ = writeln!(s, "\n## Minimum-torque benchmark\n");
     let Some(cost) = b.cost else {
@@ -529,6 +523,9 @@ fn benchmark_section<P, M>(s: &mut String, r: &TuneResult<P, M>, benchmark: Opti
     );
     let _ = writeln!(s, "| controller | ∫‖τ‖²dt (N²·m²·s) | gap to the benchmark |\n|---|---|---|");
     let _ = writeln!(s, "| benchmark τ* | {cost:.4} | — |");
+    if let Some(a) = b.applied_cost {
+        let _ = writeln!(s, "| benchmark τ* at the joints (replayed through the arm's loop; the gaps are to this) | {a:.4} | — |");
+    }
     for (name, c, g) in [("tuned", b.tuned_cost, b.gap), ("paper gains", b.paper_cost, b.paper_gap)] {
         match (c, g) {
             (Some(c), Some(g)) => {
@@ -668,7 +665,7 @@ fn markdown<S: Reported>(
         "\nMargins are min (F − |e|)/F over the run; a breach stops PCC (it is undefined outside its funnel).\n"
     );
     robustness_section(&mut s, r, S::joints(&problem.paper), S::SIMULATE);
-    benchmark_section(&mut s, r, benchmark, c.is_arm());
+    benchmark_section(&mut s, r, benchmark);
     let _ = writeln!(
         s,
         "## Figures\n\n![convergence](convergence.png)\n\n![errors](errors.png)\n\n![margins](margins.png)\n\n![torques](torques.png)\n"

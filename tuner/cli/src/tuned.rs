@@ -71,8 +71,8 @@ fn about_5_ms(sample_period: f64) -> f64 {
 
 /// What a tune's outputs need of one kind of arm (module docs).
 pub trait Reported: Tunable + Shown + Sized {
-    /// The tuning problem of `config` as `tune` runs it (for the 2-link arm with its benchmark
-    /// checked against the base, so a run that would fail after tuning fails before it starts).
+    /// The tuning problem of `config` as `tune` runs it, with its benchmark checked against the
+    /// base (so a run that would fail after tuning fails before it starts).
     fn problem(config: TuneConfig) -> Result<Problem<Self>, TunerError>;
 
     /// `tuned.toml`: the tuned controller on the nominal scenario, logging as the base does.
@@ -94,8 +94,7 @@ pub trait Reported: Tunable + Shown + Sized {
     /// Whether the base drives DC motors (the report then draws their voltages).
     fn has_voltages(config: &Self::Config) -> bool;
 
-    /// The minimum-torque benchmark on the nominal scenario (`None` when off or, for an arm,
-    /// not available).
+    /// The minimum-torque benchmark on the nominal scenario (`None` when off).
     fn benchmark(problem: &Problem<Self>, x: &[f64]) -> Result<Option<Benchmark>, TunerError>;
 
     /// `simulate` flag that reruns `tuned.toml`.
@@ -156,10 +155,8 @@ impl Reported for TwoLink {
 impl Reported for AnyArm {
     const SIMULATE: &'static str = "--arm";
 
-    /// An arm's problem; the minimum-torque benchmark is 2-link only, so `[benchmark]` is not
-    /// used (the report says so).
     fn problem(config: TuneConfig) -> Result<Problem<AnyArm>, TunerError> {
-        Problem::<AnyArm>::new(config)
+        crate::benchmark::arm_problem(config)
     }
 
     fn tuned_config(problem: &Problem<AnyArm>, x: &[f64]) -> Result<ArmConfig, TunerError> {
@@ -195,7 +192,7 @@ impl Reported for AnyArm {
         false
     }
 
-    fn benchmark(_: &Problem<AnyArm>, _: &[f64]) -> Result<Option<Benchmark>, TunerError> {
-        Ok(None)
+    fn benchmark(problem: &Problem<AnyArm>, x: &[f64]) -> Result<Option<Benchmark>, TunerError> {
+        crate::benchmark::arm_benchmark(problem, Self::tuned_config(problem, x)?, Self::paper_config(problem)?)
     }
 }

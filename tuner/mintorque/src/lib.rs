@@ -1,5 +1,6 @@
 //! The minimum-torque benchmark: the least ∫‖τ‖²dt that *any* controller could spend on one
-//! scenario while keeping the tracking error inside the spec funnel with margin m,
+//! scenario (of the 2-link arm, or of any serial arm: [`Scenario`]) while keeping the tracking
+//! error inside the spec funnel with margin m,
 //!
 //! ```text
 //! minimise  Σ_k Δt ‖τ_k‖²                                   (N²·m²·s)
@@ -12,6 +13,13 @@
 //! solved by sequential convex programming that keeps every iterate dynamically exact
 //! (feasibility-perturbed SQP, Tenny, Wright & Rawlings 2004; the forward pass of iLQR):
 //!
+//! - **Joints.** Everything below is written once for J joint slots (`transcription.rs`): the
+//!   2-link arm's problem has two; an arm's has the chain's [`MAX_JOINTS`](funnelbot_env::chain::MAX_JOINTS),
+//!   of which its n are used (the rest have no row and stay zero). On an arm, Φ_k is
+//!   [`ArmSim::open_loop_period`] over each period (a tick of the arm's loop without feedback,
+//!   with an exact sensor), and the torque a DC motor applies drifts from the command within a
+//!   period by B_e (q̇(t_s) − q̇(t)): the cost counts the command, a replay
+//!   ([`MinTorque::replay_arm`]) gives the torque at the joints.
 //! - **Transcription.** States x_k at the grid t_k = k Δt, torques τ_k held (zero-order hold) on
 //!   [t_k, t_{k+1}). Φ_k is the env's own sampled integrator over that interval: in `sampled`
 //!   mode, Δt / T_s controller periods, each with `sim.substeps` RK4 steps of the true plant

@@ -522,7 +522,7 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
         (self.cost(it) + mu * sum, max)
     }
 
-    /// Φ_k linearised at every interval of `it` (in parallel: 1 + 6n integrations per interval).
+    /// Φ_k linearised at every interval of `it` (in parallel: 6n integrations per interval, n joints).
     pub(super) fn linearise(&self, it: &Iterate<J, X>) -> Vec<Linear<J, X>> {
         (0..self.n).into_par_iter().map(|k| self.jacobian(k, it.x[k], it.tau[k])).collect()
     }

@@ -42,12 +42,19 @@ fn an_arm_base_is_tuned_through_rounds_of_n_joint_counterexamples() {
         (1..=5).flat_map(|j| [format!("controller.c[{j}]"), format!("controller.k[{j}]")]).collect();
     assert_eq!(paths, expected);
     assert_eq!(result["admissible_initial_error"]["paper"].as_array().unwrap().len(), 5);
-    assert!(result["benchmark"].is_null(), "the benchmark is 2-link only");
+    // The minimum-torque benchmark on the arm's nominal scenario, its gaps to τ* as replayed.
+    let bench = &result["benchmark"];
+    assert_eq!(bench["status"], "converged", "{bench}");
+    let (cost, applied) = (bench["cost"].as_f64().unwrap(), bench["applied_cost"].as_f64().unwrap());
+    assert!(cost > 0.0 && (applied - cost).abs() < 0.1 * cost, "{bench}");
+    let tuned_cost = bench["tuned_cost"].as_f64().unwrap();
+    assert!((bench["gap"].as_f64().unwrap() - (tuned_cost - applied) / applied).abs() < 1e-12, "{bench}");
     let tuned = &result["robustness"]["tuned"];
     assert_eq!(tuned["worst_arm_deviation"]["mass_scale"].as_array().unwrap().len(), 5, "{tuned}");
     assert!(tuned.get("worst_deviation").is_none(), "{tuned}");
     let report = std::fs::read_to_string(d.join("report.md")).unwrap();
-    assert!(report.contains("Not available on an arm base"), "{report}");
+    assert!(report.contains("## Minimum-torque benchmark") && report.contains("at the joints"), "{report}");
+    assert!(d.join("benchmark.png").exists());
     assert!(report.contains("simulate -- --arm tuned.toml"), "{report}");
     // The box as searched: 4 + 7n dimensions, with the seed and the substeps added.
     assert!(report.contains("The box (40 dimensions)") && report.contains("friction_scale[5]"), "{report}");
