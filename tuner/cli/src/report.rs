@@ -524,7 +524,10 @@ fn benchmark_section<P, M>(s: &mut String, r: &TuneResult<P, M>, benchmark: Opti
     let _ = writeln!(s, "| controller | ∫‖τ‖²dt (N²·m²·s) | gap to the benchmark |\n|---|---|---|");
     let _ = writeln!(s, "| benchmark τ* | {cost:.4} | — |");
     if let Some(a) = b.applied_cost {
-        let _ = writeln!(s, "| benchmark τ* at the joints (replayed through the arm's loop; the gaps are to this) | {a:.4} | — |");
+        let _ = writeln!(
+            s,
+            "| benchmark τ* at the joints (replayed through the arm's loop; the gaps are to this) | {a:.4} | — |"
+        );
     }
     for (name, c, g) in [("tuned", b.tuned_cost, b.gap), ("paper gains", b.paper_cost, b.paper_gap)] {
         match (c, g) {
