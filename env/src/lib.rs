@@ -56,6 +56,8 @@ pub mod step;
 pub mod uncertainty;
 
 pub use batch::simulate_batch;
+/// The most RK4 substeps per controller period (`sim.substeps`, and the arm loop's automatic ones).
+pub use check::MAX_SUBSTEPS;
 pub use config::{Config, ConfigText, Layers, Mode, Resolved};
 pub use error::Error;
 pub use metrics::{Breach, Divergence, FunnelKind, Metrics, Trajectory};

@@ -108,8 +108,9 @@ pub struct MinTorqueSettings {
     pub min_trust_radius: f64,
     /// Predicted relative reduction of the merit below which the iteration has converged.
     pub tol: f64,
-    /// Initial ℓ1 penalty μ on constraint violations (N²·m²·s per unit of violation: funnel
-    /// violations in units of the funnel side F, actuator ones in units of the limit).
+    /// Least initial ℓ1 penalty μ on constraint violations (N²·m²·s per unit of violation:
+    /// funnel violations in units of the funnel side F, actuator ones in units of the limit);
+    /// the solve starts at the larger of this and the first plan's ∫‖τ‖²dt / T (× 1 s).
     pub penalty: f64,
     /// Largest penalty before a problem whose violation stays is declared infeasible.
     pub max_penalty: f64,
@@ -498,7 +499,12 @@ fn continuation<const J: usize, const X: usize, const Z: usize>(
         Some(tr) => problem.rollout_guess(tr),
         None => problem.reference_guess(),
     };
-    let mut solver = Scp { settings, mu: settings.penalty, radius: None, iterations: Vec::new() };
+    // The ℓ1 penalty is exact once it exceeds the funnel rows' multipliers, which grow with the
+    // torque the arm needs: start at least at the plan's mean ‖τ‖² (per second of violation), so
+    // that a heavy arm (the PUMA's ~50 N·m) does not trade the funnel for torque at the 2-link
+    // arm's μ = 10 until the iteration budget runs out.
+    let mu = settings.penalty.max(problem.cost(&plan) / problem.duration());
+    let mut solver = Scp { settings, mu, radius: None, iterations: Vec::new() };
     let schedule = smoothing_schedule(eps);
     let mut previous: Option<Transcription<J, X, Z>> = None;
     for (s, &eps) in schedule.iter().enumerate() {

@@ -14,12 +14,20 @@ pub(super) const FIRST_SMOOTHING: f64 = 0.3;
 /// ε shrinks by this factor from stage to stage until it reaches the plant's own.
 pub(super) const SMOOTHING_STEP: f64 = 3.0;
 
-/// The continuation schedule: ε_plant · 3^j down to ε_plant, starting at or above
-/// [`FIRST_SMOOTHING`] (just ε_plant when it is already that smooth).
+/// The most continuation stages: a plant far stiffer than the Scorbot's (ε = 1e-12 would take
+/// 24 stages of ×3) gets larger steps instead of more stages.
+pub(super) const MAX_STAGES: usize = 6;
+
+/// The continuation schedule: ε_plant · r^j down to ε_plant, starting at or above
+/// [`FIRST_SMOOTHING`] (just ε_plant when it is already that smooth), with r =
+/// [`SMOOTHING_STEP`] or, where that would take more than [`MAX_STAGES`] stages, the ratio that
+/// takes that many.
 pub(super) fn smoothing_schedule(eps: f64) -> Vec<f64> {
+    let span = (FIRST_SMOOTHING / eps).max(1.0);
+    let step = SMOOTHING_STEP.max(span.powf(1.0 / (MAX_STAGES - 1) as f64));
     let mut stages = vec![eps];
-    while *stages.last().unwrap() * SMOOTHING_STEP <= FIRST_SMOOTHING * 1.0001 {
-        stages.push(stages.last().unwrap() * SMOOTHING_STEP);
+    while stages.len() < MAX_STAGES && *stages.last().unwrap() * step <= FIRST_SMOOTHING * 1.0001 {
+        stages.push(stages.last().unwrap() * step);
     }
     stages.reverse();
     stages
@@ -61,6 +69,14 @@ impl Scp<'_> {
         let mut rho = self.radius.unwrap_or(settings.trust_radius);
         let max_radius = 100.0 * settings.trust_radius;
         let (mut j, mut violation) = problem.merit(&it, self.mu);
+        if !problem.cost(&it).is_finite() {
+            // ∫‖τ‖² overflows: the plant's fault (a mass of 1e300 kg), not a lack of feasibility.
+            return Err(MinTorqueError::invalid(
+                "plant",
+                "a plant whose torques overflow ∫‖τ‖²dt on the first plan",
+                "masses, inertias, payload and friction of a physical arm",
+            ));
+        }
         let mut lin = problem.linearise(&it);
         let mut gains = problem.lqr_gains(&lin)?;
         while self.iterations.len() < budget {
@@ -90,7 +106,11 @@ impl Scp<'_> {
                 seconds: 0.0,
                 qp_seconds,
             };
-            let converged = solved && predicted <= tol * j.abs();
+            // Not where the trust region alone held the step back while the model was good: the
+            // reduction it predicts is small because the region is, not because the point is
+            // stationary (a stiff plant whose first steps barely move its large cost).
+            let bounded = ratio > 0.75 && problem.step_fraction(&it, &plan, rho) > 0.999;
+            let converged = solved && predicted <= tol * j.abs() && !bounded;
             let radius = rho;
             rho = if !accepted || ratio < 0.25 {
                 0.5 * rho
@@ -168,5 +188,12 @@ mod tests {
         assert!((s[0] - 0.27).abs() < 1e-12 && (s[3] - 0.01).abs() < 1e-15, "{s:?}");
         assert!(s.windows(2).all(|w| (w[0] / w[1] - SMOOTHING_STEP).abs() < 1e-9), "{s:?}");
         assert_eq!(smoothing_schedule(0.5), vec![0.5], "an already smooth plant needs no continuation");
+        // A far stiffer plant gets larger steps, not more stages (24 of ×3 for 1e-12).
+        let stiff = smoothing_schedule(1e-12);
+        assert_eq!(stiff.len(), MAX_STAGES, "{stiff:?}");
+        assert!(
+            stiff[0] >= FIRST_SMOOTHING * 0.999 && stiff[MAX_STAGES - 1].to_bits() == 1e-12_f64.to_bits(),
+            "{stiff:?}"
+        );
     }
 }

@@ -151,8 +151,10 @@ pub(super) type TwoLinkProblem = Transcription<2, 4, 6>;
 /// An arm's problem, in [`MAX_JOINTS`] slots.
 pub(super) type ArmProblem = Transcription<MAX_JOINTS, { 2 * MAX_JOINTS }, { 3 * MAX_JOINTS }>;
 
-/// The most RK4 steps of one closed-loop rollout of the benchmark (the default problem's: 10 s at 1 kHz, 2 substeps, 2 × 10⁴).
-const MAX_ROLLOUT_STEPS: f64 = 1e8;
+/// The most RK4 steps of one SCP iteration: a closed-loop rollout and the 6n integrations of every
+/// interval for the Jacobians (the 2-link default problem's: 13 × 2 × 10⁴; a rollout of 10⁸ steps
+/// on the 2-link arm).
+const MAX_ITERATION_STEPS: f64 = 1.3e9;
 
 /// The grid: `n` intervals of `samples` controller periods of length `period`, each of
 /// `substeps` RK4 steps.
@@ -166,7 +168,13 @@ struct Grid {
 impl Grid {
     /// The grid of step `dt` over `duration`: in sampled mode (`sample_period` given) a whole
     /// number of controller periods per interval; in continuous mode steps ≤ 1 ms.
-    fn new(duration: f64, dt: f64, sample_period: Option<f64>, substeps: usize) -> Result<Self, MinTorqueError> {
+    fn new(
+        duration: f64,
+        dt: f64,
+        sample_period: Option<f64>,
+        substeps: usize,
+        joints: usize,
+    ) -> Result<Self, MinTorqueError> {
         let (samples, period, substeps) = match sample_period {
             Some(ts) => {
                 let ns = (dt / ts).round();
@@ -201,16 +209,16 @@ impl Grid {
                 format!("at most 200000 intervals (this is {n})"),
             ));
         }
-        // One closed-loop rollout per iteration integrates n × samples × substeps RK4 steps:
-        // bounded, so that no setting makes a solve run for days.
-        let steps = (n as f64) * (samples as f64) * (substeps as f64);
-        if steps > MAX_ROLLOUT_STEPS {
+        // One iteration integrates the grid's n × samples × substeps RK4 steps 1 + 6 × joints
+        // times: bounded, so that no setting makes a solve run for days.
+        let steps = (n as f64) * (samples as f64) * (substeps as f64) * (1 + 6 * joints) as f64;
+        if steps > MAX_ITERATION_STEPS {
             return Err(MinTorqueError::invalid(
                 "benchmark.dt (mintorque --dt)",
                 dt,
                 format!(
-                    "a grid whose rollout takes at most {MAX_ROLLOUT_STEPS:e} RK4 steps (this one: {steps:e}; \
-                     fewer substeps or a shorter duration)"
+                    "a grid whose SCP iteration (a rollout, and 6 per joint for the Jacobians) takes at most \
+                     {MAX_ITERATION_STEPS:e} RK4 steps (this one: {steps:e}; fewer substeps or a shorter duration)"
                 ),
             ));
         }
@@ -243,7 +251,7 @@ impl TwoLinkProblem {
         settings.validate()?;
         let sampled = matches!(cfg.sim.mode, Mode::Sampled);
         let grid =
-            Grid::new(cfg.sim.duration, settings.dt, sampled.then_some(cfg.sim.sample_period), cfg.sim.substeps)?;
+            Grid::new(cfg.sim.duration, settings.dt, sampled.then_some(cfg.sim.sample_period), cfg.sim.substeps, 2)?;
         let reference = Reference::new(&cfg.reference, cfg.plant.length);
         let actuator = Actuator::new(&cfg.actuator, cfg.plant.gear_ratio);
         let limit = match &actuator {
@@ -304,7 +312,18 @@ impl ArmProblem {
         settings.validate()?;
         let sim = ArmSim::new(cfg)?;
         let nj = sim.n_joints();
-        let grid = Grid::new(cfg.sim.duration, settings.dt, Some(sim.period()), sim.substeps())?;
+        if cfg.sim.substeps == 0 && sim.substeps() >= funnelbot_env::MAX_SUBSTEPS {
+            // The automatic substeps stopped at their bound: the chain's friction and back-EMF
+            // damping are too stiff to integrate stably (its rollouts diverge, and each costs
+            // 10⁴ steps a period); refused before any work.
+            return Err(MinTorqueError::invalid(
+                "sim.substeps",
+                format!("0 (automatic: {} needed, the bound)", sim.substeps()),
+                "a chain whose friction and actuator damping integrate stably with at most 10000 substeps \
+                 per period (lower links[].viscous_friction or coulomb_friction, or raise coulomb_smoothing)",
+            ));
+        }
+        let grid = Grid::new(cfg.sim.duration, settings.dt, Some(sim.period()), sim.substeps(), nj)?;
         let (limit, b_e) = sim.torque_bounds();
         let (limit, b_e) = (limit.as_slice()[..nj].to_vec(), b_e.as_slice()[..nj].to_vec());
         let reference: Vec<Vec<(f64, f64)>> =
@@ -389,6 +408,11 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
             limit: targets.limit,
             margin: settings.margin,
         })
+    }
+
+    /// The horizon T = N Δt (s).
+    pub(super) fn duration(&self) -> f64 {
+        self.n as f64 * self.dt
     }
 
     /// The active slots of a state: the joints' angles, then their velocities.
@@ -605,6 +629,22 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
             x.push(next);
         }
         Some(Iterate { x, tau })
+    }
+
+    /// How much of the trust region ρ the step from `it` to `plan` uses: the largest of
+    /// |δq|/ρ, |δq̇|/(10ρ), |δτ|/(50ρ) (1 at its boundary).
+    pub(super) fn step_fraction(&self, it: &Iterate<J, X>, plan: &Iterate<J, X>, rho: f64) -> f64 {
+        let mut worst = 0.0_f64;
+        for k in 0..=self.n {
+            for i in 0..self.joints {
+                worst = worst.max((plan.x[k][i] - it.x[k][i]).abs() / rho);
+                worst = worst.max((plan.x[k][J + i] - it.x[k][J + i]).abs() / (VELOCITY_SCALE * rho));
+                if k < self.n {
+                    worst = worst.max((plan.tau[k][i] - it.tau[k][i]).abs() / (TORQUE_SCALE * rho));
+                }
+            }
+        }
+        worst
     }
 
     /// Build and solve the convex subproblem around the exact iterate `it`: by the Riccati

@@ -155,3 +155,72 @@ fn the_cli_solves_an_arm_preset() {
     assert_eq!(bad.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("initial.error"), "{stderr}");
 }
+
+/// Found by an attack: on the PUMA (torques of ~50 N·m) the 2-link arm's starting penalty μ = 10
+/// let the merit trade the funnel for torque until the budget ran out; it now starts at the
+/// arm's own torque scale and converges from the reference.
+#[test]
+fn a_heavy_arm_converges_from_the_reference() {
+    let b = minimum_torque(&preset("puma560-pcc", 0.3), None, &settings(0.01)).unwrap();
+    assert_eq!(b.status, funnelbot_mintorque::MinTorqueStatus::Converged, "{:?}", b.status);
+    assert!(b.violation <= MinTorqueSettings::default().violation_tol, "{}", b.violation);
+    assert!(b.iterations[0].penalty > 100.0, "μ₀ = {}", b.iterations[0].penalty);
+}
+
+/// Found by an attack: a plant whose friction is far stiffer than the presets' (a planar 3-link
+/// arm with viscous friction 1e4 N·m·s/rad, where zero torque is feasible) was reported
+/// `converged` after its first step, at 125 times its own controller's cost: the trust region
+/// alone held the step back. Such a step is no longer convergence.
+#[test]
+fn a_step_the_trust_region_cut_short_is_not_convergence() {
+    let link = "[[chain.links]]\ndh = { a = 0.2 }\nmass = 1.0\ncom = [-0.1, 0.0, 0.0]\n\
+                inertia = [[0.002, 0.0, 0.0], [0.0, 0.004, 0.0], [0.0, 0.0, 0.004]]\n\
+                viscous_friction = 10000.0\ngear_ratio = 100.0\nrotor_inertia = 0.0001\n";
+    let text = format!(
+        "[chain]\ngravity = [-9.81, 0.0, 0.0]\nreflect_rotor_inertia = true\n{link}{link}{link}\
+         [controller]\nkind = \"pcc\"\nc = [5.0, 5.0, 5.0]\nk = [20.0, 20.0, 20.0]\n\
+         adaptation = {{ gamma = 1.0, eta = 0.001, eta_sigma = 0.2, eta_sigma_prime = 0.1 }}\n\
+         [funnel]\nkind = \"symmetric\"\nrho0 = [0.2, 0.2, 0.2]\nrho_inf = [0.02, 0.02, 0.02]\ndecay = [1.0, 1.0, 1.0]\n\
+         [reference]\nkind = \"sine\"\namplitude = [0.2, 0.2, 0.2]\nomega = [2.0, 2.0, 2.0]\noffset = [0.3, 0.3, 0.3]\n\
+         [initial]\nerror = [0.05, 0.05, 0.05]\n[sim]\nduration = 0.5\n"
+    );
+    let cfg = ArmConfig::from_toml(&text).unwrap();
+    let pcc = simulate_arm(&cfg).unwrap().metrics;
+    assert!(pcc.completed && pcc.breach.is_none(), "{pcc:?}");
+    let b = minimum_torque(&cfg, None, &MinTorqueSettings { max_iterations: 24, ..settings(0.02) }).unwrap();
+    let converged = b.status == funnelbot_mintorque::MinTorqueStatus::Converged;
+    assert!(
+        !converged || b.cost < pcc.torque_sq_integral,
+        "{:?} at {} against the PCC's {} after {} iterations",
+        b.status,
+        b.cost,
+        pcc.torque_sq_integral,
+        b.iterations.len()
+    );
+}
+
+/// Found by an attack: absurd chains are refused before any work, naming what is wrong (a
+/// friction too stiff to integrate used to run for minutes; a mass of 1e300 kg was called
+/// infeasible).
+#[test]
+fn absurd_chains_are_refused_by_name() {
+    type Edit = fn(&mut funnelbot_env::chain::ChainConfig);
+    let cases: [(&str, Edit, &str); 3] = [
+        ("viscous friction 1e200", |c| c.links[0].viscous_friction = 1e200, "sim.substeps"),
+        ("coulomb smoothing 1e-12", |c| c.coulomb_smoothing = 1e-12, "sim.substeps"),
+        ("mass 1e300", |c| c.links.iter_mut().for_each(|l| l.mass = 1e300), "plant"),
+    ];
+    for (what, edit, field) in cases {
+        let mut cfg = preset("puma560-pcc", 0.3);
+        let mut chain = cfg.chain_config().unwrap();
+        edit(&mut chain);
+        (cfg.arm, cfg.chain) = (None, Some(chain));
+        match minimum_torque(&cfg, None, &settings(0.01)) {
+            Err(e @ MinTorqueError::InvalidField { .. }) => assert!(e.to_string().contains(field), "{what}: {e}"),
+            Err(MinTorqueError::Config(e)) => {
+                assert!(e.to_string().contains("mass") || e.to_string().contains("friction"), "{what}: {e}")
+            }
+            other => panic!("{what}: expected a refusal, got {other:?}"),
+        }
+    }
+}
