@@ -101,7 +101,7 @@ fn the_6_and_5_joint_benchmarks_are_feasible_below_the_controller_and_replay() {
         assert!(deviation < 1e-4, "{name}: replay deviates by {deviation:.3e} rad");
         // Between the grid points (every 10 ticks) the replay's error may pass (1 − m) F a little.
         assert!(ratio < 0.99, "{name}: replay ratio {ratio}");
-        // Ideal actuators apply the command; the Scorbot's back-EMF (127:1 gearing) adds 5.5 %.
+        // Ideal actuators apply the command; the Scorbot's back-EMF (510:1 arm gearing) adds 5.5 % here.
         let drift = if cfg.actuator == funnelbot_env::arm::ArmActuator::default() { 1e-9 } else { 0.1 };
         assert!(cost < drift, "{name}: replayed joint-torque cost off by {cost:.2e} relative");
     }
