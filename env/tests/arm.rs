@@ -764,3 +764,33 @@ fn the_open_loop_period_is_the_tick_without_feedback_bit_for_bit() {
         }
     }
 }
+
+/// A `--set` into a section a preset leaves to its default edits that default: the PUMA preset
+/// has no `[actuator]` table (an ideal actuator without limits), and `actuator.torque_limit`
+/// used to fail with "missing field kind". A set of the kind still replaces it, and sets
+/// elsewhere leave the default as it was.
+#[test]
+fn a_set_into_a_defaulted_section_edits_its_default() {
+    use funnelbot_env::arm::ArmActuator;
+    use funnelbot_env::sensor::SensorConfig;
+    let none: [funnelbot_env::ConfigText<'_>; 0] = [];
+    let limited =
+        ArmConfig::from_sources(Some("puma560-pcc"), &none, &["actuator.torque_limit=[9, 9, 9, 9, 9, 9]"]).unwrap();
+    assert_eq!(limited.actuator, ArmActuator::Ideal { torque_limit: vec![9.0; 6] });
+    let sets = ["sensor.kind=\"encoder\"", "sensor.resolution=1e-4", "sensor.velocity_cutoff_hz=50"];
+    let encoder = ArmConfig::from_sources(Some("puma560-pcc"), &none, &sets).unwrap();
+    assert_eq!(encoder.sensor, SensorConfig::Encoder { resolution: 1e-4, velocity_cutoff_hz: 50.0, noise_std: 0.0 });
+    let motor = [
+        "actuator.kind=\"dc_motor\"",
+        "actuator.torque_constant=[0.1, 0.1, 0.1, 0.1, 0.1, 0.1]",
+        "actuator.back_emf_constant=[0.1, 0.1, 0.1, 0.1, 0.1, 0.1]",
+        "actuator.resistance=[1, 1, 1, 1, 1, 1]",
+        "actuator.voltage_limit=[40, 40, 40, 40, 40, 40]",
+    ];
+    let motor = ArmConfig::from_sources(Some("puma560-pcc"), &none, &motor).unwrap();
+    assert!(matches!(motor.actuator, ArmActuator::DcMotor { .. }), "{:?}", motor.actuator);
+    let other = ArmConfig::from_sources(Some("puma560-pcc"), &none, &["sim.duration=1"]).unwrap();
+    let mut preset = ArmConfig::preset("puma560-pcc").unwrap();
+    preset.sim.duration = 1.0;
+    assert_eq!(other, preset);
+}

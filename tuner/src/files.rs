@@ -147,6 +147,13 @@ impl Drop for DirLock {
 /// Create `dir` if need be, lock `DIR/lock` (non-blocking) and write our pid and `command` into it: one run at a time
 /// writes into an output directory, whichever command it is (`tune`, `falsify`, `mintorque`).
 pub fn lock_dir(dir: &Path, command: &str) -> Result<DirLock, TunerError> {
+    if fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
+        // A usage error, not an I/O failure: `--out` names a file (exit 2, saying so).
+        return Err(TunerError::OutputDir {
+            path: dir.to_path_buf(),
+            message: "it is a file, not a directory; give a directory (it is created if missing)".into(),
+        });
+    }
     fs::create_dir_all(dir).map_err(|source| TunerError::Io { path: dir.to_path_buf(), source })?;
     let path = dir.join("lock");
     let io = |source| TunerError::Io { path: path.clone(), source };

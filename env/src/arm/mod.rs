@@ -110,6 +110,23 @@ impl ArmConfig {
                 parse_text(t.text).map_err(|e| Error::InSource { name: t.name.to_string(), error: Box::new(e) })?;
             layers.push_table(table)?;
         }
+        if !sets.is_empty() {
+            // A tagged section the sources leave to its default (a preset without `[actuator]`)
+            // gets that default's `kind` first, so that `--set actuator.torque_limit=[…]` edits
+            // the ideal actuator it has rather than a table without a `kind` (a `--set` of the
+            // kind replaces it).
+            let mut defaults = toml::Table::new();
+            for (key, kind) in [("actuator", "ideal"), ("sensor", "exact")] {
+                if !layers.table().contains_key(key) {
+                    let mut t = toml::Table::new();
+                    t.insert("kind".into(), toml::Value::String(kind.into()));
+                    defaults.insert(key.into(), toml::Value::Table(t));
+                }
+            }
+            if !defaults.is_empty() {
+                layers.push_table(defaults)?;
+            }
+        }
         for s in sets {
             layers.set(s.as_ref())?;
         }

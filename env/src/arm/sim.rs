@@ -149,7 +149,7 @@ impl ArmSim {
                     joint: i + 1,
                     error: e,
                     bound,
-                    funnel: format!("{:?}", cfg.funnel),
+                    funnel: "funnel".into(),
                 });
             }
         }

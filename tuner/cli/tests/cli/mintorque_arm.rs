@@ -150,6 +150,15 @@ fn the_cli_solves_an_arm_preset() {
     let csv = std::fs::read_to_string(dir.join("tau_star.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some("t,tau1,tau2,tau3,tau4,tau5"));
     assert_eq!(csv.lines().count(), 21, "a header and 20 intervals");
+    // `--out` naming a file is a usage error (exit 2), not an I/O failure.
+    let file = dir.join("tau_star.csv");
+    let out = Command::new(bin).args(["--arm-preset", "puma560-pcc", "--out"]).arg(&file).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not a directory"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let bad = Command::new(bin).args(["--arm-preset", "puma560-pcc", "--set", "initial.error=[0.1]"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(bad.status.code(), Some(2), "{stderr}");
