@@ -504,12 +504,13 @@ fn continuation<const J: usize, const X: usize, const Z: usize>(
     // that a heavy arm (the PUMA's ~50 N·m) does not trade the funnel for torque at the 2-link
     // arm's μ = 10 until the iteration budget runs out.
     let mu = settings.penalty.max(problem.cost(&plan) / problem.duration());
+    let rms = (problem.cost(&plan) / problem.duration()).sqrt();
     let mut solver = Scp { settings, mu, radius: None, iterations: Vec::new() };
     let schedule = smoothing_schedule(eps);
     let mut previous: Option<Transcription<J, X, Z>> = None;
     for (s, &eps) in schedule.iter().enumerate() {
         let last = s + 1 == schedule.len();
-        let stage = stage(eps)?;
+        let stage = stage(eps)?.with_torque_scale(rms);
         if let Some(p) = &previous {
             stage.adopt_friction(&mut plan, p);
         }

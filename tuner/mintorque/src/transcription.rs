@@ -59,7 +59,10 @@ impl Limit {
     }
 }
 
-/// Trust radius of the velocities and torques per radian of ρ (1/s, N·m/rad).
+/// Trust radius of the velocities and torques per radian of ρ (1/s, N·m/rad); the torques' is at
+/// least the first plan's RMS torque per radian ([`Transcription::with_torque_scale`]), so that a
+/// heavy or stiff arm, whose torques are hundreds of N·m, can move them as fast as the Scorbot
+/// moves its few.
 pub(super) const VELOCITY_SCALE: f64 = 10.0;
 pub(super) const TORQUE_SCALE: f64 = 50.0;
 
@@ -144,6 +147,8 @@ pub(super) struct Transcription<const J: usize, const X: usize, const Z: usize> 
     x0: [f64; X],
     limit: Limit,
     margin: f64,
+    /// The torques' trust radius per radian of ρ (N·m/rad), at least [`TORQUE_SCALE`].
+    torque_scale: f64,
 }
 
 /// The 2-link problem.
@@ -407,7 +412,15 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
             x0,
             limit: targets.limit,
             margin: settings.margin,
+            torque_scale: TORQUE_SCALE,
         })
+    }
+
+    /// The torques' trust radius per radian of ρ: [`TORQUE_SCALE`] or, where the plan's RMS
+    /// torque `rms` (N·m) is larger, that per radian.
+    pub(super) fn with_torque_scale(mut self, rms: f64) -> Self {
+        self.torque_scale = if rms > TORQUE_SCALE { rms } else { TORQUE_SCALE };
+        self
     }
 
     /// The horizon T = N Δt (s).
@@ -632,7 +645,7 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
     }
 
     /// How much of the trust region ρ the step from `it` to `plan` uses: the largest of
-    /// |δq|/ρ, |δq̇|/(10ρ), |δτ|/(50ρ) (1 at its boundary).
+    /// |δq|/ρ, |δq̇|/(10ρ), |δτ|/(50ρ) (1 at its boundary; 50 N·m/rad or the torque scale).
     pub(super) fn step_fraction(&self, it: &Iterate<J, X>, plan: &Iterate<J, X>, rho: f64) -> f64 {
         let mut worst = 0.0_f64;
         for k in 0..=self.n {
@@ -640,7 +653,7 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
                 worst = worst.max((plan.x[k][i] - it.x[k][i]).abs() / rho);
                 worst = worst.max((plan.x[k][J + i] - it.x[k][J + i]).abs() / (VELOCITY_SCALE * rho));
                 if k < self.n {
-                    worst = worst.max((plan.tau[k][i] - it.tau[k][i]).abs() / (TORQUE_SCALE * rho));
+                    worst = worst.max((plan.tau[k][i] - it.tau[k][i]).abs() / (self.torque_scale * rho));
                 }
             }
         }
@@ -747,7 +760,7 @@ impl<const J: usize, const X: usize, const Z: usize> Transcription<J, X, Z> {
                 }
             }
             if k < n {
-                let r = TORQUE_SCALE * rho;
+                let r = self.torque_scale * rho;
                 for i in 0..nj {
                     put(&mut rows, unit(X + i, 1.0), None, r, r);
                     put(&mut rows, unit(X + i, -1.0), None, r, r);

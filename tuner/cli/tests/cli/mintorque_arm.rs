@@ -179,7 +179,8 @@ fn a_heavy_arm_converges_from_the_reference() {
 /// Found by an attack: a plant whose friction is far stiffer than the presets' (a planar 3-link
 /// arm with viscous friction 1e4 N·m·s/rad, where zero torque is feasible) was reported
 /// `converged` after its first step, at 125 times its own controller's cost: the trust region
-/// alone held the step back. Such a step is no longer convergence.
+/// alone held the step back. Such a step is no longer convergence; and the torques' trust region,
+/// the Scorbot's 50 N·m per radian, now scales with the plan's torque.
 #[test]
 fn a_step_the_trust_region_cut_short_is_not_convergence() {
     let link = "[[chain.links]]\ndh = { a = 0.2 }\nmass = 1.0\ncom = [-0.1, 0.0, 0.0]\n\
@@ -206,6 +207,9 @@ fn a_step_the_trust_region_cut_short_is_not_convergence() {
         pcc.torque_sq_integral,
         b.iterations.len()
     );
+    // And with the torque trust region at the plan's own scale (its RMS torque is ~2500 N·m),
+    // it reaches the optimum, zero torque, within the budget.
+    assert!(converged && b.cost < 1e-6 * pcc.torque_sq_integral, "{:?} at {}", b.status, b.cost);
 }
 
 /// Found by an attack: absurd chains are refused before any work, naming what is wrong (a
