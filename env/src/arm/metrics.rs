@@ -150,6 +150,12 @@ impl ArmTrajectory {
         })
     }
 
+    /// A row-major per-joint signal (one of this trajectory's) as one column per joint.
+    pub fn per_joint(&self, signal: &[f64]) -> Vec<Vec<f64>> {
+        let n = self.n.max(1);
+        (0..self.n).map(|i| signal.iter().skip(i).step_by(n).copied().collect()).collect()
+    }
+
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.t.len()

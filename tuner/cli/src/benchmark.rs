@@ -5,12 +5,12 @@
 
 use funnelbot_env::arm::{ArmConfig, simulate_arm};
 use funnelbot_env::{Config, Resolved};
-use funnelbot_mintorque::{MinTorque, MinTorqueError, MinTorqueSettings, minimum_torque};
+use funnelbot_mintorque::{MinTorque, MinTorqueError, MinTorqueSettings, Scenario, minimum_torque};
 use serde::Serialize;
 
 use funnelbot_tuner::TunerError;
-use funnelbot_tuner::falsify::{AnyArm, TwoLink};
-use funnelbot_tuner::problem::Problem;
+use funnelbot_tuner::falsify::AnyArm;
+use funnelbot_tuner::problem::{Problem, Tunable};
 use funnelbot_tuner::tune_config::{BenchmarkConfig, TuneConfig};
 
 /// The benchmark's settings for a problem with margin `margin` (the tuner's own).
@@ -18,20 +18,15 @@ pub fn settings(benchmark: &BenchmarkConfig, margin: f64) -> MinTorqueSettings {
     MinTorqueSettings { dt: benchmark.dt, margin, ..Default::default() }
 }
 
-/// The tuning problem of `config`, with its benchmark checked against the base config (grid,
-/// ranges) when it is enabled: a run that would fail after tuning fails before it starts.
-pub fn problem(config: TuneConfig) -> Result<Problem, TunerError> {
-    let problem = Problem::<TwoLink>::new(config)?;
-    let c = &problem.config;
-    if c.benchmark.enabled {
-        funnelbot_mintorque::check(&problem.paper, &settings(&c.benchmark, c.margin)).map_err(tuner_error)?;
-    }
-    Ok(problem)
-}
-
-/// [`problem`] for an arm base.
-pub fn arm_problem(config: TuneConfig) -> Result<Problem<AnyArm>, TunerError> {
-    let problem = Problem::<AnyArm>::new(config)?;
+/// The tuning problem of `config` (the 2-link arm's or an arm's), with its benchmark checked
+/// against the base config (grid, ranges) when it is enabled: a run that would fail after tuning
+/// fails before it starts.
+pub fn problem<S>(config: TuneConfig) -> Result<Problem<S>, TunerError>
+where
+    S: Tunable,
+    S::Config: Scenario,
+{
+    let problem = Problem::<S>::new(config)?;
     let c = &problem.config;
     if c.benchmark.enabled {
         funnelbot_mintorque::check(&problem.paper, &settings(&c.benchmark, c.margin)).map_err(tuner_error)?;

@@ -49,16 +49,13 @@ impl Traces {
 
     fn of_arm(tr: &ArmTrajectory) -> Self {
         let n = tr.n;
-        // Row-major: joint i of row r at r·n + i.
-        let column = |v: &[f64], i: usize| v.iter().skip(i).step_by(n.max(1)).copied().collect::<Vec<f64>>();
-        let per_joint = |v: &[f64]| (0..n).map(|i| column(v, i)).collect::<Vec<_>>();
         Self {
             t: tr.t.clone(),
-            e: per_joint(&tr.e),
-            bound: per_joint(&tr.bound),
-            upper: per_joint(&tr.upper),
-            lower: per_joint(&tr.lower),
-            tau: per_joint(&tr.tau),
+            e: tr.per_joint(&tr.e),
+            bound: tr.per_joint(&tr.bound),
+            upper: tr.per_joint(&tr.upper),
+            lower: tr.per_joint(&tr.lower),
+            tau: tr.per_joint(&tr.tau),
             voltage: vec![Vec::new(); n],
         }
     }
@@ -156,7 +153,7 @@ impl Reported for AnyArm {
     const SIMULATE: &'static str = "--arm";
 
     fn problem(config: TuneConfig) -> Result<Problem<AnyArm>, TunerError> {
-        crate::benchmark::arm_problem(config)
+        crate::benchmark::problem(config)
     }
 
     fn tuned_config(problem: &Problem<AnyArm>, x: &[f64]) -> Result<ArmConfig, TunerError> {

@@ -331,10 +331,11 @@ impl ArmProblem {
         let grid = Grid::new(cfg.sim.duration, settings.dt, Some(sim.period()), sim.substeps(), nj)?;
         let (limit, b_e) = sim.torque_bounds();
         let (limit, b_e) = (limit.as_slice()[..nj].to_vec(), b_e.as_slice()[..nj].to_vec());
+        let times = grid.times();
         let reference: Vec<Vec<(f64, f64)>> =
-            grid.times().iter().map(|&t| sim.reference_at(t)[..nj].iter().map(|r| (r.q, r.dq)).collect()).collect();
+            times.iter().map(|&t| sim.reference_at(t)[..nj].iter().map(|r| (r.q, r.dq)).collect()).collect();
         // As for the 2-link plant: dynamics that are not finite on the reference are bad input.
-        for (r, t) in reference.iter().zip(grid.times()) {
+        for (r, &t) in reference.iter().zip(&times) {
             let q = JointVector::from_fn(|i, _| r.get(i).map_or(0.0, |r| r.0));
             let dq = JointVector::from_fn(|i, _| r.get(i).map_or(0.0, |r| r.1));
             if sim.chain().forward_dynamics(&q, &dq, &JointVector::zeros()).iter().any(|a| !a.is_finite()) {
@@ -894,9 +895,7 @@ impl Logged {
     }
 
     pub(super) fn arm(tr: &ArmTrajectory) -> Self {
-        let column = |v: &[f64], i: usize| (0..tr.len()).map(|r| v[r * tr.n + i]).collect();
-        let per_joint = |v: &[f64]| (0..tr.n).map(|i| column(v, i)).collect();
-        Self { t: tr.t.clone(), q: per_joint(&tr.q), dq: per_joint(&tr.dq), tau: per_joint(&tr.tau) }
+        Self { t: tr.t.clone(), q: tr.per_joint(&tr.q), dq: tr.per_joint(&tr.dq), tau: tr.per_joint(&tr.tau) }
     }
 }
 

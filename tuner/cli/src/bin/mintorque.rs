@@ -99,7 +99,7 @@ fn run(args: Args) -> Result<bool, TunerError> {
             cost: m.torque_sq_integral,
             completed: m.completed && m.breach.is_none() && m.joint_limit.is_none(),
             t: tr.t.clone(),
-            tau: (0..tr.n).map(|i| (0..tr.len()).map(|r| tr.tau[r * tr.n + i]).collect()).collect(),
+            tau: tr.per_joint(&tr.tau),
         });
         (solve(&cfg, if warm_start { tr } else { None }, &settings)?, controller)
     } else {

@@ -12,7 +12,7 @@ use funnelbot_tuner::tune_config::TuneConfig;
 fn error_of(toml: &str) -> String {
     match toml::from_str::<TuneConfig>(toml) {
         Err(e) => format!("parse: {e}"),
-        Ok(config) => match funnelbot_cli::benchmark::problem(config) {
+        Ok(config) => match funnelbot_cli::benchmark::problem::<funnelbot_tuner::falsify::TwoLink>(config) {
             Ok(_) => "accepted".into(),
             Err(e) => {
                 assert_eq!(e.exit_code(), 2, "{toml}: {e} is not an input error");
