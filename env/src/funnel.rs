@@ -91,14 +91,32 @@ impl SidesLanes {
         }
     }
 
-    /// (F_p, F_n) of each joint at each lane's time: `[joint][side]`.
+    /// Each joint's funnel at each lane's time: `[joint][lane]`, with the bits of [`Funnel::at`].
+    /// One exponential per lane and envelope, in a loop the compiler can vectorise; a side whose
+    /// envelopes are the other side's on every lane (a symmetric funnel) reuses its values.
     #[inline(always)]
-    pub(crate) fn sides(&self, t: &Lanes) -> [[Lanes; 2]; 2] {
-        let mut out = [[[0.0; LANES]; 2]; 2];
-        for i in 0..2 {
+    pub(crate) fn at(&self, t: &Lanes) -> [[FunnelAt; LANES]; 2] {
+        let side = |e: &EnvelopeLanes| -> [(f64, f64); LANES] {
+            let mut decayed = [0.0; LANES];
             for l in 0..LANES {
-                out[i][0][l] = self.upper[i].get(l).value(t[l]);
-                out[i][1][l] = self.lower[i].get(l).value(t[l]);
+                decayed[l] = math::exp(-e.decay[l] * t[l]);
+            }
+            std::array::from_fn(|l| {
+                // `Envelope::value_rate_decayed`, lane by lane.
+                let x = (e.rho0[l] - e.rho_inf[l]) * decayed[l];
+                (x + e.rho_inf[l], -e.decay[l] * x)
+            })
+        };
+        let same = |a: &EnvelopeLanes, b: &EnvelopeLanes| {
+            let bits = |x: &Lanes| x.map(f64::to_bits);
+            bits(&a.rho0) == bits(&b.rho0) && bits(&a.rho_inf) == bits(&b.rho_inf) && bits(&a.decay) == bits(&b.decay)
+        };
+        let mut out = [[FunnelAt::default(); LANES]; 2];
+        for i in 0..2 {
+            let upper = side(&self.upper[i]);
+            let lower = if same(&self.upper[i], &self.lower[i]) { upper } else { side(&self.lower[i]) };
+            for l in 0..LANES {
+                out[i][l] = FunnelAt { upper: upper[l], lower: lower[l] };
             }
         }
         out
@@ -109,8 +127,10 @@ impl SidesLanes {
 /// tick computes before its measurement, off the chain of operations that leads to the torque.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct FunnelAt {
-    upper: (f64, f64),
-    lower: (f64, f64),
+    /// (F_p, Ḟ_p).
+    pub(crate) upper: (f64, f64),
+    /// (F_n, Ḟ_n).
+    pub(crate) lower: (f64, f64),
 }
 
 impl FunnelAt {

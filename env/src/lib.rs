@@ -24,7 +24,8 @@
 //! - [`controller`]: PCC (18)-(31), SMC (43)-(44), FSMC (45)-(48), adaptive laws (23)-(24).
 //! - [`reference`](mod@reference): sines, the task-space circle (53), point-to-point moves.
 //! - [`math`]: the simulation's own exp, tanh and sin_cos (about 1 ulp; plain arithmetic a vector version can repeat bit for bit).
-//! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report.
+//! - [`sim`]: sampled and continuous rollouts; [`metrics`]: what they report, the margins in dense
+//!   time (the private `dense`: a lower bound of the margin between the ticks).
 //! - [`batch`]: many sampled rollouts in lockstep on SIMD lanes, bit for bit as one alone;
 //!   [`lanes`]: its vocabulary (a leaf the physics modules build their lane mirrors from).
 //! - [`step`]: an agent-period stepping API around the sampled rollout (the Gymnasium envs).
@@ -39,6 +40,7 @@ pub mod chain;
 mod check;
 pub mod config;
 pub mod controller;
+mod dense;
 pub mod disturbance;
 mod error;
 pub mod funnel;

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::dense::Pending;
+
 /// Which funnel a breach left.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -26,6 +28,12 @@ pub struct Breach {
     /// The bound on the side of the error (rad).
     pub bound: f64,
     pub funnel: FunnelKind,
+    /// Found between two ticks by the dense-time margin (the error at both ticks inside): `t` is
+    /// the end of the RK4 substep where the bound is lowest, and `error` and `bound` are the
+    /// margin's lower bound over that substep (1 − |error|/bound), not a sample of the error. A
+    /// *possible* breach: the bound is conservative by its remainder term.
+    #[serde(default)]
+    pub between_samples: bool,
 }
 
 /// The run blew up or the integrator could not continue.
@@ -61,10 +69,16 @@ pub struct Metrics {
     pub rms_commanded_torque: [f64; 2],
     /// Fraction of time at the voltage or torque limit.
     pub saturated_fraction: [f64; 2],
-    /// max |e| / F over the run (spec funnel).
+    /// max |e| / F over the run (spec funnel), in dense time: 1 − `min_margin`, or more.
     pub max_error_ratio: [f64; 2],
-    /// min (F − |e|) / F over the run (spec funnel); ≤ 0 after a breach.
+    /// min (F − |e|) / F over the run (spec funnel), in dense time: a lower bound over every
+    /// control interval, not only at the ticks (`dense` module, docs/model.md); ≤ 0 after a
+    /// breach. Continuous mode takes it at the integrator's steps.
     pub min_margin: [f64; 2],
+    /// `max_error_ratio` at the ticks only (what the ticks sampled; ≤ the dense value).
+    pub sampled_max_error_ratio: [f64; 2],
+    /// `min_margin` at the ticks only (≥ the dense value).
+    pub sampled_min_margin: [f64; 2],
     /// RMS tracking error (rad).
     pub tracking_rmse: [f64; 2],
     /// max |e| over the final 20 % of `sim.duration` (rad); 0 if the run ended before.
@@ -73,7 +87,9 @@ pub struct Metrics {
     pub torque_variation: [f64; 2],
     /// ∫ Σ V_i I_i dt drawn from the supply (J); 0 for the ideal actuator.
     pub electrical_energy: f64,
-    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s).
+    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s),
+    /// in dense time: each control interval weighted by its length at its dense ratio (an upper
+    /// bound of the integral), so 0 exactly when no interval's ratio exceeds the threshold.
     pub violation: f64,
     /// Controller ticks (sampled) or accepted integrator steps (continuous).
     pub steps: u64,
@@ -96,6 +112,8 @@ impl Metrics {
             saturated_fraction,
             max_error_ratio,
             min_margin,
+            sampled_max_error_ratio,
+            sampled_min_margin,
             tracking_rmse,
             final_max_error,
             torque_variation,
@@ -111,6 +129,8 @@ impl Metrics {
             saturated_fraction,
             max_error_ratio,
             min_margin,
+            sampled_max_error_ratio,
+            sampled_min_margin,
             tracking_rmse,
             final_max_error,
             torque_variation,
@@ -145,12 +165,16 @@ pub(crate) struct Accumulator {
     torque_time: f64,
     max_ratio: [f64; 2],
     min_margin: [f64; 2],
+    sampled_max_ratio: [f64; 2],
+    sampled_min_margin: [f64; 2],
     final_max: [f64; 2],
     energy: f64,
     violation: f64,
     pub breach: Option<Breach>,
     pub divergence: Option<Divergence>,
     pub steps: u64,
+    /// Each joint's control interval in progress, for the dense-time margin.
+    pub dense: [Pending; 2],
 }
 
 impl Accumulator {
@@ -171,12 +195,15 @@ impl Accumulator {
             torque_time: 0.0,
             max_ratio: [0.0; 2],
             min_margin: [1.0; 2],
+            sampled_max_ratio: [0.0; 2],
+            sampled_min_margin: [1.0; 2],
             final_max: [0.0; 2],
             energy: 0.0,
             violation: 0.0,
             breach: None,
             divergence: None,
             steps: 0,
+            dense: [Pending::default(); 2],
         }
     }
 
@@ -199,22 +226,44 @@ impl Accumulator {
         self.torque_time += dt;
     }
 
-    /// Tracking error at time t with its active spec bound, weighted by `dt`.
+    /// Tracking error at the tick t with its active spec bound, weighted by `dt` (the sums over
+    /// ticks: RMS error, the final window) and counted in the sampled margins.
     #[inline]
     pub fn error(&mut self, dt: f64, t: f64, e: [f64; 2], bound: [f64; 2]) {
         self.t = self.t.max(t);
         for i in 0..2 {
             let ratio = e[i].abs() / bound[i];
             self.err_sq[i] += dt * e[i] * e[i];
+            self.sampled_max_ratio[i] = self.sampled_max_ratio[i].max(ratio);
+            self.sampled_min_margin[i] = self.sampled_min_margin[i].min(1.0 - ratio);
+            // A tick lies in the intervals on both sides of it, but a run may end at its first.
             self.max_ratio[i] = self.max_ratio[i].max(ratio);
             self.min_margin[i] = self.min_margin[i].min(1.0 - ratio);
             if t >= self.final_from {
                 self.final_max[i] = self.final_max[i].max(e[i].abs());
             }
-            let v = (ratio - self.threshold).max(0.0);
-            self.violation += dt * v * v;
         }
         self.err_time += dt;
+    }
+
+    /// The dense-time margin's floor for joint `i` ([`Pending::substep`]): a margin above it
+    /// changes none of the sums (the least margin so far and the violation's threshold; 1e-9
+    /// above both, so that neither a ratio's last bit nor the violation can move).
+    #[inline(always)]
+    pub fn dense_floor(&self, i: usize) -> f64 {
+        self.min_margin[i].max(1.0 - self.threshold) + 1e-9
+    }
+
+    /// An interval of length `dt` whose lowest margin on joint `i` is `margin` (the dense margin
+    /// of a control interval, or a continuous step's end): the margins, the ratios and the
+    /// graded violation.
+    #[inline]
+    pub fn interval(&mut self, dt: f64, i: usize, margin: f64) {
+        let ratio = 1.0 - margin;
+        self.max_ratio[i] = self.max_ratio[i].max(ratio);
+        self.min_margin[i] = self.min_margin[i].min(margin);
+        let v = (ratio - self.threshold).max(0.0);
+        self.violation += dt * v * v;
     }
 
     pub fn finish(self) -> Metrics {
@@ -234,6 +283,8 @@ impl Accumulator {
             saturated_fraction: frac,
             max_error_ratio: self.max_ratio.map(finite),
             min_margin: self.min_margin.map(|m| if m.is_finite() { m } else { f64::MIN }),
+            sampled_max_error_ratio: self.sampled_max_ratio.map(finite),
+            sampled_min_margin: self.sampled_min_margin.map(|m| if m.is_finite() { m } else { f64::MIN }),
             tracking_rmse: rms(self.err_sq, self.err_time).map(finite),
             final_max_error: self.final_max.map(finite),
             torque_variation: self.tv.map(finite),
@@ -410,7 +461,14 @@ mod tests {
     #[test]
     fn one_non_finite_number_anywhere_is_caught() {
         let good = Metrics {
-            breach: Some(Breach { t: 1.0, joint: 1, error: 0.1, bound: 0.2, funnel: FunnelKind::Spec }),
+            breach: Some(Breach {
+                t: 1.0,
+                joint: 1,
+                error: 0.1,
+                bound: 0.2,
+                funnel: FunnelKind::Spec,
+                between_samples: false,
+            }),
             divergence: Some(Divergence { t: 2.0, joint: 2, reason: "r".into() }),
             ..Metrics::default()
         };

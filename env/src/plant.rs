@@ -291,6 +291,21 @@ impl Plant {
         disturbance: [[f64; 2]; 3],
         torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
     ) -> (Vector2<f64>, Vector2<f64>) {
+        let (q, dq, _) = self.rk4_step_stages(h, q, dq, disturbance, torque);
+        (q, dq)
+    }
+
+    /// [`Plant::rk4_step`] with its four stage accelerations q̈ (the dense-time margin estimates
+    /// the trajectory's fourth derivative from them); the same floating-point operations.
+    #[inline(always)]
+    pub fn rk4_step_stages(
+        &self,
+        h: f64,
+        q: Vector2<f64>,
+        dq: Vector2<f64>,
+        disturbance: [[f64; 2]; 3],
+        torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
+    ) -> (Vector2<f64>, Vector2<f64>, [Vector2<f64>; 4]) {
         let [d_start, d_mid, d_end] = disturbance;
         let trig = Trig::of(q);
         let accel = |d: [f64; 2], trig: &Trig, dq: Vector2<f64>| {
@@ -304,7 +319,11 @@ impl Plant {
         let a3 = accel(d_mid, &trig.shifted(q, q3), v3);
         let (q4, v4) = (q + h * v3, dq + h * a3);
         let a4 = accel(d_end, &trig.shifted(q, q4), v4);
-        (q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4), dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+        (
+            q + (h / 6.0) * (dq + 2.0 * v2 + 2.0 * v3 + v4),
+            dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            [a1, a2, a3, a4],
+        )
     }
 
     /// Inverse dynamics τ = M q̈ + C q̇ + G + F_f (no disturbance).

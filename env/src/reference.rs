@@ -12,6 +12,7 @@ use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::check;
+use crate::dense::ReferenceBound;
 use crate::error::Error;
 use crate::lanes::{LANES, Lanes};
 use crate::math;
@@ -117,6 +118,8 @@ impl ReferenceConfig {
 pub struct Reference {
     cfg: ReferenceConfig,
     length: [f64; 2],
+    /// Per joint, what the dense-time margin needs of q_d.
+    dense: [ReferenceBound; 2],
 }
 
 /// The rest-to-rest quintic profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, τ = (t − t_start)/move_time
@@ -240,7 +243,29 @@ impl pulp::WithSimd for SineExtent<'_> {
 impl Reference {
     /// `length` are the link lengths, used by the task-space circle.
     pub fn new(cfg: &ReferenceConfig, length: [f64; 2]) -> Self {
-        Self { cfg: cfg.clone(), length }
+        let mut me = Self { cfg: cfg.clone(), length, dense: [ReferenceBound::default(); 2] };
+        me.dense = match cfg {
+            ReferenceConfig::Sine { amplitude, omega, .. } => {
+                [0, 1].map(|i| ReferenceBound::sine(amplitude[i], omega[i]))
+            }
+            ReferenceConfig::PointToPoint { start, end, t_start, move_time } => {
+                [0, 1].map(|i| ReferenceBound::quintic(end[i] - start[i], *t_start, *move_time))
+            }
+            ReferenceConfig::Circle { omega, .. } => {
+                // One period, 4096 samples: q_d is periodic and smooth.
+                let n = 4096;
+                let step = std::f64::consts::TAU / omega.abs().max(1e-9) / n as f64;
+                [0, 1].map(|i| ReferenceBound::estimated((0..n + 4).map(|k| me.eval(k as f64 * step)[i].q), step))
+            }
+        };
+        me
+    }
+
+    /// The Hermite remainder the reference adds to the dense-time margin of each joint over
+    /// [t_a, t_a + T] (rad).
+    #[inline(always)]
+    pub(crate) fn dense_slack(&self, t_a: f64, period: f64) -> [f64; 2] {
+        [self.dense[0].slack(t_a, period), self.dense[1].slack(t_a, period)]
     }
 
     /// The least and greatest q_d and q̇_d of each joint over the instants t_s = T s / n,

@@ -27,6 +27,7 @@ use nalgebra::Vector2;
 use crate::actuator::{Actuator, Drive};
 use crate::config::{Config, Mode, Resolved, continuous_step_budget};
 use crate::controller::{Adaptation, ControllerConfig, JointController, JointSignals, Law, Singular};
+use crate::dense::Node;
 use crate::disturbance::Disturbance;
 use crate::error::Error;
 use crate::funnel::{Funnel, FunnelAt};
@@ -182,6 +183,12 @@ impl Parts {
         bounds_of(&self.spec_at(t, self.decayed(t)), e)
     }
 
+    /// The spec funnels at t, as a tick computes them.
+    #[inline]
+    pub(crate) fn spec_funnels(&self, t: f64) -> [FunnelAt; 2] {
+        self.spec_at(t, self.decayed(t))
+    }
+
     /// e^{−a t} for the decay rate a the funnels share, if they share one.
     #[inline]
     fn decayed(&self, t: f64) -> Option<f64> {
@@ -332,7 +339,43 @@ pub(crate) fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> 
         error: e[i],
         bound: bound[i],
         funnel: FunnelKind::Spec,
+        between_samples: false,
     })
+}
+
+/// One substep of the dense-time margin, the same on both engines: the stages, and for a
+/// substep that ends inside the interval (not at the tick, which the next tick's head closes) its
+/// end node at `t0 + (index + 1) h` ([`dense_node`]), with the reference and the spec funnel
+/// there: `at_end` gives them (the scalar engine evaluates them; the lanes have them for every
+/// lane at once, with the same bits).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // one substep's data, as both engines have it
+pub(crate) fn dense_substep(
+    parts: &Parts,
+    acc: &mut Accumulator,
+    t0: f64,
+    index: usize,
+    substeps: usize,
+    h: f64,
+    stages: [[f64; 2]; 4],
+    end: [[f64; 2]; 2],
+    at_end: impl FnOnce(f64) -> ([JointRef; 2], [FunnelAt; 2]),
+) {
+    for (i, pending) in acc.dense.iter_mut().enumerate() {
+        pending.stages(stages.map(|a| a[i]));
+    }
+    if index + 1 == substeps {
+        return;
+    }
+    let (t_start, t_end) = (t0 + index as f64 * h, t0 + (index + 1) as f64 * h);
+    let (refs, spec) = at_end(t_end);
+    let slack = parts.reference.dense_slack(t_start, h);
+    let [q, dq] = end;
+    for i in 0..2 {
+        let node = Node { e: q[i] - refs[i].q, de: dq[i] - refs[i].dq, upper: spec[i].upper, lower: spec[i].lower };
+        let floor = acc.dense_floor(i);
+        acc.dense[i].substep(node, t_end, h, slack[i], floor);
+    }
 }
 
 pub(crate) fn divergence_of(t: f64, q: Vector2<f64>, dq: Vector2<f64>, max_velocity: f64) -> Option<Divergence> {
@@ -511,16 +554,14 @@ impl SampledSim {
             return Status::Finished;
         }
         let t = self.time();
-        let p = &mut self.parts;
-        let funnels = p.funnels_at(t);
-        let refs = p.reference.eval(t);
+        let funnels = self.parts.funnels_at(t);
+        let refs = self.parts.reference.eval(t);
         let (q, dq) = ([self.q[0], self.q[1]], [self.dq[0], self.dq[1]]);
-        let e = [q[0] - refs[0].q, q[1] - refs[1].q];
-        let (bound, upper, lower) = bounds_of(&funnels.spec, e);
         let at_end = self.k >= self.ticks;
-        self.acc.error(if at_end { 0.0 } else { self.dt }, t, e, bound);
+        let (bounds, stops) = self.check_spec(t, q, dq, &refs, &funnels.spec, at_end);
+        let (bound, upper, lower) = bounds;
         let logging = self.traj.is_some();
-        let mut row = Row {
+        let row = Row {
             t,
             q,
             dq,
@@ -533,17 +574,11 @@ impl SampledSim {
             sigma_hat: self.sigma,
             ..self.last
         };
-        if self.acc.breach.is_none()
-            && let Some(b) = breach_of(t, e, bound)
-        {
-            self.acc.breach = Some(b);
-            if p.stops_at_breach() {
-                return self.stop(row);
-            }
-        }
-        if at_end {
+        if stops || at_end {
             return self.stop(row);
         }
+        let mut row = row;
+        let p = &mut self.parts;
         let m = match self.initial.take() {
             Some(m) => m,
             None => self.sensor.measure(q, dq),
@@ -560,6 +595,7 @@ impl SampledSim {
                     error: s.error,
                     bound: s.bound,
                     funnel: FunnelKind::Controller,
+                    between_samples: false,
                 });
                 return self.stop(row);
             }
@@ -605,6 +641,49 @@ impl SampledSim {
         Status::Running
     }
 
+    /// The spec funnel at the tick t (the head of every tick, on both engines; `q`, `q̇` the
+    /// state there): the sampled metrics, the dense margin of the control interval that ends
+    /// here, and the first breach, sampled before between-samples. Returns the active, upper
+    /// and lower bounds, and whether the run stops here at a breach.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)] // the three bound arrays a trajectory row records
+    pub(crate) fn check_spec(
+        &mut self,
+        t: f64,
+        q: [f64; 2],
+        dq: [f64; 2],
+        refs: &[JointRef; 2],
+        spec: &[FunnelAt; 2],
+        at_end: bool,
+    ) -> (([f64; 2], [f64; 2], [f64; 2]), bool) {
+        let e = [q[0] - refs[0].q, q[1] - refs[1].q];
+        let bounds = bounds_of(spec, e);
+        self.acc.error(if at_end { 0.0 } else { self.dt }, t, e, bounds.0);
+        let h = self.dt / self.substeps as f64;
+        let slack = self.parts.reference.dense_slack(t - h, h);
+        let mut dense = [None; 2];
+        for i in 0..2 {
+            let node = Node { e: e[i], de: dq[i] - refs[i].dq, upper: spec[i].upper, lower: spec[i].lower };
+            let floor = self.acc.dense_floor(i);
+            dense[i] = self.acc.dense[i].close(node, t, h, slack[i], floor);
+            if let Some(m) = dense[i] {
+                self.acc.interval(self.dt, i, m.margin);
+            }
+        }
+        if self.acc.breach.is_some() {
+            return (bounds, false);
+        }
+        let between = || {
+            (0..2).find_map(|i| {
+                let m = dense[i].filter(|m| m.margin <= 0.0)?;
+                let funnel = FunnelKind::Spec;
+                Some(Breach { t: m.t, joint: i + 1, error: m.error, bound: m.bound, funnel, between_samples: true })
+            })
+        };
+        self.acc.breach = breach_of(t, e, bounds.0).or_else(between);
+        (bounds, self.acc.breach.is_some() && self.parts.stops_at_breach())
+    }
+
     fn stop(&mut self, row: Row) -> Status {
         self.log(row);
         self.finished = true;
@@ -624,9 +703,14 @@ impl SampledSim {
             (self.q, self.dq),
             |v| p.actuator.torque(drive.input, v),
             &mut self.stage_disturbance,
-            |h, dq| {
+            |sub| {
+                let (h, dq) = (sub.h, sub.dq_start);
                 let tau = p.actuator.torque(drive.input, dq);
                 acc.torque(h, [tau[0], tau[1]], cmd, drive.saturated, p.actuator.power(drive.input, dq));
+                let end = [[sub.q[0], sub.q[1]], [sub.dq[0], sub.dq[1]]];
+                let stages = sub.stages.map(|a| [a[0], a[1]]);
+                let at_end = |t| (p.reference.eval(t), p.spec_funnels(t));
+                dense_substep(p, acc, t0, sub.index, self.substeps, h, stages, end, at_end);
             },
         );
     }
@@ -652,7 +736,7 @@ pub struct Interval<'a> {
 impl Interval<'_> {
     /// (q, q̇) at t0 + T_s from (q, q̇) at t0. `stage_disturbance` is scratch for F_d at the
     /// 2·substeps + 1 stage times t0 + j h/2 (resized if needed; no allocation when it has that
-    /// length); `each_substep(h, q̇)` sees the velocity at the start of every substep.
+    /// length); `each_substep` sees every substep ([`Substep`]).
     #[inline]
     pub fn advance(
         &self,
@@ -660,18 +744,36 @@ impl Interval<'_> {
         (mut q, mut dq): (Vector2<f64>, Vector2<f64>),
         torque: impl Fn(Vector2<f64>) -> Vector2<f64>,
         stage_disturbance: &mut Vec<[f64; 2]>,
-        mut each_substep: impl FnMut(f64, Vector2<f64>),
+        mut each_substep: impl FnMut(&Substep),
     ) -> (Vector2<f64>, Vector2<f64>) {
         let h = self.period / self.substeps as f64;
         stage_disturbance.resize(2 * self.substeps + 1, [0.0; 2]);
         self.disturbance.eval_grid(t0, 0.5 * h, stage_disturbance);
-        for s in 0..self.substeps {
-            let d = &stage_disturbance[2 * s..2 * s + 3];
-            each_substep(h, dq);
-            (q, dq) = self.plant.rk4_step(h, q, dq, [d[0], d[1], d[2]], &torque);
+        for index in 0..self.substeps {
+            let d = &stage_disturbance[2 * index..2 * index + 3];
+            let dq_start = dq;
+            let stages;
+            (q, dq, stages) = self.plant.rk4_step_stages(h, q, dq, [d[0], d[1], d[2]], &torque);
+            each_substep(&Substep { index, h, dq_start, stages, q, dq });
         }
         (q, dq)
     }
+}
+
+/// One RK4 substep of [`Interval::advance`], as its callback sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Substep {
+    /// 0 for the interval's first.
+    pub index: usize,
+    /// Its length h = T_s / substeps (s).
+    pub h: f64,
+    /// q̇ at its start.
+    pub dq_start: Vector2<f64>,
+    /// Its four stage accelerations q̈.
+    pub stages: [Vector2<f64>; 4],
+    /// (q, q̇) at its end.
+    pub q: Vector2<f64>,
+    pub dq: Vector2<f64>,
 }
 
 /// What the continuous right-hand side computed besides the derivative.
@@ -821,6 +923,7 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
                             error: sg.error,
                             bound: sg.bound,
                             funnel,
+                            between_samples: false,
                         });
                     }
                     Err(h) => {
@@ -879,6 +982,12 @@ fn run_continuous(cfg: &Resolved) -> Result<Rollout, Error> {
         let (_, bs) = sys.error(t, dp.previous());
         acc.error(half, t, e0, bs);
         acc.error(half, stop_at.unwrap_or(t1), e1, b1);
+        // The margins and violation at the step's ends (no dense-time bound in this mode yet).
+        for (e, b) in [(e0, bs), (e1, b1)] {
+            for i in 0..2 {
+                acc.interval(half, i, 1.0 - e[i].abs() / b[i]);
+            }
+        }
         acc.steps = dp.accepted;
         e0 = e1;
         aux0 = aux1;

@@ -711,6 +711,7 @@ impl StepRecord {
             FunnelKind::Spec => 0.0,
             FunnelKind::Controller => 1.0,
         };
+        self.breach_between_samples = b.between_samples;
     }
 }
 

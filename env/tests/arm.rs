@@ -298,7 +298,8 @@ fn the_summary_metrics_of_a_6_joint_run_are_its_trajectorys() {
     assert_eq!((m.steps, tr.len()), (ticks as u64, ticks + 1), "a row per tick and the end's");
     let dt = cfg.sim.sample_period;
     let (mut ratio, mut late, mut tv, mut cmd_sq) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n], vec![0.0; n]);
-    let mut violation = 0.0;
+    let (mut violation, mut violation_hi) = (0.0, 0.0);
+    let thr = 1.0 - cfg.sim.violation_margin;
     for r in 0..tr.len() {
         // The last row is the end of the run: in the maxima, not in the integrals.
         let w = if r + 1 < tr.len() { dt } else { 0.0 };
@@ -308,8 +309,15 @@ fn the_summary_metrics_of_a_6_joint_run_are_its_trajectorys() {
             if tr.t[r] >= 0.8 * (ticks as f64 * dt) {
                 late[i] = late[i].max(e.abs());
             }
-            let v = (e.abs() / b - (1.0 - cfg.sim.violation_margin)).max(0.0);
+            let v = (e.abs() / b - thr).max(0.0);
             violation += w * v * v;
+            // The dense violation weighs each interval at its highest ratio, which is at least
+            // both ticks' (and above them by the bound's remainder and the excursion between).
+            if r + 1 < tr.len() {
+                let next = tr.e[(r + 1) * n + i].abs() / tr.bound[(r + 1) * n + i];
+                let v = ((e.abs() / b).max(next) * (1.0 + 1e-2) - thr).max(0.0);
+                violation_hi += dt * v * v;
+            }
             if r + 1 < tr.len() {
                 cmd_sq[i] += w * tau * tau;
                 if r > 0 {
@@ -322,18 +330,26 @@ fn the_summary_metrics_of_a_6_joint_run_are_its_trajectorys() {
     let rms: Vec<f64> = cmd_sq.iter().map(|s| (s / (ticks as f64 * dt)).sqrt()).collect();
     for i in 0..n {
         assert!(
-            close(m.max_error_ratio[i], ratio[i]),
-            "max_error_ratio[{i}]: {} vs {}",
-            m.max_error_ratio[i],
+            close(m.sampled_max_error_ratio[i], ratio[i]),
+            "sampled_max_error_ratio[{i}]: {} vs {}",
+            m.sampled_max_error_ratio[i],
             ratio[i]
         );
+        // Dense time: at least the ticks' ratio, and within 1 % of it on this smooth run (the
+        // excursion between ticks where the error moves fastest, at the start, and the remainder).
+        let dense = m.max_error_ratio[i];
+        assert!(dense >= ratio[i] && dense <= ratio[i] * (1.0 + 1e-2), "max_error_ratio[{i}]: {dense} vs {}", ratio[i]);
         assert!(close(m.final_max_error[i], late[i]), "final_max_error[{i}]: {} vs {}", m.final_max_error[i], late[i]);
         assert!(close(m.torque_variation[i], tv[i]), "torque_variation[{i}]: {} vs {}", m.torque_variation[i], tv[i]);
         // Σ over substeps of h τ² against Σ over ticks of T_s τ²: the same value, summed differently.
         assert!((m.rms_commanded_torque[i] - rms[i]).abs() <= 1e-9 * rms[i], "rms_commanded_torque[{i}]");
     }
     assert!(violation > 0.0, "the threshold 1 − 0.8 is below |e(0)|/F(0) = 0.05 / 0.2 on every joint");
-    assert!(close(m.violation, violation), "violation: {} vs {violation}", m.violation);
+    assert!(
+        violation <= m.violation && m.violation <= violation_hi,
+        "violation: {} outside [{violation}, {violation_hi}]",
+        m.violation
+    );
     assert!(m.electrical_energy == 0.0, "an ideal actuator draws nothing");
 }
 

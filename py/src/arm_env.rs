@@ -67,6 +67,7 @@ fn info<'py>(py: Python<'py>, rec: &ArmRecord, n: usize) -> PyResult<Bound<'py, 
         s.set_item("error", b.error)?;
         s.set_item("bound", b.bound)?;
         s.set_item("funnel", if b.funnel == FunnelKind::Spec { "spec" } else { "controller" })?;
+        s.set_item("between_samples", b.between_samples)?;
         d.set_item("breach", s)?;
     }
     if let Some(v) = &rec.divergence {

@@ -90,6 +90,7 @@ pub fn env_info<'py>(py: Python<'py>, rec: &[f64], reason: Option<&str>) -> PyRe
                 match m.kind {
                     MemberKind::Float => sub.set_item(key, x)?,
                     MemberKind::Int => sub.set_item(key, x as i64)?,
+                    MemberKind::Flag => sub.set_item(key, x > 0.5)?,
                     MemberKind::Funnel => sub.set_item(key, funnel_name(x))?,
                 }
             }
@@ -154,6 +155,10 @@ pub fn vector_info<'py>(
             match m.kind {
                 MemberKind::Float => sub.set_item(key, recs.column(m.col).to_pyarray(py))?,
                 MemberKind::Int => sub.set_item(key, int_column(py, recs, m.col)?)?,
+                MemberKind::Flag => {
+                    let flags: Vec<bool> = recs.column(m.col).iter().map(|x| *x > 0.5).collect();
+                    sub.set_item(key, PyArray1::from_vec(py, flags))?;
+                }
                 MemberKind::Funnel => {
                     let names = flagged
                         .iter()

@@ -42,6 +42,7 @@ def reference_info(rec: np.ndarray, reason: str | None) -> dict[str, Any]:
             "error": float(rec[COL["breach_error"]]),
             "bound": float(rec[COL["breach_bound"]]),
             "funnel": "spec" if rec[COL["breach_funnel"]] < 0.5 else "controller",
+            "between_samples": bool(rec[COL["breach_between_samples"]] > 0.5),
         }
     if rec[COL["diverged"]] > 0.5:
         info["divergence"] = {
@@ -73,6 +74,7 @@ def reference_infos(rec: np.ndarray, mask: np.ndarray, reasons: list[str | None]
             "error": rec[:, COL["breach_error"]].copy(),
             "bound": rec[:, COL["breach_bound"]].copy(),
             "funnel": funnel,
+            "between_samples": rec[:, COL["breach_between_samples"]] > 0.5,
         }
         infos["breach"] = {**sub, **{"_" + k: breach.copy() for k in sub}}
         infos["_breach"] = breach

@@ -26,10 +26,15 @@ pub struct ArmMetrics {
     pub rms_commanded_torque: Vec<f64>,
     /// Fraction of the time at the voltage or torque limit, per joint.
     pub saturated_fraction: Vec<f64>,
-    /// max over the ticks of |e| / F per joint (spec funnel).
+    /// max |e| / F per joint (spec funnel), in dense time (as the 2-link `Metrics`).
     pub max_error_ratio: Vec<f64>,
-    /// min over the ticks of (F − |e|) / F per joint (spec funnel); ≤ 0 after a breach.
+    /// min (F − |e|) / F per joint (spec funnel), in dense time: a lower bound over every
+    /// control interval (docs/model.md); ≤ 0 after a breach.
     pub min_margin: Vec<f64>,
+    /// `max_error_ratio` at the ticks only.
+    pub sampled_max_error_ratio: Vec<f64>,
+    /// `min_margin` at the ticks only.
+    pub sampled_min_margin: Vec<f64>,
     /// RMS tracking error per joint (rad).
     pub tracking_rmse: Vec<f64>,
     /// max |e| per joint over the final 20 % of `sim.duration` (rad); 0 if the run ended before.
@@ -39,7 +44,8 @@ pub struct ArmMetrics {
     pub torque_variation: Vec<f64>,
     /// ∫ Σ V_i I_i dt drawn from the supply (J); 0 for the ideal actuator.
     pub electrical_energy: f64,
-    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s).
+    /// ∫ Σ_i max(0, |e_i|/F_i − (1 − sim.violation_margin))² dt, graded funnel violation (s),
+    /// in dense time (as the 2-link `Metrics`).
     pub violation: f64,
     /// Controller ticks.
     pub steps: u64,
@@ -66,6 +72,8 @@ impl ArmMetrics {
             saturated_fraction,
             max_error_ratio,
             min_margin,
+            sampled_max_error_ratio,
+            sampled_min_margin,
             tracking_rmse,
             final_max_error,
             torque_variation,
@@ -82,6 +90,8 @@ impl ArmMetrics {
             saturated_fraction,
             max_error_ratio,
             min_margin,
+            sampled_max_error_ratio,
+            sampled_min_margin,
             tracking_rmse,
             final_max_error,
             torque_variation,

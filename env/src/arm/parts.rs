@@ -4,8 +4,9 @@
 //! that a 2-joint arm runs the 2-link loop's numbers.
 
 use super::config::{ArmActuator, ArmDisturbance, ArmReference};
-use super::task::TaskRef;
+use super::task::{KNOT_STEP, TaskRef};
 use crate::chain::{Chain, JointVector, MAX_JOINTS};
+use crate::dense::ReferenceBound;
 use crate::error::Error;
 use crate::lanes::{Packed, Real};
 use crate::math;
@@ -20,6 +21,8 @@ pub(crate) struct ArmRef {
     cfg: ArmReference,
     n: usize,
     task: Option<TaskRef>,
+    /// Per joint, what the dense-time margin needs of q_d.
+    dense: [ReferenceBound; MAX_JOINTS],
 }
 
 impl ArmRef {
@@ -29,7 +32,28 @@ impl ArmRef {
             ArmReference::Task(t) => Some(TaskRef::new(t, chain, duration)?),
             _ => None,
         };
-        Ok(Self { cfg: cfg.clone(), n: chain.n_joints(), task })
+        let n = chain.n_joints();
+        let mut dense = [ReferenceBound::default(); MAX_JOINTS];
+        for (i, bound) in dense.iter_mut().enumerate().take(n) {
+            *bound = match cfg {
+                ArmReference::Sine { amplitude, omega, .. } => ReferenceBound::sine(amplitude[i], omega[i]),
+                ArmReference::PointToPoint { start, end, t_start, move_time } => {
+                    ReferenceBound::quintic(end[i] - start[i], *t_start, *move_time)
+                }
+                ArmReference::Task(_) => match &task {
+                    Some(task) => ReferenceBound::estimated(task.knot_angles(i), KNOT_STEP),
+                    None => ReferenceBound::default(),
+                },
+            };
+        }
+        Ok(Self { cfg: cfg.clone(), n, task, dense })
+    }
+
+    /// The Hermite remainder the reference adds to joint `i`'s dense-time margin over
+    /// [t_a, t_a + T] (rad).
+    #[inline(always)]
+    pub(crate) fn dense_slack(&self, i: usize, t_a: f64, period: f64) -> f64 {
+        self.dense[i].slack(t_a, period)
     }
 
     /// The reference at time t (the 2-link `Reference::eval`, joint by joint).

@@ -7,6 +7,7 @@
 
 use crate::chain::{Chain, JointVector, MAX_JOINTS};
 use crate::controller::{Adaptation, JointController, JointSignals, Law};
+use crate::dense::{Node, Pending};
 use crate::error::Error;
 use crate::funnel::Funnel;
 use crate::metrics::{Breach, Divergence, FunnelKind};
@@ -113,6 +114,10 @@ struct Acc {
     err_time: f64,
     max_ratio: JointVector,
     min_margin: JointVector,
+    sampled_max_ratio: JointVector,
+    sampled_min_margin: JointVector,
+    /// Each joint's control interval in progress, for the dense-time margin.
+    dense: [Pending; MAX_JOINTS],
     final_max: JointVector,
     energy: f64,
     violation: f64,
@@ -199,6 +204,7 @@ impl ArmSim {
             traj: (log_every > 0).then(|| ArmTrajectory { n, ..ArmTrajectory::default() }),
             acc: Acc {
                 min_margin,
+                sampled_min_margin: min_margin,
                 threshold: 1.0 - cfg.sim.violation_margin,
                 // Of the ticks actually run, as the 2-link loop's `Accumulator::new`.
                 final_from: 0.8 * (ticks as f64 * dt),
@@ -305,34 +311,60 @@ impl ArmSim {
         let mut bound = [0.0; MAX_JOINTS];
         let at_end = self.k >= self.ticks;
         let weight = if at_end { 0.0 } else { self.dt };
+        let h = self.dt / self.substeps as f64;
+        let mut between = None;
         for i in 0..n {
             let e = self.q[i] - refs[i].q;
-            let (upper, lower) = self.spec[i].sides(t);
+            let spec = self.spec[i].at(t, None);
+            let (upper, lower) = spec.sides();
             bound[i] = if e >= 0.0 { upper } else { lower };
             let ratio = e.abs() / bound[i];
             let acc = &mut self.acc;
             acc.err_sq[i] += weight * e * e;
+            acc.sampled_max_ratio[i] = acc.sampled_max_ratio[i].max(ratio);
+            acc.sampled_min_margin[i] = acc.sampled_min_margin[i].min(1.0 - ratio);
             acc.max_ratio[i] = acc.max_ratio[i].max(ratio);
             acc.min_margin[i] = acc.min_margin[i].min(1.0 - ratio);
             if t >= acc.final_from {
                 acc.final_max[i] = acc.final_max[i].max(e.abs());
             }
-            let v = (ratio - acc.threshold).max(0.0);
-            acc.violation += weight * v * v;
+            // The control interval that ends here, in dense time (as the 2-link loop's
+            // `SampledSim::check_spec`).
+            let node = Node { e, de: self.dq[i] - refs[i].dq, upper: spec.upper, lower: spec.lower };
+            let slack = self.reference.dense_slack(i, t - h, h);
+            let floor = acc.min_margin[i].max(1.0 - acc.threshold) + 1e-9;
+            if let Some(m) = acc.dense[i].close(node, t, h, slack, floor) {
+                let ratio = 1.0 - m.margin;
+                acc.max_ratio[i] = acc.max_ratio[i].max(ratio);
+                acc.min_margin[i] = acc.min_margin[i].min(m.margin);
+                let v = (ratio - acc.threshold).max(0.0);
+                acc.violation += self.dt * v * v;
+                if m.margin <= 0.0 && between.is_none() {
+                    let funnel = FunnelKind::Spec;
+                    between = Some(Breach {
+                        t: m.t,
+                        joint: i + 1,
+                        error: m.error,
+                        bound: m.bound,
+                        funnel,
+                        between_samples: true,
+                    });
+                }
+            }
         }
         self.acc.err_time += weight;
         self.acc.t = self.acc.t.max(t);
-        if self.acc.breach.is_none()
-            && let Some(i) = (0..n).find(|&i| !((self.q[i] - refs[i].q).abs() < bound[i]))
-        {
-            self.acc.breach = Some(Breach {
+        if self.acc.breach.is_none() {
+            let sampled = (0..n).find(|&i| !((self.q[i] - refs[i].q).abs() < bound[i])).map(|i| Breach {
                 t,
                 joint: i + 1,
                 error: self.q[i] - refs[i].q,
                 bound: bound[i],
                 funnel: FunnelKind::Spec,
+                between_samples: false,
             });
-            if self.stops_at_breach {
+            self.acc.breach = sampled.or(between);
+            if self.acc.breach.is_some() && self.stops_at_breach {
                 self.stop(t, &refs, &bound, &JointVector::zeros());
                 return None;
             }
@@ -362,6 +394,7 @@ impl ArmSim {
                         error: singular.error,
                         bound: singular.bound,
                         funnel: FunnelKind::Controller,
+                        between_samples: false,
                     });
                     self.stop(t, &refs, &bound, &JointVector::zeros());
                     return None;
@@ -408,8 +441,14 @@ impl ArmSim {
                     let e = self.q[i] - r[i].q;
                     let (b, _) = self.spec[i].bound(t1, e);
                     if e.is_finite() && !(e.abs() < b) {
-                        self.acc.breach =
-                            Some(Breach { t: t1, joint: i + 1, error: e, bound: b, funnel: FunnelKind::Spec });
+                        self.acc.breach = Some(Breach {
+                            t: t1,
+                            joint: i + 1,
+                            error: e,
+                            bound: b,
+                            funnel: FunnelKind::Spec,
+                            between_samples: false,
+                        });
                         break;
                     }
                 }
@@ -572,9 +611,36 @@ impl ArmSim {
         for s in 0..self.substeps {
             self.account_substep(h, tick, &dq);
             let d = &self.stage[2 * s..2 * s + 3];
-            (q, dq) = self.chain.rk4_step(h, &q, &dq, |k, _, dq| tick.held.torque(dq) - d[k]);
+            let stages;
+            (q, dq, stages) = self.chain.rk4_step_stages(h, &q, &dq, |k, _, dq| tick.held.torque(dq) - d[k]);
+            self.account_dense(s, &stages, &q, &dq);
         }
         (self.q, self.dq) = (q, dq);
+    }
+
+    /// Substep `index` of the period begun at this tick, for the dense-time margin: its RK4 stage
+    /// accelerations and, for a substep that ends inside the period, its end state (q, q̇) as a
+    /// node (the 2-link loop's `sim::dense_substep`, joint by joint).
+    #[inline]
+    pub(crate) fn account_dense(&mut self, index: usize, stages: &[JointVector; 4], q: &JointVector, dq: &JointVector) {
+        for (i, pending) in self.acc.dense.iter_mut().enumerate().take(self.n) {
+            pending.stages(stages.map(|a| a[i]));
+        }
+        if index + 1 == self.substeps {
+            return;
+        }
+        let h = self.dt / self.substeps as f64;
+        let t0 = self.time();
+        let (t_start, t_end) = (t0 + index as f64 * h, t0 + (index + 1) as f64 * h);
+        let refs = self.reference.eval(t_end);
+        for i in 0..self.n {
+            let spec = self.spec[i].at(t_end, None);
+            let node = Node { e: q[i] - refs[i].q, de: dq[i] - refs[i].dq, upper: spec.upper, lower: spec.lower };
+            let slack = self.reference.dense_slack(i, t_start, h);
+            // As the 2-link `Accumulator::dense_floor`.
+            let floor = self.acc.min_margin[i].max(1.0 - self.acc.threshold) + 1e-9;
+            self.acc.dense[i].substep(node, t_end, h, slack, floor);
+        }
     }
 
     /// The torque metrics of one substep of length `h`, at its start (true velocity `dq`; the
@@ -656,6 +722,10 @@ impl ArmSim {
                 .collect(),
             max_error_ratio: (0..n).map(|i| finite(a.max_ratio[i])).collect(),
             min_margin: (0..n).map(|i| if a.min_margin[i].is_finite() { a.min_margin[i] } else { f64::MIN }).collect(),
+            sampled_max_error_ratio: (0..n).map(|i| finite(a.sampled_max_ratio[i])).collect(),
+            sampled_min_margin: (0..n)
+                .map(|i| if a.sampled_min_margin[i].is_finite() { a.sampled_min_margin[i] } else { f64::MIN })
+                .collect(),
             tracking_rmse: rms(&a.err_sq, a.err_time),
             final_max_error: (0..n).map(|i| finite(a.final_max[i])).collect(),
             torque_variation: (0..n).map(|i| finite(a.tv[i])).collect(),

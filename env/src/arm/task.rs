@@ -287,6 +287,11 @@ impl TaskRef {
         Ok(())
     }
 
+    /// Joint `i`'s angle at the knots, every [`KNOT_STEP`] s.
+    pub(crate) fn knot_angles(&self, i: usize) -> impl Iterator<Item = f64> + '_ {
+        self.knots.iter().map(move |q| q[i])
+    }
+
     /// q_d, q̇_d, q̈_d of every joint at t.
     pub(crate) fn eval(&self, t: f64, out: &mut [JointRef]) {
         let k = ((t.max(0.0) / KNOT_STEP).floor() as usize).min(self.knots.len() - 1);

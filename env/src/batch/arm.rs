@@ -214,7 +214,13 @@ impl ArmLockstep {
                 }
             }
             let d = &self.stages[2 * s..2 * s + 3];
-            (q, dq) = chain.rk4_step(h, &q, &dq, |k, _, dq| held.torque(dq) - d[k]);
+            let stages;
+            (q, dq, stages) = chain.rk4_step_stages(h, &q, &dq, |k, _, dq| held.torque(dq) - d[k]);
+            for (l, tick) in ticks.iter().enumerate() {
+                if let (Some(_), Some((_, sim))) = (tick, &mut self.lanes[l]) {
+                    sim.account_dense(s, &stages.map(|a| lane(&a, l)), &lane(&q, l), &lane(&dq, l));
+                }
+            }
         }
         for (l, tick) in ticks.iter().enumerate() {
             let (Some(_), Some((_, sim))) = (tick, &mut self.lanes[l]) else { continue };

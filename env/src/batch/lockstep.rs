@@ -10,15 +10,15 @@ use pulp::{Simd, WithSimd};
 use crate::actuator::ActuatorLanes;
 use crate::controller::{AdaptationLanes, JointSignals, Law, LawOutput, SdotVariant, law_output, sigma_rate};
 use crate::disturbance::DisturbanceLanes;
-use crate::funnel::SidesLanes;
 use crate::funnel::{EnvelopeLanes, Funnel};
+use crate::funnel::{FunnelAt, SidesLanes};
 use crate::lanes::{LANES, Lanes, Vectors};
 use crate::math;
 use crate::metrics::{Breach, FunnelKind};
 use crate::plant::{PlantLanes, Trig};
 use crate::rbf::GridLanes;
 use crate::reference::{JointRef, SineLanes};
-use crate::sim::{Control, Rollout, SampledSim, breach_of, divergence_of};
+use crate::sim::{Control, Rollout, SampledSim, breach_of, dense_substep, divergence_of};
 
 /// The fewest rollouts of one shape worth a lockstep batch: eight lanes advance at 2.8–4.8× the
 /// scalar engine's ticks/s (BENCHMARKS.md), so one or two rollouts finish sooner one at a time,
@@ -230,10 +230,10 @@ impl JointLanes {
 }
 
 /// What a tick computes on the lanes before its per-lane start: the sine references
-/// (`[joint][q, q̇, q̈]`) and the spec funnel's sides (`[joint][upper, lower]`).
+/// (`[joint][q, q̇, q̈]`) and the spec funnels (`[joint][lane]`).
 struct Pre {
     refs: [[Lanes; 3]; 2],
-    sides: [[Lanes; 2]; 2],
+    funnels: [[FunnelAt; LANES]; 2],
 }
 
 /// One joint's reference on every lane.
@@ -528,7 +528,7 @@ impl Lockstep {
 
     /// The start of [`SampledSim::tick`] for lane `l`: the reference, the spec funnel's metrics
     /// and breach test, the end of the run, the sensor. `None` when the rollout ended here.
-    /// `pre` holds the sine references and spec funnel sides of every lane at its time, computed
+    /// `pre` holds the sine references and spec funnels of every lane at its time, computed
     /// on the lanes; `None` for a lane refilled since (its values are computed here).
     #[inline]
     fn head(
@@ -548,22 +548,13 @@ impl Lockstep {
             _ => sim.parts.reference.eval(now),
         };
         let (q, dq) = ([self.q[0][l], self.q[1][l]], [self.dq[0][l], self.dq[1][l]]);
-        let e = [q[0] - r[0].q, q[1] - r[1].q];
-        let bound = match pre {
-            Some(p) => [0, 1].map(|i| if e[i] >= 0.0 { p.sides[i][0][l] } else { p.sides[i][1][l] }),
-            None => sim.parts.bounds(now, e).0,
+        let spec = match pre {
+            Some(p) => [p.funnels[0][l], p.funnels[1][l]],
+            None => sim.parts.spec_funnels(now),
         };
         let at_end = sim.k >= sim.ticks;
-        sim.acc.error(if at_end { 0.0 } else { sim.dt }, now, e, bound);
-        if sim.acc.breach.is_none()
-            && let Some(b) = breach_of(now, e, bound)
-        {
-            sim.acc.breach = Some(b);
-            if sim.parts.stops_at_breach() {
-                return None;
-            }
-        }
-        if at_end {
+        let (_, stops) = sim.check_spec(now, q, dq, &r, &spec, at_end);
+        if stops || at_end {
             return None;
         }
         // The reading `SampledSim::measure_initial` took, if it did (as the scalar tick).
@@ -592,7 +583,7 @@ impl Lockstep {
             }
         }
         let before = (self.q, self.dq);
-        let pre = Pre { refs: self.reference.eval(&t), sides: self.spec.sides(&t) };
+        let pre = Pre { refs: self.reference.eval(&t), funnels: self.spec.at(&t) };
         for l in 0..LANES {
             let mut fresh = true;
             while self.active(l) && self.head(l, fresh.then_some(&pre), &mut refs, &mut meas, &mut t).is_none() {
@@ -620,6 +611,7 @@ impl Lockstep {
                         error: out[j].error[l],
                         bound: out[j].bound[l],
                         funnel: FunnelKind::Controller,
+                        between_samples: false,
                     });
                 }
                 None => stepping[l] = true,
@@ -718,11 +710,34 @@ impl Lockstep {
                 sim.acc.torque(h, [tau[0][l], tau[1][l]], c, [saturated[0][l], saturated[1][l]], power[l]);
             }
             let d = &self.stage_disturbance[2 * s..2 * s + 3];
-            (self.q, self.dq) = self.rk4_step(h, [d[0], d[1], d[2]], input, stepping);
+            let stages;
+            (self.q, self.dq, stages) = self.rk4_step(h, [d[0], d[1], d[2]], input, stepping);
+            // The dense-time margin's node at an interior substep's end: the sine references and
+            // the spec funnels of every lane at once (the scalar evaluations' bits).
+            let interior = s + 1 < self.substeps;
+            let t_end: Lanes = std::array::from_fn(|l| t0[l] + (s + 1) as f64 * h);
+            let at = interior.then(|| Pre { refs: self.reference.eval(&t_end), funnels: self.spec.at(&t_end) });
+            for l in (0..LANES).filter(|&l| stepping[l]) {
+                let Some((_, sim)) = &mut self.lanes[l] else { continue };
+                let end = [[self.q[0][l], self.q[1][l]], [self.dq[0][l], self.dq[1][l]]];
+                let stages = stages.map(|a| [a[0][l], a[1][l]]);
+                let sine = self.reference.sine[l];
+                let parts = &sim.parts;
+                let at_end = |t: f64| match &at {
+                    Some(p) if sine => (
+                        [0, 1].map(|i| JointRef { q: p.refs[i][0][l], dq: p.refs[i][1][l], ddq: p.refs[i][2][l] }),
+                        [p.funnels[0][l], p.funnels[1][l]],
+                    ),
+                    Some(p) => (parts.reference.eval(t), [p.funnels[0][l], p.funnels[1][l]]),
+                    None => (parts.reference.eval(t), parts.spec_funnels(t)),
+                };
+                dense_substep(parts, &mut sim.acc, t0[l], s, self.substeps, h, stages, end, at_end);
+            }
         }
     }
 
-    /// [`Plant::rk4_step`](crate::plant::Plant::rk4_step) on every lane, the actuator's input held.
+    /// [`Plant::rk4_step_stages`](crate::plant::Plant::rk4_step_stages) on every lane, the
+    /// actuator's input held.
     #[inline(always)]
     fn rk4_step(
         &self,
@@ -730,7 +745,7 @@ impl Lockstep {
         dist: [[Lanes; 2]; 3],
         input: &[Lanes; 2],
         stepping: &[bool; LANES],
-    ) -> ([Lanes; 2], [Lanes; 2]) {
+    ) -> ([Lanes; 2], [Lanes; 2], [[Lanes; 2]; 4]) {
         let [d_start, d_mid, d_end] = dist;
         let (q, dq) = (self.q, self.dq);
         let trig = TrigLanes::of(&q);
@@ -749,7 +764,7 @@ impl Lockstep {
                 dq1[i][l] = dq[i][l] + c * (a1[i][l] + 2.0 * a2[i][l] + 2.0 * a3[i][l] + a4[i][l]);
             }
         }
-        (q1, dq1)
+        (q1, dq1, [a1, a2, a3, a4])
     }
 
     /// q̈ on every lane at velocity `v` with the actuator input held and disturbance `d`.

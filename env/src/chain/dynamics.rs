@@ -136,6 +136,20 @@ impl<T: Real> Chain<T> {
         dq: &JointVector<T>,
         tau: impl Fn(usize, &JointVector<T>, &JointVector<T>) -> JointVector<T>,
     ) -> (JointVector<T>, JointVector<T>) {
+        let (q, dq, _) = self.rk4_step_stages(h, q, dq, tau);
+        (q, dq)
+    }
+
+    /// [`Chain::rk4_step`] with its four stage accelerations q̈ (for the dense-time margin); the
+    /// same floating-point operations.
+    #[inline(always)]
+    pub fn rk4_step_stages(
+        &self,
+        h: f64,
+        q: &JointVector<T>,
+        dq: &JointVector<T>,
+        tau: impl Fn(usize, &JointVector<T>, &JointVector<T>) -> JointVector<T>,
+    ) -> (JointVector<T>, JointVector<T>, [JointVector<T>; 4]) {
         // Stage s is evaluated at (q + c_s v_{s−1}, q̇ + c_s a_{s−1}) with c = (h/2, h/2, h).
         const TIME: [usize; 4] = [0, 1, 1, 2];
         let step = [T::splat(0.5 * h), T::splat(0.5 * h), T::splat(h)];
@@ -149,7 +163,7 @@ impl<T: Real> Chain<T> {
             }
         }
         let (two, sixth) = (T::splat(2.0), T::splat(h / 6.0));
-        (q + (v[0] + v[1] * two + v[2] * two + v[3]) * sixth, dq + (a[0] + a[1] * two + a[2] * two + a[3]) * sixth)
+        (q + (v[0] + v[1] * two + v[2] * two + v[3]) * sixth, dq + (a[0] + a[1] * two + a[2] * two + a[3]) * sixth, a)
     }
 }
 

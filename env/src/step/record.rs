@@ -34,6 +34,8 @@ pub enum Returned {
 pub enum MemberKind {
     Float,
     Int,
+    /// 0 or 1, shown as a bool.
+    Flag,
     /// A funnel code (0 spec, 1 controller) shown as its name ([`funnel_name`]).
     Funnel,
 }
@@ -150,6 +152,8 @@ step_record! {
     breach_bound: f64 => Show::Member { key: "bound", kind: MemberKind::Float },
     /// 0: the spec funnel, 1: the controller's own funnel.
     breach_funnel: f64 => Show::Member { key: "funnel", kind: MemberKind::Funnel },
+    /// Found between two ticks by the dense-time margin (`Breach::between_samples`).
+    breach_between_samples: bool => Show::Member { key: "between_samples", kind: MemberKind::Flag },
     /// The episode diverged.
     diverged: bool => Show::Group { key: "divergence", reason: true },
     divergence_t: f64 => Show::Member { key: "t", kind: MemberKind::Float },

@@ -564,14 +564,17 @@ fn note<S: Shown>(
     };
     let _ = writeln!(
         md,
-        "# funnelbot falsify\n\n{verdict} Worst robustness ρ = {:.6} ({}, found by {}).\n",
+        "# funnelbot falsify\n\n{verdict} Worst robustness ρ = {:.6} ({}, found by {}; {:.6} at the ticks \
+         only).\n",
         f.worst.robustness,
         kind_name(&f.worst),
-        f.worst.method.name()
+        f.worst.method.name(),
+        S::outcome(&f.worst.metrics).sampled_margin,
     );
     let _ = writeln!(
         md,
-        "ρ = min over t and joints of (F − |e|)/F of the spec funnel; ρ ≤ 0 is a spec breach. \
+        "ρ = min over t and joints of (F − |e|)/F of the spec funnel in dense time (a lower bound over \
+         every control interval, not only at its ticks); ρ ≤ 0 is a spec breach. \
          Budget {} (seed {}): random {:.0} %, corners up to {:.0} %, broad CMA-ES {:.0} % (σ {}), \
          local CMA-ES the rest ({} restarts, σ {}).\n",
         s.budget,
@@ -606,11 +609,18 @@ fn note<S: Shown>(
              `{} counterexamples/001.toml` reproduces the first. Every one is in `falsify.json`.\n",
             S::RERUN
         );
-        let _ = writeln!(md, "| # | kind | method | ρ | breach |\n|---:|---|---|---:|---|");
+        let _ = writeln!(md, "| # | kind | method | ρ | ρ at the ticks | breach |\n|---:|---|---|---:|---:|---|");
         for (i, e) in f.counterexamples.iter().take(20).enumerate() {
-            let at =
-                S::outcome(&e.metrics).breach.map_or("—".into(), |b| format!("joint {} at {:.3} s", b.joint, b.t));
-            let _ = writeln!(md, "| {} | {} | {} | {:.6} | {at} |", i + 1, kind_name(e), e.method.name(), e.robustness);
+            let outcome = S::outcome(&e.metrics);
+            let at = outcome.breach.map_or("—".into(), |b| {
+                let when = if b.between_samples { "between the ticks ending" } else { "at" };
+                format!("joint {} {when} {:.3} s", b.joint, b.t)
+            });
+            // Nothing ran for a refused initial error.
+            let ran = e.kind != Some(BreachKind::RejectedInitial);
+            let sampled = if ran { format!("{:.6}", outcome.sampled_margin) } else { "—".into() };
+            let (k, method, rho) = (kind_name(e), e.method.name(), e.robustness);
+            let _ = writeln!(md, "| {} | {k} | {method} | {rho:.6} | {sampled} | {at} |", i + 1);
         }
     }
     md

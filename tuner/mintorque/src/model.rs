@@ -60,7 +60,7 @@ impl Dynamics<2, 4> for TwoLinkModel {
             let torque = |dq: Vector2<f64>| {
                 if self.hold_voltage { self.actuator.torque(input, dq) } else { Vector2::new(input[0], input[1]) }
             };
-            (q, dq) = interval.advance(t0, (q, dq), torque, &mut grid, |_, _| {});
+            (q, dq) = interval.advance(t0, (q, dq), torque, &mut grid, |_| {});
         }
         [q[0], q[1], dq[0], dq[1]]
     }

@@ -359,9 +359,15 @@ mod tests {
         }
 
         fn outcome(m: &f64) -> Outcome {
-            let breach =
-                (*m <= 0.0).then_some(Breach { t: 1.0, joint: 1, error: 1.0, bound: 1.0, funnel: FunnelKind::Spec });
-            Outcome { min_margin: *m, diverged: false, breach, joint_limit: false }
+            let breach = (*m <= 0.0).then_some(Breach {
+                t: 1.0,
+                joint: 1,
+                error: 1.0,
+                bound: 1.0,
+                funnel: FunnelKind::Spec,
+                between_samples: false,
+            });
+            Outcome { min_margin: *m, sampled_margin: *m, diverged: false, breach, joint_limit: false }
         }
 
         fn is_finite(m: &f64) -> bool {

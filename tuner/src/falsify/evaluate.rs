@@ -185,8 +185,8 @@ fn classify(m: Outcome) -> (f64, Option<BreachKind>, f64) {
         // The arm at its mechanical stop: the run ends there, with the margin it had; ranked
         // with the breaches (score ≤ 0), above a divergence.
         None if m.joint_limit => (rho, Some(BreachKind::JointLimit), rho.min(0.0)),
-        // No breach recorded means |e| < F at every sample, so ρ > 0; the test keeps a spec
-        // breach a counterexample should that ever not hold.
+        // No breach recorded means the dense margin stayed > 0 on every control interval, so
+        // ρ > 0; the test keeps a spec breach a counterexample should that ever not hold.
         None if rho <= 0.0 => (rho, Some(BreachKind::Spec), rho),
         None => (rho, None, rho),
     }

@@ -9,7 +9,9 @@
 //!
 //! ρ = min over t and joints of (F_j(t) − |e_j(t)|) / F_j(t)  (= min of `metrics.min_margin`),
 //!
-//! so ρ ≤ 0 exactly when the true error reached the spec funnel. A run is a counterexample when
+//! taken in dense time: a lower bound over every control interval, not only at its ticks
+//! (docs/model.md, "Dense-time margin"; `metrics.sampled_min_margin` is the ticks' value). So
+//! ρ ≤ 0 when the true error reached the spec funnel, at a tick or between two. A run is a counterexample when
 //! any [`BreachKind`] occurs. The search minimises a *score* ([`Evaluation::score`]) that ranks
 //! every counterexample below every clean run (clean runs have ρ > 0, counterexamples a score
 //! ≤ 0) and stays graded, so CMA-ES can descend:

@@ -18,8 +18,11 @@ use crate::error::TunerError;
 /// What the falsifier reads of a rollout's metrics to find its robustness and kind.
 #[derive(Clone, Copy, Debug)]
 pub struct Outcome {
-    /// min over joints of the spec funnel's least relative margin (F − |e|)/F.
+    /// min over joints of the spec funnel's least relative margin (F − |e|)/F, in dense time
+    /// (a lower bound over every control interval).
     pub min_margin: f64,
+    /// The same at the control ticks only (≥ `min_margin`), for comparison.
+    pub sampled_margin: f64,
     pub diverged: bool,
     pub breach: Option<Breach>,
     /// A joint reached its position limit (an n-joint arm's run stops there).
@@ -132,6 +135,7 @@ impl Subject for TwoLink {
     fn outcome(m: &Metrics) -> Outcome {
         Outcome {
             min_margin: m.min_margin[0].min(m.min_margin[1]),
+            sampled_margin: m.sampled_min_margin[0].min(m.sampled_min_margin[1]),
             diverged: m.divergence.is_some(),
             breach: m.breach,
             joint_limit: false,
@@ -198,6 +202,7 @@ impl Subject for AnyArm {
     fn outcome(m: &ArmMetrics) -> Outcome {
         Outcome {
             min_margin: m.min_margin.iter().copied().fold(f64::INFINITY, f64::min),
+            sampled_margin: m.sampled_min_margin.iter().copied().fold(f64::INFINITY, f64::min),
             diverged: m.divergence.is_some(),
             breach: m.breach,
             joint_limit: m.joint_limit.is_some(),
