@@ -2,6 +2,10 @@
 //! (every paper preset and hostile variants, to 1e-9 rad over whole rollouts), it runs the
 //! 6- and 5-joint presets inside their funnels, and every length mismatch is refused naming the
 //! field and the length expected.
+//!
+//! Why one file: these tests share one fixture, the 2-link loop as the reference the n-joint loop
+//! must reproduce (its presets, configs and metrics side by side); split, each part would carry
+//! its own copy of that comparison.
 
 use funnelbot_env::arm::{ARM_PRESET_NAMES, ArmConfig, ArmController, ArmMetrics, ArmSim, simulate_arm};
 use funnelbot_env::{Layers, Metrics, Resolved, simulate};

@@ -4,6 +4,11 @@
 //! order of a tick is the 2-link `SampledSim::tick`'s: spec check on the true error, sensor,
 //! controllers (joint i from joint i's signals only), adaptive states, actuator, integration,
 //! divergence check.
+//!
+//! Why one file: the tick's pieces (spec check with its dense-time margin, integration, the
+//! running sums, the summary) share one accumulator and must keep the 2-link loop's order step
+//! for step, which the batched arm lanes also call piece by piece; side by side, that order is
+//! read and changed in one place.
 
 use crate::chain::{Chain, JointVector, MAX_JOINTS};
 use crate::controller::{Adaptation, JointController, JointSignals, Law};
