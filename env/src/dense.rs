@@ -152,9 +152,8 @@ pub(crate) struct ReferenceBound {
     pub fourth: f64,
     /// |jump of q_d⃛| at a kink (rad/s³).
     pub jump: f64,
-    /// Where q_d⃛ jumps (a point-to-point move's start and end); empty otherwise.
+    /// Where q_d⃛ jumps by `jump` (a point-to-point move's start and end; unused when `jump` = 0).
     pub kinks: [f64; 2],
-    pub has_kinks: bool,
 }
 
 impl ReferenceBound {
@@ -171,7 +170,6 @@ impl ReferenceBound {
             fourth: 360.0 * d / move_time.powi(4),
             jump: 60.0 * d / move_time.powi(3),
             kinks: [t_start, t_start + move_time],
-            has_kinks: d > 0.0,
         }
     }
 
@@ -199,7 +197,7 @@ impl ReferenceBound {
     pub(crate) fn slack(&self, t_a: f64, period: f64) -> f64 {
         let t3 = period * period * period;
         let smooth = t3 * period * self.fourth / 384.0;
-        let kink = self.has_kinks && self.kinks.iter().any(|&c| c >= t_a && c <= t_a + period);
+        let kink = self.jump > 0.0 && self.kinks.iter().any(|&c| c >= t_a && c <= t_a + period);
         if kink { smooth + t3 * self.jump / 192.0 } else { smooth }
     }
 }

@@ -180,7 +180,7 @@ impl Parts {
     /// Spec bounds at t for errors e: (active, upper, lower).
     #[inline]
     pub(crate) fn bounds(&self, t: f64, e: [f64; 2]) -> ([f64; 2], [f64; 2], [f64; 2]) {
-        bounds_of(&self.spec_at(t, self.decayed(t)), e)
+        bounds_of(&self.spec_funnels(t), e)
     }
 
     /// The spec funnels at t, as a tick computes them.
@@ -345,8 +345,8 @@ pub(crate) fn breach_of(t: f64, e: [f64; 2], bound: [f64; 2]) -> Option<Breach> 
 
 /// One substep of the dense-time margin, the same on both engines: the stages, and for a
 /// substep that ends inside the interval (not at the tick, which the next tick's head closes) its
-/// end node at `t0 + (index + 1) h` ([`dense_node`]), with the reference and the spec funnel
-/// there: `at_end` gives them (the scalar engine evaluates them; the lanes have them for every
+/// end node at `t0 + (index + 1) h`, with the reference and the spec funnel there: `at_end`
+/// gives them (the scalar engine evaluates them; the lanes have them for every
 /// lane at once, with the same bits).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)] // one substep's data, as both engines have it

@@ -132,6 +132,25 @@ struct Acc {
     joint_limit: Option<JointLimitHit>,
 }
 
+impl Acc {
+    /// As the 2-link `Accumulator::dense_floor`.
+    #[inline(always)]
+    fn dense_floor(&self, i: usize) -> f64 {
+        self.min_margin[i].max(1.0 - self.threshold) + 1e-9
+    }
+
+    /// As the 2-link `Accumulator::interval`: a control interval of length `dt` whose dense
+    /// margin on joint `i` is `margin`.
+    #[inline]
+    fn interval(&mut self, dt: f64, i: usize, margin: f64) {
+        let ratio = 1.0 - margin;
+        self.max_ratio[i] = self.max_ratio[i].max(ratio);
+        self.min_margin[i] = self.min_margin[i].min(margin);
+        let v = (ratio - self.threshold).max(0.0);
+        self.violation += dt * v * v;
+    }
+}
+
 impl ArmSim {
     /// Build the loop; every field is checked against the chain's joint count.
     pub fn new(cfg: &ArmConfig) -> Result<Self, Error> {
@@ -337,13 +356,9 @@ impl ArmSim {
             // `SampledSim::check_spec`).
             let node = Node { e, de: self.dq[i] - refs[i].dq, upper: spec.upper, lower: spec.lower };
             let slack = self.reference.dense_slack(i, t - h, h);
-            let floor = acc.min_margin[i].max(1.0 - acc.threshold) + 1e-9;
+            let floor = acc.dense_floor(i);
             if let Some(m) = acc.dense[i].close(node, t, h, slack, floor) {
-                let ratio = 1.0 - m.margin;
-                acc.max_ratio[i] = acc.max_ratio[i].max(ratio);
-                acc.min_margin[i] = acc.min_margin[i].min(m.margin);
-                let v = (ratio - acc.threshold).max(0.0);
-                acc.violation += self.dt * v * v;
+                acc.interval(self.dt, i, m.margin);
                 if m.margin <= 0.0 && between.is_none() {
                     let funnel = FunnelKind::Spec;
                     between = Some(Breach {
@@ -642,8 +657,7 @@ impl ArmSim {
             let spec = self.spec[i].at(t_end, None);
             let node = Node { e: q[i] - refs[i].q, de: dq[i] - refs[i].dq, upper: spec.upper, lower: spec.lower };
             let slack = self.reference.dense_slack(i, t_start, h);
-            // As the 2-link `Accumulator::dense_floor`.
-            let floor = self.acc.min_margin[i].max(1.0 - self.acc.threshold) + 1e-9;
+            let floor = self.acc.dense_floor(i);
             self.acc.dense[i].substep(node, t_end, h, slack, floor);
         }
     }
